@@ -1,0 +1,1 @@
+"""Pydantic models shared by the HTTP service (app/) and the workers (workers/)."""

@@ -1,0 +1,26 @@
+"""Error types shared by the core library.
+
+Every error raised for bad *input* derives from :class:`ArmatureError`; its ``str()`` is
+one line that says what is wrong and where (file, line or frame). The CLI prints it as is
+and exits non-zero; the HTTP service maps it to an RFC 9457 problem (422/415/413).
+"""
+
+
+class ArmatureError(Exception):
+    """Bad input or an impossible request; the message is one user-facing line."""
+
+
+class InputFormatError(ArmatureError):
+    """A file is not in the format it claims, or is malformed (message names the line)."""
+
+
+class UnsupportedFormatError(ArmatureError):
+    """The file type is not one we read (message lists the supported ones)."""
+
+
+class LimitExceededError(ArmatureError):
+    """The input is larger than a configured limit (vertices, faces, frames, bytes)."""
+
+
+class NotHumanError(ArmatureError):
+    """A mesh or skeleton does not look like a human body (message says what was found)."""

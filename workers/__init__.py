@@ -1,0 +1,1 @@
+"""Armature workers package."""
