@@ -99,16 +99,25 @@ class Motion:
                   identity for joints without rotation channels.
     translations: (F, J, 3) float64 local translations: the joint's position-channel
                   values where it has them, else its OFFSET (broadcast).
+    source_euler: optional :class:`EulerCache` of the Euler angles a reader found in the
+                  file. The writer reuses them, joint by joint, only where they still
+                  reproduce ``rotations`` exactly, so a read→write round trip keeps every
+                  channel as it was (angles beyond ±180° included); editing ``rotations``
+                  simply makes the writer derive fresh angles. Not part of equality.
     """
 
     skeleton: Skeleton
     frame_time: float
     rotations: np.ndarray
     translations: np.ndarray
+    source_euler: EulerCache | None = field(default=None, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         self.rotations = np.asarray(self.rotations, dtype=np.float64)
         self.translations = np.asarray(self.translations, dtype=np.float64)
+        self.frame_time = float(self.frame_time)
+        if not (np.isfinite(self.frame_time) and self.frame_time > 0):
+            raise ValueError(f"frame_time must be a positive number of seconds, got {self.frame_time}")
         J = self.skeleton.num_joints
         if self.rotations.ndim != 3 or self.rotations.shape[1:] != (J, 4):
             raise ValueError(f"rotations must be (F, {J}, 4), got {self.rotations.shape}")
@@ -124,6 +133,32 @@ class Motion:
         return 1.0 / self.frame_time
 
     @property
+    def duration(self) -> float:
+        """Seconds from the first to the last frame."""
+        return max(self.num_frames - 1, 0) * self.frame_time
+
+    @property
     def root_translation(self) -> np.ndarray:
         """(F, 3) local translation of the first root."""
         return self.translations[:, self.skeleton.roots[0]]
+
+    def rotations_of(self, name: str) -> np.ndarray:
+        """(F, 4) local rotations (x, y, z, w) of the joint called ``name``."""
+        return self.rotations[:, self.skeleton.index(name)]
+
+    def translations_of(self, name: str) -> np.ndarray:
+        """(F, 3) local translations of the joint called ``name``."""
+        return self.translations[:, self.skeleton.index(name)]
+
+
+@dataclass(frozen=True)
+class EulerCache:
+    """Euler angles as read from a file, for an exact re-write.
+
+    orders: per joint, the rotation order (scipy intrinsic axes, e.g. ``"ZXY"``) the angles
+            are in, or None for a joint without rotation channels.
+    angles: (F, J, 3) float64 degrees, in that order; unused trailing entries are zero.
+    """
+
+    orders: tuple[str | None, ...]
+    angles: np.ndarray

@@ -1,0 +1,218 @@
+"""Euler angles ⇄ quaternions for BVH rotation channels, with continuity across frames.
+
+Orders are scipy *intrinsic* axis strings as they appear in a joint's CHANNELS line
+(``"ZXY"`` = ``Zrotation Xrotation Yrotation`` = ``Rz · Rx · Ry``); angles are degrees;
+quaternions are scalar-last ``(x, y, z, w)``.
+
+A rotation has two Tait-Bryan decompositions per order, ``(a, b, c)`` and
+``(a + 180, 180 - b, c + 180)``, each up to multiples of 360°. Converting frame by frame
+with scipy gives the one with the middle angle in [-90°, 90°] and the outer ones in
+(-180°, 180°], which jumps by 360° (wrap) or flips to the other decomposition (near the
+middle angle ±90°) between neighbouring frames. :func:`quat_to_euler_continuous` picks,
+for every frame, the decomposition closest to the previous frame's, then removes 360°
+jumps (``np.unwrap``), and, on frames in gimbal lock, splits the free angle like the
+previous frame did. All of it is vectorized over frames except the (rare) gimbal frames.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from armature.bvh.model import EulerCache, Motion, Skeleton
+
+__all__ = [
+    "normalize_order",
+    "euler_to_quat",
+    "quat_to_euler",
+    "quat_to_euler_continuous",
+    "motion_euler",
+    "motion_from_euler",
+]
+
+_GIMBAL_DEG = 1e-4  # middle angle this close to ±90° counts as gimbal lock
+
+
+def normalize_order(order: str) -> str:
+    """Upper-case a rotation order and check it: 1 to 3 distinct axes among X, Y, Z."""
+    o = str(order).strip().upper()
+    if not (1 <= len(o) <= 3 and set(o) <= set("XYZ") and len(set(o)) == len(o)):
+        raise ValueError(f"rotation order must be distinct axes among X, Y, Z (e.g. 'ZXY'), got {order!r}")
+    return o
+
+
+def euler_to_quat(angles: np.ndarray, order: str) -> np.ndarray:
+    """(..., k) angles in degrees, intrinsic ``order`` of k axes → (..., 4) quaternions."""
+    order = normalize_order(order)
+    a = np.asarray(angles, dtype=np.float64)
+    shape = a.shape[:-1]
+    if a.size == 0:
+        q = np.zeros(shape + (4,))
+        q[..., 3] = 1.0
+        return q
+    q = Rotation.from_euler(order, a.reshape(-1, len(order)), degrees=True).as_quat()
+    return q.reshape(shape + (4,))
+
+
+def _complete(order: str) -> str:
+    return order + "".join(ax for ax in "XYZ" if ax not in order)
+
+
+def quat_to_euler(q: np.ndarray, order: str) -> np.ndarray:
+    """(..., 4) quaternions → (..., k) degrees, frame by frame (scipy's principal values).
+
+    For an order of fewer than 3 axes the rotation is decomposed in the order completed
+    with the missing axes and only the listed angles are returned (exact when the rotation
+    is about those axes only, as it is for motions read from such a file).
+    """
+    order = normalize_order(order)
+    q = np.asarray(q, dtype=np.float64)
+    shape = q.shape[:-1]
+    if q.size == 0:
+        return np.zeros(shape + (len(order),))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # gimbal lock: handled by the caller
+        e = Rotation.from_quat(q.reshape(-1, 4)).as_euler(_complete(order), degrees=True)
+    return e[:, : len(order)].reshape(shape + (len(order),))
+
+
+def _wrap(d: np.ndarray) -> np.ndarray:
+    return (d + 180.0) % 360.0 - 180.0
+
+
+def quat_to_euler_continuous(q: np.ndarray, order: str) -> np.ndarray:
+    """(F, ..., 4) quaternions over frames (axis 0) → (F, ..., k) degrees without jumps.
+
+    Frame 0 gets scipy's principal decomposition; each later frame the decomposition
+    nearest the previous frame (angles may leave [-180°, 180°] to stay continuous).
+    """
+    order = normalize_order(order)
+    q = np.asarray(q, dtype=np.float64)
+    k = len(order)
+    if q.shape[0] == 0:
+        return np.zeros(q.shape[:-1] + (k,))
+    if k < 3:
+        return np.unwrap(quat_to_euler(q, order), axis=0, period=360.0)
+    e0 = quat_to_euler(q, order)
+    e1 = e0 + np.array([180.0, 0.0, 180.0])
+    e1[..., 1] = 180.0 - e0[..., 1]
+    # Distances are symmetric under swapping both frames' choices, so "switch to the other
+    # decomposition at frame f" does not depend on the earlier choices: a cumulative XOR.
+    d_same = np.sum(_wrap(e0[1:] - e0[:-1]) ** 2, axis=-1)
+    d_cross = np.sum(_wrap(e1[1:] - e0[:-1]) ** 2, axis=-1)
+    flip = np.concatenate([np.zeros((1,) + d_same.shape[1:], dtype=np.int64),
+                           np.cumsum(d_cross < d_same, axis=0)]) % 2
+    e = np.where(flip[..., None] == 1, e1, e0)
+    e[..., 0] = _wrap(e[..., 0])
+    e[..., 1] = _wrap(e[..., 1])
+    e[..., 2] = _wrap(e[..., 2])
+    _fix_gimbal(e, q, order)
+    return np.unwrap(e, axis=0, period=360.0)
+
+
+def _fix_gimbal(e: np.ndarray, q: np.ndarray, order: str) -> None:
+    """In gimbal lock only a combination of the outer angles is defined and scipy puts it
+    all in the first one; keep the previous frame's third angle instead (in place)."""
+    locked = np.abs(np.abs(_wrap(e[..., 1])) - 90.0) < _GIMBAL_DEG
+    locked[0] = False
+    if not locked.any():
+        return
+    F = e.shape[0]
+    ef = e.reshape(F, -1, 3)
+    qf = q.reshape(F, -1, 4)
+    lk = locked.reshape(F, -1)
+    _, ax1, ax2 = order
+    for f, m in zip(*np.nonzero(lk), strict=True):  # frames ascending: uses fixed previous
+        c = ef[f - 1, m, 2]
+        b = ef[f, m, 1]
+        rest = (
+            Rotation.from_quat(qf[f, m])
+            * Rotation.from_euler(ax2, -c, degrees=True)
+            * Rotation.from_euler(ax1, -b, degrees=True)
+        )
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)
+            a = rest.as_euler(order, degrees=True)[0]
+        ef[f, m, 0] = a
+        ef[f, m, 2] = c
+
+
+def motion_euler(motion: Motion) -> np.ndarray:
+    """(F, J, 3) degrees: each joint's rotation in its own channel order (see
+    ``Skeleton.rotation_order``), continuous over frames; zeros where a joint has no
+    rotation channel (or beyond its 1 or 2 axes). Reuses the angles read from the file
+    (``motion.source_euler``) for every joint where they still reproduce the rotations."""
+    skel = motion.skeleton
+    F, J = motion.num_frames, skel.num_joints
+    out = np.zeros((F, J, 3))
+    groups: dict[str, list[int]] = {}
+    for j in range(J):
+        o = skel.rotation_order(j)
+        if o:
+            groups.setdefault(o, []).append(j)
+    cache = motion.source_euler
+    for order, joints in groups.items():
+        k = len(order)
+        js = np.asarray(joints)
+        q = motion.rotations[:, js]
+        todo = np.ones(len(js), dtype=bool)
+        if cache is not None and cache.angles.shape[:2] == (F, J):
+            cand = np.array([cache.orders[j] == order for j in joints])
+            if cand.any():
+                a = cache.angles[:, js[cand], :k]
+                qc = euler_to_quat(a, order)
+                qs = q[:, cand]
+                err = np.minimum(np.abs(qc - qs).max(axis=-1), np.abs(qc + qs).max(axis=-1))
+                ok = np.zeros(len(js), dtype=bool)
+                ok[np.flatnonzero(cand)[(err <= 1e-12).all(axis=0)]] = True
+                out[:, js[ok], :k] = cache.angles[:, js[ok], :k]
+                todo &= ~ok
+        if todo.any():
+            out[:, js[todo], :k] = quat_to_euler_continuous(q[:, todo], order)
+    return out
+
+
+def motion_from_euler(
+    skeleton: Skeleton,
+    frame_time: float,
+    angles: np.ndarray,
+    root_translation: np.ndarray | None = None,
+    translations: np.ndarray | None = None,
+) -> Motion:
+    """Build a Motion from per-joint Euler angles.
+
+    angles:           (F, J, 3) degrees, each joint's angles in its own channel order
+                      (entries beyond a joint's rotation channels are ignored).
+    root_translation: optional (F, 3) translation of every root (file units);
+    translations:     or a full (F, J, 3) local translation array. Without either, joints
+                      sit at their OFFSETs.
+    """
+    a = np.asarray(angles, dtype=np.float64)
+    J = skeleton.num_joints
+    if a.ndim != 3 or a.shape[1:] != (J, 3):
+        raise ValueError(f"angles must be (F, {J}, 3), got {a.shape}")
+    F = a.shape[0]
+    rot = np.zeros((F, J, 4))
+    rot[..., 3] = 1.0
+    orders: list[str | None] = []
+    groups: dict[str, list[int]] = {}
+    for j in range(J):
+        o = skeleton.rotation_order(j)
+        orders.append(o)
+        if o:
+            groups.setdefault(o, []).append(j)
+    clean = np.zeros_like(a)
+    for order, joints in groups.items():
+        k = len(order)
+        rot[:, joints] = euler_to_quat(a[:, joints, :k], order)
+        clean[:, joints, :k] = a[:, joints, :k]
+    if translations is not None:
+        tr = np.asarray(translations, dtype=np.float64)
+    else:
+        tr = np.broadcast_to(skeleton.offsets, (F, J, 3)).copy()
+        if root_translation is not None:
+            rt = np.asarray(root_translation, dtype=np.float64).reshape(F, 3)
+            tr[:, skeleton.roots] = rt[:, None, :]
+    return Motion(skeleton, frame_time, rot, tr, EulerCache(tuple(orders), clean))

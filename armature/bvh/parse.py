@@ -1,0 +1,442 @@
+"""Reading BVH (Biovision Hierarchy) files into a :class:`~armature.bvh.model.Motion`.
+
+What real tools write, and what this reader accepts:
+
+- keywords (``HIERARCHY``, ``ROOT``, ``JOINT``, ``End Site``, ``OFFSET``, ``CHANNELS``,
+  ``MOTION``, ``Frames:``, ``Frame Time:``) in any letter case; tabs, CRLF or CR line ends,
+  blank lines, a UTF-8 byte-order mark;
+- 0 to 6 channels on any joint, any rotation order, different per joint; position
+  channels on non-root joints (their values replace the OFFSET for that axis);
+- several roots; zero-length bones; joints without an End Site;
+- a ``Frames:`` count that disagrees with the data rows: the rows win and a
+  :class:`BVHWarning` says so.
+
+Malformed input raises :class:`BVHParseError`, whose one-line message names the source,
+the line number and what was expected there.
+
+Angles in the file are degrees; the rotation of a joint is the product of its rotation
+channels in the listed order (scipy's intrinsic ``from_euler``), see ``model.py``.
+The MOTION block is parsed in one bulk C call (``np.fromstring``) with a sentinel at every
+line end, which checks each row's length without a Python loop; a Python scan runs only to
+word the error when something is wrong.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import warnings
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from armature.bvh.model import (
+    POSITION_CHANNELS,
+    ROTATION_CHANNELS,
+    EulerCache,
+    Motion,
+    Skeleton,
+)
+from armature.errors import InputFormatError
+
+__all__ = ["BVHParseError", "BVHWarning", "read_bvh", "parse_bvh"]
+
+
+class BVHParseError(InputFormatError):
+    """A BVH file is malformed; the message names the source, line and what was expected."""
+
+
+class BVHWarning(UserWarning):
+    """A BVH file is readable but inconsistent (e.g. its Frames count disagrees with its rows)."""
+
+
+_ALL_CHANNELS = POSITION_CHANNELS + ROTATION_CHANNELS
+_CHANNEL_BY_LOWER = {c.lower(): c for c in _ALL_CHANNELS}
+_MOTION_RE = re.compile(rb"^[ \t]*MOTION[ \t]*\r?$", re.IGNORECASE | re.MULTILINE)
+_FRAMES_RE = re.compile(r"^frames\s*:?\s*(.*)$", re.IGNORECASE)
+_FRAME_TIME_RE = re.compile(r"^frame\s*time\s*:?\s*(.*)$", re.IGNORECASE)
+
+
+def read_bvh(path: str | os.PathLike) -> Motion:
+    """Read the BVH file at ``path`` (see the module docstring for what is accepted)."""
+    path = Path(path)
+    return parse_bvh(path.read_bytes(), source=str(path))
+
+
+def parse_bvh(text: str | bytes, source: str = "<string>") -> Motion:
+    """Parse BVH content given as text or bytes; ``source`` names it in error messages."""
+    data = text.encode("utf-8") if isinstance(text, str) else bytes(text)
+    if data.startswith(b"\xef\xbb\xbf"):
+        data = data[3:]
+    m = _MOTION_RE.search(data)
+    header_bytes = data[: m.start()] if m else data
+    skeleton = _HierarchyParser(_decode(header_bytes), source).parse(motion_found=m is not None)
+    motion_line = header_bytes.count(b"\n") + 1
+    return _parse_motion(data[m.end() :], motion_line, skeleton, source)
+
+
+def _decode(b: bytes) -> str:
+    try:
+        return b.decode("utf-8")
+    except UnicodeDecodeError:
+        return b.decode("latin-1")
+
+
+class _HierarchyParser:
+    """Token-stream parser of the HIERARCHY section (iterative: no recursion limit)."""
+
+    def __init__(self, text: str, source: str):
+        self.source = source
+        self.tokens: list[tuple[str, int, str]] = []  # (kind or word, line, joint name)
+        self.last_line = 1
+        for lineno, line in enumerate(text.split("\n"), start=1):
+            words = line.split()
+            if not words:
+                continue
+            self.last_line = lineno
+            head = words[0].upper()
+            if head in ("ROOT", "JOINT"):
+                rest = words[1:]
+                brace = bool(rest) and rest[-1] == "{"
+                if brace:
+                    rest = rest[:-1]
+                if not rest:
+                    self.fail(lineno, f"expected a joint name after {words[0]}")
+                self.tokens.append((head, lineno, " ".join(rest)))
+                if brace:
+                    self.tokens.append(("{", lineno, ""))
+            elif head == "END":
+                rest = words[1:]
+                if rest and rest[0].upper() == "SITE":
+                    rest = rest[1:]
+                self.tokens.append(("END", lineno, ""))
+                for w in rest:
+                    self.tokens.append((w, lineno, ""))
+            else:
+                for w in words:
+                    self.tokens.append((w, lineno, ""))
+
+    def fail(self, line: int, what: str) -> None:
+        raise BVHParseError(f"{self.source}: line {line}: {what}")
+
+    def parse(self, motion_found: bool) -> Skeleton:
+        toks = self.tokens
+        if not toks or toks[0][0].upper() != "HIERARCHY":
+            found = f"found {toks[0][0]!r}" if toks else "the file is empty"
+            self.fail(toks[0][1] if toks else 1, f"expected HIERARCHY, {found}")
+        names: list[str] = []
+        parents: list[int] = []
+        offsets: list[list[float] | None] = []
+        channels: list[tuple[str, ...]] = []
+        opened: list[int] = []
+        end_sites: dict[int, list[float]] = {}
+        seen: dict[str, int] = {}
+        # stack entries: (joint index, is_end_site, end-site offset holder)
+        stack: list[list] = []
+        pending: tuple | None = None
+        i, n = 1, len(toks)
+        while i < n:
+            word, line, name = toks[i]
+            up = word.upper()
+            i += 1
+            if pending is not None:
+                if word != "{":
+                    self.fail(line, f"expected '{{' after {pending[2]}, found {word!r}")
+                stack.append([pending[0], pending[1], None, pending[3], pending[2]])
+                pending = None
+                continue
+            if up in ("ROOT", "JOINT"):
+                if up == "ROOT" and stack:
+                    self.fail(line, f"expected '}}' closing {self._what(stack[-1], names)} before ROOT")
+                if up == "JOINT" and not stack:
+                    self.fail(line, "expected ROOT or MOTION, found JOINT outside any ROOT")
+                if up == "JOINT" and stack[-1][1]:
+                    self.fail(line, "expected '}' closing End Site before JOINT")
+                if name in seen:
+                    self.fail(line, f"duplicate joint name {name!r} (first at line {seen[name]})")
+                seen[name] = line
+                names.append(name)
+                parents.append(stack[-1][0] if stack else -1)
+                offsets.append(None)
+                channels.append(())
+                opened.append(line)
+                pending = (len(names) - 1, False, f"{up} {name}", line)
+            elif up == "END":
+                if not stack or stack[-1][1]:
+                    self.fail(line, "expected JOINT, OFFSET, CHANNELS or '}', found End Site")
+                j = stack[-1][0]
+                if j in end_sites:
+                    self.fail(line, f"JOINT {names[j]} has a second End Site")
+                pending = (j, True, "End Site", line)
+            elif word == "}":
+                if not stack:
+                    self.fail(line, "found '}' with no open ROOT, JOINT or End Site")
+                j, is_end, off, _, _ = stack.pop()
+                if is_end:
+                    if off is None:
+                        self.fail(line, f"expected OFFSET in the End Site of {names[j]} before '}}'")
+                    end_sites[j] = off
+                elif offsets[j] is None:
+                    self.fail(line, f"expected OFFSET in JOINT {names[j]} before '}}'")
+            elif up == "OFFSET":
+                if not stack:
+                    self.fail(line, "found OFFSET outside any ROOT or JOINT")
+                top = stack[-1]
+                if (top[2] if top[1] else offsets[top[0]]) is not None:
+                    self.fail(line, f"second OFFSET in {self._what(top, names)}")
+                vals = []
+                for _ in range(3):
+                    if i >= n:
+                        self.fail(line, "expected 3 numbers after OFFSET, found the end of the hierarchy")
+                    tok, tline, _ = toks[i]
+                    vals.append(self._number(tok, tline, "OFFSET"))
+                    i += 1
+                if top[1]:
+                    top[2] = vals
+                else:
+                    offsets[top[0]] = vals
+            elif up == "CHANNELS":
+                if not stack or stack[-1][1]:
+                    where = "an End Site" if stack else "any ROOT or JOINT"
+                    self.fail(line, f"found CHANNELS in {where}")
+                j = stack[-1][0]
+                if channels[j]:
+                    self.fail(line, f"second CHANNELS in JOINT {names[j]}")
+                if i >= n:
+                    self.fail(line, "expected a channel count after CHANNELS")
+                tok, tline, _ = toks[i]
+                i += 1
+                try:
+                    count = int(tok)
+                except ValueError:
+                    count = -1
+                if not 0 <= count <= 6:
+                    self.fail(tline, f"expected a channel count from 0 to 6 after CHANNELS, found {tok!r}")
+                chans = []
+                for _ in range(count):
+                    tok, tline, _ = toks[i] if i < n else ("the end of the hierarchy", line, "")
+                    c = _CHANNEL_BY_LOWER.get(tok.lower())
+                    if c is None:
+                        self.fail(
+                            tline,
+                            f"unknown channel {tok!r}: CHANNELS {count} expects {count} names among "
+                            + ", ".join(_ALL_CHANNELS),
+                        )
+                    if c in chans:
+                        self.fail(tline, f"channel {c} listed twice in JOINT {names[j]}")
+                    chans.append(c)
+                    i += 1
+                channels[j] = tuple(chans)
+            elif up == "HIERARCHY":
+                self.fail(line, "found a second HIERARCHY")
+            elif stack:
+                self.fail(
+                    line,
+                    f"expected JOINT, End Site, OFFSET, CHANNELS or '}}' in {self._what(stack[-1], names)}, found {word!r}",
+                )
+            else:
+                self.fail(line, f"expected ROOT or MOTION, found {word!r}")
+        if pending is not None:
+            self.fail(self.last_line, f"expected '{{' after {pending[2]}")
+        if stack:
+            where = "MOTION" if motion_found else "the end of the file"
+            opened_at = stack[-1][3]
+            self.fail(
+                self.last_line + (1 if motion_found else 0),
+                f"expected '}}' closing {self._what(stack[-1], names)} (opened at line {opened_at}) before {where}",
+            )
+        if not names:
+            self.fail(self.last_line, "expected ROOT after HIERARCHY")
+        if not motion_found:
+            self.fail(self.last_line, "expected MOTION after the hierarchy")
+        return Skeleton(names, parents, offsets, channels, end_sites)
+
+    @staticmethod
+    def _what(entry, names) -> str:
+        return f"the End Site of {names[entry[0]]}" if entry[1] else entry[4]
+
+    def _number(self, tok: str, line: int, after: str) -> float:
+        try:
+            v = float(tok)
+        except ValueError:
+            v = None
+        if v is None or not np.isfinite(v):
+            self.fail(line, f"expected a number after {after}, found {tok!r}")
+        return v
+
+
+def _parse_motion(block: bytes, motion_line: int, skeleton: Skeleton, source: str) -> Motion:
+    def fail(line: int, what: str):
+        raise BVHParseError(f"{source}: line {line}: {what}")
+
+    # The rest of the MOTION line (usually just its line end), then Frames / Frame Time.
+    nl = block.find(b"\n")
+    pos = len(block) if nl < 0 else nl + 1
+    line = motion_line + 1
+    frames_hdr = frame_time = None
+    while (frames_hdr is None or frame_time is None) and pos < len(block):
+        nl = block.find(b"\n", pos)
+        end = len(block) if nl < 0 else nl
+        text = _decode(block[pos:end]).strip()
+        pos = end + 1
+        if text:
+            mf, mt = _FRAMES_RE.match(text), _FRAME_TIME_RE.match(text)
+            if mt and frame_time is None:
+                try:
+                    frame_time = float(mt.group(1))
+                except ValueError:
+                    frame_time = float("nan")
+                if not (np.isfinite(frame_time) and frame_time > 0):
+                    fail(line, f"expected a positive number of seconds after 'Frame Time:', found {mt.group(1)!r}")
+            elif mf and frames_hdr is None:
+                try:
+                    frames_hdr = int(mf.group(1))
+                except ValueError:
+                    frames_hdr = -1
+                if frames_hdr < 0:
+                    fail(line, f"expected a frame count after 'Frames:', found {mf.group(1)!r}")
+            else:
+                want = "'Frames: N'" if frames_hdr is None else "'Frame Time: seconds'"
+                fail(line, f"expected {want}, found {text[:40]!r}")
+        line += 1
+    if frames_hdr is None or frame_time is None:
+        want = "'Frames: N'" if frames_hdr is None else "'Frame Time: seconds'"
+        fail(line, f"expected {want} after MOTION, found the end of the file")
+    first_data_line = line
+    values, row_lines = _parse_rows(block[pos:], skeleton.num_channels, first_data_line, frames_hdr, source)
+    rows = values.shape[0]
+    if rows != frames_hdr:
+        warnings.warn(
+            f"{source}: the header says Frames: {frames_hdr} but there are {rows} data rows; using {rows}",
+            BVHWarning,
+            stacklevel=3,
+        )
+    return _motion_from_channels(skeleton, frame_time, values)
+
+
+def _parse_rows(
+    data: bytes, C: int, first_line: int, frames_hdr: int, source: str
+) -> tuple[np.ndarray, np.ndarray]:
+    """(R, C) channel values and the file line number of each row."""
+    if b"\r" in data and b"\n" not in data:
+        data = data.replace(b"\r", b"\n")  # classic Mac line ends
+    n_lines = data.count(b"\n") + 1
+    if C == 0:
+        if data.strip():
+            _diagnose(data, 0, C, first_line, source)
+        return np.zeros((frames_hdr, 0)), np.full(frames_hdr, first_line)
+    # One NaN sentinel per line: rows are the runs between sentinels, so their lengths
+    # (and the line of any bad row) fall out of the NaN positions.
+    buf = data.replace(b"\n", b" nan\n") + b" nan"
+    vals = _bulk_floats(buf)
+    if vals is None:  # a non-number somewhere
+        _diagnose(data, _first_unparsable_line(data), C, first_line, source)
+    nan_idx = np.flatnonzero(np.isnan(vals))
+    if len(nan_idx) != n_lines:  # a 'nan' in the data itself
+        _diagnose(data, 0, C, first_line, source)
+    lengths = np.diff(nan_idx, prepend=-1) - 1
+    bad = np.flatnonzero((lengths != 0) & (lengths != C))
+    if len(bad):
+        _diagnose(data, int(bad[0]), C, first_line, source)
+    full = np.flatnonzero(lengths == C)
+    R = len(full)
+    if R and full[-1] == R - 1:  # no blank line before the last row: a strided view
+        values = vals[: R * (C + 1)].reshape(R, C + 1)[:, :C]
+    else:
+        values = vals[~np.isnan(vals)].reshape(R, C)
+    if not np.isfinite(values).all():
+        r = int(np.flatnonzero(~np.isfinite(values).all(axis=1))[0])
+        _diagnose(data, int(full[r]), C, first_line, source)
+    return values, first_line + full
+
+
+def _bulk_floats(buf: bytes) -> np.ndarray | None:
+    """All whitespace-separated numbers of ``buf`` in one C call, or None if one is not a
+    number (numpy >= 2.3 raises, older versions warn and stop early)."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            vals = np.fromstring(buf, sep=" ")
+        except ValueError:
+            return None
+    return None if caught else vals
+
+
+def _first_unparsable_line(data: bytes, chunk: int = 1 << 20) -> int:
+    """Index of the line where bulk parsing fails: chunks of whole lines are parsed in
+    bulk to find the failing one, so only that chunk is scanned line by line."""
+    start, line = 0, 0
+    while start < len(data):
+        end = data.find(b"\n", min(start + chunk, len(data)))
+        end = len(data) if end < 0 else end + 1
+        if _bulk_floats(data[start:end]) is None:
+            return line
+        line += data.count(b"\n", start, end)
+        start = end
+    return 0
+
+
+def _diagnose(data: bytes, start: int, C: int, first_line: int, source: str) -> None:
+    """Find the first bad data line at or after line index ``start`` and raise for it."""
+    lines = data.split(b"\n")
+    frame = sum(1 for ln in lines[:start] if ln.strip())
+    for k in range(start, len(lines)):
+        words = lines[k].split()
+        if not words:
+            continue
+        frame += 1
+        where = f"{source}: line {first_line + k}"
+        for v, w in enumerate(words, start=1):
+            try:
+                x = float(w)
+            except ValueError:
+                x = None
+            if x is None or not np.isfinite(x):
+                raise BVHParseError(
+                    f"{where}: expected a number, found {_decode(w)[:30]!r} (value {v} of frame {frame})"
+                )
+        if len(words) != C:
+            raise BVHParseError(
+                f"{where}: expected {C} values in frame {frame} (one per channel), found {len(words)}"
+            )
+    raise BVHParseError(f"{source}: line {first_line + start}: unreadable MOTION data")
+
+
+def _motion_from_channels(skeleton: Skeleton, frame_time: float, values: np.ndarray) -> Motion:
+    """Build a Motion from (F, C) channel values laid out as ``skeleton.channels``."""
+    F, J = values.shape[0], skeleton.num_joints
+    translations = np.broadcast_to(skeleton.offsets, (F, J, 3)).copy()
+    rotations = np.zeros((F, J, 4))
+    rotations[..., 3] = 1.0
+    angles = np.zeros((F, J, 3))
+    orders: list[str | None] = []
+    pos_cols, pos_joint, pos_axis = [], [], []
+    groups: dict[str, tuple[list[int], list[list[int]]]] = {}
+    col = 0
+    for j, chans in enumerate(skeleton.channels):
+        rot_cols = []
+        for c in chans:
+            if c in POSITION_CHANNELS:
+                pos_cols.append(col)
+                pos_joint.append(j)
+                pos_axis.append("XYZ".index(c[0]))
+            else:
+                rot_cols.append(col)
+            col += 1
+        order = skeleton.rotation_order(j)
+        orders.append(order)
+        if order:
+            g = groups.setdefault(order, ([], []))
+            g[0].append(j)
+            g[1].append(rot_cols)
+    if pos_cols:
+        translations[:, pos_joint, pos_axis] = values[:, pos_cols]
+    for order, (joints, cols) in groups.items():
+        a = values[:, np.asarray(cols)]  # (F, m, k) degrees
+        k = len(order)
+        angles[:, joints, :k] = a
+        if F:
+            q = Rotation.from_euler(order, a.reshape(-1, k), degrees=True).as_quat()
+            rotations[:, joints] = q.reshape(F, len(joints), 4)
+    return Motion(skeleton, frame_time, rotations, translations, EulerCache(tuple(orders), angles))

@@ -1,0 +1,157 @@
+"""Writing a :class:`~armature.bvh.model.Motion` as BVH text.
+
+The output is deterministic: tab indentation, ``\\n`` line ends, joints depth-first in
+index order, every number in fixed-point with ``decimals`` digits (6 by default: a
+read→write→read round trip moves no channel by more than 5e-7, in degrees or file units),
+``-0`` printed as ``0``. Euler angles are continuous across frames (see
+:mod:`armature.bvh.euler`); angles read from a file are written back unchanged.
+Files are written atomically (nothing half-written is left on failure).
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from armature.bvh.euler import motion_euler
+from armature.bvh.model import POSITION_CHANNELS, Motion, Skeleton
+from armature.bvh.ops import set_rotation_order
+from armature.fileio import atomic_output
+
+__all__ = ["format_bvh", "write_bvh", "channel_values"]
+
+
+def write_bvh(
+    motion: Motion,
+    path: str | os.PathLike,
+    order: str | dict | None = None,
+    decimals: int = 6,
+) -> None:
+    """Write ``motion`` to ``path`` atomically.
+
+    order: None keeps each joint's rotation order; a string such as ``"ZXY"`` sets it for
+    every joint with rotation channels; a dict ``{joint name or index: order}`` sets it per
+    joint (a joint without rotation channels gains them).
+    """
+    text = format_bvh(motion, order=order, decimals=decimals)
+    with atomic_output(path, "w", encoding="utf-8", newline="\n") as f:
+        f.write(text)
+
+
+def format_bvh(motion: Motion, order: str | dict | None = None, decimals: int = 6) -> str:
+    """The BVH text of ``motion`` (see :func:`write_bvh` for ``order``)."""
+    if order is not None:
+        motion = set_rotation_order(motion, order)
+    values = channel_values(motion)
+    skel = motion.skeleton
+    parts = ["HIERARCHY\n", _format_hierarchy(skel, decimals)]
+    parts.append(f"MOTION\nFrames: {motion.num_frames}\nFrame Time: {_short(motion.frame_time)}\n")
+    parts.append(_format_rows(values, decimals))
+    return "".join(parts)
+
+
+def channel_values(motion: Motion) -> np.ndarray:
+    """(F, C) channel values in the skeleton's channel layout: positions in file units,
+    rotations in degrees (continuous). Raises ValueError when the motion holds what its
+    channels cannot express (a rotation on a joint without rotation channels, or a
+    translation other than the OFFSET on an axis without a position channel)."""
+    skel = motion.skeleton
+    F = motion.num_frames
+    angles = motion_euler(motion)
+    cols: list[np.ndarray] = []
+    for j, chans in enumerate(skel.channels):
+        _check_expressible(motion, j)
+        r = 0
+        for c in chans:
+            if c in POSITION_CHANNELS:
+                cols.append(motion.translations[:, j, "XYZ".index(c[0])])
+            else:
+                cols.append(angles[:, j, r])
+                r += 1
+    if not cols:
+        return np.zeros((F, 0))
+    return np.stack(cols, axis=1)
+
+
+def _check_expressible(motion: Motion, j: int) -> None:
+    skel = motion.skeleton
+    name = skel.names[j]
+    if motion.num_frames == 0:
+        return
+    if skel.rotation_order(j) is None:
+        q = motion.rotations[:, j]
+        if np.abs(np.abs(q[:, 3]) - 1.0).max() > 1e-12:
+            raise ValueError(
+                f"joint {name!r} rotates but has no rotation channels; give it some with "
+                "set_rotation_order (or write with order={joint: 'ZXY'})"
+            )
+    missing = [a for a, c in enumerate(POSITION_CHANNELS) if c not in skel.channels[j]]
+    if missing:
+        t = motion.translations[:, j, missing]
+        off = skel.offsets[j, missing]
+        if np.abs(t - off).max() > 1e-9 * (1.0 + np.abs(off).max()):
+            axes = "".join("XYZ"[a] for a in missing)
+            raise ValueError(
+                f"joint {name!r} moves away from its OFFSET along {axes} but has no position "
+                "channel for it; add Xposition/Yposition/Zposition channels to its skeleton"
+            )
+
+
+def _short(x: float) -> str:
+    return repr(float(x))
+
+
+def _fmt(values, decimals: int) -> str:
+    v = np.round(np.asarray(values, dtype=np.float64), decimals) + 0.0  # no "-0.000000"
+    return " ".join(f"{x:.{decimals}f}" for x in v.tolist())
+
+
+def _check_name(name: str) -> None:
+    if not name.strip() or name != name.strip() or any(ch in name for ch in "\r\n{}"):
+        raise ValueError(f"joint name {name!r} cannot be written to BVH")
+
+
+def _format_hierarchy(skel: Skeleton, decimals: int) -> str:
+    out: list[str] = []
+    children: list[list[int]] = [[] for _ in range(skel.num_joints)]
+    for j, p in enumerate(skel.parents.tolist()):
+        if p >= 0:
+            children[p].append(j)
+
+    # Iterative depth-first emission: stack items are ("open" | "end" | "close", joint, depth).
+    stack: list[tuple[str, int, int]] = [("open", r, 0) for r in reversed(skel.roots)]
+    while stack:
+        kind, j, d = stack.pop()
+        ind = "\t" * d
+        if kind == "close":
+            out.append(f"{ind}}}\n")
+            continue
+        if kind == "end":
+            out.append(f"{ind}End Site\n{ind}{{\n")
+            out.append(f"{ind}\tOFFSET {_fmt(skel.end_sites[j], decimals)}\n{ind}}}\n")
+            continue
+        name = skel.names[j]
+        _check_name(name)
+        word = "ROOT" if skel.parents[j] < 0 else "JOINT"
+        out.append(f"{ind}{word} {name}\n{ind}{{\n")
+        out.append(f"{ind}\tOFFSET {_fmt(skel.offsets[j], decimals)}\n")
+        chans = skel.channels[j]
+        out.append(f"{ind}\tCHANNELS {len(chans)}{''.join(' ' + c for c in chans)}\n")
+        stack.append(("close", j, d))
+        if j in skel.end_sites:  # after the child joints, as most exporters do
+            stack.append(("end", j, d + 1))
+        for c in reversed(children[j]):
+            stack.append(("open", c, d + 1))
+    return "".join(out)
+
+
+def _format_rows(values: np.ndarray, decimals: int) -> str:
+    F, C = values.shape
+    if F == 0:
+        return ""
+    if C == 0:
+        return "\n" * F
+    v = np.round(values, decimals) + 0.0
+    fmt = " ".join([f"%.{decimals}f"] * C)
+    return "\n".join([fmt % tuple(row) for row in v.tolist()]) + "\n"
