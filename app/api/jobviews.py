@@ -1,0 +1,132 @@
+"""Handlers shared by the skeleton and motion job routes."""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+from urllib.parse import quote
+
+from fastapi import Request, UploadFile
+from fastapi.responses import FileResponse, JSONResponse, StreamingResponse
+from pydantic import BaseModel
+from sqlalchemy import update
+from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import Session
+
+from api_schemas.jobs import FINISHED, JobKind, JobStatus, params_digest
+from app import jobs as J
+from app.api.uploads import ascii_name, display_name, extension, save_upload
+from app.db.models import Job
+from app.problems import ProblemError
+from app.settings import Settings
+from app.storage import Storage, iter_chunks
+
+log = logging.getLogger("armature.api")
+
+
+def job_or_404(session: Session, kind: JobKind, job_id: str) -> Job:
+    job = session.get(Job, job_id) if len(job_id) <= 36 else None
+    if job is None or job.kind != kind:
+        raise ProblemError(404, f"no {kind} job {job_id!r}")
+    return job
+
+
+def submit(request: Request, *, kind: JobKind, upload: UploadFile, field: str,
+           allowed: dict[str, str], params: BaseModel, force: bool, session: Session,
+           settings: Settings, storage: Storage, celery) -> JSONResponse:
+    name = display_name(upload.filename, f"{field}.bin")
+    ext = extension(name, set(allowed))
+    if ext is None:
+        listed = ", ".join(f"{e} ({d})" for e, d in sorted(allowed.items()))
+        raise ProblemError(415, f"{field} {name!r}: unsupported file type; supported: {listed}",
+                           title="Unsupported Media Type", supported=sorted(allowed))
+    stored = save_upload(upload, storage, settings.tmp_dir)
+    if stored.size == 0:
+        raise ProblemError(422, f"{field} {name!r} is empty", title="Invalid request")
+    digest = params_digest(kind, stored.sha256, params)
+    route = J.ROUTE_OF[kind]
+    if not force:
+        existing = session.query(Job).filter(Job.dedupe_key == digest).one_or_none()
+        if existing is not None:
+            return _job_response(existing, 200)
+    else:
+        session.execute(update(Job).where(Job.dedupe_key == digest).values(dedupe_key=None))
+    job = Job(id=J.new_id(), kind=kind, status=JobStatus.queued, progress=0.0, stage="queued",
+              created_at=J.utcnow(), attempts=0, input_filename=name, input_ext=ext,
+              input_size=stored.size, input_sha256=stored.sha256, input_key=stored.key,
+              params=params.model_dump(mode="json"), dedupe_key=digest, artifacts={})
+    session.add(job)
+    try:
+        session.commit()
+    except IntegrityError:  # a concurrent identical submission won the race
+        session.rollback()
+        existing = session.query(Job).filter(Job.dedupe_key == digest).one_or_none()
+        if existing is not None:
+            return _job_response(existing, 200)
+        raise
+    if J.send(celery, job):
+        J.mark_enqueued(session, [job.id])
+        session.commit()
+    resp = _job_response(job, 202)
+    resp.headers["Location"] = f"/v1/{route}/{job.id}"
+    return resp
+
+
+def _job_response(job: Job, status: int) -> JSONResponse:
+    out = J.to_out(job)
+    return JSONResponse(out.model_dump(mode="json"), status_code=status,
+                        headers={"Location": out.links["self"]})
+
+
+def artifact(job: Job, name: str, storage: Storage, *, download_name: str) -> object:
+    if job.status != JobStatus.succeeded:
+        raise ProblemError(409, f"job {job.id} is {job.status}; artifacts exist once it has "
+                                "succeeded", job_status=job.status)
+    meta = (job.artifacts or {}).get(name)
+    if meta is None:
+        raise ProblemError(404, f"job {job.id} has no artifact {name!r}")
+    return serve_blob(storage, meta["key"], meta["sha256"], meta["media_type"], download_name)
+
+
+def content_disposition(filename: str) -> str:
+    return (f"attachment; filename=\"{ascii_name(filename)}\"; "
+            f"filename*=UTF-8''{quote(filename, safe='')}")
+
+
+def serve_blob(storage: Storage, key: str, sha256: str, media_type: str, filename: str,
+               extra_headers: dict | None = None):
+    headers = {"ETag": f'"{sha256}"', "Content-Disposition": content_disposition(filename),
+               "Cache-Control": "private, max-age=0, must-revalidate"}
+    headers.update(extra_headers or {})
+    path = storage.local_path(key)
+    if path is not None:
+        if not path.is_file():
+            raise ProblemError(404, "the artifact is missing from storage")
+        # FileResponse would compute a weak ETag of its own; ours is the content hash
+        resp = FileResponse(path, media_type=media_type, headers=headers)
+        return resp
+    return StreamingResponse(iter_chunks(storage.open(key)), media_type=media_type,
+                             headers=headers)
+
+
+def delete(session: Session, storage: Storage, celery, job: Job) -> None:
+    """Cancel a queued/running job (record kept as ``canceled``) or forget a finished one;
+    artifacts are removed either way. The upload itself stays (content-addressed, shared)."""
+    if job.status not in FINISHED:
+        session.execute(update(Job).where(Job.id == job.id).values(
+            status=JobStatus.canceled, finished_at=J.utcnow(), dedupe_key=None,
+            stage="canceled"))
+        session.commit()  # a running job's heartbeat thread sees this and interrupts it
+    else:
+        session.delete(job)
+        session.commit()
+    from app.db.models import RetargetEntry
+
+    for entry in session.query(RetargetEntry).filter(
+            (RetargetEntry.skeleton_job == job.id) | (RetargetEntry.motion_job == job.id)):
+        with contextlib.suppress(Exception):
+            storage.delete(entry.storage_key)
+        session.delete(entry)
+    session.commit()
+    with contextlib.suppress(Exception):
+        storage.delete_prefix(f"jobs/{job.id}")

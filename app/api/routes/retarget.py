@@ -1,0 +1,113 @@
+"""``GET /v1/retarget``: a finished motion on a finished skeleton, computed on demand and
+cached by its inputs (content hashes of both BVHs + options) with a strong ETag."""
+
+from __future__ import annotations
+
+import hashlib
+import tempfile
+import threading
+from pathlib import Path as FsPath
+from typing import Annotated, Literal
+
+from fastapi import APIRouter, Depends, Query, Request, Response
+from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import Session
+
+from api_schemas.jobs import JobKind, JobStatus
+from app.api import jobviews
+from app.api.deps import api_key_dep, session_dep, settings_dep, storage_dep
+from app.db.models import RetargetEntry
+from app.jsonutil import to_plain
+from app.problems import ProblemError, problem_responses
+
+router = APIRouter(prefix="/v1", tags=["retarget"], dependencies=[Depends(api_key_dep)])
+RETARGET_VERSION = "1"  # bump when the core's retargeting changes its output
+_locks: dict[str, threading.Lock] = {}
+_locks_guard = threading.Lock()
+
+
+def _etag_matches(header: str | None, sha: str) -> bool:
+    if not header:
+        return False
+    if header.strip() == "*":
+        return True
+    for tag in header.split(","):
+        tag = tag.strip()
+        if tag.startswith("W/"):
+            tag = tag[2:]
+        if tag.strip('"') == sha:
+            return True
+    return False
+
+
+def _finished(session: Session, kind: JobKind, job_id: str, artifact: str) -> dict:
+    job = jobviews.job_or_404(session, kind, job_id)
+    if job.status != JobStatus.succeeded:
+        raise ProblemError(409, f"{kind} job {job_id} is {job.status}; retargeting needs it "
+                                "succeeded", job_status=job.status)
+    return job.artifacts[artifact]
+
+
+@router.get("/retarget", summary="The motion retargeted onto the skeleton (BVH)",
+            response_class=Response,
+            responses={200: {"content": {"application/octet-stream": {
+                "schema": {"type": "string", "format": "binary"}}},
+                "description": "the retargeted BVH", "headers": {"ETag": {
+                    "schema": {"type": "string"}, "description": "strong, the content sha256"}}},
+                304: {"description": "Not Modified (If-None-Match matched)"},
+                **problem_responses(404, 409, 422)})
+def get_retarget(
+    request: Request,
+    skeleton: Annotated[str, Query(max_length=36, description="a succeeded skeleton job id")],
+    motion: Annotated[str, Query(max_length=36, description="a succeeded motion job id")],
+    in_place: Annotated[bool, Query(description="remove horizontal root travel")] = False,
+    feet: Annotated[Literal["lock", "none"], Query(description="'lock' pins feet in contact")] = "none",
+    session: Session = Depends(session_dep), settings=Depends(settings_dep),
+    storage=Depends(storage_dep),
+):
+    skel_art = _finished(session, JobKind.skeleton, skeleton, "skeleton.bvh")
+    mot_art = _finished(session, JobKind.motion, motion, "motion.bvh")
+    key = hashlib.sha256(f"{RETARGET_VERSION}\n{skel_art['sha256']}\n{mot_art['sha256']}\n"
+                         f"{int(in_place)}\n{feet}".encode()).hexdigest()
+    entry = session.get(RetargetEntry, key)
+    if entry is None:
+        entry = _compute(session, storage, settings, key, skeleton, motion, skel_art,
+                         mot_art, in_place, feet)
+    if _etag_matches(request.headers.get("if-none-match"), entry.sha256):
+        return Response(status_code=304, headers={"ETag": f'"{entry.sha256}"'})
+    return jobviews.serve_blob(storage, entry.storage_key, entry.sha256, "application/octet-stream",
+                               f"retarget-{skeleton[:8]}-{motion[:8]}.bvh")
+
+
+def _compute(session, storage, settings, key, skeleton_id, motion_id, skel_art, mot_art,
+             in_place, feet) -> RetargetEntry:
+    with _locks_guard:
+        lock = _locks.setdefault(key, threading.Lock())
+    with lock:  # one computation per input set in this process
+        entry = session.get(RetargetEntry, key)
+        if entry is not None:
+            return entry
+        from armature.bvh import read_bvh, write_bvh
+        from armature.retarget import retarget
+
+        settings.tmp_dir.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryDirectory(dir=settings.tmp_dir) as d:
+            d = FsPath(d)
+            storage.fetch(skel_art["key"], d / "skeleton.bvh")
+            storage.fetch(mot_art["key"], d / "motion.bvh")
+            target = read_bvh(d / "skeleton.bvh").skeleton
+            source = read_bvh(d / "motion.bvh")
+            out, report = retarget(target, source, in_place=in_place,
+                                   feet="lock" if feet == "lock" else None)
+            write_bvh(out, d / "out.bvh")
+            stored = storage.put_file(f"retarget/{key[:2]}/{key}.bvh", d / "out.bvh")
+        entry = RetargetEntry(key=key, skeleton_job=skeleton_id, motion_job=motion_id,
+                              storage_key=stored.key, sha256=stored.sha256, size=stored.size,
+                              report=to_plain(report))
+        session.add(entry)
+        try:
+            session.commit()
+        except IntegrityError:  # another API process stored it first
+            session.rollback()
+            entry = session.get(RetargetEntry, key)
+        return entry

@@ -1,0 +1,81 @@
+"""``/v1/skeletons``: mesh upload -> skeleton job -> BVH, curve skeleton, report, PLY."""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from fastapi import APIRouter, Depends, File, Form, Path, Query, Request, Response, UploadFile
+from sqlalchemy.orm import Session
+
+from api_schemas.jobs import Axis, JobKind, JobOut, SkeletonParams
+from app import jobs as J
+from app.api import jobviews
+from app.api.deps import api_key_dep, celery_dep, session_dep, settings_dep, storage_dep
+from app.problems import problem_responses
+
+router = APIRouter(prefix="/v1/skeletons", tags=["skeletons"], dependencies=[Depends(api_key_dep)])
+
+MESH_TYPES = {".obj": "Wavefront OBJ", ".ply": "PLY", ".off": "OFF", ".stl": "STL",
+              ".glb": "glTF binary", ".gltf": "glTF (embedded buffers)"}
+ARTIFACTS = {"skeleton.bvh": "skeleton", "curve_skeleton.json": "curve_skeleton",
+             "report.json": "report", "contracted.ply": "contracted"}
+JobId = Annotated[str, Path(max_length=36, description="job id")]
+
+
+@router.post("", status_code=202, response_model=JobOut,
+             summary="Upload a mesh and queue a skeleton job",
+             responses={200: {"model": JobOut, "description": "the same input and parameters "
+                                                             "were already submitted"},
+                        **problem_responses(413, 415, 422)})
+def create_skeleton(
+    request: Request,
+    mesh: Annotated[UploadFile, File(description="the mesh: " + ", ".join(MESH_TYPES))],
+    up: Annotated[Axis, Form()] = "auto",
+    forward: Annotated[Axis, Form()] = "auto",
+    part: Annotated[str | None, Form(max_length=200)] = None,
+    target_vertices: Annotated[int, Form(ge=500, le=200_000)] = 5000,
+    naming: Annotated[Literal["biovision"], Form()] = "biovision",
+    force: Annotated[bool, Query(description="queue a new job even if an identical one exists")] = False,
+    session: Session = Depends(session_dep), settings=Depends(settings_dep),
+    storage=Depends(storage_dep), celery=Depends(celery_dep),
+):
+    params = SkeletonParams(up=up, forward=forward, part=part or None,
+                            target_vertices=target_vertices, naming=naming)
+    return jobviews.submit(request, kind=JobKind.skeleton, upload=mesh, field="mesh",
+                           allowed=MESH_TYPES, params=params, force=force, session=session,
+                           settings=settings, storage=storage, celery=celery)
+
+
+@router.get("/{job_id}", response_model=JobOut, responses=problem_responses(404))
+def get_skeleton(job_id: JobId, session: Session = Depends(session_dep)):
+    return J.to_out(jobviews.job_or_404(session, JobKind.skeleton, job_id))
+
+
+@router.delete("/{job_id}", status_code=204, responses=problem_responses(404),
+               summary="Cancel the job (if unfinished) and delete its artifacts")
+def delete_skeleton(job_id: JobId, session: Session = Depends(session_dep),
+                    storage=Depends(storage_dep), celery=Depends(celery_dep)):
+    jobviews.delete(session, storage, celery, jobviews.job_or_404(session, JobKind.skeleton, job_id))
+    return Response(status_code=204)
+
+
+def _artifact_route(name: str):
+    def download(job_id: JobId, session: Session = Depends(session_dep),
+                 storage=Depends(storage_dep)):
+        job = jobviews.job_or_404(session, JobKind.skeleton, job_id)
+        stem = job.input_filename.rsplit(".", 1)[0] or "mesh"
+        return jobviews.artifact(job, name, storage, download_name=f"{stem}.{name}")
+
+    download.__name__ = f"get_skeleton_{ARTIFACTS[name]}"
+    media = "application/json" if name.endswith(".json") else "application/octet-stream"
+    router.add_api_route(
+        f"/{{job_id}}/{name}", download, methods=["GET"], summary=f"Download {name}",
+        response_class=Response,
+        responses={200: {"content": {media: {"schema": {"type": "string", "format": "binary"}
+                                             if media != "application/json" else {"type": "object"}}},
+                         "description": name},
+                   **problem_responses(404, 409)})
+
+
+for _name in ARTIFACTS:
+    _artifact_route(_name)

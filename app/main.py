@@ -1,0 +1,73 @@
+"""The FastAPI app factory: ``create_app(settings)``; ``uvicorn --factory app.main:create_app``."""
+
+from __future__ import annotations
+
+from contextlib import asynccontextmanager
+
+from fastapi import FastAPI
+from fastapi.openapi.utils import get_openapi
+
+from api_schemas.jobs import Problem
+from app import problems
+from app.api.routes import health, jobs, motions, retarget, skeletons
+from app.api.uploads import UploadLimitMiddleware
+from app.db.session import init_db
+from app.settings import Settings, get_settings
+from app.storage import get_storage
+from armature import __version__
+
+DESCRIPTION = """Upload a human mesh to get a 17-joint BVH skeleton, upload a Kinect recording
+(or a BVH) to get a BVH motion, then download the motion retargeted onto the skeleton.
+Jobs run on Celery workers; poll the job until `status` is `succeeded`. Every error is an
+RFC 9457 `application/problem+json` object."""
+
+
+def create_app(settings: Settings | None = None, *, migrate: bool = True) -> FastAPI:
+    settings = settings or get_settings()
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI):
+        yield
+
+    app = FastAPI(title="Armature", version=__version__, description=DESCRIPTION,
+                  lifespan=lifespan)
+    settings.data_dir.mkdir(parents=True, exist_ok=True)
+    if migrate:
+        init_db(settings.resolved_database_url)
+    from workers.celery_app import make_celery
+
+    app.state.settings = settings
+    app.state.storage = get_storage(settings)
+    app.state.celery = make_celery(settings)
+    problems.install(app)
+    app.add_middleware(UploadLimitMiddleware, limit=settings.max_upload_bytes)
+    for module in (skeletons, motions, retarget, jobs, health):
+        app.include_router(module.router)
+    _install_openapi(app)
+    return app
+
+
+def _install_openapi(app: FastAPI) -> None:
+    def openapi():
+        if app.openapi_schema:
+            return app.openapi_schema
+        schema = get_openapi(title=app.title, version=app.version, description=app.description,
+                             routes=app.routes)
+        comps = schema.setdefault("components", {}).setdefault("schemas", {})
+        comps["Problem"] = Problem.model_json_schema(ref_template="#/components/schemas/{model}")
+        # FastAPI documents its own 422 as application/json HTTPValidationError; ours is
+        # problem+json, so say that instead.
+        for path in schema.get("paths", {}).values():
+            for op in path.values():
+                if not isinstance(op, dict):
+                    continue
+                r = op.get("responses", {})
+                if "422" in r:
+                    r["422"] = {"description": "Invalid request", "content": {
+                        problems.PROBLEM_JSON: {"schema": {"$ref": "#/components/schemas/Problem"}}}}
+        comps.pop("HTTPValidationError", None)
+        comps.pop("ValidationError", None)
+        app.openapi_schema = schema
+        return schema
+
+    app.openapi = openapi

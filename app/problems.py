@@ -1,0 +1,124 @@
+"""RFC 9457 problem details (``application/problem+json``) for every error the API returns.
+
+Also maps the core's :class:`armature.errors.ArmatureError` family to HTTP statuses, both
+for errors raised while handling a request and for the ``error`` of a failed job.
+"""
+
+from __future__ import annotations
+
+from http import HTTPStatus
+from typing import Any
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+from armature import errors as core_errors
+
+PROBLEM_JSON = "application/problem+json"
+TYPE_BASE = "tag:armature,2026:problem:"
+
+
+class ProblemResponse(JSONResponse):
+    media_type = PROBLEM_JSON
+
+
+class ProblemError(Exception):
+    """Raise to answer with a problem object."""
+
+    def __init__(self, status: int, detail: str | None = None, *, title: str | None = None,
+                 type: str = "about:blank", headers: dict[str, str] | None = None, **extra: Any):
+        super().__init__(detail or title)
+        self.status = status
+        self.detail = detail
+        self.title = title or HTTPStatus(status).phrase
+        self.type = type
+        self.headers = headers
+        self.extra = extra
+
+    def body(self, instance: str | None = None) -> dict[str, Any]:
+        out: dict[str, Any] = {"type": self.type, "title": self.title, "status": self.status}
+        if self.detail is not None:
+            out["detail"] = self.detail
+        if instance:
+            out["instance"] = instance
+        out.update(self.extra)
+        return out
+
+
+def problem(status: int, detail: str | None = None, **kw) -> ProblemResponse:
+    err = ProblemError(status, detail, **kw)
+    return ProblemResponse(err.body(), status_code=status, headers=err.headers)
+
+
+# core error class -> (status, slug, title); most specific first
+_CORE = [
+    (core_errors.UnsupportedFormatError, 415, "unsupported-format", "Unsupported format"),
+    (core_errors.LimitExceededError, 413, "limit-exceeded", "Input too large"),
+    (core_errors.NotHumanError, 422, "not-human", "Not a human body"),
+    (core_errors.InputFormatError, 422, "input-format", "Malformed input"),
+    (core_errors.ArmatureError, 422, "bad-input", "Bad input"),
+]
+
+
+def problem_from_core(exc: core_errors.ArmatureError) -> ProblemError:
+    for cls, status, slug, title in _CORE:
+        if isinstance(exc, cls):
+            return ProblemError(status, str(exc), title=title, type=TYPE_BASE + slug)
+    raise TypeError(exc)  # pragma: no cover - ArmatureError is the last entry
+
+
+def install(app: FastAPI) -> None:
+    """Register handlers so that no error leaves the app as anything but problem+json."""
+
+    @app.exception_handler(ProblemError)
+    async def _problem(request: Request, exc: ProblemError):
+        return ProblemResponse(exc.body(request.url.path), status_code=exc.status,
+                               headers=exc.headers)
+
+    @app.exception_handler(StarletteHTTPException)
+    async def _http(request: Request, exc: StarletteHTTPException):
+        detail = exc.detail if isinstance(exc.detail, str) else None
+        if detail == HTTPStatus(exc.status_code).phrase:
+            detail = None
+        if exc.status_code == 413:
+            detail = detail or "the request body is larger than the configured limit"
+        body = ProblemError(exc.status_code, detail).body(request.url.path)
+        # keep headers such as Allow (405) and WWW-Authenticate (401)
+        return ProblemResponse(body, status_code=exc.status_code, headers=exc.headers)
+
+    @app.exception_handler(RequestValidationError)
+    async def _validation(request: Request, exc: RequestValidationError):
+        errs = []
+        for e in exc.errors():
+            errs.append({"loc": [str(p) for p in e.get("loc", ())], "msg": e.get("msg", ""),
+                         "type": e.get("type", "")})
+        first = errs[0] if errs else {"loc": [], "msg": "invalid request"}
+        where = ".".join(first["loc"][1:] if len(first["loc"]) > 1 else first["loc"])
+        detail = f"{where}: {first['msg']}" if where else first["msg"]
+        body = ProblemError(422, detail, title="Invalid request",
+                            type=TYPE_BASE + "validation", errors=errs).body(request.url.path)
+        return ProblemResponse(body, status_code=422)
+
+    @app.exception_handler(core_errors.ArmatureError)
+    async def _core(request: Request, exc: core_errors.ArmatureError):
+        err = problem_from_core(exc)
+        return ProblemResponse(err.body(request.url.path), status_code=err.status)
+
+    @app.exception_handler(Exception)
+    async def _internal(request: Request, exc: Exception):
+        import logging
+
+        logging.getLogger("armature.api").exception("unhandled error on %s", request.url.path)
+        body = ProblemError(500, "internal error; the server log has the details").body(
+            request.url.path)
+        return ProblemResponse(body, status_code=500)
+
+
+def problem_responses(*statuses: int) -> dict[int | str, dict[str, Any]]:
+    """OpenAPI ``responses=`` entries documenting problem+json bodies (schema ``Problem``,
+    added to the components by ``app.main``)."""
+    return {s: {"description": HTTPStatus(s).phrase,
+                "content": {PROBLEM_JSON: {"schema": {"$ref": "#/components/schemas/Problem"}}}}
+            for s in statuses}

@@ -1,0 +1,96 @@
+"""All service settings in one pydantic-settings class (environment prefix ``ARMATURE_``).
+
+Defaults run everything on one machine with no server to install: SQLite (WAL) and
+kombu's filesystem broker under ``ARMATURE_DATA_DIR`` (``./var``), artifacts in a local
+directory. Point ``ARMATURE_DATABASE_URL`` at PostgreSQL, ``ARMATURE_BROKER_URL`` at Redis
+and ``ARMATURE_STORAGE=s3`` at an S3-compatible bucket to split API and workers across hosts.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from pathlib import Path
+from typing import Literal
+
+from pydantic import Field, field_validator
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+
+class Settings(BaseSettings):
+    model_config = SettingsConfigDict(env_prefix="ARMATURE_", extra="ignore")
+
+    data_dir: Path = Field(Path("./var"), description="root of the embedded database, broker and artifacts")
+    database_url: str | None = Field(None, description="SQLAlchemy URL; default sqlite:///DATA_DIR/armature.db")
+    broker_url: str | None = Field(None, description="Celery broker URL; default filesystem:// under DATA_DIR/broker")
+    storage: Literal["local", "s3"] = "local"
+    storage_dir: Path | None = Field(None, description="local artifact root; default DATA_DIR/artifacts")
+    s3_bucket: str = "armature"
+    s3_prefix: str = ""
+    s3_endpoint_url: str | None = None
+    s3_region: str = "us-east-1"
+    s3_create_bucket: bool = Field(True, description="create the bucket when it is missing")
+
+    max_upload_bytes: int = Field(200 * 1024 * 1024, ge=1, description="413 above this request size")
+    public_url: str | None = Field(None, description="base URL printed by `armature serve`")
+
+    # jobs
+    soft_time_limit: float = Field(900.0, gt=0, description="seconds before a job is asked to stop")
+    hard_time_limit: float = Field(960.0, gt=0, description="seconds before its process is killed")
+    max_attempts: int = Field(3, ge=1, description="runs of one job before a crash marks it failed")
+    heartbeat_interval: float = Field(5.0, gt=0, description="seconds between a running job's heartbeats")
+    heartbeat_timeout: float = Field(30.0, gt=0, description="a running job silent this long is orphaned")
+    sweep_interval: float = Field(30.0, gt=0, description="seconds between recovery sweeps in a worker")
+    queued_grace: float = Field(20.0, ge=0, description="a queued job older than this with no message is re-sent")
+    broker_polling_interval: float = Field(0.1, gt=0, description="filesystem broker poll period (s)")
+    redis_visibility_timeout: float = Field(3600.0, gt=0, description="Redis redelivery of unacked messages (s)")
+    worker_threads: int = Field(1, ge=1, description="BLAS/OpenMP threads per worker process")
+
+    # retarget cache
+    retarget_cache_entries: int = Field(256, ge=0, description="in-process ETag index entries")
+
+    # issue 9 hooks: empty = open service
+    api_keys: list[str] = Field(default_factory=list, description="accepted keys (X-API-Key or Bearer); empty = no auth")
+
+    @field_validator("api_keys", mode="before")
+    @classmethod
+    def _split_keys(cls, v):
+        if isinstance(v, str):
+            return [k.strip() for k in v.split(",") if k.strip()]
+        return v
+
+    # -- derived ------------------------------------------------------------------------
+    @property
+    def resolved_database_url(self) -> str:
+        if self.database_url:
+            url = self.database_url
+            # psycopg 3 is the driver we ship; plain postgresql:// would mean psycopg2.
+            for plain in ("postgresql://", "postgres://"):
+                if url.startswith(plain):
+                    url = "postgresql+psycopg://" + url[len(plain):]
+            return url
+        return f"sqlite:///{(self.data_dir / 'armature.db').resolve()}"
+
+    @property
+    def broker_dir(self) -> Path:
+        return (self.data_dir / "broker").resolve()
+
+    @property
+    def resolved_broker_url(self) -> str:
+        return self.broker_url or "filesystem://"
+
+    @property
+    def is_filesystem_broker(self) -> bool:
+        return self.resolved_broker_url.startswith("filesystem:")
+
+    @property
+    def resolved_storage_dir(self) -> Path:
+        return (self.storage_dir or self.data_dir / "artifacts").resolve()
+
+    @property
+    def tmp_dir(self) -> Path:
+        return (self.data_dir / "tmp").resolve()
+
+
+@lru_cache
+def get_settings() -> Settings:
+    return Settings()

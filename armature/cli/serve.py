@@ -1,0 +1,110 @@
+"""``armature serve`` (API + one worker on the embedded defaults) and ``armature worker``.
+
+The CLI only wires processes together; the service lives in ``app/`` and ``workers/``.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+
+
+def register(sub) -> None:
+    p = sub.add_parser("serve", help="run the HTTP API and one worker (embedded defaults)",
+                       description="Start uvicorn and one prefork worker process; Ctrl-C or "
+                                   "SIGTERM stops both. Settings come from ARMATURE_* variables.")
+    p.add_argument("--host", default="127.0.0.1")
+    p.add_argument("--port", type=int, default=8000)
+    p.add_argument("--concurrency", type=int, default=1, help="worker processes (default 1)")
+    p.add_argument("--no-worker", action="store_true", help="run the API only")
+    p.add_argument("--log-level", default="info")
+    p.set_defaults(func=run_serve)
+
+    w = sub.add_parser("worker", help="run job workers for a shared broker",
+                       description="A Celery prefork worker for the mesh and/or motion queues.")
+    w.add_argument("--queues", default="mesh,motion", help="comma-separated: mesh,motion")
+    w.add_argument("--concurrency", type=int, default=1)
+    w.add_argument("--log-level", default="info")
+    w.add_argument("--hostname", default=None, help="Celery node name")
+    w.set_defaults(func=run_worker)
+
+
+def _stop(proc: subprocess.Popen, timeout: float = 20.0) -> None:
+    if proc.poll() is not None:
+        return
+    proc.send_signal(signal.SIGTERM)  # Celery warm shutdown: finish or requeue the job
+    try:
+        proc.wait(timeout)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+
+
+def run_serve(args) -> int:
+    import uvicorn
+
+    from app.db.session import init_db
+    from app.settings import get_settings
+
+    settings = get_settings()
+    settings.data_dir.mkdir(parents=True, exist_ok=True)
+    init_db(settings.resolved_database_url)
+    worker = None
+    if not args.no_worker:
+        cmd = [sys.executable, "-c", "import sys; from armature.cli import main; "
+               "sys.exit(main(sys.argv[1:]))", "worker", "--concurrency",
+               str(args.concurrency), "--log-level", args.log_level]
+        # own session: Ctrl-C reaches us only, and we stop the worker in order
+        worker = subprocess.Popen(cmd, start_new_session=True)
+    url = settings.public_url or f"http://{args.host}:{args.port}"
+    config = uvicorn.Config("app.main:create_app", factory=True, host=args.host, port=args.port,
+                            log_level=args.log_level, proxy_headers=True)
+    server = uvicorn.Server(config)
+    print(f"Armature API on {url}  (docs {url}/docs; data in {settings.data_dir.resolve()})",
+          flush=True)
+
+    def _term(signum, frame):
+        server.should_exit = True
+
+    signal.signal(signal.SIGTERM, _term)
+    try:
+        server.run()
+    finally:
+        if worker is not None:
+            _stop(worker)
+    return 0
+
+
+def run_worker(args) -> int:
+    import workers  # noqa: F401  (pins BLAS threads before numpy loads)
+    from workers.celery_app import QUEUES
+    from workers.sweep import Sweeper
+
+    queues = [q.strip() for q in args.queues.split(",") if q.strip()]
+    bad = [q for q in queues if q not in QUEUES]
+    if bad or not queues:
+        from armature.errors import ArmatureError
+
+        raise ArmatureError(f"--queues: unknown queue {', '.join(bad) or '(none)'}; "
+                            f"choose from {', '.join(QUEUES)}")
+    from celery import signals
+
+    from workers import tasks
+
+    tasks.prepare()
+    sweeper = Sweeper(tasks.celery_app)
+
+    @signals.worker_ready.connect(weak=False)
+    def _ready(**_):
+        sweeper.start()
+
+    argv = ["worker", "--pool", "prefork", "--concurrency", str(args.concurrency),
+            "--queues", ",".join(queues), "--loglevel", args.log_level.upper(),
+            "--without-gossip", "--without-mingle", "-O", "fair"]
+    if args.hostname:
+        argv += ["--hostname", args.hostname]
+    tasks.celery_app.worker_main(argv)
+    sweeper.stop.set()
+    return 0

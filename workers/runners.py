@@ -1,0 +1,104 @@
+"""What each job kind does: call the core on a local input file and write artifacts.
+
+Pure shell code: parse options, call ``armature.*``, serialize the results. Each runner
+takes the input path, the job parameters, a scratch directory and a ``progress(stage,
+fraction)`` callback, and returns ``(result_summary, {artifact_name: path})``.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+from app.jsonutil import json_default, to_plain
+
+Progress = Callable[[str, float], None]
+
+
+def _write_json(path: Path, data) -> Path:
+    from armature.fileio import atomic_output
+
+    with atomic_output(path) as f:
+        if isinstance(data, str):
+            f.write(data)
+        else:
+            json.dump(data, f, default=json_default, indent=1)
+    return path
+
+
+def run_skeleton(path: Path, params: dict, workdir: Path, progress: Progress):
+    from armature.bvh import write_bvh
+    from armature.skeleton import build_skeleton
+
+    t0 = time.perf_counter()
+    res = build_skeleton(path, up=params.get("up", "auto"), forward=params.get("forward", "auto"),
+                         part=params.get("part"),
+                         target_vertices=int(params.get("target_vertices", 5000)),
+                         naming=params.get("naming", "biovision"), progress=progress)
+    t_build = time.perf_counter() - t0
+    progress("writing", 0.97)
+    arts: dict[str, Path] = {}
+    arts["skeleton.bvh"] = workdir / "skeleton.bvh"
+    write_bvh(res.motion, arts["skeleton.bvh"])
+    curve = getattr(res, "curve", None)
+    if curve is not None:
+        arts["curve_skeleton.json"] = _write_json(workdir / "curve_skeleton.json", curve.to_json())
+        contracted = getattr(curve, "contracted_vertices", None)
+        faces = getattr(curve, "proxy_faces", None)
+        if contracted is not None and faces is not None:
+            import trimesh
+
+            arts["contracted.ply"] = workdir / "contracted.ply"
+            trimesh.Trimesh(vertices=contracted, faces=faces, process=False).export(
+                arts["contracted.ply"], file_type="ply")
+    report = to_plain(res.report)
+    report.setdefault("timings", {})
+    if isinstance(report["timings"], dict):
+        report["timings"].setdefault("total_s", round(t_build, 3))
+    arts["report.json"] = _write_json(workdir / "report.json", report)
+    summary = {
+        "up": report.get("up"), "forward": report.get("forward"),
+        "joints": len(res.skeleton.names), "joint_names": list(res.skeleton.names),
+        "timings": report.get("timings"), "seconds": round(t_build, 3),
+    }
+    return summary, arts
+
+
+def run_motion(path: Path, params: dict, workdir: Path, progress: Progress):
+    from armature.bvh import read_bvh, write_bvh
+
+    t0 = time.perf_counter()
+    arts: dict[str, Path] = {}
+    if path.suffix.lower() == ".bvh":
+        # a finished BVH (e.g. CMU mocap): validated by parsing, stored byte for byte
+        progress("validating", 0.1)
+        motion = read_bvh(path)
+        arts["motion.bvh"] = path
+        report = {"format": "bvh", "stored_as_is": True}
+    else:
+        from armature.motion import convert_file
+
+        progress("converting", 0.1)
+        motion, report = convert_file(path, format=params.get("format", "auto"),
+                                      body=params.get("body"),
+                                      filter=params.get("filter", "one-euro"),
+                                      fps=params.get("fps"))
+        progress("writing", 0.9)
+        arts["motion.bvh"] = workdir / "motion.bvh"
+        write_bvh(motion, arts["motion.bvh"])
+        report = to_plain(report)
+    arts["report.json"] = _write_json(workdir / "report.json", report)
+    frames = int(getattr(motion, "num_frames", len(getattr(motion, "frames", []) or [])))
+    frame_time = float(getattr(motion, "frame_time", 0.0) or 0.0)
+    summary = {
+        "format": report.get("format"), "frames": frames,
+        "fps": round(1.0 / frame_time, 3) if frame_time else None,
+        "duration_s": round(frames * frame_time, 3) if frame_time else None,
+        "joints": len(motion.skeleton.names), "seconds": round(time.perf_counter() - t0, 3),
+    }
+    return summary, arts
+
+
+RUNNERS = {"skeleton": run_skeleton, "motion": run_motion}

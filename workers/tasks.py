@@ -1,0 +1,194 @@
+"""Celery tasks: claim the job record, run the core, store artifacts, record the outcome.
+
+One task per job kind, argument = job id only (the record holds everything else). While a
+job runs, a heartbeat thread refreshes ``heartbeat_at`` and watches for cancellation; a
+canceled job is interrupted by raising :class:`JobCanceled` in the running thread.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import logging
+import os
+import shutil
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+from celery import signals
+from celery.exceptions import SoftTimeLimitExceeded
+from sqlalchemy import update
+
+from api_schemas.jobs import JobStatus
+from app import jobs as J
+from app.db.models import Job
+from app.db.session import init_db, reset_engines, session_scope
+from app.problems import TYPE_BASE, ProblemError, problem_from_core
+from app.storage import get_storage
+from armature.errors import ArmatureError
+from workers.celery_app import get_celery
+
+log = logging.getLogger("armature.worker")
+celery_app = get_celery()
+settings = celery_app.armature_settings
+
+
+class JobCanceled(BaseException):
+    """Raised inside a running job when its record was canceled."""
+
+
+def _raise_in(thread_id: int, exc: type[BaseException]) -> None:
+    # No public API interrupts another thread; this is CPython's documented C call
+    # (it fires at the next bytecode boundary, i.e. between numpy calls).
+    ctypes.pythonapi.PyThreadState_SetAsyncExc(ctypes.c_ulong(thread_id), ctypes.py_object(exc))
+
+
+class Heartbeat(threading.Thread):
+    """Refresh the job's heartbeat; interrupt the job thread when the record is canceled."""
+
+    def __init__(self, job_id: str, pid: int, target_thread: int):
+        super().__init__(daemon=True, name=f"heartbeat-{job_id[:8]}")
+        self.job_id, self.pid, self.target = job_id, pid, target_thread
+        self.stop = threading.Event()
+        self.lost = False
+
+    def run(self) -> None:
+        while not self.stop.wait(settings.heartbeat_interval):
+            try:
+                with session_scope(settings.resolved_database_url) as s:
+                    ok = J.heartbeat(s, self.job_id, self.pid)
+            except Exception as e:  # database hiccup: try again next beat
+                log.warning("heartbeat for %s failed: %s", self.job_id, e)
+                continue
+            if not ok and not self.stop.is_set():
+                self.lost = True
+                _raise_in(self.target, JobCanceled)
+                return
+
+
+class ProgressWriter:
+    """``progress(stage, fraction)`` for the core, writing to the record at most every 0.2 s
+    (and on every stage change)."""
+
+    def __init__(self, job_id: str, pid: int):
+        self.job_id, self.pid = job_id, pid
+        self.last_stage, self.last_t = None, 0.0
+
+    def __call__(self, stage: str, fraction: float) -> None:
+        now = time.monotonic()
+        if stage == self.last_stage and now - self.last_t < 0.2:
+            return
+        self.last_stage, self.last_t = stage, now
+        with session_scope(settings.resolved_database_url) as s:
+            if not J.heartbeat(s, self.job_id, self.pid, stage=stage, progress=fraction):
+                raise JobCanceled()
+
+
+def _ext(job: Job) -> str:
+    return job.input_ext if job.input_ext else ".bin"
+
+
+def execute(job_id: str) -> str:
+    """Run one job to its end state; returns the final status (for logs and tests)."""
+    from workers.runners import RUNNERS
+
+    pid = os.getpid()
+    url = settings.resolved_database_url
+    with session_scope(url) as s:
+        verdict, job = J.claim(s, job_id, settings, pid)
+        if verdict != "run":
+            return job.status if job is not None else "missing"
+        kind, params, input_key, ext = job.kind, dict(job.params), job.input_key, _ext(job)
+    log.info("job %s (%s): running, attempt %s", job_id, kind, job.attempts)
+    storage = get_storage(settings)
+    settings.tmp_dir.mkdir(parents=True, exist_ok=True)
+    work = Path(tempfile.mkdtemp(prefix=f"job-{job_id[:8]}-", dir=settings.tmp_dir))
+    beat = Heartbeat(job_id, pid, threading.get_ident())
+    beat.start()
+    status, result, error, artifacts = JobStatus.failed, None, None, {}
+    try:
+        try:
+            input_path = work / f"input{ext}"  # our name: the client's filename is never a path
+            storage.fetch(input_key, input_path)
+            progress = ProgressWriter(job_id, pid)
+            progress("loading", 0.02)
+            result, files = RUNNERS[kind](input_path, params, work, progress)
+            progress("storing", 0.99)
+            for name, path in files.items():
+                stored = storage.put_file(f"jobs/{job_id}/{name}", path)
+                artifacts[name] = {"key": stored.key, "sha256": stored.sha256,
+                                   "size": stored.size,
+                                   "media_type": J.MEDIA.get(Path(name).suffix, "application/octet-stream")}
+            status = JobStatus.succeeded
+        finally:
+            beat.stop.set()
+    except JobCanceled:
+        log.info("job %s: canceled while running", job_id)
+        with contextlib.suppress(Exception):
+            storage.delete_prefix(f"jobs/{job_id}")
+        shutil.rmtree(work, ignore_errors=True)
+        return JobStatus.canceled
+    except ArmatureError as e:
+        error = problem_from_core(e).body()
+    except SoftTimeLimitExceeded:
+        error = ProblemError(500, f"the job ran longer than {settings.soft_time_limit:g} s",
+                             title="Time limit exceeded", type=TYPE_BASE + "time-limit").body()
+    except MemoryError:
+        error = ProblemError(500, "the job ran out of memory", title="Out of memory",
+                             type=TYPE_BASE + "out-of-memory").body()
+    except Exception as e:
+        log.exception("job %s: internal error", job_id)
+        error = ProblemError(500, f"internal error ({type(e).__name__}); the worker log has "
+                                  "the details", type=TYPE_BASE + "internal").body()
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    with session_scope(url) as s:
+        ok = J.finish(s, job_id, pid, status=status, result=result, error=error,
+                      artifacts=artifacts)
+    if not ok:  # canceled (or taken over) meanwhile: drop what we stored
+        with contextlib.suppress(Exception):
+            storage.delete_prefix(f"jobs/{job_id}")
+        return "canceled"
+    log.info("job %s: %s", job_id, status)
+    return status
+
+
+_opts = dict(acks_late=True, max_retries=settings.max_attempts, retry_on_worker_lost=True,
+             ignore_result=True)
+
+
+@celery_app.task(name="armature.skeleton", **_opts)
+def skeleton_task(job_id: str) -> str:
+    return execute(job_id)
+
+
+@celery_app.task(name="armature.motion", **_opts)
+def motion_task(job_id: str) -> str:
+    return execute(job_id)
+
+
+@signals.worker_process_init.connect
+def _child_init(**_):
+    reset_engines()  # never share the parent's database sockets
+
+
+@signals.task_failure.connect
+def _worker_lost(sender=None, task_id=None, exception=None, args=None, **_):
+    """In the main process: a pool child died and Celery gave up retrying -> failed."""
+    from billiard.exceptions import WorkerLostError
+
+    if not isinstance(exception, WorkerLostError) or not args:
+        return
+    job_id = args[0]
+    with session_scope(settings.resolved_database_url) as s:
+        job = s.get(Job, job_id)
+        if job is not None and job.status == JobStatus.running and not J._pid_alive(job.worker_pid):
+            s.execute(update(Job).where(Job.id == job_id, Job.status == JobStatus.running)
+                      .values(status=JobStatus.failed, finished_at=J.utcnow(), dedupe_key=None,
+                              error=J.crash_problem(job.attempts)))
+
+
+def prepare() -> None:
+    init_db(settings.resolved_database_url)
