@@ -32,7 +32,6 @@ from workers.celery_app import get_celery
 
 log = logging.getLogger("armature.worker")
 celery_app = get_celery()
-settings = celery_app.armature_settings
 
 
 class JobCanceled(BaseException):
@@ -48,16 +47,17 @@ def _raise_in(thread_id: int, exc: type[BaseException]) -> None:
 class Heartbeat(threading.Thread):
     """Refresh the job's heartbeat; interrupt the job thread when the record is canceled."""
 
-    def __init__(self, job_id: str, pid: int, target_thread: int):
+    def __init__(self, settings, job_id: str, pid: int, target_thread: int):
         super().__init__(daemon=True, name=f"heartbeat-{job_id[:8]}")
+        self.settings = settings
         self.job_id, self.pid, self.target = job_id, pid, target_thread
         self.stop = threading.Event()
         self.lost = False
 
     def run(self) -> None:
-        while not self.stop.wait(settings.heartbeat_interval):
+        while not self.stop.wait(self.settings.heartbeat_interval):
             try:
-                with session_scope(settings.resolved_database_url) as s:
+                with session_scope(self.settings.resolved_database_url) as s:
                     ok = J.heartbeat(s, self.job_id, self.pid)
             except Exception as e:  # database hiccup: try again next beat
                 log.warning("heartbeat for %s failed: %s", self.job_id, e)
@@ -72,7 +72,8 @@ class ProgressWriter:
     """``progress(stage, fraction)`` for the core, writing to the record at most every 0.2 s
     (and on every stage change)."""
 
-    def __init__(self, job_id: str, pid: int):
+    def __init__(self, settings, job_id: str, pid: int):
+        self.url = settings.resolved_database_url
         self.job_id, self.pid = job_id, pid
         self.last_stage, self.last_t = None, 0.0
 
@@ -81,7 +82,7 @@ class ProgressWriter:
         if stage == self.last_stage and now - self.last_t < 0.2:
             return
         self.last_stage, self.last_t = stage, now
-        with session_scope(settings.resolved_database_url) as s:
+        with session_scope(self.url) as s:
             if not J.heartbeat(s, self.job_id, self.pid, stage=stage, progress=fraction):
                 raise JobCanceled()
 
@@ -90,10 +91,13 @@ def _ext(job: Job) -> str:
     return job.input_ext if job.input_ext else ".bin"
 
 
-def execute(job_id: str) -> str:
-    """Run one job to its end state; returns the final status (for logs and tests)."""
+def execute(job_id: str, settings=None) -> str:
+    """Run one job to its end state; returns the final status (for logs and tests).
+
+    ``settings`` defaults to the worker's (environment) settings."""
     from workers.runners import RUNNERS
 
+    settings = settings or celery_app.armature_settings
     pid = os.getpid()
     url = settings.resolved_database_url
     with session_scope(url) as s:
@@ -105,14 +109,14 @@ def execute(job_id: str) -> str:
     storage = get_storage(settings)
     settings.tmp_dir.mkdir(parents=True, exist_ok=True)
     work = Path(tempfile.mkdtemp(prefix=f"job-{job_id[:8]}-", dir=settings.tmp_dir))
-    beat = Heartbeat(job_id, pid, threading.get_ident())
+    beat = Heartbeat(settings, job_id, pid, threading.get_ident())
     beat.start()
     status, result, error, artifacts = JobStatus.failed, None, None, {}
     try:
         try:
             input_path = work / f"input{ext}"  # our name: the client's filename is never a path
             storage.fetch(input_key, input_path)
-            progress = ProgressWriter(job_id, pid)
+            progress = ProgressWriter(settings, job_id, pid)
             progress("loading", 0.02)
             result, files = RUNNERS[kind](input_path, params, work, progress)
             progress("storing", 0.99)
@@ -155,7 +159,7 @@ def execute(job_id: str) -> str:
     return status
 
 
-_opts = dict(acks_late=True, max_retries=settings.max_attempts, retry_on_worker_lost=True,
+_opts = dict(acks_late=True, max_retries=celery_app.armature_settings.max_attempts, retry_on_worker_lost=True,
              ignore_result=True)
 
 
@@ -182,7 +186,7 @@ def _worker_lost(sender=None, task_id=None, exception=None, args=None, **_):
     if not isinstance(exception, WorkerLostError) or not args:
         return
     job_id = args[0]
-    with session_scope(settings.resolved_database_url) as s:
+    with session_scope(celery_app.armature_settings.resolved_database_url) as s:
         job = s.get(Job, job_id)
         if job is not None and job.status == JobStatus.running and not J._pid_alive(job.worker_pid):
             s.execute(update(Job).where(Job.id == job_id, Job.status == JobStatus.running)
@@ -191,4 +195,4 @@ def _worker_lost(sender=None, task_id=None, exception=None, args=None, **_):
 
 
 def prepare() -> None:
-    init_db(settings.resolved_database_url)
+    init_db(celery_app.armature_settings.resolved_database_url)

@@ -1,0 +1,289 @@
+"""The HTTP API in-process (httpx via Starlette's TestClient) on SQLite + the filesystem
+broker + local storage; jobs are run by calling the real worker task function."""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import tempfile
+from datetime import timedelta
+
+import pytest
+
+os.environ.setdefault("ARMATURE_DATA_DIR", tempfile.mkdtemp(prefix="armature-test-env-"))
+
+from fastapi.testclient import TestClient  # noqa: E402
+
+from app import jobs as J  # noqa: E402
+from app.db.models import Job  # noqa: E402
+from app.db.session import session_scope  # noqa: E402
+from app.main import create_app  # noqa: E402
+from app.settings import Settings  # noqa: E402
+from tests.service_helpers import TINY_BVH  # noqa: E402
+
+PROBLEM = "application/problem+json"
+
+
+@pytest.fixture()
+def settings(tmp_path):
+    return Settings(data_dir=tmp_path / "var", max_upload_bytes=64 * 1024,
+                    heartbeat_interval=0.2, heartbeat_timeout=1.0, queued_grace=0.0)
+
+
+@pytest.fixture()
+def client(settings):
+    with TestClient(create_app(settings)) as c:
+        yield c
+
+
+def run_job(settings, job_id):
+    from workers.tasks import execute
+
+    return execute(job_id, settings)
+
+
+def post_bvh(client, text=TINY_BVH, name="walk.bvh", **params):
+    return client.post("/v1/motions", data=params,
+                       files={"recording": (name, text.encode(), "application/octet-stream")})
+
+
+def assert_problem(r, status):
+    assert r.status_code == status, r.text
+    assert r.headers["content-type"].startswith(PROBLEM)
+    body = r.json()
+    assert body["status"] == status and body["title"]
+    return body
+
+
+def test_submit_returns_202_job_with_location(client):
+    r = post_bvh(client)
+    assert r.status_code == 202
+    job = r.json()
+    assert r.headers["location"] == f"/v1/motions/{job['id']}"
+    assert job["status"] == "queued" and job["progress"] == 0
+    assert job["input"] == {"filename": "walk.bvh", "size": len(TINY_BVH.encode()),
+                            "sha256": hashlib.sha256(TINY_BVH.encode()).hexdigest()}
+    assert job["parameters"]["filter"] == "one-euro"
+    got = client.get(r.headers["location"]).json()
+    assert got["id"] == job["id"] and got["created_at"] == job["created_at"]
+
+
+def test_same_bytes_and_parameters_return_the_existing_job(client):
+    a = post_bvh(client).json()
+    b = post_bvh(client, name="other-name.bvh")
+    assert b.status_code == 200 and b.json()["id"] == a["id"]
+    c = post_bvh(client, fps="60")
+    assert c.status_code == 202 and c.json()["id"] != a["id"]
+    d = client.post("/v1/motions?force=true",
+                    files={"recording": ("walk.bvh", TINY_BVH.encode())})
+    assert d.status_code == 202 and d.json()["id"] != a["id"]
+    # the forced job now answers repeated submissions
+    assert post_bvh(client).json()["id"] == d.json()["id"]
+
+
+def test_client_filename_is_never_a_path(client, settings):
+    r = post_bvh(client, name="../../../etc/evil.bvh")
+    assert r.status_code == 202
+    assert r.json()["input"]["filename"] == "evil.bvh"
+    stored = [p.relative_to(settings.resolved_storage_dir).as_posix()
+              for p in settings.resolved_storage_dir.rglob("*") if p.is_file()]
+    digest = hashlib.sha256(TINY_BVH.encode()).hexdigest()
+    assert stored == [f"uploads/{digest[:2]}/{digest}"]
+    assert not (settings.data_dir.parent / "etc").exists()
+
+
+def test_unsupported_type_is_415_listing_supported(client):
+    body = assert_problem(client.post("/v1/motions", files={"recording": ("a.exe", b"MZ")}), 415)
+    assert ".bvh" in body["detail"] and ".csv" in body["detail"]
+    body = assert_problem(client.post("/v1/skeletons", files={"mesh": ("m.docx", b"x")}), 415)
+    assert ".obj" in body["supported"]
+
+
+def test_too_large_is_413_problem_with_and_without_content_length(client, settings):
+    big = b"0" * (settings.max_upload_bytes + 10)
+    assert_problem(client.post("/v1/motions", files={"recording": ("a.bvh", big)}), 413)
+
+    def chunks():
+        for _ in range(4):
+            yield b"x" * (settings.max_upload_bytes // 2)
+
+    r = client.post("/v1/motions", content=chunks(),
+                    headers={"content-type": "multipart/form-data; boundary=zz"})
+    assert "content-length" not in r.request.headers
+    assert_problem(r, 413)
+
+
+def test_invalid_parameters_are_422_problem(client):
+    body = assert_problem(post_bvh(client, fps="-3"), 422)
+    assert "fps" in body["detail"]
+    assert_problem(client.post("/v1/skeletons", data={"up": "sideways"},
+                               files={"mesh": ("m.obj", b"v 0 0 0\n")}), 422)
+    assert_problem(client.post("/v1/motions"), 422)  # no file
+    assert_problem(client.get("/v1/jobs?limit=0"), 422)
+    assert_problem(post_bvh(client, text=""), 422)  # empty upload
+
+
+def test_unknown_ids_404_and_405_keeps_allow(client):
+    assert_problem(client.get("/v1/skeletons/nope"), 404)
+    assert_problem(client.get("/v1/motions/nope/motion.bvh"), 404)
+    assert_problem(client.delete("/v1/motions/nope"), 404)
+    r = client.put("/v1/jobs")
+    assert_problem(r, 405)
+    assert r.headers["allow"] == "GET"
+    # a motion id is not a skeleton id
+    mid = post_bvh(client).json()["id"]
+    assert_problem(client.get(f"/v1/skeletons/{mid}"), 404)
+
+
+def test_bvh_motion_job_runs_and_serves_the_file_as_is(client, settings):
+    job = post_bvh(client, name="my walk.bvh").json()
+    assert_problem(client.get(f"/v1/motions/{job['id']}/motion.bvh"), 409)
+    assert run_job(settings, job["id"]) == "succeeded"
+    done = client.get(f"/v1/motions/{job['id']}").json()
+    assert done["status"] == "succeeded" and done["progress"] == 1
+    assert done["started_at"] and done["finished_at"] and done["attempts"] == 1
+    assert done["result"]["frames"] == 3 and done["result"]["joints"] == 2
+    names = {a["name"]: a for a in done["artifacts"]}
+    assert set(names) == {"motion.bvh", "report.json"}
+    r = client.get(done["links"]["motion.bvh"])
+    assert r.status_code == 200 and r.content == TINY_BVH.encode()
+    assert r.headers["content-type"] == "application/octet-stream"
+    assert r.headers["content-disposition"].startswith('attachment; filename="my walk.motion.bvh"')
+    assert r.headers["etag"] == f'"{names["motion.bvh"]["sha256"]}"'
+    assert hashlib.sha256(r.content).hexdigest() == names["motion.bvh"]["sha256"]
+    # a duplicate message for a finished job does nothing
+    assert run_job(settings, job["id"]) == "succeeded"
+    assert client.get(f"/v1/motions/{job['id']}").json()["attempts"] == 1
+
+
+def test_malformed_bvh_fails_with_a_problem_naming_the_line(client, settings):
+    bad = TINY_BVH.replace("CHANNELS 3 Zrotation", "CHANNELS 3 Wrotation")
+    job = post_bvh(client, text=bad).json()
+    assert run_job(settings, job["id"]) == "failed"
+    done = client.get(f"/v1/motions/{job['id']}").json()
+    assert done["status"] == "failed"
+    err = done["error"]
+    assert err["status"] == 422 and err["type"].endswith("input-format")
+    assert "line" in err["detail"]
+    # a failed job does not capture later submissions
+    assert post_bvh(client, text=bad).status_code == 202
+
+
+def test_delete_cancels_queued_and_forgets_finished(client, settings):
+    queued = post_bvh(client).json()
+    assert client.delete(f"/v1/motions/{queued['id']}").status_code == 204
+    assert client.get(f"/v1/motions/{queued['id']}").json()["status"] == "canceled"
+    assert run_job(settings, queued["id"]) == "canceled"  # its message is a no-op
+    done = post_bvh(client).json()  # canceled jobs do not answer resubmissions
+    assert done["id"] != queued["id"]
+    run_job(settings, done["id"])
+    art_dir = settings.resolved_storage_dir / "jobs" / done["id"]
+    assert art_dir.is_dir()
+    assert client.delete(f"/v1/motions/{done['id']}").status_code == 204
+    assert_problem(client.get(f"/v1/motions/{done['id']}"), 404)
+    assert not art_dir.exists()
+
+
+def test_jobs_listing_filters_and_paginates(client, settings):
+    ids = [post_bvh(client, fps=str(10 + i)).json()["id"] for i in range(5)]
+    run_job(settings, ids[0])
+    page = client.get("/v1/jobs?limit=2").json()
+    assert page["total"] == 5 and len(page["items"]) == 2 and page["next"]
+    assert [j["id"] for j in page["items"]] == ids[::-1][:2]  # newest first
+    rest = client.get(page["next"]).json()
+    assert [j["id"] for j in rest["items"]] == ids[::-1][2:4]
+    assert client.get("/v1/jobs?status=succeeded").json()["total"] == 1
+    assert client.get("/v1/jobs?kind=skeleton").json()["total"] == 0
+    assert_problem(client.get("/v1/jobs?status=bogus"), 422)
+
+
+def test_retarget_needs_finished_known_jobs(client, settings):
+    motion = post_bvh(client).json()
+    body = assert_problem(client.get(f"/v1/retarget?skeleton=nope&motion={motion['id']}"), 404)
+    assert "nope" in body["detail"]
+    # a motion id used as the skeleton is unknown as a skeleton
+    assert_problem(client.get(f"/v1/retarget?skeleton={motion['id']}&motion={motion['id']}"), 404)
+    skel = client.post("/v1/skeletons", files={"mesh": ("m.obj", b"v 0 0 0\n")}).json()
+    assert_problem(client.get(f"/v1/retarget?skeleton={skel['id']}&motion={motion['id']}"), 409)
+    assert_problem(client.get("/v1/retarget?skeleton=a"), 422)
+
+
+def test_health_readiness_metrics(client, settings):
+    assert client.get("/healthz").json()["status"] == "ok"
+    ready = client.get("/readyz")
+    assert ready.status_code == 200
+    assert all(c["ok"] for c in ready.json()["checks"].values())
+    job = post_bvh(client).json()
+    run_job(settings, job["id"])
+    post_bvh(client, fps="24")
+    text = client.get("/metrics").text
+    assert 'armature_jobs{kind="motion",state="succeeded"} 1' in text
+    assert 'armature_queue_depth{queue="motion"} 1' in text
+    assert 'armature_job_duration_seconds_count{kind="motion",status="succeeded"} 1' in text
+
+
+def test_readyz_reports_an_unreachable_broker(tmp_path):
+    s = Settings(data_dir=tmp_path, broker_url="redis://127.0.0.1:1/0")
+    with TestClient(create_app(s)) as c:
+        r = c.get("/readyz")
+    assert r.status_code == 503
+    checks = r.json()["checks"]
+    assert not checks["broker"]["ok"] and checks["database"]["ok"] and checks["storage"]["ok"]
+
+
+def test_api_keys_when_configured(tmp_path):
+    s = Settings(data_dir=tmp_path, api_keys="k1,k2")
+    with TestClient(create_app(s)) as c:
+        r = c.get("/v1/jobs")
+        assert_problem(r, 401)
+        assert r.headers["www-authenticate"] == "Bearer"
+        assert c.get("/v1/jobs", headers={"X-API-Key": "k2"}).status_code == 200
+        assert c.get("/v1/jobs", headers={"Authorization": "Bearer k1"}).status_code == 200
+        assert c.get("/healthz").status_code == 200
+
+
+# -- the job record as the source of truth ------------------------------------------------
+
+def test_claim_is_exclusive_and_attempts_are_bounded(client, settings):
+    job_id = post_bvh(client).json()["id"]
+    url = settings.resolved_database_url
+    with session_scope(url) as s:
+        assert J.claim(s, job_id, settings, pid=os.getpid())[0] == "run"
+    with session_scope(url) as s:  # a second message while it runs: skipped
+        assert J.claim(s, job_id, settings, pid=os.getpid() + 1)[0] == "skip"
+    for _ in range(settings.max_attempts - 1):  # the runner dies each time (stale heartbeat)
+        with session_scope(url) as s:
+            s.get(Job, job_id).heartbeat_at = J.utcnow() - timedelta(seconds=60)
+        with session_scope(url) as s:
+            assert J.claim(s, job_id, settings, pid=1)[0] == "run"
+    with session_scope(url) as s:
+        s.get(Job, job_id).heartbeat_at = J.utcnow() - timedelta(seconds=60)
+    with session_scope(url) as s:
+        verdict, job = J.claim(s, job_id, settings, pid=1)
+    assert verdict == "failed"
+    out = client.get(f"/v1/motions/{job_id}").json()
+    assert out["status"] == "failed" and out["attempts"] == settings.max_attempts
+    assert out["error"]["type"].endswith("worker-crashed")
+
+
+def test_sweep_resends_orphans(client, settings):
+    from workers.celery_app import make_celery, message_counts
+
+    app = make_celery(settings)
+    job_id = post_bvh(client).json()["id"]
+    assert message_counts(app)["motion"] == 1
+    # the broker lost the message (what kombu's filesystem transport does on SIGKILL)
+    for f in (settings.broker_dir / "queue").iterdir():
+        f.unlink()
+    assert message_counts(app)["motion"] == 0
+    with session_scope(settings.resolved_database_url) as s:
+        assert J.sweep(s, settings, app, message_counts(app)) == 1
+    assert message_counts(app)["motion"] == 1
+    # a running job whose heartbeat stopped goes back to the queue
+    with session_scope(settings.resolved_database_url) as s:
+        J.claim(s, job_id, settings, pid=12345)
+        s.get(Job, job_id).heartbeat_at = J.utcnow() - timedelta(seconds=60)
+    with session_scope(settings.resolved_database_url) as s:
+        assert J.sweep(s, settings, app, {"mesh": 0, "motion": 5}) == 1
+        assert s.get(Job, job_id).status == "queued"
+    assert run_job(settings, job_id) == "succeeded"
