@@ -19,7 +19,7 @@ from app.db.models import Job  # noqa: E402
 from app.db.session import session_scope  # noqa: E402
 from app.main import create_app  # noqa: E402
 from app.settings import Settings  # noqa: E402
-from tests.service_helpers import TINY_BVH  # noqa: E402
+from tests.test_service_support import TINY_BVH  # noqa: E402
 
 PROBLEM = "application/problem+json"
 

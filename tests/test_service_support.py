@@ -1,4 +1,4 @@
-"""Helpers shared by the service tests (tests/test_api*, test_service*, test_e2e*)."""
+"""Helpers shared by the service tests (no tests here; the name keeps it among the service files)."""
 
 from __future__ import annotations
 
