@@ -1,0 +1,416 @@
+"""Automatic skin weights by bone-heat diffusion (Baran & Popović 2007, "Automatic rigging
+and animation of 3D characters", section 4).
+
+For every joint ``j`` the weight field ``w_j`` over the surface solves
+
+    (L + M·H) w_j = M·H·p_j
+
+with ``L`` the cotangent Laplacian (positive semi-definite, "weak" form; the robust
+intrinsic-Delaunay variant of Sharp & Crane 2020 so that skinny triangles stay well
+behaved), ``M`` the lumped (Voronoi) vertex areas, ``H`` diagonal with
+``H_ii = c / d_i²`` where ``d_i`` is the distance from vertex ``i`` to the nearest *visible*
+bone (0 when no bone is visible), and ``p_j,i = 1`` when that nearest visible bone belongs to
+joint ``j``.  This is the paper's ``-Δw + Hw = Hp`` multiplied by ``M`` so the matrix is
+symmetric positive definite: it is factorized once (LDLᵀ, qdldl) and solved for every
+joint's right-hand side.
+
+Bones: a joint "owns" the segments from its rest position to each child, to its End Site,
+or — for a leaf without End Site — the point where it sits; it is the joint whose rotation
+moves that part of the body, which is also what a glTF skin binds to.
+
+Visibility: a bone is visible from a vertex when the straight segment from the vertex to
+the closest point of the bone does not cross the surface (tested with Embree rays through
+trimesh, all vertices at once).  Only the few nearest bones of each vertex are tested, in
+rounds, because the nearest bone is visible for the great majority of vertices.
+
+Open or multi-piece meshes (clothes, hair cards, eyes, game characters made of pieces) do
+not support a single diffusion; :func:`skin_weights` computes on a closed proxy surface
+(given, or a volumetric envelope built with pymeshlab) and transfers the weights to the
+original vertices through the closest point of the proxy.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from armature.errors import ArmatureError
+
+MAX_INFLUENCES = 4
+
+
+# -- bones ------------------------------------------------------------------------------
+
+
+def rest_joint_positions(skeleton) -> np.ndarray:
+    """(J, 3) global rest positions of a :class:`~armature.bvh.Skeleton` (rotations zero:
+    each joint sits at its parent's position plus its OFFSET), in the skeleton's units."""
+    offsets = np.asarray(skeleton.offsets, dtype=np.float64)
+    pos = np.zeros_like(offsets)
+    for j, p in enumerate(skeleton.parents):  # J is tens of joints; parents[j] < j
+        pos[j] = offsets[j] + (pos[p] if p >= 0 else 0.0)
+    return pos
+
+
+def bone_segments(skeleton=None, *, positions=None, parents=None, end_sites=None):
+    """The segments that carry each joint's influence.
+
+    Either a Skeleton, or ``positions`` (J, 3) with ``parents`` (J,) (-1 for a root) and an
+    optional ``end_sites`` {joint: global (3,) position}.
+
+    Returns ``(a, b, owner)``: (S, 3) segment starts, (S, 3) ends (global rest positions,
+    the skeleton's units) and (S,) the joint index each segment belongs to.
+    """
+    if skeleton is not None:
+        positions = rest_joint_positions(skeleton)
+        parents = np.asarray(skeleton.parents)
+        end_sites = {j: positions[j] + np.asarray(e) for j, e in skeleton.end_sites.items()}
+    positions = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
+    parents = np.asarray(parents, dtype=np.int64)
+    end_sites = end_sites or {}
+    if len(parents) != len(positions):
+        raise ValueError("positions and parents must have one entry per joint")
+    a, b, owner = [], [], []
+    for j in range(len(positions)):
+        ends = [positions[c] for c in np.flatnonzero(parents == j)]
+        if j in end_sites:
+            ends.append(np.asarray(end_sites[j], dtype=np.float64))
+        for e in ends or [positions[j]]:
+            a.append(positions[j])
+            b.append(e)
+            owner.append(j)
+    return np.array(a), np.array(b), np.array(owner, dtype=np.int64)
+
+
+def closest_points_on_segments(points, a, b):
+    """Closest points of every segment to every point: (N, S, 3) points and (N, S) distances."""
+    ab = b - a  # (S, 3)
+    denom = np.einsum("sk,sk->s", ab, ab)
+    denom = np.where(denom > 0, denom, 1.0)
+    t = np.einsum("nsk,sk->ns", points[:, None, :] - a[None], ab) / denom
+    t = np.clip(t, 0.0, 1.0)
+    q = a[None] + t[..., None] * ab[None]
+    d = np.linalg.norm(points[:, None, :] - q, axis=2)
+    return q, d
+
+
+# -- visibility -------------------------------------------------------------------------
+
+
+def _segments_clear(mesh, origins, targets, scale):
+    """Bool (N,): True where the segment origin→target crosses no triangle of ``mesh``.
+
+    Each ray starts a small step along its direction so that it does not hit the triangles
+    around its own vertex; a hit within that same step of the target counts as clear.
+    """
+    d = targets - origins
+    length = np.linalg.norm(d, axis=1)
+    clear = np.ones(len(origins), dtype=bool)
+    ok = length > 1e-9 * scale
+    if not ok.any():
+        return clear
+    eps = 1e-4 * scale
+    dirs = d[ok] / length[ok, None]
+    starts = origins[ok] + dirs * eps
+    locs, ray_idx, _ = mesh.ray.intersects_location(starts, dirs, multiple_hits=False)
+    hit_t = np.full(len(starts), np.inf)
+    if len(ray_idx):
+        hit_t[ray_idx] = np.linalg.norm(locs - starts[ray_idx], axis=1)
+    clear[np.flatnonzero(ok)] = hit_t >= length[ok] - 2 * eps
+    return clear
+
+
+def medial_points(mesh) -> np.ndarray:
+    """(V, 3) a point half-way through the body behind each vertex: ``v - n·t/2`` where
+    ``t`` is the distance along the inward normal to the opposite side (the shape-diameter
+    ray; ``v`` itself when the ray escapes).
+
+    Ranking bones by their distance to this point instead of to the vertex itself makes
+    the choice aware of the body's thickness: a vertex on the flank of a thick torso is
+    attributed to the torso's axis rather than to a thin bone (a clavicle or arm segment)
+    that happens to pass closer to the surface.
+    """
+    v = np.asarray(mesh.vertices, dtype=np.float64)
+    n = np.asarray(mesh.vertex_normals, dtype=np.float64)
+    eps = 1e-4 * float(mesh.scale or 1.0)
+    locs, ray_idx, _ = mesh.ray.intersects_location(v - n * eps, -n, multiple_hits=False)
+    depth = np.zeros(len(v))
+    if len(ray_idx):
+        depth[ray_idx] = np.linalg.norm(locs - v[ray_idx], axis=1)
+    return v - n * (0.5 * depth)[:, None]
+
+
+def nearest_visible_bone(vertices, faces, a, b, *, candidates=3, mesh=None):
+    """For each vertex, the nearest segment that is visible from it.
+
+    Segments are ranked by their distance to the vertex's :func:`medial_points` point;
+    the first of the ``candidates`` best whose closest point to the vertex is visible
+    (the straight segment vertex → closest point crosses no triangle) is taken.
+
+    Returns ``(seg, dist)``: (V,) segment index (-1 when none of the candidates is
+    visible) and (V,) distance from the vertex to that segment (inf when none).
+    """
+    import trimesh
+
+    if mesh is None:
+        mesh = trimesh.Trimesh(vertices, faces, process=False)
+    q_all, dist_all = closest_points_on_segments(vertices, a, b)
+    _, rank_dist = closest_points_on_segments(medial_points(mesh), a, b)
+    order = np.argsort(rank_dist, axis=1)
+    scale = float(np.linalg.norm(np.ptp(vertices, axis=0))) or 1.0
+    seg = np.full(len(vertices), -1, dtype=np.int64)
+    todo = np.arange(len(vertices))
+    for r in range(min(candidates, a.shape[0])):
+        if not len(todo):
+            break
+        s = order[todo, r]
+        clear = _segments_clear(mesh, vertices[todo], q_all[todo, s], scale)
+        seg[todo[clear]] = s[clear]
+        todo = todo[~clear]
+    dist = np.full(len(vertices), np.inf)
+    found = seg >= 0
+    dist[found] = dist_all[found, seg[found]]
+    return seg, dist
+
+
+# -- the diffusion ----------------------------------------------------------------------
+
+
+def _solve_heat(vertices, faces, seg, dist, owner, num_joints, heat=1.0):
+    """Dense (V, J) weights from the bone-heat system (one factorization, J solves)."""
+    import qdldl
+    import robust_laplacian
+    import scipy.sparse as sp
+
+    L, M = robust_laplacian.mesh_laplacian(
+        np.ascontiguousarray(vertices, dtype=np.float64), np.ascontiguousarray(faces)
+    )
+    area = M.diagonal()
+    found = seg >= 0
+    # Heat from the nearest visible bone, floored so that a vertex lying on a bone does not
+    # make the system arbitrarily stiff (the result is the same: that vertex gets weight 1).
+    floor = 1e-3 * float(np.sqrt(area.sum()))
+    h = np.zeros(len(vertices))
+    h[found] = heat / np.maximum(dist[found], floor) ** 2
+    mh = area * h
+    # A tiny mass term keeps pieces that see no bone solvable (their weights come out ~0 and
+    # are filled from the nearest bone afterwards).
+    # (L and M·H are both dimensionless, O(1) per vertex.)
+    A = (L + sp.diags(mh + 1e-8 * area / area.mean())).tocsc()
+    solver = qdldl.Solver(A)
+    W = np.zeros((len(vertices), num_joints))
+    joint_of_vertex = np.where(found, owner[np.maximum(seg, 0)], -1)
+    for j in np.unique(joint_of_vertex[found]):
+        rhs = np.where(joint_of_vertex == j, mh, 0.0)
+        W[:, j] = solver.solve(rhs)
+    return W
+
+
+def limit_influences(W, max_influences=MAX_INFLUENCES, fallback=None, min_weight=1e-3):
+    """Keep the ``max_influences`` largest weights of each row of a dense (V, J) array,
+    drop those below ``min_weight`` of the row, renormalize.
+
+    Rows with no positive weight take joint ``fallback[i]`` with weight 1.
+    Returns ``(indices (V, k) int64, weights (V, k) float64)``, sorted by decreasing weight;
+    empty slots have index 0 and weight 0.
+    """
+    W = np.clip(np.asarray(W, dtype=np.float64), 0.0, None)
+    V, J = W.shape
+    k = min(max_influences, J)
+    idx = np.argsort(-W, axis=1)[:, :k]
+    w = np.take_along_axis(W, idx, axis=1)
+    total = w.sum(axis=1, keepdims=True)
+    w = np.where(w >= min_weight * np.maximum(total, 1e-300), w, 0.0)
+    total = w.sum(axis=1, keepdims=True)
+    empty = total[:, 0] <= 0
+    if empty.any():
+        if fallback is None:
+            raise ArmatureError("skin weights: some vertices received no weight")
+        idx[empty] = 0
+        idx[empty, 0] = np.asarray(fallback)[empty]
+        w[empty] = 0.0
+        w[empty, 0] = 1.0
+        total = w.sum(axis=1, keepdims=True)
+    w = w / total
+    idx = np.where(w > 0, idx, 0)
+    if k < max_influences:
+        pad = max_influences - k
+        idx = np.hstack([idx, np.zeros((V, pad), dtype=idx.dtype)])
+        w = np.hstack([w, np.zeros((V, pad))])
+    return idx.astype(np.int64), w
+
+
+def bone_heat_dense(vertices, faces, a, b, owner, num_joints, *, heat=1.0, candidates=3):
+    """Dense (V, J) bone-heat weights (not truncated) and the (V,) nearest-bone joint,
+    for a closed mesh. See the module docstring."""
+    _, dist_all = closest_points_on_segments(vertices, a, b)
+    nearest_joint = owner[np.argmin(dist_all, axis=1)]
+    seg, dist = nearest_visible_bone(vertices, faces, a, b, candidates=candidates)
+    W = _solve_heat(vertices, faces, seg, dist, owner, num_joints, heat=heat)
+    return W, nearest_joint
+
+
+# -- proxy transfer ---------------------------------------------------------------------
+
+
+def needs_proxy(vertices, faces) -> bool:
+    """True when the mesh is open or has several pieces, so bone heat must run on a proxy."""
+    import trimesh
+
+    mesh = trimesh.Trimesh(vertices, faces, process=True, validate=False)
+    if not mesh.is_watertight:
+        return True
+    return len(mesh.split(only_watertight=False)) > 1
+
+
+def envelope_proxy(vertices, faces, *, cell_fraction=0.008, target_faces=10000):
+    """A closed envelope around an open / multi-piece mesh, for the diffusion.
+
+    pymeshlab's volumetric resampling with *absolute* cell size and offset (a percentage
+    value returns an empty mesh, NOTES.md), keeping its outward shells (inner offset surfaces face inwards),
+    then quadric decimation. Returns ``(proxy_vertices, proxy_faces)`` in the mesh's space.
+    """
+    import pymeshlab
+    import trimesh
+
+    extent = float(np.ptp(vertices, axis=0).max())
+    if extent <= 0:
+        raise ArmatureError("skin weights: the mesh has no extent")
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(np.asarray(vertices, float), np.asarray(faces, np.int32)))
+    # Cap the openings first (sleeves, a neck hole, a cut-off tube): otherwise the envelope
+    # of an open piece is a thick-walled cup whose cavity holds the bones, and no bone is
+    # visible from its outer wall. Non-manifold input can make the filter refuse: the
+    # envelope is then built around the open pieces as they are.
+    try:
+        ms.meshing_close_holes(maxholesize=max(30, len(vertices) // 4), selfintersection=False)
+    except pymeshlab.PyMeshLabException:
+        pass
+    cell = cell_fraction * extent
+    ms.generate_resampled_uniform_mesh(
+        cellsize=pymeshlab.PureValue(cell), offset=pymeshlab.PureValue(1.5 * cell), absdist=True
+    )
+    m = ms.current_mesh()
+    pv, pf = m.vertex_matrix(), m.face_matrix()
+    if len(pf) == 0:
+        raise ArmatureError("skin weights: could not build a closed envelope around the mesh")
+    # With absdist the result also holds inner offset surfaces inside thick pieces; they
+    # face inwards (negative signed volume). Keep every outward shell: pieces far apart
+    # (a detached hand, a prop) get their own envelope.
+    parts = trimesh.Trimesh(pv, pf, process=True).split(only_watertight=False)
+    outer = [p for p in parts if p.volume > 0] or [max(parts, key=lambda p: abs(p.volume))]
+    env = trimesh.util.concatenate(outer)
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(env.vertices, env.faces))
+    if len(env.faces) > target_faces:
+        ms.meshing_decimation_quadric_edge_collapse(targetfacenum=target_faces, preservetopology=True)
+    m = ms.current_mesh()
+    return m.vertex_matrix(), m.face_matrix()
+
+
+def closest_points_on_mesh(vertices, faces, points, candidates=12):
+    """Closest point of a triangle mesh to each point: ``(closest (N, 3), triangle (N,))``.
+
+    The candidate triangles of a point are the ``candidates`` whose centroids are nearest
+    (scipy KD-tree), then the exact point-triangle distance picks among them (vectorized).
+    On the fairly uniform proxies used here this finds the true closest triangle; it avoids
+    trimesh.proximity, which needs rtree and took 24 s for 48k points.
+    """
+    import trimesh
+    from scipy.spatial import cKDTree
+
+    tris = np.asarray(vertices, dtype=np.float64)[np.asarray(faces)]
+    k = min(candidates, len(tris))
+    _, cand = cKDTree(tris.mean(axis=1)).query(points, k=k)
+    cand = cand.reshape(len(points), k)
+    pts = np.repeat(points, k, axis=0)
+    cp = trimesh.triangles.closest_point(tris[cand.reshape(-1)], pts).reshape(len(points), k, 3)
+    d = np.linalg.norm(cp - points[:, None, :], axis=2)
+    best = np.argmin(d, axis=1)
+    rows = np.arange(len(points))
+    return cp[rows, best], cand[rows, best]
+
+
+def transfer_weights(W_proxy, proxy_vertices, proxy_faces, vertices):
+    """Interpolate dense (P, J) proxy weights at the closest proxy point of each vertex
+    (barycentric on the closest triangle). Returns dense (V, J)."""
+    import trimesh
+
+    pv = np.asarray(proxy_vertices, dtype=np.float64)
+    pf = np.asarray(proxy_faces, dtype=np.int64)
+    closest, tri = closest_points_on_mesh(pv, pf, np.asarray(vertices, dtype=np.float64))
+    corners = pf[tri]  # (V, 3)
+    bary = trimesh.triangles.points_to_barycentric(pv[corners], closest)
+    bary = np.clip(np.nan_to_num(bary, nan=1.0 / 3), 0.0, None)
+    bary /= np.maximum(bary.sum(axis=1, keepdims=True), 1e-12)
+    return np.einsum("vc,vcj->vj", bary, W_proxy[corners])
+
+
+# -- the public function ----------------------------------------------------------------
+
+
+def skin_weights(
+    vertices,
+    faces,
+    skeleton_or_joint_positions,
+    *,
+    parents=None,
+    end_sites=None,
+    proxy=None,
+    max_influences: int = MAX_INFLUENCES,
+    heat: float = 1.0,
+    candidates: int = 3,
+):
+    """Bone-heat skin weights of a triangle mesh for a skeleton in the mesh's space.
+
+    vertices, faces: (V, 3) float and (F, 3) int triangle mesh, in the skeleton's units.
+    skeleton_or_joint_positions: an :class:`armature.bvh.Skeleton` whose rest pose (all
+        rotations zero) sits inside the mesh, or (J, 3) global joint positions together
+        with ``parents`` (J,) and optional ``end_sites`` {joint: global position}.
+    proxy: optional ``(proxy_vertices, proxy_faces)`` closed surface to diffuse on; by
+        default the mesh itself when it is closed and in one piece, otherwise a volumetric
+        envelope (:func:`envelope_proxy`). Weights are transferred to the original vertices
+        through the closest proxy point.
+    max_influences: at most this many joints per vertex (4 for glTF's JOINTS_0).
+    heat: Baran & Popović's ``c`` (1.0 in the paper).
+
+    Returns ``(indices, weights)``: (V, max_influences) int64 joint indices and float64
+    weights, each row sorted by decreasing weight, summing to 1, with index 0 on empty
+    (zero-weight) slots.
+    """
+    vertices = np.asarray(vertices, dtype=np.float64)
+    faces = np.asarray(faces, dtype=np.int64)
+    if vertices.ndim != 2 or vertices.shape[1] != 3 or len(vertices) == 0:
+        raise ArmatureError(f"skin weights: vertices must be (V, 3), got {vertices.shape}")
+    if faces.ndim != 2 or faces.shape[1] != 3 or len(faces) == 0:
+        raise ArmatureError(f"skin weights: faces must be (F, 3) triangles, got {faces.shape}")
+    if faces.min() < 0 or faces.max() >= len(vertices):
+        raise ArmatureError(
+            f"skin weights: face index {int(faces.max())} out of range for {len(vertices)} vertices"
+        )
+    if not np.isfinite(vertices).all():
+        raise ArmatureError("skin weights: vertices contain NaN or infinity")
+
+    if hasattr(skeleton_or_joint_positions, "parents"):
+        a, b, owner = bone_segments(skeleton_or_joint_positions)
+        num_joints = skeleton_or_joint_positions.num_joints
+    else:
+        if parents is None:
+            raise ValueError("joint positions need parents")
+        a, b, owner = bone_segments(
+            positions=skeleton_or_joint_positions, parents=parents, end_sites=end_sites
+        )
+        num_joints = len(parents)
+
+    if proxy is None and needs_proxy(vertices, faces):
+        proxy = envelope_proxy(vertices, faces)
+    if proxy is None:
+        W, nearest = bone_heat_dense(vertices, faces, a, b, owner, num_joints, heat=heat,
+                                     candidates=candidates)
+    else:
+        pv = np.asarray(proxy[0], dtype=np.float64)
+        pf = np.asarray(proxy[1], dtype=np.int64)
+        Wp, _ = bone_heat_dense(pv, pf, a, b, owner, num_joints, heat=heat, candidates=candidates)
+        W = transfer_weights(Wp, pv, pf, vertices)
+        _, dist_all = closest_points_on_segments(vertices, a, b)
+        nearest = owner[np.argmin(dist_all, axis=1)]
+    return limit_influences(W, max_influences, fallback=nearest)
