@@ -4,7 +4,7 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: test serve install lint bench clean
+.PHONY: test serve install lint bench clean node-deps browser
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -14,13 +14,25 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
+# npm packages from package.json: three.js (served locally by the viewer), gltf-validator
+# and playwright-core (used by the tests); Debian's Chromium for the headless viewer test.
+NODE_STAMP := node_modules/.installed
+$(NODE_STAMP): package.json package-lock.json
+	npm ci --no-audit --no-fund
+	touch $(NODE_STAMP)
+
+node-deps: $(NODE_STAMP)
+
+browser:
+	@command -v chromium >/dev/null 2>&1 || { apt-get update -qq && apt-get install -y -qq chromium; }
+
 lint: $(STAMP)
 	$(BIN)/ruff check armature app workers api_schemas tests bench
 
-test: $(STAMP) lint
+test: $(STAMP) node-deps browser lint
 	$(BIN)/python -m pytest
 
-serve: $(STAMP)
+serve: $(STAMP) node-deps
 	$(BIN)/armature serve
 
 bench: $(STAMP)
