@@ -69,6 +69,31 @@ def problem_from_core(exc: core_errors.ArmatureError) -> ProblemError:
     raise TypeError(exc)  # pragma: no cover - ArmatureError is the last entry
 
 
+def _allowed_methods(request: Request) -> str:
+    """Every documented method of the path (Starlette lists only the first matching
+    route's, which is wrong when GET and DELETE are separate routes on one path)."""
+    import re
+
+    app = request.app
+    table = getattr(app.state, "allow_table", None)
+    if table is None:
+        table = []
+        for tmpl, ops in app.openapi().get("paths", {}).items():
+            rx = re.compile("^" + re.sub(r"\\\{[^}]+\\\}", "[^/]+", re.escape(tmpl)) + "$")
+            table.append((rx, {m.upper() for m in ops if m in _METHODS}))
+        app.state.allow_table = table
+    methods: set[str] = set()
+    for rx, ms in table:
+        if rx.match(request.url.path):
+            methods |= ms
+    if "GET" in methods:
+        methods.add("HEAD")
+    return ", ".join(sorted(methods))
+
+
+_METHODS = {"get", "put", "post", "delete", "patch", "head", "options", "trace"}
+
+
 def install(app: FastAPI) -> None:
     """Register handlers so that no error leaves the app as anything but problem+json."""
 
@@ -86,7 +111,10 @@ def install(app: FastAPI) -> None:
             detail = detail or "the request body is larger than the configured limit"
         body = ProblemError(exc.status_code, detail).body(request.url.path)
         # keep headers such as Allow (405) and WWW-Authenticate (401)
-        return ProblemResponse(body, status_code=exc.status_code, headers=exc.headers)
+        headers = dict(exc.headers or {})
+        if exc.status_code == 405:
+            headers["Allow"] = _allowed_methods(request) or headers.get("Allow", "")
+        return ProblemResponse(body, status_code=exc.status_code, headers=headers or None)
 
     @app.exception_handler(RequestValidationError)
     async def _validation(request: Request, exc: RequestValidationError):

@@ -129,7 +129,9 @@ def test_unknown_ids_404_and_405_keeps_allow(client):
     assert_problem(client.delete("/v1/motions/nope"), 404)
     r = client.put("/v1/jobs")
     assert_problem(r, 405)
-    assert r.headers["allow"] == "GET"
+    assert r.headers["allow"] == "GET, HEAD"
+    r = client.put("/v1/motions/x")
+    assert set(r.headers["allow"].split(", ")) == {"GET", "HEAD", "DELETE"}
     # a motion id is not a skeleton id
     mid = post_bvh(client).json()["id"]
     assert_problem(client.get(f"/v1/skeletons/{mid}"), 404)
