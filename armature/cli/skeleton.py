@@ -1,0 +1,61 @@
+"""``armature skeleton MESH -o OUT.bvh``: a 17-joint BVH skeleton that sits inside the mesh."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+AXIS_CHOICES = ["auto", "+x", "-x", "+y", "-y", "+z", "-z"]
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "skeleton",
+        help="human mesh -> 17-joint BVH skeleton in the mesh's own coordinates",
+        description="Recognize the body on the mesh's curve skeleton, place the 17 canonical "
+                    "joints and write a one-frame rest-pose BVH whose joints sit inside the "
+                    "mesh (same coordinates and units).",
+    )
+    p.add_argument("mesh", help="input mesh (OBJ, PLY, STL, OFF, glTF/GLB)")
+    p.add_argument("-o", "--output", required=True, metavar="OUT.bvh", help="BVH to write")
+    p.add_argument("--report", metavar="R.json",
+                   help="write joint positions, bone lengths, up/forward, curve-skeleton "
+                        "statistics and timings")
+    p.add_argument("--up", default="auto", choices=AXIS_CHOICES,
+                   help="up axis (default: detected, feet to head)")
+    p.add_argument("--forward", default="auto", choices=AXIS_CHOICES,
+                   help="facing direction (default: detected from the feet)")
+    p.add_argument("--part", metavar="NAME", help="use only this part (OBJ group, glTF mesh)")
+    p.add_argument("--naming", default="biovision", choices=["biovision", "mixamo"],
+                   help="joint names: biovision (LeftShoulder …) or mixamo (mixamorig:LeftArm …)")
+    p.add_argument("--preview", metavar="OUT.png",
+                   help="draw the mesh, curve skeleton and joints, front and side")
+    p.add_argument("--target-vertices", type=int, default=5000, metavar="N",
+                   help="vertices of the contraction proxy (default 5000)")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from armature.bvh import write_bvh
+    from armature.errors import ArmatureError
+    from armature.fileio import atomic_output
+    from armature.skeleton import build_skeleton
+
+    if args.target_vertices < 100:
+        raise ArmatureError(f"--target-vertices must be at least 100, got {args.target_vertices}")
+    res = build_skeleton(args.mesh, up=args.up, forward=args.forward, part=args.part,
+                         target_vertices=args.target_vertices, naming=args.naming)
+    write_bvh(res.motion, args.output)
+    if args.report:
+        with atomic_output(args.report) as f:
+            json.dump(res.report, f, indent=1)
+            f.write("\n")
+    if args.preview:
+        from armature.mesh import load_mesh
+        from armature.skeleton.preview import draw_preview
+
+        mesh = load_mesh(args.mesh, part=args.part)
+        draw_preview(args.preview, mesh.vertices, res.curve, res.joints, res.end_sites,
+                     res.report["up"]["vector"], res.report["forward"]["vector"],
+                     title=f"{args.mesh}")
+    return 0

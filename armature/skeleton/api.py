@@ -1,0 +1,204 @@
+"""Mesh (+ curve skeleton) → 17-joint BVH rest skeleton, with a report.
+
+``build_skeleton(path, …)`` is the public entry point (CLI and HTTP service);
+``skeleton_from_curve(mesh, curve, …)`` does the same from objects already in memory.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from armature.errors import ArmatureError, NotHumanError
+from armature.skeleton.graph import build_tree, surface_radius
+from armature.skeleton.naming import joint_name
+from armature.skeleton.placement import END_SITES, JOINTS, PARENTS, place_joints
+from armature.skeleton.recognize import parse_axis, recognize
+
+Progress = Callable[[str, float], Any]
+
+
+@dataclass
+class SkeletonResult:
+    """What :func:`build_skeleton` returns.
+
+    skeleton: the :class:`armature.bvh.Skeleton` (17 joints, depth-first, root ``Hips``
+    with position channels, every joint ZXY rotations, End Sites at head top, hand tips
+    and toe tips); its rest pose puts every joint where it sits inside the mesh.
+    motion: a one-frame rest :class:`armature.bvh.Motion` (zero rotations, root at the
+    Hips position), ready for :func:`armature.bvh.write_bvh`.
+    joints: canonical joint name → (3,) position in mesh coordinates and units (also the
+    End Site points under ``HeadTop``, ``LeftHandTip``, …, in ``end_sites``).
+    curve: the curve skeleton it was built from. report: a JSON-ready dict (joint
+    positions, bone lengths, up/forward, curve-skeleton statistics, timings per stage).
+    """
+
+    skeleton: Any
+    motion: Any
+    joints: dict[str, np.ndarray]
+    curve: Any
+    report: dict
+    end_sites: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+def _axis_arg(spec, what: str) -> np.ndarray | None:
+    try:
+        return parse_axis(spec)
+    except ValueError as e:
+        raise ArmatureError(f"--{what}: {e}") from None
+
+
+def skeleton_from_curve(mesh, curve, *, up="auto", forward="auto", naming="biovision",
+                        progress: Progress | None = None,
+                        _timings: dict | None = None) -> SkeletonResult:
+    """The 17-joint skeleton of ``mesh`` (``.vertices`` (V, 3), ``.faces`` (F, 3)) from its
+    curve skeleton ``curve`` (``.nodes`` (N, 3), ``.edges`` (E, 2), ``.vertex_node`` (V,)
+    per mesh vertex, optional ``.radius``, ``.stats``), both in the mesh's coordinates.
+
+    up / forward: ``"auto"`` or an axis ``"+x" … "-z"`` to force it. naming:
+    ``"biovision"`` or ``"mixamo"``. Raises NotHumanError when the curve skeleton is not a
+    recognizable human (the message says what was found).
+    """
+    from armature.bvh import bone_lengths, rest_motion, skeleton_from_positions
+
+    timings = dict(_timings or {})
+    up_v, fw_v = _axis_arg(up, "up"), _axis_arg(forward, "forward")
+    if up_v is not None and fw_v is not None and abs(float(up_v @ fw_v)) > 0.99:
+        raise ArmatureError(f"--forward {forward} cannot be parallel to --up {up}")
+    joint_name("Hips", naming)  # validates the scheme before any work
+    V = np.asarray(mesh.vertices, dtype=np.float64)
+    F = np.asarray(mesh.faces, dtype=np.int64)
+    nodes = np.asarray(curve.nodes, dtype=np.float64).reshape(-1, 3)
+    edges = np.asarray(curve.edges, dtype=np.int64).reshape(-1, 2)
+    vnode = np.asarray(curve.vertex_node, dtype=np.int64).reshape(-1)
+    if len(nodes) < 5 or len(edges) < 4:
+        raise NotHumanError(f"not a recognizable human: the curve skeleton has only "
+                            f"{len(nodes)} nodes")
+    if len(vnode) != len(V):
+        raise ArmatureError(f"curve skeleton maps {len(vnode)} vertices but the mesh has "
+                            f"{len(V)}")
+    unmapped = (vnode < 0) | (vnode >= len(nodes))
+    if unmapped.any():  # vertices the curve skeleton left out: nearest node
+        from scipy.spatial import cKDTree
+
+        vnode = vnode.copy()
+        vnode[unmapped] = cKDTree(nodes).query(V[unmapped])[1]
+
+    t0 = time.perf_counter()
+    if progress:
+        progress("recognizing the body", 0.85)
+    import trimesh
+
+    samples = trimesh.sample.sample_surface(trimesh.Trimesh(V, F, process=False),
+                                            min(20000, 4 * len(V)), seed=0)[0]
+    radius = surface_radius(nodes, np.vstack([V, samples]))
+    tree = build_tree(nodes, edges, radius, points=V, vertex_node=vnode)
+    body = recognize(tree, V, vnode, up=up_v, forward=fw_v)
+    t1 = time.perf_counter()
+    timings["recognize_s"] = round(t1 - t0, 4)
+    if progress:
+        progress("placing joints", 0.9)
+    joints, ends = place_joints(tree, body, V, F, vnode)
+    t2 = time.perf_counter()
+    timings["place_joints_s"] = round(t2 - t1, 4)
+
+    names = [joint_name(j, naming) for j in JOINTS]
+    parents = [-1 if PARENTS[j] is None else JOINTS.index(PARENTS[j]) for j in JOINTS]
+    pos = np.array([joints[j] for j in JOINTS])
+    end_sites = {joint_name(j, naming): ends[j] for j in END_SITES}
+    skel = skeleton_from_positions(names, parents, pos, end_sites=end_sites,
+                                   rotation_order="ZXY")
+    motion = rest_motion(skel, frames=1, frame_time=1 / 30)
+    timings["assemble_s"] = round(time.perf_counter() - t2, 4)
+
+    lengths = bone_lengths(skel)
+    height = float(np.ptp(V @ body.up))
+    end_points = {END_SITES[j]: ends[j] for j in END_SITES}
+    report = {
+        "units": "mesh units (the input's own)",
+        "naming": naming,
+        "height": height,
+        "joints": {j: [float(x) for x in joints[j]] for j in JOINTS},
+        "end_sites": {k: [float(x) for x in v] for k, v in end_points.items()},
+        "bone_lengths": {JOINTS[i]: float(lengths[skel.index(names[i])])
+                         for i in range(len(JOINTS)) if parents[i] >= 0},
+        "up": {"vector": [float(x) for x in body.up], "axis": body.up_axis,
+               "source": body.up_source},
+        "forward": {"vector": [float(x) for x in body.forward], "axis": body.forward_axis,
+                    "source": body.forward_source},
+        "left": [float(x) for x in body.left],
+        "recognition": {
+            "extremities_found": int(body.extremities),
+            "spurs_pruned": int(tree.pruned),
+            "curve_pieces": int(tree.components),
+            "loops_opened": int(tree.loops),
+            "cost": float(body.cost),
+            "ratios_to_leg": {k: round(float(body.features[k]), 4)
+                              for k in ("head", "torso", "arm", "arm_asym", "leg_asym")},
+        },
+        "curve_skeleton": {"nodes": int(len(nodes)), "edges": int(len(edges)),
+                           **_plain(getattr(curve, "stats", {}) or {})},
+        "mesh": {"vertices": int(len(V)), "faces": int(len(F))},
+        "timings": timings,
+    }
+    joints_out = {j: np.asarray(joints[j], dtype=np.float64) for j in JOINTS}
+    return SkeletonResult(skeleton=skel, motion=motion, joints=joints_out, curve=curve,
+                          report=report, end_sites=end_points)
+
+
+def _plain(d: dict) -> dict:
+    """JSON-friendly copy of a stats dict (numpy scalars and arrays to Python)."""
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out[str(k)] = _plain(v)
+        elif isinstance(v, np.ndarray):
+            out[str(k)] = v.tolist()
+        elif isinstance(v, np.generic):
+            out[str(k)] = v.item()
+        elif isinstance(v, (str, int, float, bool, list, tuple)) or v is None:
+            out[str(k)] = v
+        else:
+            out[str(k)] = str(v)
+    return out
+
+
+def build_skeleton(path, *, up="auto", forward="auto", part=None, target_vertices=5000,
+                   naming="biovision", progress: Progress | None = None) -> SkeletonResult:
+    """Load the mesh at ``path`` (optionally one ``part``), compute its curve skeleton
+    (``target_vertices`` for the contraction proxy) and build the 17-joint skeleton.
+
+    ``progress(stage, fraction)`` is called as the stages advance (fraction in [0, 1]).
+    Raises armature.errors.* for unreadable or non-human input (one-line messages).
+    """
+    from armature.curve_skeleton import compute_curve_skeleton
+    from armature.mesh import load_mesh
+
+    timings = {}
+    t0 = time.perf_counter()
+    if progress:
+        progress("loading mesh", 0.02)
+    mesh = load_mesh(path, part=part)
+    t1 = time.perf_counter()
+    timings["load_s"] = round(t1 - t0, 4)
+
+    def curve_progress(stage, fraction=None):
+        if progress:
+            f = 0.05 + 0.75 * float(fraction if fraction is not None else 0.0)
+            progress(f"curve skeleton: {stage}", min(max(f, 0.05), 0.8))
+
+    curve = compute_curve_skeleton(mesh, target_vertices=target_vertices,
+                                   progress=curve_progress if progress else None)
+    timings["curve_skeleton_s"] = round(time.perf_counter() - t1, 4)
+    try:
+        res = skeleton_from_curve(mesh, curve, up=up, forward=forward, naming=naming,
+                                  progress=progress, _timings=timings)
+    except NotHumanError as e:
+        raise NotHumanError(f"{path}: {e}") from None
+    res.report["timings"]["total_s"] = round(time.perf_counter() - t0, 4)
+    res.report["input"] = str(path)
+    return res

@@ -1,0 +1,219 @@
+"""The curve skeleton as a tree: joining pieces, breaking loops, pruning spurs, tree paths.
+
+A curve skeleton of a real character is rarely the clean five-limb tree of a textbook
+figure: fingers, toes, ears, a nose or a hat leave short spurs, a multi-piece character can
+give several pieces, and a hand touching the body closes a loop. This module turns any
+curve-skeleton graph into a tree and prunes it down to its significant extremities, keeping
+for every removed node the tree node it was absorbed into (so the surface vertices mapped to
+a finger still count for the hand).
+
+All lengths are in the curve skeleton's (= the mesh's) units; nothing here depends on the
+orientation or the scale of the character (thresholds are relative to the tree's size and to
+the local radius).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse import csgraph
+from scipy.spatial import cKDTree
+
+
+@dataclass
+class Tree:
+    """A pruned tree over a subset of the curve-skeleton nodes.
+
+    nodes:   (N, 3) all curve-skeleton node positions (mesh units).
+    radius:  (N,) per-node radius (mesh units).
+    adj:     (N, N) sparse symmetric adjacency of the pruned tree, weights = edge lengths.
+    alive:   (N,) bool, nodes kept in the pruned tree.
+    owner:   (N,) int, for every node the alive node it was absorbed into (itself if alive).
+    leaves:  indices of the alive degree-1 nodes (the extremities), sorted.
+    pruned:  number of spur branches removed.
+    components: number of pieces of the input graph (joined before pruning).
+    loops:   number of loop-closing edges removed.
+    """
+
+    nodes: np.ndarray
+    radius: np.ndarray
+    adj: sp.csr_matrix
+    alive: np.ndarray
+    owner: np.ndarray
+    leaves: np.ndarray
+    pruned: int
+    components: int
+    loops: int
+
+    def distances(self, sources) -> tuple[np.ndarray, np.ndarray]:
+        """Tree (geodesic) distances and predecessors from each source node: (S, N) each."""
+        d, pred = csgraph.dijkstra(self.adj, directed=False, indices=np.atleast_1d(sources),
+                                   return_predecessors=True)
+        return d, pred
+
+    def path(self, pred_row: np.ndarray, target: int) -> np.ndarray:
+        """Node indices from the source of ``pred_row`` to ``target`` (inclusive)."""
+        out = [int(target)]
+        while pred_row[out[-1]] >= 0:
+            out.append(int(pred_row[out[-1]]))
+        return np.array(out[::-1])
+
+    def degree(self) -> np.ndarray:
+        return np.diff(self.adj.indptr)
+
+
+def _edge_matrix(n: int, edges: np.ndarray, nodes: np.ndarray) -> sp.csr_matrix:
+    w = np.linalg.norm(nodes[edges[:, 0]] - nodes[edges[:, 1]], axis=1)
+    # zero-length edges would vanish from a sparse matrix: keep them with a tiny weight
+    w = np.maximum(w, 1e-12 * max(1.0, float(np.ptp(nodes))))
+    m = sp.coo_matrix((w, (edges[:, 0], edges[:, 1])), shape=(n, n))
+    return (m + m.T).tocsr()
+
+
+def _join_components(nodes: np.ndarray, edges: np.ndarray) -> tuple[np.ndarray, int]:
+    """Add the shortest bridge edges that connect all pieces (a minimum spanning forest of
+    the pieces under closest-point distance). Returns (edges, number of pieces)."""
+    n = len(nodes)
+    ncomp, label = csgraph.connected_components(_edge_matrix(n, edges, nodes), directed=False)
+    if ncomp == 1:
+        return edges, 1
+    # closest node pair between every two pieces, via one KD-tree per piece
+    members = [np.flatnonzero(label == c) for c in range(ncomp)]
+    trees = [cKDTree(nodes[m]) for m in members]
+    dist = np.full((ncomp, ncomp), np.inf)
+    pair = {}
+    for a in range(ncomp):
+        for b in range(a + 1, ncomp):
+            d, j = trees[b].query(nodes[members[a]])
+            i = int(np.argmin(d))
+            dist[a, b] = dist[b, a] = d[i] + 1e-12
+            pair[a, b] = (members[a][i], members[b][j[i]])
+    mst = csgraph.minimum_spanning_tree(sp.csr_matrix(np.where(np.isfinite(dist), dist, 0)))
+    a_idx, b_idx = mst.nonzero()
+    bridges = [pair[min(a, b), max(a, b)] for a, b in zip(a_idx, b_idx, strict=True)]
+    return np.vstack([edges, np.array(bridges, dtype=np.int64).reshape(-1, 2)]), ncomp
+
+
+def build_tree(nodes, edges, radius, *, points=None, vertex_node=None,
+               max_leaves: int = 5) -> Tree:
+    """Make the curve skeleton a tree and prune short spurs down to its extremities.
+
+    nodes (N, 3), edges (E, 2) int, radius (N,) in mesh units. Pieces are joined by their
+    closest nodes, loops are opened with a minimum spanning tree (the longest edge of each
+    loop goes), then leaf branches are pruned least significant first. A branch's
+    *protrusion* is how far the surface it carries reaches beyond its junction's sphere:
+    ``max |p - junction| - radius(junction)`` over the surface points ``points`` (V, 3)
+    mapped to the branch by ``vertex_node`` (V,), or, without a surface, the branch length
+    plus its tip radius. A branch is a spur when its protrusion is under ``max(1.5 ×
+    junction radius, 6 % of the tree's longest path)`` (fingers, toes, ears, crotch spurs).
+    Pruning stops when ``max_leaves`` extremities remain or no spur is left, so a sixth
+    long branch (a tail, a trunk) survives and can be reported.
+    """
+    nodes = np.asarray(nodes, dtype=np.float64)
+    edges = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+    radius = np.asarray(radius, dtype=np.float64)
+    n = len(nodes)
+    edges = edges[edges[:, 0] != edges[:, 1]]
+    if len(edges):
+        edges = np.unique(np.sort(edges, axis=1), axis=0)
+    edges, ncomp = _join_components(nodes, edges)
+    full = _edge_matrix(n, edges, nodes)
+    mst = csgraph.minimum_spanning_tree(full)
+    adj = (mst + mst.T).tocsr()
+    loops = len(edges) - (n - 1)
+
+    rad = np.where(np.isfinite(radius) & (radius > 0), radius, np.nan)
+    if np.isnan(rad).all():
+        rad = np.full(n, 1e-9)
+    else:
+        rad = np.where(np.isnan(rad), np.nanmedian(rad), rad)
+
+    alive = np.ones(n, dtype=bool)
+    owner = np.arange(n)
+    lil = adj.tolil()
+    nbrs = [set(r) for r in lil.rows]
+    wts = {(i, j): w for i, row, dat in zip(range(n), lil.rows, lil.data, strict=True)
+           for j, w in zip(row, dat, strict=True)}
+
+    # size of the tree: its longest path (double sweep is exact on trees)
+    d0 = csgraph.dijkstra(adj, directed=False, indices=0)
+    far = int(np.argmax(np.where(np.isfinite(d0), d0, -1)))
+    diameter = float(np.max(csgraph.dijkstra(adj, directed=False, indices=far)))
+    min_len = 0.06 * diameter
+    if points is not None and vertex_node is not None:
+        points = np.asarray(points, dtype=np.float64)
+        vertex_node = np.asarray(vertex_node, dtype=np.int64)
+
+    def branch(leaf: int) -> tuple[list[int], float]:
+        """Nodes from a leaf up to (excluding) its first junction, and the branch length."""
+        path, length, prev, cur = [leaf], 0.0, -1, leaf
+        while True:
+            nxt = [k for k in nbrs[cur] if k != prev]
+            if len(nxt) != 1:
+                return path, length
+            length += wts[(cur, nxt[0])]
+            prev, cur = cur, nxt[0]
+            if len(nbrs[cur]) != 2:
+                return path, length
+            path.append(cur)
+
+    pruned = 0
+    while True:
+        leaves = [i for i in range(n) if alive[i] and len(nbrs[i]) == 1]
+        if len(leaves) <= max_leaves:
+            break
+        best, best_score = None, np.inf
+        for lf in leaves:
+            path, length = branch(lf)
+            end = path[-1]
+            junction = next(iter(k for k in nbrs[end] if k not in path), None)
+            if junction is None or len(nbrs[junction]) < 3:
+                continue  # the tree is a single path: nothing to prune
+            threshold = max(1.5 * rad[junction], min_len)
+            if points is not None and vertex_node is not None:
+                carried = np.isin(owner[vertex_node], path)
+                if carried.any():
+                    reach = np.linalg.norm(points[carried] - nodes[junction], axis=1).max()
+                else:
+                    reach = length
+                protrusion = reach - rad[junction]
+            else:
+                protrusion = length + rad[lf] - rad[junction]
+            score = protrusion / threshold
+            if score < best_score:
+                best, best_score = (path, junction), score
+        if best is None or best_score >= 1.0:
+            break
+        path, junction = best
+        for k in path:
+            alive[k] = False
+            owner[owner == k] = junction
+            for m in nbrs[k]:
+                nbrs[m].discard(k)
+            nbrs[k] = set()
+        pruned += 1
+
+    keep_rows, keep_cols, keep_w = [], [], []
+    for (i, j), w in wts.items():
+        if alive[i] and alive[j] and j in nbrs[i]:
+            keep_rows.append(i)
+            keep_cols.append(j)
+            keep_w.append(w)
+    pruned_adj = sp.csr_matrix((keep_w, (keep_rows, keep_cols)), shape=(n, n))
+    deg = np.diff(pruned_adj.indptr)
+    leaves = np.flatnonzero(alive & (deg == 1))
+    return Tree(nodes=nodes, radius=rad, adj=pruned_adj, alive=alive, owner=owner,
+                leaves=leaves, pruned=pruned, components=ncomp, loops=max(loops, 0))
+
+
+def surface_radius(nodes: np.ndarray, surface_points: np.ndarray) -> np.ndarray:
+    """Distance from each node to the nearest surface sample (N,), in mesh units.
+
+    The radius of the largest ball centred on the node that stays inside a closed surface;
+    used instead of a mean vertex distance because junction nodes of a curve skeleton carry
+    far-away vertices and would look much fatter than they are.
+    """
+    d, _ = cKDTree(surface_points).query(nodes)
+    return d

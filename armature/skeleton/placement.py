@@ -1,0 +1,419 @@
+"""Joint placement: the 17 canonical joints and their End Sites from the recognized body.
+
+The curve skeleton says *which* surface belongs to which limb (every mesh vertex is mapped
+to a node, every node to a body part); the joints are then read off that surface in the
+body frame (``up``, ``forward``, ``left``):
+
+- ankles: where the foot begins — the lowest height at which the leg's cross-section is
+  still as short front-to-back as the shin — on the shin's centre line;
+- hips (thigh joints): on the thigh's centre line just below the crotch (the highest point
+  of the gap between the legs), a fraction of the thigh radius above it;
+- knees and elbows: where the limb's centre line bends most when it is bent, otherwise
+  halfway along the limb (thigh ≈ shin, upper arm ≈ forearm);
+- wrists: where the hand begins — the narrowest cross-section of the distal forearm;
+- shoulders: on the arm's centre line where it enters the torso's outline (the torso's
+  half-width at the shoulder junction, less the upper arm's radius);
+- Hips (root), Spine, Chest: on the torso's centre line (centroids of horizontal slices
+  of the torso surface), Hips between the thigh joints, Chest at the armpits;
+- Neck and Head: the bottom and the top of the narrowest stretch of the head branch;
+- End Sites: the head top, the fingertip and the toe tip (surface points).
+
+Everything is in the input mesh's coordinates and units; the only constants are ratios
+(of the character's height along up, or of a limb's own length or radius), so the result is
+the same at any scale and in any orientation.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.sparse import csgraph
+
+from armature.skeleton.graph import Tree
+from armature.skeleton.recognize import Body
+
+JOINTS = ["Hips", "Spine", "Chest", "Neck", "Head",
+          "LeftShoulder", "LeftElbow", "LeftWrist",
+          "RightShoulder", "RightElbow", "RightWrist",
+          "LeftHip", "LeftKnee", "LeftAnkle",
+          "RightHip", "RightKnee", "RightAnkle"]
+PARENTS = {"Hips": None, "Spine": "Hips", "Chest": "Spine", "Neck": "Chest", "Head": "Neck",
+           "LeftShoulder": "Chest", "LeftElbow": "LeftShoulder", "LeftWrist": "LeftElbow",
+           "RightShoulder": "Chest", "RightElbow": "RightShoulder", "RightWrist": "RightElbow",
+           "LeftHip": "Hips", "LeftKnee": "LeftHip", "LeftAnkle": "LeftKnee",
+           "RightHip": "Hips", "RightKnee": "RightHip", "RightAnkle": "RightKnee"}
+END_SITES = {"Head": "HeadTop", "LeftWrist": "LeftHandTip", "RightWrist": "RightHandTip",
+             "LeftAnkle": "LeftToeTip", "RightAnkle": "RightToeTip"}
+
+
+def _unit(v):
+    n = np.linalg.norm(v)
+    return v / n if n > 0 else v
+
+
+class Polyline:
+    """A centre line (K, 3) with arc-length parametrisation."""
+
+    def __init__(self, pts: np.ndarray):
+        pts = np.asarray(pts, dtype=np.float64)
+        keep = np.r_[True, np.linalg.norm(np.diff(pts, axis=0), axis=1) > 0]
+        self.pts = pts[keep] if keep.sum() >= 2 else pts[:2]
+        seg = np.linalg.norm(np.diff(self.pts, axis=0), axis=1)
+        self.s = np.r_[0.0, np.cumsum(seg)]
+        self.length = float(self.s[-1])
+
+    def at(self, s: float) -> np.ndarray:
+        s = float(np.clip(s, 0.0, self.length))
+        return np.array([np.interp(s, self.s, self.pts[:, k]) for k in range(3)])
+
+    def project(self, p: np.ndarray) -> np.ndarray:
+        """Arc length of the closest point of the polyline for each point (P, 3) → (P,)."""
+        a, b = self.pts[:-1], self.pts[1:]
+        ab = b - a
+        L2 = np.maximum((ab ** 2).sum(1), 1e-300)
+        t = np.clip(np.einsum("pkd,kd->pk", p[:, None, :] - a[None], ab) / L2, 0, 1)
+        q = a[None] + t[..., None] * ab[None]
+        d = np.linalg.norm(p[:, None, :] - q, axis=2)
+        k = np.argmin(d, axis=1)
+        return self.s[k] + t[np.arange(len(p)), k] * np.sqrt(L2[k])
+
+    def bend(self, s0: float, s1: float, window: float) -> tuple[float, float]:
+        """(arc length, angle in degrees) of the strongest bend between s0 and s1, comparing
+        the directions over ``window`` before and after each sample."""
+        best = (0.5 * (s0 + s1), 0.0)
+        for s in np.linspace(s0, s1, 41):
+            a = _unit(self.at(s) - self.at(s - window))
+            b = _unit(self.at(s + window) - self.at(s))
+            ang = float(np.degrees(np.arccos(np.clip(np.dot(a, b), -1, 1))))
+            if ang > best[1]:
+                best = (float(s), ang)
+        return best
+
+
+def _smooth(pts: np.ndarray, passes: int = 2) -> np.ndarray:
+    """Light Laplacian smoothing of a polyline, ends fixed (removes node zig-zag)."""
+    p = pts.copy()
+    for _ in range(passes):
+        if len(p) < 3:
+            break
+        p[1:-1] = 0.25 * p[:-2] + 0.5 * p[1:-1] + 0.25 * p[2:]
+    return p
+
+
+def _segment_vertices(tree: Tree, body: Body, vertex_node: np.ndarray) -> np.ndarray:
+    """Body-part label per vertex: 0 torso, 1 head, 2 left arm, 3 right arm, 4 left leg,
+    5 right leg. Nodes off the kept paths (a dropped extra branch) go to the nearest path
+    node along the tree."""
+    n = len(tree.nodes)
+    label = np.full(n, -1)
+    order = [("torso", 0), ("head", 1), ("LeftArm", 2), ("RightArm", 3),
+             ("LeftLeg", 4), ("RightLeg", 5)]
+    for name, lab in order:
+        path = body.paths[name]
+        inner = path[1:] if name != "torso" else path
+        label[inner] = lab
+    label[body.pelvis] = 0
+    label[body.neck] = 0
+    on = np.flatnonzero(label >= 0)
+    missing = np.flatnonzero((label < 0) & tree.alive)
+    if len(missing):
+        _, _, src = csgraph.dijkstra(tree.adj, directed=False, indices=on, min_only=True,
+                                     return_predecessors=True)
+        ok = src[missing] >= 0
+        label[missing[ok]] = label[src[missing[ok]]]
+    label[label < 0] = 0
+    return label[tree.owner[vertex_node]]
+
+
+def place_joints(tree: Tree, body: Body, points: np.ndarray, faces: np.ndarray,
+                 vertex_node: np.ndarray) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """Joint positions (name → (3,)) and End Site positions (joint name → (3,)).
+
+    points (V, 3) / faces (F, 3): the input mesh; vertex_node (V,): each vertex's
+    curve-skeleton node.
+    """
+    up, fw, lf = body.up, body.forward, body.left
+    P = np.asarray(points, dtype=np.float64)
+    part = _segment_vertices(tree, body, vertex_node)
+    y = P @ up
+    floor, top = float(y.min()), float(y.max())
+    H = top - floor
+    nodes = tree.nodes
+    joints: dict[str, np.ndarray] = {}
+    ends: dict[str, np.ndarray] = {}
+
+    def frame(p):  # (lat, fwd, up) coordinates
+        return np.stack([p @ lf, p @ fw, p @ up], axis=-1)
+
+    def from_frame(c):
+        return c[0] * lf + c[1] * fw + c[2] * up
+
+    # ---- legs ---------------------------------------------------------------------------
+    leg_info = {}
+    for side, lab in (("Left", 4), ("Right", 5)):
+        V = P[part == lab]
+        if len(V) < 10:  # the leg owns almost no surface: fall back to its nodes
+            V = nodes[body.paths[f"{side}Leg"]]
+        vy = V @ up
+        sole = float(vy.min())
+        ext = []
+        heights = sole + H * np.linspace(0.005, 0.14, 28)
+        for h0 in heights:
+            sl = V[np.abs(vy - h0) < 0.008 * H]
+            ext.append(np.ptp(sl @ fw) if len(sl) >= 3 else np.nan)
+        ext = np.array(ext)
+        shin = np.nanmedian(ext[heights > sole + 0.09 * H]) if np.any(~np.isnan(ext)) else np.nan
+        ankle_h = sole + 0.045 * H
+        if np.isfinite(shin):
+            foot_like = np.flatnonzero(ext > 1.35 * shin)
+            if len(foot_like):
+                ankle_h = float(np.clip(heights[foot_like.max()], sole + 0.015 * H,
+                                        sole + 0.08 * H))
+        shin_sl = V[(vy > ankle_h + 0.015 * H) & (vy < ankle_h + 0.06 * H)]
+        if len(shin_sl) < 3:
+            shin_sl = V[np.argsort(np.abs(vy - ankle_h))[:10]]
+        c = frame(shin_sl.mean(0))
+        ankle = from_frame(np.array([c[0], c[1], ankle_h]))
+        foot = V[vy < sole + 0.05 * H]
+        toe = foot[np.argmax(foot @ fw)] if len(foot) else nodes[body.feet[0]]
+        leg_info[side] = dict(V=V, vy=vy, sole=sole, ankle=ankle, toe=toe)
+        joints[f"{side}Ankle"] = ankle
+        ends[f"{side}Ankle"] = toe
+
+    # crotch: the first surface met going up between the legs (rays cast along up from
+    # between the ankles, across the body's depth)
+    lat_l = float(np.median(leg_info["Left"]["V"] @ lf))
+    lat_r = float(np.median(leg_info["Right"]["V"] @ lf))
+    mid_lat = 0.5 * (lat_l + lat_r)
+    ankle_top = max(float(joints["LeftAnkle"] @ up), float(joints["RightAnkle"] @ up))
+    crotch = _crotch_height(P, faces, part, up, fw, lf, mid_lat, ankle_top, floor, H)
+    for side in ("Left", "Right"):
+        info = leg_info[side]
+        V, vy = info["V"], info["vy"]
+        # the thigh: body surface (not arms) on this side of the mid plane just below the
+        # crotch — independent of where the curve skeleton splits the legs
+        sign = 1.0 if side == "Left" else -1.0
+        side_mask = np.isin(part, (0, 4, 5)) & (sign * (P @ lf - mid_lat) > 0)
+        thigh = P[side_mask & (y < crotch - 0.03 * H) & (y > crotch - 0.09 * H)]
+        if len(thigh) < 3:
+            thigh = V[np.argsort(np.abs(vy - (crotch - 0.05 * H)))[:10]]
+        c = frame(thigh.mean(0))
+        hip = from_frame(np.array([c[0], c[1], crotch + 0.04 * H]))
+        joints[f"{side}Hip"] = hip
+        # knee: bend of the leg centre line between hip and ankle, else halfway
+        line = _between(hip, info["ankle"], _smooth(nodes[body.paths[f"{side}Leg"]]))
+        knee = _limb_middle(line, 0.0, line.length, hip, info["ankle"], P[side_mask])
+        joints[f"{side}Knee"] = knee
+
+    # ---- torso --------------------------------------------------------------------------
+    T = P[part == 0]
+    ty = T @ up
+
+    def torso_centre(h0: float) -> np.ndarray:
+        sl = T[np.abs(ty - h0) < 0.02 * H]
+        if len(sl) < 5:
+            sl = T[np.argsort(np.abs(ty - h0))[:20]]
+        c = frame(sl.mean(0))
+        return from_frame(np.array([c[0], c[1], h0]))
+
+    hip_mid = 0.5 * (joints["LeftHip"] + joints["RightHip"])
+    hips_h = float(hip_mid @ up) + 0.015 * H
+
+    # ---- arms ---------------------------------------------------------------------------
+    shoulder_h = []
+    for side, lab in (("Left", 2), ("Right", 3)):
+        V = P[part == lab]
+        path = body.paths[f"{side}Arm"]
+        cl = _smooth(nodes[path])
+        if len(V) < 10:
+            V = nodes[path]
+        end_dir = _unit(cl[-1] - cl[max(0, int(0.8 * len(cl)) - 1)])
+        tip = V[np.argmax((V - cl[-1]) @ end_dir)]
+        line = Polyline(np.vstack([cl, tip]))
+        s_all = line.project(V)
+        # shoulder: where the arm line leaves the torso's outline (the torso's half-width
+        # around the height where the arm starts)
+        sign = 1.0 if side == "Left" else -1.0
+        grid = np.linspace(0, line.length, 200)
+        start_h = float(line.at(0.15 * line.length) @ up)
+        band = T[np.abs(ty - start_h) < 0.04 * H]
+        centre_lat = float(np.median(band @ lf)) if len(band) >= 5 else float(cl[0] @ lf)
+        half_w = (float(np.quantile(sign * (band @ lf - centre_lat), 0.95))
+                  if len(band) >= 5 else 0.08 * H)
+        lat_along = np.array([sign * (line.at(s) @ lf - centre_lat) for s in grid])
+        k = np.flatnonzero(lat_along >= half_w)
+        s_sh = float(grid[k[0]]) if len(k) else 0.2 * line.length
+        s_sh = float(np.clip(s_sh, 0.05 * line.length, 0.35 * line.length))
+        shoulder = line.at(s_sh)
+        # wrist: narrowest cross-section of the distal arm (hand widens, forearm thickens)
+        s_tip = line.length
+        prof_s = np.linspace(s_sh + 0.55 * (s_tip - s_sh), s_sh + 0.88 * (s_tip - s_sh), 16)
+        width = []
+        for s in prof_s:
+            ring = V[np.abs(s_all - s) < 0.02 * line.length]
+            width.append(np.ptp(ring @ _ortho(line, s, up)) if len(ring) >= 3 else np.inf)
+        width = np.array(width)
+        s_prior = s_sh + 0.78 * (s_tip - s_sh)
+        if np.isfinite(width).any():
+            wmin = np.nanmin(width)
+            ok = np.flatnonzero(width <= wmin * 1.08)
+            s_w = float(prof_s[ok[np.argmin(np.abs(prof_s[ok] - s_prior))]])
+            s_w = 0.5 * (s_w + s_prior)
+        else:
+            s_w = s_prior
+        wrist = line.at(s_w)
+        elbow = _limb_middle(line, s_sh, s_w, shoulder, wrist, V)
+        joints[f"{side}Shoulder"] = shoulder
+        joints[f"{side}Elbow"] = elbow
+        joints[f"{side}Wrist"] = wrist
+        ends[f"{side}Wrist"] = tip
+        shoulder_h.append(float(shoulder @ up))
+
+    # ---- neck and head --------------------------------------------------------------------
+    Hd = P[part == 1]
+    head_path = body.paths["head"]
+    hcl = _smooth(nodes[head_path])
+    head_top = (Hd[np.argmax(Hd @ up)] if len(Hd) else hcl[-1])
+    sh_h = float(np.mean(shoulder_h))
+    top_h = float(head_top @ up)
+    # narrowest stretch between the shoulders and the head top: horizontal slices of the
+    # head and torso surface
+    HT = P[np.isin(part, (0, 1))]
+    hty = HT @ up
+    hs = np.linspace(sh_h, top_h - 0.05 * H, 30)
+    r = []
+    for h0 in hs:
+        sl = HT[np.abs(hty - h0) < 0.01 * H]
+        r.append(np.ptp(sl @ lf) if len(sl) >= 4 else np.inf)
+    r = np.array(r)
+    if np.isfinite(r).any():
+        k = int(np.nanargmin(r))
+        rmin = r[k]
+        lo = k
+        while lo > 0 and r[lo - 1] < 1.3 * rmin:
+            lo -= 1
+        hi = k
+        while hi < len(r) - 1 and r[hi + 1] < 1.3 * rmin:
+            hi += 1
+        neck_h, head_h = float(hs[lo]), float(hs[hi])
+    else:
+        neck_h, head_h = sh_h + 0.04 * H, sh_h + 0.1 * H
+    # the narrowest stretch is noisy on coarse or clothed meshes: average it with the
+    # usual neck base a little above the shoulder joints
+    neck_h = 0.5 * (neck_h + sh_h + 0.04 * H)
+    head_h = 0.5 * (head_h + neck_h + 0.05 * H)
+    neck_h = float(np.clip(neck_h, sh_h + 0.01 * H, top_h - 0.12 * H))
+    head_h = float(np.clip(head_h, neck_h + 0.025 * H, top_h - 0.06 * H))
+
+    def head_centre(h0):
+        sl = HT[np.abs(hty - h0) < 0.015 * H]
+        if len(sl) < 4:
+            sl = HT[np.argsort(np.abs(hty - h0))[:10]]
+        c = frame(sl.mean(0))
+        return from_frame(np.array([c[0], c[1], h0]))
+
+    joints["Neck"] = head_centre(neck_h)
+    joints["Head"] = head_centre(head_h)
+    ends["Head"] = head_top
+
+    chest_h = sh_h - 0.03 * H
+    joints["Hips"] = torso_centre(hips_h)
+    chest_h = min(chest_h, neck_h - 0.02 * H)
+    joints["Chest"] = torso_centre(chest_h)
+    joints["Spine"] = torso_centre(hips_h + 0.3 * (chest_h - hips_h))
+    # the spine chain sits on the mid-sagittal plane between the thigh joints; the chest
+    # level with the shoulder joints front-to-back (slices there also cut backpacks,
+    # breasts and collars), the spine between hips and chest
+    sh_mid = frame(0.5 * (joints["LeftShoulder"] + joints["RightShoulder"]))
+    hips_f = frame(joints["Hips"])
+    for name in ("Hips", "Spine", "Chest", "Neck", "Head"):
+        c = frame(joints[name])
+        if name in ("Hips", "Spine"):
+            c[0] = mid_lat
+        if name == "Chest":
+            c[1] = sh_mid[1]
+        if name == "Spine":
+            c[1] = 0.7 * hips_f[1] + 0.3 * sh_mid[1]
+        joints[name] = from_frame(c)
+    return joints, ends
+
+
+def _between(p0: np.ndarray, p1: np.ndarray, pts: np.ndarray) -> Polyline:
+    """A polyline p0 → (the points of ``pts`` that project strictly between p0 and p1, in
+    order, and within 15 % of |p1 - p0| of the chord) → p1: the limb centre line between
+    two joints."""
+    d = p1 - p0
+    t = (pts - p0) @ d / max(float(d @ d), 1e-300)
+    off = np.linalg.norm(pts - p0 - t[:, None] * d, axis=1)
+    # nodes far from the chord belong elsewhere (a pelvis junction the legs branch from)
+    inner = pts[(t > 0.02) & (t < 0.98) & (off < 0.15 * np.linalg.norm(d))]
+    inner = inner[np.argsort((inner - p0) @ d)]
+    return Polyline(np.vstack([p0, inner, p1]))
+
+
+def _crotch_height(P, faces, part, up, fw, lf, mid_lat, ankle_top, floor, H) -> float:
+    """Height (along up) of the crotch: median first hit of rays cast up from between the
+    ankles; falls back to 47 % of the height when the legs are not separated (a robe)."""
+    import trimesh
+
+    body = np.isin(part, (0, 4, 5))
+    T = P[body]
+    depth_c = float(np.median(T[np.abs(T @ up - (floor + 0.5 * H)) < 0.05 * H] @ fw)) \
+        if np.any(np.abs(T @ up - (floor + 0.5 * H)) < 0.05 * H) else float(np.median(T @ fw))
+    start = ankle_top + 0.05 * H
+    offsets = np.linspace(-0.03, 0.03, 7) * H
+    origins = np.array([mid_lat * lf + (depth_c + o) * fw + start * up for o in offsets])
+    dirs = np.tile(up, (len(origins), 1))
+    mesh = trimesh.Trimesh(P, faces, process=False)
+    loc, ray_idx, _ = mesh.ray.intersects_location(origins, dirs, multiple_hits=True)
+    hits = []
+    for r in range(len(origins)):
+        h = loc[ray_idx == r] @ up
+        h = h[h > start]
+        if len(h):
+            hits.append(h.min())
+    lo, hi = floor + 0.3 * H, floor + 0.62 * H
+    hits = [h for h in hits if lo <= h <= hi]
+    if len(hits) < 2:
+        return floor + 0.47 * H
+    return float(np.median(hits))
+
+
+def _ortho(line: Polyline, s: float, up: np.ndarray) -> np.ndarray:
+    """A unit direction across the limb at ``s`` (perpendicular to the limb, in the plane
+    spanned with up where possible) — the hand's width direction in a T- or A-pose."""
+    d = _unit(line.at(s + 0.02 * line.length) - line.at(s - 0.02 * line.length))
+    w = np.cross(d, up)
+    if np.linalg.norm(w) < 0.3:
+        w = np.cross(d, np.roll(up, 1))
+    return _unit(w)
+
+
+def _limb_middle(line: Polyline, s0: float, s1: float, p0: np.ndarray, p1: np.ndarray,
+                 V: np.ndarray) -> np.ndarray:
+    """The knee/elbow between joints p0 and p1 (at arc lengths s0, s1 of the limb's centre
+    line ``line``). A straight limb: the centre of the limb's surface where it crosses the
+    plane halfway between p0 and p1 (thigh ≈ shin, upper arm ≈ forearm). A clearly bent
+    one: the centre-line point farthest from the p0–p1 chord, blended in as the bend angle
+    p0 → point → p1 grows from 20° to 40°."""
+    L = max(s1 - s0, 1e-12)
+    d = p1 - p0
+    chord = float(np.linalg.norm(d))
+    mid = 0.5 * (p0 + p1)
+    straight = line.at(s0 + 0.5 * L)
+    if len(V) and chord > 0:
+        t = (V - p0) @ d / chord ** 2
+        near = (np.abs(t - 0.5) < 0.04) & (np.linalg.norm(V - mid, axis=1) < 0.35 * chord)
+        if near.sum() >= 4:
+            straight = V[near].mean(0)
+    if chord <= 0:
+        return straight
+    cand = np.array([line.at(x) for x in np.linspace(s0 + 0.3 * L, s0 + 0.7 * L, 41)])
+    t = (cand - p0) @ d / chord ** 2
+    off = np.linalg.norm(cand - p0 - t[:, None] * d, axis=1)
+    c = cand[int(np.argmax(off))]
+    a, b = _unit(c - p0), _unit(p1 - c)
+    ang = float(np.degrees(np.arccos(np.clip(a @ b, -1.0, 1.0))))
+    if ang > 20:
+        w = min(1.0, (ang - 20) / 20)
+        return w * c + (1 - w) * straight
+    return straight

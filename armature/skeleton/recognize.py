@@ -1,0 +1,329 @@
+"""Body recognition on the pruned curve-skeleton tree: head, hands, feet, up and facing.
+
+Which extremity is which comes from the tree's *shape*, not from the coordinate axes, so it
+works in any orientation and at any scale. For every way of naming five extremities
+(head ``h``, hands ``a, b``, feet ``c, d``) the tree distances between the tips give, via
+Gromov products ``g(x; y, z) = (d(x,y) + d(x,z) - d(y,z)) / 2`` (the distance from ``x`` to
+the point where the paths to ``y`` and ``z`` part):
+
+- the head-to-pelvis distance ``g(h; c, d)`` and the head-to-shoulder distances
+  ``g(h; a, c)``, ``g(h; b, c)`` (an arm must leave the torso above the pelvis);
+- the branch lengths of the head, both arms and both legs, and the torso length.
+
+A human naming has symmetric arms and legs, a head branch clearly shorter than the legs,
+a torso shorter than about 1.5 legs, and legs that continue the torso (they leave the
+pelvis away from the head, not sideways as a quadruped's do). The naming with the least
+cost wins; if even that one breaks a hard limit the input is refused with
+:class:`~armature.errors.NotHumanError`.
+
+Up axis: from the feet to the head tip, snapped to ±X/±Y/±Z within 15°.
+Facing: the feet — the surface below the ankles sticks out forward of the shins (toes are
+longer than heels). Fallback when the feet give no clear direction (both under 1 % of the
+height, or pointing opposite ways): the knees (they bend forward); if neither, the usual
+modelling convention (+Z for a Y-up character, -Y for a Z-up one, else the axis most
+perpendicular to up and to the shoulder line). Left = up × forward (right-handed axes),
+the character's own left.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from armature.errors import NotHumanError
+from armature.skeleton.graph import Tree
+
+AXES = {"+x": (1, 0, 0), "-x": (-1, 0, 0), "+y": (0, 1, 0), "-y": (0, -1, 0),
+        "+z": (0, 0, 1), "-z": (0, 0, -1)}
+SNAP_DEGREES = 15.0
+MAX_COST = 12.0  # above this the best naming is too far from human proportions
+
+
+@dataclass
+class Body:
+    """A recognized body on the tree (node indices into ``tree.nodes``).
+
+    head, hands (left, right), feet (left, right): extremity (leaf) nodes.
+    pelvis: where the leg paths meet the head path; shoulders (left, right): where each
+    arm's path leaves the head-to-pelvis path; neck: the shoulder junction nearer the head.
+    paths: node index arrays — "torso" pelvis→neck, "head" neck→head tip, "LeftArm" /
+    "RightArm" shoulder junction→hand tip, "LeftLeg" / "RightLeg" pelvis→foot tip.
+    up, forward, left: unit (3,) vectors in mesh coordinates; up_axis / forward_axis the
+    snapped axis name ("+y", …) or None; forward_source how facing was decided.
+    cost: the naming's cost (0 = textbook proportions); features: the measured ratios.
+    """
+
+    head: int
+    hands: tuple[int, int]
+    feet: tuple[int, int]
+    pelvis: int
+    neck: int
+    shoulders: tuple[int, int]
+    paths: dict[str, np.ndarray]
+    up: np.ndarray
+    forward: np.ndarray
+    left: np.ndarray
+    up_axis: str | None
+    forward_axis: str | None
+    up_source: str
+    forward_source: str
+    cost: float
+    features: dict[str, float] = field(default_factory=dict)
+    extremities: int = 5
+
+
+def parse_axis(spec: str | None) -> np.ndarray | None:
+    """``"auto"``/None → None; ``"+y"``, ``"-z"``, … → unit vector. ValueError otherwise."""
+    if spec is None or str(spec).lower() == "auto":
+        return None
+    key = str(spec).lower().strip()
+    if key in ("x", "y", "z"):
+        key = "+" + key
+    if key not in AXES:
+        raise ValueError(f"axis must be auto or one of {', '.join(AXES)}, got {spec!r}")
+    return np.array(AXES[key], dtype=np.float64)
+
+
+def snap_axis(v: np.ndarray, degrees: float = SNAP_DEGREES) -> tuple[np.ndarray, str | None]:
+    """Snap a unit vector to the nearest ±X/±Y/±Z if within ``degrees``; (vector, name)."""
+    best = max(AXES, key=lambda k: float(np.dot(v, AXES[k])))
+    if float(np.dot(v, AXES[best])) >= np.cos(np.radians(degrees)):
+        return np.array(AXES[best], dtype=np.float64), best
+    return v / np.linalg.norm(v), None
+
+
+def axis_name(v: np.ndarray) -> str | None:
+    for k, a in AXES.items():
+        if np.allclose(v, a, atol=1e-9):
+            return k
+    return None
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    n = np.linalg.norm(v)
+    return v / n if n > 0 else v
+
+
+# Soft ranges of a human naming (ratios to the mean leg branch length): (low, high) inside
+# which the cost is zero, and hard limits outside which the naming is not human at all.
+_SOFT = {"head": (0.12, 0.6), "torso": (0.3, 1.5), "arm": (0.5, 1.4)}
+_WIDTH = {"head": 0.25, "torso": 0.5, "arm": 0.25}
+# (the torso limit is loose: curve skeletons of characters whose thighs touch split the
+# legs low, at the knees)
+_HARD = {"head": (0.03, 0.9), "torso": (0.1, 4.0), "arm": (0.3, 2.5)}
+
+
+def _range_cost(x: float, lo: float, hi: float, width: float = 0.25) -> float:
+    if x <= 0:
+        return 1e6
+    if x < lo:
+        return (np.log(lo / x) / width) ** 2
+    if x > hi:
+        return (np.log(x / hi) / width) ** 2
+    return 0.0
+
+
+def _naming_features(M: np.ndarray, h, a, b, c, d) -> dict[str, float] | None:
+    """Branch lengths of one naming from the tip distance matrix ``M``; None if impossible."""
+    def g(x, y, z):
+        return 0.5 * (M[x, y] + M[x, z] - M[y, z])
+
+    hp = g(h, c, d)
+    ha, hb = g(h, a, c), g(h, b, c)
+    # the arms must leave the head-pelvis path strictly above the pelvis, and the legs meet
+    # below both arms (the same attachment measured against the other leg)
+    if not (ha < hp and hb < hp and g(h, a, d) < hp and g(h, b, d) < hp):
+        return None
+    la, lb = M[a, h] - ha, M[b, h] - hb
+    lc, ld = M[c, h] - hp, M[d, h] - hp
+    lh = min(ha, hb)
+    torso = hp - lh
+    leg = 0.5 * (lc + ld)
+    if min(la, lb, lc, ld, lh, leg) <= 0:
+        return None
+    return {"head": lh / leg, "torso": torso / leg, "arm": 0.5 * (la + lb) / leg,
+            "arm_asym": abs(np.log(la / lb)), "leg_asym": abs(np.log(lc / ld)),
+            "shoulder_gap": abs(ha - hb) / max(torso, 1e-12), "leg_len": leg,
+            "head_len": lh, "torso_len": torso, "arm_len": 0.5 * (la + lb)}
+
+
+def _naming_cost(f: dict[str, float]) -> tuple[float, str | None]:
+    """(cost, reason it is not human or None)."""
+    cost = (f["arm_asym"] / 0.15) ** 2 + (f["leg_asym"] / 0.15) ** 2
+    cost += (max(0.0, f["shoulder_gap"] - 0.3) / 0.3) ** 2
+    reason = None
+    for k, (lo, hi) in _SOFT.items():
+        cost += _range_cost(f[k], lo, hi, _WIDTH[k])
+        hlo, hhi = _HARD[k]
+        if not (hlo <= f[k] <= hhi) and reason is None:
+            what = {"head": "head branch", "torso": "torso", "arm": "arms"}[k]
+            reason = f"its {what} is {f[k]:.2f}× the leg length"
+    if f["arm_asym"] > 0.7 or f["leg_asym"] > 0.7:
+        reason = reason or "its limbs are not in symmetric pairs"
+    return float(cost), reason
+
+
+def recognize(tree: Tree, points: np.ndarray, vertex_node: np.ndarray, *,
+              up: np.ndarray | None = None, forward: np.ndarray | None = None) -> Body:
+    """Name the extremities of ``tree`` and find up/forward/left.
+
+    points (V, 3) are the input mesh vertices and vertex_node (V,) their curve-skeleton
+    node (used for the facing). ``up`` / ``forward`` force those directions (unit vectors
+    in mesh coordinates). Raises NotHumanError naming what was found.
+    """
+    leaves = [int(x) for x in tree.leaves]
+    k = len(leaves)
+    if k < 5 or k > 8:
+        raise NotHumanError(f"not a recognizable human: found {k} extremities, expected 5 "
+                            "(head, two hands, two feet)")
+    dist, pred = tree.distances(leaves)
+    M = dist[:, leaves]
+    best = None
+    reasons = []
+    for subset in itertools.combinations(range(k), 5):
+        for h in subset:
+            rest = [x for x in subset if x != h]
+            for pair in itertools.combinations(rest, 2):
+                a, b = pair
+                c, d = [x for x in rest if x not in pair]
+                f = _naming_features(M, h, a, b, c, d)
+                if f is None:
+                    continue
+                cost, reason = _naming_cost(f)
+                # legs continue the torso: the pelvis→feet direction points away from the
+                # head (a quadruped's legs leave its body sideways)
+                pelvis = int(np.argmin(dist[h] + dist[c] + dist[d]))
+                upper = a if M[h, a] + M[h, c] - M[a, c] <= M[h, b] + M[h, c] - M[b, c] else b
+                neck = int(np.argmin(dist[h] + dist[upper] + dist[c]))
+                axis = _unit(tree.nodes[neck] - tree.nodes[pelvis])
+                feet = _unit(0.5 * (tree.nodes[leaves[c]] + tree.nodes[leaves[d]]) - tree.nodes[pelvis])
+                along = float(np.dot(axis, feet))
+                if along > -0.5:
+                    reason = reason or "its legs do not continue its torso"
+                cost += (max(0.0, along + 0.8) / 0.3) ** 2
+                # an extremity left out must be minor next to the legs (a spur, a weapon)
+                kept = [x for x in range(k) if x in subset]
+                for x in range(k):
+                    if x not in subset:
+                        reach = min(0.5 * (M[x, y] + M[x, z] - M[y, z])
+                                    for y, z in itertools.combinations(kept, 2))
+                        cost += 4.0 * (reach / f["leg_len"]) ** 2
+                cand = (cost, reason, subset, h, a, b, c, d, f, pelvis, neck)
+                if reason is not None:
+                    reasons.append((cost, reason))
+                if best is None or (reason is None, -cost) > (best[1] is None, -best[0]):
+                    best = cand
+    if best is not None and best[1] is None and best[0] > MAX_COST:
+        best = (best[0], f"its proportions are far from a human's (cost {best[0]:.0f})",
+                *best[2:])
+    if best is None or best[1] is not None:
+        why = best[1] if best is not None else min(reasons)[1] if reasons else "no naming gives a head, two arms and two legs"
+        raise NotHumanError(f"not a recognizable human: found {k} extremities but {why}")
+    cost, _, subset, h, a, b, c, d, f, pelvis, neck = best
+
+    nodes = tree.nodes
+    L = leaves
+
+    def path_between(i_leaf: int, target: int) -> np.ndarray:
+        return tree.path(pred[i_leaf], target)[::-1]  # target → leaf
+
+    shoulder_a = int(np.argmin(dist[h] + dist[a] + dist[c]))
+    shoulder_b = int(np.argmin(dist[h] + dist[b] + dist[c]))
+    neck = shoulder_a if dist[h][shoulder_a] <= dist[h][shoulder_b] else shoulder_b
+    head_tip, feet_mid = nodes[L[h]], 0.5 * (nodes[L[c]] + nodes[L[d]])
+
+    # --- up ------------------------------------------------------------------------------
+    if up is not None:
+        up_v, up_name, up_source = _unit(np.asarray(up, float)), axis_name(up), "forced"
+    else:
+        raw = _unit(head_tip - feet_mid)
+        up_v, up_name = snap_axis(raw)
+        up_source = "feet to head"
+
+    # --- forward -------------------------------------------------------------------------
+    owner_of_vertex = tree.owner[vertex_node]
+    leg_paths = {c: path_between(c, pelvis), d: path_between(d, pelvis)}
+    if forward is not None:
+        fw = np.asarray(forward, float) - np.dot(forward, up_v) * up_v
+        if np.linalg.norm(fw) < 1e-6:
+            raise NotHumanError("the forced forward axis is parallel to the up axis")
+        fw, fw_source = _unit(fw), "forced"
+    else:
+        fw, fw_source = _facing(points, owner_of_vertex, leg_paths, nodes, up_v,
+                                _unit(nodes[L[a]] - nodes[L[b]]))
+    fw_snapped, fw_name = snap_axis(fw) if forward is None else (fw, axis_name(fw))
+    if abs(np.dot(fw_snapped, up_v)) < 1e-9:
+        fw = fw_snapped
+    else:
+        fw_name = None
+    left_v = _unit(np.cross(up_v, fw))
+
+    # --- left / right --------------------------------------------------------------------
+    centre = nodes[neck]
+    if np.dot(nodes[L[a]] - centre, left_v) < np.dot(nodes[L[b]] - centre, left_v):
+        a, b = b, a
+        shoulder_a, shoulder_b = shoulder_b, shoulder_a
+    if np.dot(nodes[L[c]] - nodes[pelvis], left_v) < np.dot(nodes[L[d]] - nodes[pelvis], left_v):
+        c, d = d, c
+    paths = {
+        "torso": tree.path(csg_pred(tree, pelvis), neck),
+        "head": path_between(h, neck),
+        "LeftArm": path_between(a, shoulder_a),
+        "RightArm": path_between(b, shoulder_b),
+        "LeftLeg": path_between(c, pelvis),
+        "RightLeg": path_between(d, pelvis),
+    }
+    return Body(head=L[h], hands=(L[a], L[b]), feet=(L[c], L[d]), pelvis=pelvis, neck=neck,
+                shoulders=(shoulder_a, shoulder_b), paths=paths, up=up_v, forward=fw,
+                left=left_v, up_axis=up_name, forward_axis=fw_name, up_source=up_source,
+                forward_source=fw_source, cost=cost,
+                features={k2: float(v) for k2, v in f.items()}, extremities=k)
+
+
+def csg_pred(tree: Tree, source: int) -> np.ndarray:
+    return tree.distances([source])[1][0]
+
+
+def _facing(points, owner_of_vertex, leg_paths, nodes, up, hand_line):
+    """Facing direction perpendicular to ``up``; (unit vector, source description)."""
+    height = float(np.ptp(points @ up))
+    votes = []
+    knee_votes = []
+    for path in leg_paths.values():
+        mask = np.isin(owner_of_vertex, path[len(path) // 3:])
+        if mask.sum() < 8:
+            continue
+        p = points[mask]
+        y = p @ up
+        sole = y.min()
+        foot = p[y < sole + 0.04 * height]
+        shin = p[(y > sole + 0.08 * height) & (y < sole + 0.16 * height)]
+        if len(foot) < 3 or len(shin) < 3:
+            continue
+        v = foot.mean(0) - shin.mean(0)
+        votes.append(v - np.dot(v, up) * up)
+        # knee: the middle of the leg sits forward of the hip–ankle line when bent
+        seg = nodes[path]
+        mid = seg[len(seg) // 2] - 0.5 * (seg[0] + seg[-1])
+        knee_votes.append(mid - np.dot(mid, up) * up)
+    if len(votes) == 2:
+        v0, v1 = votes
+        if np.dot(v0, v1) > 0 and np.linalg.norm(v0 + v1) > 0.02 * height:
+            return _unit(v0 + v1), "feet"
+    elif len(votes) == 1 and np.linalg.norm(votes[0]) > 0.01 * height:
+        return _unit(votes[0]), "feet"
+    if len(knee_votes) == 2 and np.dot(*knee_votes) > 0 and \
+            np.linalg.norm(knee_votes[0] + knee_votes[1]) > 0.02 * height:
+        return _unit(knee_votes[0] + knee_votes[1]), "knees"
+    # modelling convention: Y-up faces +Z, Z-up faces -Y; otherwise the axis most
+    # perpendicular to up and to the shoulder line
+    name = snap_axis(up)[1]
+    if name in ("+y", "-y"):
+        return np.array([0.0, 0.0, 1.0]), "convention"
+    if name in ("+z", "-z"):
+        return np.array([0.0, -1.0, 0.0]), "convention"
+    side = hand_line - np.dot(hand_line, up) * up
+    fw = np.cross(up, _unit(side))
+    return _unit(fw), "convention"
