@@ -1,0 +1,62 @@
+"""``armature motion RECORDING -o OUT.bvh``: a Kinect-family recording -> BVH motion."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    from armature.kinect import FORMATS
+
+    p = sub.add_parser(
+        "motion", help="convert a skeleton recording (Kinect v1/v2, Azure, MSR, NTU, generic) to BVH",
+        description="Convert a skeleton recording to a BVH motion with fixed bone lengths "
+                    "(Y up, right-handed, T-pose rest facing +Z, canonical joint names).")
+    p.add_argument("recording", help="the recording file")
+    p.add_argument("-o", "--output", required=True, help="output .bvh")
+    p.add_argument("--format", default="auto", choices=("auto",) + FORMATS,
+                   help="input format (default: detected from the content)")
+    p.add_argument("--body", type=int, default=None,
+                   help="body id to convert (default: the body tracked in most frames)")
+    p.add_argument("--filter", default="one-euro", choices=("one-euro", "none"),
+                   help="jitter filter on joint positions (default one-euro)")
+    p.add_argument("--min-cutoff", type=float, default=None,
+                   help="One Euro min cutoff, Hz (default 2.0)")
+    p.add_argument("--beta", type=float, default=None,
+                   help="One Euro speed coefficient, Hz per m/s (default 1.0)")
+    p.add_argument("--fps", type=float, default=None,
+                   help="output frame rate (default: the recording's nominal rate)")
+    p.add_argument("--units", default="cm", choices=("cm", "m", "mm"),
+                   help="output length unit (default cm)")
+    p.add_argument("--max-gap", type=float, default=None,
+                   help="longest gap in seconds that is interpolated; longer ones hold (default 0.5)")
+    p.add_argument("--symmetric", action="store_true",
+                   help="make left and right bone lengths equal")
+    p.add_argument("--report", default=None, help="write a JSON report here")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from armature.bvh import write_bvh
+    from armature.fileio import atomic_output
+    from armature.motion import OneEuroParams, convert_file
+
+    kw = {}
+    if args.max_gap is not None:
+        kw["max_gap"] = args.max_gap
+    if args.min_cutoff is not None or args.beta is not None:
+        d = OneEuroParams()
+        kw["one_euro_params"] = OneEuroParams(
+            min_cutoff=d.min_cutoff if args.min_cutoff is None else args.min_cutoff,
+            beta=d.beta if args.beta is None else args.beta)
+    motion, report = convert_file(args.recording, format=args.format, body=args.body,
+                                  filter=args.filter, fps=args.fps, units=args.units,
+                                  symmetric=args.symmetric, **kw)
+    write_bvh(motion, args.output)
+    if args.report:
+        report["output"] = str(args.output)
+        with atomic_output(args.report, "w", encoding="utf-8") as f:
+            json.dump(report, f, indent=2)
+            f.write("\n")
+    return 0

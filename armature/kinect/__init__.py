@@ -1,0 +1,124 @@
+"""Readers of Kinect-family skeleton recordings -> one normalized :class:`Recording`.
+
+>>> rec = read_recording("take.csv")          # format detected from the content
+>>> rec = read_recording("take.txt", format="msr-action3d")
+
+Formats (:data:`FORMATS`): Kinect v2 CSV, Kinect v1 text (UTKinect), MSR Action3D
+``skeleton3D.txt``, Azure Kinect Body Tracking JSON, NTU RGB+D ``.skeleton``, and
+Armature's generic CSV / JSON (``docs/recording-formats.md``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+from armature.errors import InputFormatError, UnsupportedFormatError
+
+from .recording import INFERRED, MISSING, TRACKED, Recording
+
+__all__ = ["FORMATS", "INFERRED", "MISSING", "TRACKED", "Recording", "detect_format",
+           "read_recording"]
+
+FORMATS = ("kinect-v2-csv", "kinect-v1-text", "msr-action3d", "azure-json", "ntu-skeleton",
+           "generic-csv", "generic-json")
+
+_TEXT_READERS = {
+    "kinect-v2-csv": "read_kinect_v2_csv", "kinect-v1-text": "read_kinect_v1_text",
+    "msr-action3d": "read_msr_action3d", "ntu-skeleton": "read_ntu_skeleton",
+    "generic-csv": "read_generic_csv",
+}
+_JSON_READERS = {"azure-json": "read_azure_json", "generic-json": "read_generic_json"}
+
+
+def _first_lines(text: str, n: int) -> list[str]:
+    out = []
+    for line in text.splitlines():
+        s = line.strip()
+        if s and not s.startswith("#"):
+            out.append(s)
+            if len(out) == n:
+                break
+    return out
+
+
+def _is_number(s: str) -> bool:
+    try:
+        float(s)
+    except ValueError:
+        return False
+    return True
+
+
+def detect_format(text: str, name: str = "", doc: dict | None = None) -> str | None:
+    """The format of a recording from its content (the file name only breaks ties)."""
+    head = text.lstrip()[:1]
+    if head in ("{", "["):
+        if doc is None:
+            return None
+        if isinstance(doc, dict) and "joint_names" in doc and "frames" in doc:
+            return "azure-json"
+        if isinstance(doc, dict) and "joints" in doc and "frames" in doc:
+            return "generic-json"
+        return None
+    lines = _first_lines(text, 3)
+    if not lines:
+        return None
+    first = lines[0]
+    if "," in first:
+        cells = [c.strip() for c in first.rstrip(",").split(",")]
+        if {"frame", "joint", "x", "y", "z"} <= {c.lower() for c in cells}:
+            return "generic-csv"
+        if all(_is_number(c) for c in cells) and len(cells) >= 101 and (len(cells) - 1) % 4 == 0:
+            return "kinect-v2-csv"
+        return None
+    toks = first.split()
+    if not all(_is_number(t) for t in toks):
+        return None
+    if len(toks) == 61:
+        return "kinect-v1-text"
+    if len(toks) == 4:
+        return "msr-action3d"
+    if len(toks) == 1 and len(lines) >= 3 and lines[1].split()[0].isdigit() \
+            and len(lines[2].split()) == 10:
+        return "ntu-skeleton"
+    if len(toks) == 1 and name.endswith(".skeleton"):
+        return "ntu-skeleton"
+    return None
+
+
+def read_recording(path: str | os.PathLike, format: str = "auto") -> Recording:
+    """Read a skeleton recording; ``format`` is ``"auto"`` or one of :data:`FORMATS`.
+
+    Raises UnsupportedFormatError when the format cannot be recognised and
+    InputFormatError (naming file and line or frame) when the file is malformed.
+    """
+    from . import readers
+
+    path = Path(path)
+    if format != "auto" and format not in FORMATS:
+        raise UnsupportedFormatError(f"unknown recording format {format!r}; "
+                                     f"supported: {', '.join(FORMATS)}")
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except UnicodeDecodeError:
+        raise UnsupportedFormatError(f"{path}: not a text recording; supported: "
+                                     f"{', '.join(FORMATS)}") from None
+    doc = None
+    if format in _JSON_READERS or (format == "auto" and text.lstrip()[:1] in ("{", "[")):
+        try:
+            doc = json.loads(text)
+        except json.JSONDecodeError as e:
+            raise InputFormatError(f"{path}: line {e.lineno}: invalid JSON ({e.msg})") from None
+        if not isinstance(doc, dict):
+            raise InputFormatError(f"{path}: the JSON document must be an object")
+    fmt = detect_format(text, path.name, doc) if format == "auto" else format
+    if fmt is None:
+        raise UnsupportedFormatError(f"{path}: not a recognised recording; supported: "
+                                     f"{', '.join(FORMATS)} (use --format to force one)")
+    if fmt in _JSON_READERS:
+        if doc is None:
+            raise InputFormatError(f"{path}: {fmt} needs a JSON document")
+        return getattr(readers, _JSON_READERS[fmt])(path, doc)
+    return getattr(readers, _TEXT_READERS[fmt])(path, text)

@@ -1,0 +1,123 @@
+"""Joint layouts of the Kinect family and the names Armature gives their joints.
+
+Every reader renames the sensor's joints to the canonical names of CONVENTIONS.md where
+one applies (``Hips``, ``Spine``, ``Chest``, ``Neck``, ``Head``, ``LeftShoulder`` = upper
+arm, ``LeftElbow``, ``LeftWrist``, ``LeftHip``, ``LeftKnee``, ``LeftAnkle`` and the Right
+ones) and to readable names for the others (``LeftHand``, ``LeftHandTip``, ``LeftThumb``,
+``LeftFoot``, ``LeftCollar``, ``Nose``, ``LeftEye``, ``LeftEar``). ``Left`` is the
+subject's own left. The sensor's own names are kept in ``Recording.source_joint_names``.
+"""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+
+# Kinect v2 JointType 0..24 (also NTU RGB+D).
+KINECT_V2 = [
+    "SpineBase", "SpineMid", "Neck", "Head", "ShoulderLeft", "ElbowLeft", "WristLeft",
+    "HandLeft", "ShoulderRight", "ElbowRight", "WristRight", "HandRight", "HipLeft", "KneeLeft",
+    "AnkleLeft", "FootLeft", "HipRight", "KneeRight", "AnkleRight", "FootRight", "SpineShoulder",
+    "HandTipLeft", "ThumbLeft", "HandTipRight", "ThumbRight",
+]
+# The Kinect v2 SDK's bone hierarchy (child -> parent).
+KINECT_V2_PARENT = {
+    "SpineMid": "SpineBase", "SpineShoulder": "SpineMid", "Neck": "SpineShoulder",
+    "Head": "Neck", "HipLeft": "SpineBase", "HipRight": "SpineBase",
+}
+for _s in ("Left", "Right"):
+    KINECT_V2_PARENT.update({
+        f"Shoulder{_s}": "SpineShoulder", f"Elbow{_s}": f"Shoulder{_s}",
+        f"Wrist{_s}": f"Elbow{_s}", f"Hand{_s}": f"Wrist{_s}", f"HandTip{_s}": f"Hand{_s}",
+        f"Thumb{_s}": f"Wrist{_s}", f"Knee{_s}": f"Hip{_s}", f"Ankle{_s}": f"Knee{_s}",
+        f"Foot{_s}": f"Ankle{_s}",
+    })
+
+# Kinect v1 NUI_SKELETON_POSITION_INDEX order (also UTKinect).
+KINECT_V1 = [
+    "HipCenter", "Spine", "ShoulderCenter", "Head", "ShoulderLeft", "ElbowLeft", "WristLeft",
+    "HandLeft", "ShoulderRight", "ElbowRight", "WristRight", "HandRight", "HipLeft", "KneeLeft",
+    "AnkleLeft", "FootLeft", "HipRight", "KneeRight", "AnkleRight", "FootRight",
+]
+KINECT_V1_PARENT = {
+    "Spine": "HipCenter", "ShoulderCenter": "Spine", "Head": "ShoulderCenter",
+    "HipLeft": "HipCenter", "HipRight": "HipCenter",
+}
+for _s in ("Left", "Right"):
+    KINECT_V1_PARENT.update({
+        f"Shoulder{_s}": "ShoulderCenter", f"Elbow{_s}": f"Shoulder{_s}",
+        f"Wrist{_s}": f"Elbow{_s}", f"Hand{_s}": f"Wrist{_s}", f"Knee{_s}": f"Hip{_s}",
+        f"Ankle{_s}": f"Knee{_s}", f"Foot{_s}": f"Ankle{_s}",
+    })
+
+# MSR Action3D joint order (1-based in the dataset's viewer). The pairs' left/right labels
+# are ambiguous in the literature; the reader resolves them from the body's geometry.
+MSR_ACTION3D = [
+    "ShoulderA", "ShoulderB", "ShoulderCenter", "Spine", "HipA", "HipB", "HipCenter",
+    "ElbowA", "ElbowB", "WristA", "WristB", "HandA", "HandB", "KneeA", "KneeB", "AnkleA",
+    "AnkleB", "FootA", "FootB", "Head",
+]
+
+# Kinect-family name -> Armature name.
+_NAMES = {
+    "SpineBase": "Hips", "SpineMid": "Spine", "SpineShoulder": "Chest", "Neck": "Neck",
+    "Head": "Head", "HipCenter": "Hips", "Spine": "Spine", "ShoulderCenter": "Neck",
+    "PELVIS": "Hips", "SPINE_NAVEL": "Spine", "SPINE_CHEST": "Chest", "NECK": "Neck",
+    "HEAD": "Head", "NOSE": "Nose",
+}
+for _s, _S in (("Left", "LEFT"), ("Right", "RIGHT")):
+    for _k, _c in (("Shoulder", "Shoulder"), ("Elbow", "Elbow"), ("Wrist", "Wrist"),
+                   ("Hand", "Hand"), ("HandTip", "HandTip"), ("Thumb", "Thumb"),
+                   ("Hip", "Hip"), ("Knee", "Knee"), ("Ankle", "Ankle"), ("Foot", "Foot")):
+        _NAMES[f"{_k}{_s}"] = f"{_s}{_c}"
+        _NAMES[f"{_k.upper()}_{_S}"] = f"{_s}{_c}"
+    _NAMES[f"CLAVICLE_{_S}"] = f"{_s}Collar"
+    _NAMES[f"EYE_{_S}"] = f"{_s}Eye"
+    _NAMES[f"EAR_{_S}"] = f"{_s}Ear"
+
+CANONICAL = [
+    "Hips", "Spine", "Chest", "Neck", "Head",
+    "LeftShoulder", "LeftElbow", "LeftWrist", "RightShoulder", "RightElbow", "RightWrist",
+    "LeftHip", "LeftKnee", "LeftAnkle", "RightHip", "RightKnee", "RightAnkle",
+]
+
+
+def armature_name(name: str) -> str:
+    """The Armature name of a sensor joint: canonical, readable, or the name made BVH-safe."""
+    if name in _NAMES:
+        return _NAMES[name]
+    safe = re.sub(r"[^0-9A-Za-z_:.-]+", "_", name.strip())
+    return safe or "Joint"
+
+
+def parents_from_map(names: list[str], parent_of: dict[str, str]) -> np.ndarray:
+    """(J,) parent indices (-1 for roots) from a child -> parent name map."""
+    index = {n: i for i, n in enumerate(names)}
+    return np.array([index.get(parent_of.get(n, ""), -1) for n in names], dtype=np.int64)
+
+
+def parents_from_edges(names: list[str], edges: list[tuple[str, str]], root: str) -> np.ndarray:
+    """Parent indices from undirected bone pairs, the tree hanging from ``root``.
+
+    The Azure Kinect ``bone_list`` lists drawing pairs, not always (parent, child), so the
+    tree is rebuilt by a breadth-first walk from the root. Joints no bone reaches become
+    roots of their own (the motion builder then hangs them from the main root).
+    """
+    index = {n: i for i, n in enumerate(names)}
+    adj: dict[int, list[int]] = {i: [] for i in range(len(names))}
+    for a, b in edges:
+        if a in index and b in index:
+            adj[index[a]].append(index[b])
+            adj[index[b]].append(index[a])
+    parents = np.full(len(names), -1, dtype=np.int64)
+    seen = {index.get(root, 0)}
+    queue = [index.get(root, 0)]
+    while queue:
+        j = queue.pop(0)
+        for c in adj[j]:
+            if c not in seen:
+                seen.add(c)
+                parents[c] = j
+                queue.append(c)
+    return parents

@@ -1,0 +1,514 @@
+"""Readers of the Kinect family of skeleton recordings -> :class:`Recording`.
+
+Layouts are those documented in ``../shared/data/MANIFEST.md``; the generic formats are
+documented in ``docs/recording-formats.md``. Every reader returns positions in metres,
+Y up, right-handed, obtained from the sensor's frame by a *proper* rotation (never a
+mirror), so the recorded trajectory and the subject's handedness are kept.
+"""
+
+from __future__ import annotations
+
+import io
+import re
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from armature.errors import InputFormatError
+
+from .joints import (
+    KINECT_V1,
+    KINECT_V1_PARENT,
+    KINECT_V2,
+    KINECT_V2_PARENT,
+    MSR_ACTION3D,
+    armature_name,
+    parents_from_edges,
+    parents_from_map,
+)
+from .recording import INFERRED, MISSING, TRACKED, Recording
+
+UNIT_SCALE = {"m": 1.0, "cm": 0.01, "mm": 0.001, "dm": 0.1, "in": 0.0254, "ft": 0.3048}
+
+
+def _load_table(path: Path, text: str, delimiter: str | None, ncols: int | None) -> np.ndarray:
+    """Numbers of a delimited text table; InputFormatError naming file and row on failure."""
+    try:
+        arr = np.loadtxt(io.StringIO(text), delimiter=delimiter, ndmin=2, comments="#",
+                         usecols=range(ncols) if ncols else None)
+    except ValueError as e:
+        msg = str(e).splitlines()[-1] if str(e) else "malformed table"
+        raise InputFormatError(f"{path}: {msg}") from None
+    return arr
+
+
+def _rank_within(groups: np.ndarray) -> np.ndarray:
+    """0, 1, 2, … for the successive rows of each group (groups given per row)."""
+    order = np.argsort(groups, kind="stable")
+    g = groups[order]
+    start = np.r_[0, np.flatnonzero(np.diff(g)) + 1]
+    first = np.repeat(start, np.diff(np.r_[start, len(g)]))
+    rank = np.empty(len(g), dtype=np.int64)
+    rank[order] = np.arange(len(g)) - first
+    return rank
+
+
+def _state_confidence(state: np.ndarray) -> np.ndarray:
+    """Kinect trackingState (2 tracked, 1 inferred, 0 not tracked) -> confidence levels."""
+    s = np.rint(state).astype(np.int64)
+    return np.where(s >= 2, TRACKED, np.where(s == 1, INFERRED, MISSING)).astype(np.uint8)
+
+
+def _zero_rows_missing(pos: np.ndarray, conf: np.ndarray) -> None:
+    """Sensors write (0, 0, 0) for a joint they lost: mark it missing, in place."""
+    conf[np.all(pos == 0.0, axis=-1)] = MISSING
+
+
+def _renamed(names: list[str]) -> list[str]:
+    out = [armature_name(n) for n in names]
+    seen: dict[str, int] = {}
+    for i, n in enumerate(out):  # keep names unique even for odd generic inputs
+        if n in seen:
+            seen[n] += 1
+            out[i] = f"{n}_{seen[n]}"
+        else:
+            seen[n] = 0
+    return out
+
+
+# -- Kinect v2 CSV -------------------------------------------------------------------------
+def read_kinect_v2_csv(path: Path, text: str) -> Recording:
+    """Kinect v2 CSV: ``timestamp, (x, y, z, trackingState) × 25`` per body, 100-ns ticks.
+
+    Camera space is already Y up, right-handed, metres. Several lines with one timestamp
+    are several bodies of one frame (numbered 0, 1, … in file order).
+    """
+    arr = _load_table(path, text, ",", 1 + 4 * 25)
+    if len(arr) == 0:
+        raise InputFormatError(f"{path}: no frames")
+    ticks = arr[:, 0]
+    frames, frame_of_row = np.unique(ticks, return_inverse=True)
+    data = arr[:, 1:].reshape(len(arr), 25, 4)
+    pos = data[:, :, :3].copy()
+    conf = _state_confidence(data[:, :, 3])
+    _zero_rows_missing(pos, conf)
+    return Recording(pos, conf, (ticks - frames[0]) * 1e-7, _renamed(KINECT_V2),
+                     parents_from_map(KINECT_V2, KINECT_V2_PARENT), _rank_within(frame_of_row),
+                     frame_of_row, "kinect-v2-csv", str(path), 30.0, list(KINECT_V2))
+
+
+# -- Kinect v1 text (UTKinect) -------------------------------------------------------------
+def read_kinect_v1_text(path: Path, text: str) -> Recording:
+    """Kinect v1 text: ``frameNo x1 y1 z1 … x20 y20 z20`` per line, metres, nominal 30 Hz.
+
+    Frame numbers have gaps (their timestamps say so) and duplicates (the first row of a
+    frame is kept, as a re-send of the same frame).
+    """
+    arr = _load_table(path, text, None, None)
+    if arr.shape[1] != 61:
+        raise InputFormatError(f"{path}: line 1: expected 61 values (frame + 20 × xyz), "
+                               f"got {arr.shape[1]}")
+    fn = np.rint(arr[:, 0]).astype(np.int64)
+    if np.any(np.diff(fn) < 0):
+        bad = int(np.flatnonzero(np.diff(fn) < 0)[0]) + 2
+        raise InputFormatError(f"{path}: line {bad}: frame numbers go backwards")
+    _, keep = np.unique(fn, return_index=True)
+    arr, fn = arr[keep], fn[keep]
+    pos = arr[:, 1:].reshape(len(arr), 20, 3)
+    conf = np.full(pos.shape[:2], TRACKED, dtype=np.uint8)
+    _zero_rows_missing(pos, conf)
+    return Recording(pos, conf, (fn - fn[0]) / 30.0, _renamed(KINECT_V1),
+                     parents_from_map(KINECT_V1, KINECT_V1_PARENT), np.zeros(len(fn)), fn,
+                     "kinect-v1-text", str(path), 30.0, list(KINECT_V1))
+
+
+# -- MSR Action3D --------------------------------------------------------------------------
+def _up_rotation(up: str) -> np.ndarray:
+    """Proper rotation (3×3) taking the axis ``up`` (``+x`` … ``-z``) to +Y."""
+    m = re.fullmatch(r"\s*([+-]?)([xyz])\s*", up.lower())
+    if not m:
+        raise InputFormatError(f"up axis must be one of +x -x +y -y +z -z, got {up!r}")
+    sign = -1.0 if m.group(1) == "-" else 1.0
+    axis = m.group(2)
+    if axis == "y":
+        return np.eye(3) if sign > 0 else np.diag([1.0, -1.0, -1.0])  # half-turn about X
+    if axis == "z":  # quarter turn about X: +z -> +y (sign -1: -z -> +y)
+        return np.array([[1, 0, 0], [0, 0, sign], [0, -sign, 0]], dtype=float)
+    return np.array([[0, -sign, 0], [sign, 0, 0], [0, 0, 1]], dtype=float)  # about Z
+
+
+def _resolve_sides(names: list[str], pos: np.ndarray) -> list[str]:
+    """Name the ``…A``/``…B`` pairs Left/Right from the body's own geometry.
+
+    The subject's left is ``up × facing``. Facing is where the feet point (ankle -> foot,
+    horizontally); without feet, the subject is taken to face the sensor (-Z).
+    """
+    idx = {n: i for i, n in enumerate(names)}
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        facing = np.array([0.0, 0.0, -1.0])
+        toe = [pos[:, idx[f"Foot{s}"]] - pos[:, idx[f"Ankle{s}"]] for s in "AB"]
+        f = np.nanmedian(np.concatenate(toe), axis=0) if np.isfinite(toe[0]).any() else None
+        if f is not None and np.all(np.isfinite(f)) and np.hypot(f[0], f[2]) > 1e-6:
+            facing = np.array([f[0], 0.0, f[2]])
+        left = np.cross([0.0, 1.0, 0.0], facing)
+        side = [np.nanmedian((pos[:, idx[f"{k}A"]] - pos[:, idx[f"{k}B"]]) @ left)
+                for k in ("Shoulder", "Hip", "Elbow", "Knee")]
+    a_is_left = np.nansum(np.sign(side)) >= 0
+    la, lb = ("Left", "Right") if a_is_left else ("Right", "Left")
+    out = []
+    for n in names:
+        if n.endswith("A") and n[:-1] in ("Shoulder", "Hip", "Elbow", "Wrist", "Hand", "Knee",
+                                          "Ankle", "Foot"):
+            out.append(n[:-1] + la)
+        elif n.endswith("B") and n[:-1] in ("Shoulder", "Hip", "Elbow", "Wrist", "Hand", "Knee",
+                                            "Ankle", "Foot"):
+            out.append(n[:-1] + lb)
+        else:
+            out.append(n)
+    return out
+
+
+def read_msr_action3d(path: Path, text: str) -> Recording:
+    """MSR Action3D ``skeleton3D.txt``: 20 lines ``x y z confidence`` per frame, 15 Hz.
+
+    Column 2 is vertical (+Y up when the head is above the hips; otherwise the frame is
+    turned half a turn about X). An all-zero joint is missing; a zero confidence marks
+    the joint inferred. The A/B pairs get Left/Right from the geometry
+    (:func:`_resolve_sides`), assuming the file's axes are right-handed like the Kinect's.
+    """
+    arr = _load_table(path, text, None, None)
+    if arr.shape[1] != 4:
+        raise InputFormatError(f"{path}: line 1: expected 4 values (x y z confidence), "
+                               f"got {arr.shape[1]}")
+    if len(arr) % 20:
+        raise InputFormatError(f"{path}: {len(arr)} lines is not a whole number of 20-joint "
+                               f"frames (frame {len(arr) // 20} is cut short)")
+    data = arr.reshape(-1, 20, 4)
+    pos = data[:, :, :3].copy()
+    conf = np.where(data[:, :, 3] > 0, TRACKED, INFERRED).astype(np.uint8)
+    _zero_rows_missing(pos, conf)
+    pos[conf == MISSING] = np.nan
+    names = _resolve_sides(MSR_ACTION3D, pos)
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        up = np.nanmedian(pos[:, names.index("Head"), 1] - pos[:, names.index("HipCenter"), 1])
+    if np.isfinite(up) and up < 0:
+        pos = pos @ _up_rotation("-y").T
+    F = len(pos)
+    return Recording(pos, conf, np.arange(F) / 15.0, _renamed(names),
+                     parents_from_map(names, KINECT_V1_PARENT), np.zeros(F), np.arange(F),
+                     "msr-action3d", str(path), 15.0, list(MSR_ACTION3D))
+
+
+# -- Azure Kinect Body Tracking JSON ---------------------------------------------------------
+def _body_rows(path: Path, frames: list, body_key: str, pos_key: str, conf_key: str | None,
+               J: int, time_of, id_key: str = "id"):
+    """Rows (frame, body) of a JSON frames list; a frame with no body gives one empty row."""
+    pos_rows, conf_rows, times, bodies, fidx = [], [], [], [], []
+    for f, frame in enumerate(frames):
+        if not isinstance(frame, dict):
+            raise InputFormatError(f"{path}: frame {f}: not an object")
+        t = time_of(frame, f)
+        blist = frame.get(body_key) or []
+        if not blist:
+            pos_rows.append(np.full((J, 3), np.nan))
+            conf_rows.append(np.zeros(J))
+            times.append(t)
+            bodies.append(-1)
+            fidx.append(f)
+            continue
+        for b, body in enumerate(blist):
+            try:
+                p = np.array([[np.nan] * 3 if q is None else q for q in body[pos_key]],
+                             dtype=float)
+            except (KeyError, TypeError, ValueError):
+                raise InputFormatError(f"{path}: frame {f}: body {b}: bad {pos_key!r}") from None
+            if p.shape != (J, 3):
+                raise InputFormatError(f"{path}: frame {f}: body {b}: {pos_key} must be "
+                                       f"{J} × 3, got {'×'.join(map(str, p.shape))}")
+            c = body.get(conf_key) if conf_key else None
+            pos_rows.append(p)
+            conf_rows.append(np.full(J, np.inf) if c is None else np.asarray(c, dtype=float))
+            times.append(t)
+            bodies.append(int(body.get(id_key, b)))
+            fidx.append(f)
+    return (np.array(pos_rows).reshape(-1, J, 3), np.array(conf_rows).reshape(-1, J),
+            np.array(times, dtype=float), np.array(bodies), np.array(fidx))
+
+
+def read_azure_json(path: Path, doc: dict) -> Recording:
+    """Azure Kinect Body Tracking JSON (offline_processor layout).
+
+    Millimetres, depth-camera axes (+X right, +Y down, +Z forward): turned half a turn
+    about X to Y up (a proper rotation). ``bone_list`` gives the hierarchy, rooted at
+    PELVIS. A ``joint_confidence`` list per body, when present, uses the SDK levels
+    (0 none, 1 low, 2 medium, 3 high): 0 -> missing, 1 -> inferred, ≥2 -> tracked.
+    """
+    names = [str(n) for n in doc.get("joint_names") or []]
+    if not names:
+        raise InputFormatError(f"{path}: no joint_names")
+    frames = doc.get("frames")
+    if not isinstance(frames, list):
+        raise InputFormatError(f"{path}: no frames list")
+
+    def time_of(frame, f):
+        t = frame.get("timestamp_usec")
+        return f / 30.0 if t is None else float(t) * 1e-6
+
+    pos, c, ts, bodies, fidx = _body_rows(path, frames, "bodies", "joint_positions",
+                                          "joint_confidence", len(names), time_of, "body_id")
+    conf = np.where(c >= 2, TRACKED, np.where(c >= 1, INFERRED, MISSING)).astype(np.uint8)
+    pos = pos * 1e-3 @ _up_rotation("-y").T
+    _zero_rows_missing(pos, conf)
+    edges = [tuple(map(str, e)) for e in doc.get("bone_list") or [] if len(e) == 2]
+    root = "PELVIS" if "PELVIS" in names else names[0]
+    parents = parents_from_edges(names, edges, root)
+    t0 = ts[0] if len(ts) else 0.0
+    return Recording(pos, conf, ts - t0, _renamed(names), parents, bodies, fidx,
+                     "azure-json", str(path), 30.0, names)
+
+
+# -- NTU RGB+D .skeleton ---------------------------------------------------------------------
+def read_ntu_skeleton(path: Path, text: str) -> Recording:
+    """NTU RGB+D ``.skeleton`` (Kinect v2 camera space, metres, 30 Hz).
+
+    Layout (shahroudy/NTURGB-D read_skeleton_file.m): frame count; per frame a body
+    count; per body a line of 10 values (bodyID clipedEdges handLeftConfidence
+    handLeftState handRightConfidence handRightState isRestricted leanX leanY
+    trackingState), the joint count, then one line of 12 values per joint (x y z depthX
+    depthY colorX colorY orientW orientX orientY orientZ trackingState).
+    """
+    lines = text.splitlines()
+    p = 0
+
+    def line_no() -> int:
+        return p + 1
+
+    def take_int(what: str) -> int:
+        nonlocal p
+        while p < len(lines) and not lines[p].strip():
+            p += 1
+        if p >= len(lines):
+            raise InputFormatError(f"{path}: line {line_no()}: file ends where {what} should be")
+        try:
+            v = int(lines[p].split()[0])
+        except ValueError:
+            raise InputFormatError(f"{path}: line {line_no()}: expected {what}, "
+                                   f"got {lines[p].strip()[:40]!r}") from None
+        p += 1
+        return v
+
+    nframes = take_int("the frame count")
+    J = 25
+    pos_rows, state_rows, bodies, fidx = [], [], [], []
+    for f in range(nframes):
+        nb = take_int(f"the body count of frame {f}")
+        if nb == 0:
+            pos_rows.append(np.full((1, J, 3), np.nan))
+            state_rows.append(np.zeros((1, J)))
+            bodies.append(-1)
+            fidx.append(f)
+        for _ in range(nb):
+            info = lines[p].split() if p < len(lines) else []
+            if len(info) != 10:
+                raise InputFormatError(f"{path}: line {line_no()}: frame {f}: expected 10 body "
+                                       f"values, got {len(info)}")
+            p += 1
+            nj = take_int(f"the joint count of frame {f}")
+            if nj != J:
+                raise InputFormatError(f"{path}: line {p}: frame {f}: expected 25 joints, "
+                                       f"got {nj}")
+            block = lines[p:p + nj]
+            try:
+                vals = np.array(" ".join(block).split(), dtype=float)
+                vals = vals.reshape(nj, 12)
+            except ValueError:
+                raise InputFormatError(f"{path}: line {line_no()}: frame {f}: malformed "
+                                       f"joint lines (12 numbers each expected)") from None
+            p += nj
+            pos_rows.append(vals[None, :, :3])
+            state_rows.append(vals[None, :, 11])
+            bodies.append(int(info[0]))
+            fidx.append(f)
+    if not pos_rows:
+        raise InputFormatError(f"{path}: no frames")
+    pos = np.concatenate(pos_rows)
+    conf = _state_confidence(np.concatenate(state_rows))
+    _zero_rows_missing(pos, conf)
+    fidx_a = np.array(fidx)
+    return Recording(pos, conf, fidx_a / 30.0, _renamed(KINECT_V2),
+                     parents_from_map(KINECT_V2, KINECT_V2_PARENT), np.array(bodies), fidx_a,
+                     "ntu-skeleton", str(path), 30.0, list(KINECT_V2))
+
+
+# -- generic formats ---------------------------------------------------------------------
+_CONF_WORDS = {"tracked": 1.0, "inferred": 0.25, "missing": 0.0, "": 1.0}
+
+
+def _generic_confidence(c: np.ndarray) -> np.ndarray:
+    """Generic confidence (0 missing, (0, 0.5) inferred, ≥ 0.5 tracked) -> levels."""
+    return np.where(c >= 0.5, TRACKED, np.where(c > 0, INFERRED, MISSING)).astype(np.uint8)
+
+
+def _generic_parents(path: Path, names: list[str], given: dict[str, str | None]) -> np.ndarray:
+    """Parents from the file, else from the Kinect layout the names belong to."""
+    if any(v for v in given.values()):
+        for child, par in given.items():
+            if par and par not in given:
+                raise InputFormatError(f"{path}: joint {child!r}: parent {par!r} is not a joint")
+        return parents_from_map(names, {k: v for k, v in given.items() if v})
+    for layout, pmap in ((KINECT_V2, KINECT_V2_PARENT), (KINECT_V1, KINECT_V1_PARENT)):
+        if set(names) <= set(layout):
+            return parents_from_map(names, pmap)
+    # Armature names of a Kinect layout (Hips, LeftShoulder, …)
+    for layout, pmap in ((KINECT_V2, KINECT_V2_PARENT), (KINECT_V1, KINECT_V1_PARENT)):
+        ren = {armature_name(k): armature_name(v) for k, v in pmap.items()}
+        if set(names) <= {armature_name(n) for n in layout}:
+            return parents_from_map(names, ren)
+    raise InputFormatError(f"{path}: joint hierarchy unknown: give each joint's parent "
+                           f"(see docs/recording-formats.md)")
+
+
+def _apply_frame(pos: np.ndarray, units: str, up: str, handedness: str, path: Path):
+    scale = UNIT_SCALE.get(str(units).lower())
+    if scale is None:
+        raise InputFormatError(f"{path}: units must be one of {', '.join(UNIT_SCALE)}, "
+                               f"got {units!r}")
+    pos = pos * scale
+    if str(handedness).lower().startswith("l"):
+        pos = pos * np.array([1.0, 1.0, -1.0])  # left-handed tracker: flip Z to right-handed
+    return pos @ _up_rotation(str(up)).T
+
+
+def read_generic_csv(path: Path, text: str) -> Recording:
+    """Armature generic CSV (docs/recording-formats.md): one row per joint per frame.
+
+    Header ``frame,time,joint,x,y,z,confidence`` (any order; optional ``body`` and
+    ``parent`` columns); ``# key: value`` lines before it set ``units`` (default m),
+    ``up`` (default +y), ``fps`` and ``handedness`` (default right).
+    """
+    import csv
+
+    meta: dict[str, str] = {}
+    lines = text.splitlines()
+    start = 0
+    while start < len(lines) and (not lines[start].strip() or lines[start].lstrip().startswith("#")):
+        m = re.match(r"\s*#\s*([A-Za-z_]+)\s*[:=]\s*(.*?)\s*$", lines[start])
+        if m:
+            meta[m.group(1).lower()] = m.group(2)
+        start += 1
+    reader = csv.reader(lines[start:])
+    try:
+        header = [h.strip().lower() for h in next(reader)]
+    except StopIteration:
+        raise InputFormatError(f"{path}: no header line") from None
+    need = ["frame", "joint", "x", "y", "z"]
+    missing = [c for c in need if c not in header]
+    if missing:
+        raise InputFormatError(f"{path}: line {start + 1}: header lacks {', '.join(missing)}")
+    col = {h: i for i, h in enumerate(header)}
+    names: list[str] = []
+    jindex: dict[str, int] = {}
+    parent_of: dict[str, str | None] = {}
+    rec_f, rec_t, rec_j, rec_b, rec_xyz, rec_c = [], [], [], [], [], []
+    for k, row in enumerate(reader):
+        ln = start + 2 + k
+        if not row or (len(row) == 1 and not row[0].strip()) or row[0].lstrip().startswith("#"):
+            continue
+        if len(row) < len(header):
+            raise InputFormatError(f"{path}: line {ln}: {len(row)} columns, header has "
+                                   f"{len(header)}")
+        try:
+            name = row[col["joint"]].strip()
+            if name not in jindex:
+                jindex[name] = len(names)
+                names.append(name)
+                parent_of[name] = None
+            if "parent" in col and row[col["parent"]].strip():
+                parent_of[name] = row[col["parent"]].strip()
+            rec_f.append(int(float(row[col["frame"]])))
+            t = row[col["time"]].strip() if "time" in col else ""
+            rec_t.append(float(t) if t else np.nan)
+            rec_j.append(jindex[name])
+            rec_b.append(int(float(row[col["body"]])) if "body" in col and row[col["body"]].strip() else 0)
+            xyz = [row[col[a]].strip() for a in "xyz"]
+            rec_xyz.append([float(v) if v and v.lower() != "nan" else np.nan for v in xyz])
+            cs = row[col["confidence"]].strip().lower() if "confidence" in col else ""
+            rec_c.append(_CONF_WORDS[cs] if cs in _CONF_WORDS else float(cs))
+        except (ValueError, KeyError):
+            raise InputFormatError(f"{path}: line {ln}: malformed row {','.join(row)[:60]!r}") from None
+    if not rec_f:
+        raise InputFormatError(f"{path}: no data rows")
+    fr, bd = np.array(rec_f), np.array(rec_b)
+    keys = np.stack([fr, bd], axis=1)
+    uniq, row_of = np.unique(keys, axis=0, return_inverse=True)
+    row_of = row_of.reshape(-1)
+    J = len(names)
+    pos = np.full((len(uniq), J, 3), np.nan)
+    conf_v = np.zeros((len(uniq), J))
+    ji = np.array(rec_j)
+    pos[row_of, ji] = np.array(rec_xyz)
+    conf_v[row_of, ji] = np.array(rec_c)
+    times = np.full(len(uniq), np.nan)
+    times[row_of] = np.array(rec_t)
+    fps = float(meta["fps"]) if "fps" in meta else None
+    frames = uniq[:, 0]
+    if np.isnan(times).any():
+        if fps is None:
+            raise InputFormatError(f"{path}: rows without a time need a '# fps: N' line")
+        times = np.where(np.isnan(times), frames / fps, times)
+    pos = _apply_frame(pos, meta.get("units", "m"), meta.get("up", "+y"),
+                       meta.get("handedness", "right"), path)
+    conf = _generic_confidence(conf_v)
+    _, fidx = np.unique(frames, return_inverse=True)
+    return Recording(pos, conf, times - times.min(), _renamed(names),
+                     _generic_parents(path, names, parent_of), uniq[:, 1], fidx.reshape(-1),
+                     "generic-csv", str(path), fps, names)
+
+
+def read_generic_json(path: Path, doc: dict) -> Recording:
+    """Armature generic JSON (docs/recording-formats.md).
+
+    ``{"fps", "units", "up", "handedness", "joints": [{"name", "parent"}], "frames":
+    [{"time", "positions": [[x, y, z] | null, …], "confidence": [c, …]}]}``; a frame may
+    instead hold ``"bodies": [{"id", "positions", "confidence"}]``.
+    """
+    joints = doc.get("joints")
+    if not isinstance(joints, list) or not joints:
+        raise InputFormatError(f"{path}: 'joints' must be a non-empty list")
+    try:
+        names = [str(j["name"]) if isinstance(j, dict) else str(j) for j in joints]
+        parent_of = {n: (j.get("parent") if isinstance(j, dict) else None)
+                     for n, j in zip(names, joints, strict=True)}
+    except KeyError:
+        raise InputFormatError(f"{path}: every joint needs a 'name'") from None
+    frames = doc.get("frames")
+    if not isinstance(frames, list):
+        raise InputFormatError(f"{path}: 'frames' must be a list")
+    fps = doc.get("fps")
+    fps = float(fps) if fps else None
+
+    def time_of(frame, f):
+        t = frame.get("time")
+        if t is None:
+            if fps is None:
+                raise InputFormatError(f"{path}: frame {f}: no 'time' and no 'fps'")
+            return f / fps
+        return float(t)
+
+    wrapped = [fr if "bodies" in fr else {**fr, "bodies": [fr]} if fr.get("positions") is not None
+               else {**fr, "bodies": []} for fr in frames if isinstance(fr, dict)]
+    if len(wrapped) != len(frames):
+        raise InputFormatError(f"{path}: every frame must be an object")
+    pos, c, ts, bodies, fidx = _body_rows(path, wrapped, "bodies", "positions", "confidence",
+                                          len(names), time_of, "id")
+    c = np.where(np.isinf(c), 1.0, c)
+    pos = _apply_frame(pos, doc.get("units", "m"), doc.get("up", "+y"),
+                       doc.get("handedness", "right"), path)
+    parents = _generic_parents(path, names, {k: (str(v) if v else None)
+                                             for k, v in parent_of.items()})
+    t0 = ts.min() if len(ts) else 0.0
+    return Recording(pos, _generic_confidence(c), ts - t0, _renamed(names), parents, bodies,
+                     fidx, "generic-json", str(path), fps, names)

@@ -1,0 +1,126 @@
+"""Recording -> BVH :class:`~armature.bvh.Motion` (the public pipeline).
+
+1. choose the body (tracked in most frames, or ``body``); 2. trim frames without it at
+both ends; 3. fill untracked joints (interpolate gaps up to ``max_gap`` seconds, hold
+longer ones); 4. put frames on a uniform grid at the nominal rate (or ``fps``);
+5. One Euro filter on positions (``filter="one-euro"``, :class:`OneEuroParams`);
+6. fixed bone lengths (weighted median over the take, optionally symmetric) and a
+T-pose rest (:mod:`.rig`); 7. per-frame local rotations (:mod:`.solve`); the root's
+position channels follow the hips. Output: Y up, right-handed, the recording's own
+world trajectory, lengths in ``units`` (cm by default), ZXY rotation channels.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from armature.bvh.model import Motion, Skeleton
+from armature.errors import ArmatureError
+from armature.kinect import MISSING, TRACKED, Recording, read_recording
+
+from .filters import OneEuroParams, one_euro
+from .prepare import choose_body, fill_gaps, nominal_fps, sample_weights, to_grid, trim
+from .rig import build_rig
+from .solve import solve_rotations
+
+UNITS = {"cm": 100.0, "m": 1.0, "mm": 1000.0}
+ROOT_CHANNELS = ("Xposition", "Yposition", "Zposition", "Zrotation", "Xrotation", "Yrotation")
+JOINT_CHANNELS = ("Zrotation", "Xrotation", "Yrotation")
+DEFAULT_MAX_GAP = 0.5  # seconds
+
+
+def convert_recording(recording: Recording, *, body: int | None = None,
+                      filter: str = "one-euro", fps: float | None = None, units: str = "cm",
+                      max_gap: float = DEFAULT_MAX_GAP, symmetric: bool = False,
+                      one_euro_params: OneEuroParams | None = None,
+                      source: str | None = None) -> tuple[Motion, dict]:
+    """Convert an in-memory recording; returns (motion, report dict).
+
+    filter: ``"one-euro"`` or ``"none"``; fps: output rate (default: the recording's
+    nominal rate); units: ``"cm"``, ``"m"`` or ``"mm"``; max_gap: longest gap (s)
+    interpolated, longer ones are held; symmetric: average left/right bone lengths.
+    Raises ArmatureError ``no tracked body in <source>`` when no body is usable.
+    """
+    src = source or recording.source or "<recording>"
+    if filter not in ("one-euro", "none"):
+        raise ArmatureError(f"unknown filter {filter!r} (one-euro or none)")
+    if units not in UNITS:
+        raise ArmatureError(f"unknown units {units!r} ({', '.join(UNITS)})")
+    if fps is not None and not (0 < fps <= 1000):
+        raise ArmatureError(f"fps must be in (0, 1000], got {fps}")
+    body_id, counts = choose_body(recording, body, src)
+    rec = recording.select_body(body_id)
+    frames_read = rec.num_rows
+    rec, cut_start, cut_end = trim(rec)
+    known = rec.confidence != MISSING
+    if not known.any(axis=0)[rec.joint_names.index("Hips") if "Hips" in rec.joint_names else 0]:
+        raise ArmatureError(f"no tracked body in {src} (the root joint is never tracked)")
+    if np.count_nonzero(np.any(rec.confidence == TRACKED, axis=1)) == 0:
+        raise ArmatureError(f"no tracked body in {src}")
+
+    t = rec.timestamps
+    if np.any(np.diff(t) <= 0):
+        bad = int(np.flatnonzero(np.diff(t) <= 0)[0]) + 1
+        raise ArmatureError(f"{src}: frame {bad + cut_start}: timestamps do not increase")
+    filled_pos, filled = fill_gaps(rec.positions, known, t, max_gap)
+    rate = nominal_fps(rec, fps)
+    weight = sample_weights(rec.confidence, filled)
+    track, weight, resampled = to_grid(filled_pos, weight, t, rate)
+    if filter == "one-euro":
+        params = one_euro_params or OneEuroParams()
+        # joints never seen stay NaN; the filter leaves them so
+        track = one_euro(track, rate, params)
+        filter_report = params.as_dict()
+    else:
+        filter_report = {"name": "none"}
+
+    rig, tr, wt = build_rig(rec.joint_names, rec.parents, rec.positions, rec.confidence,
+                            track, weight, symmetric=symmetric)
+    local = solve_rotations(rig, tr, wt, rate)
+
+    scale = UNITS[units]
+    J = len(rig.names)
+    channels = [ROOT_CHANNELS] + [JOINT_CHANNELS] * (J - 1)
+    skel = Skeleton(rig.names, rig.parents, rig.offsets * scale, channels,
+                    {j: v * scale for j, v in rig.end_sites.items()})
+    translations = np.broadcast_to(skel.offsets, (len(tr), J, 3)).copy()
+    translations[:, 0] = tr[:, 0] * scale
+    motion = Motion(skel, 1.0 / rate, local, translations)
+
+    gaps = {rec.joint_names[j]: int(filled[:, j].sum()) for j in range(rec.num_joints)
+            if filled[:, j].any()}
+    report = {
+        "source": str(src),
+        "format": recording.format,
+        "body": body_id,
+        "bodies": {str(k): v for k, v in counts.items()},
+        "frames_in": int(frames_read),
+        "frames_trimmed": {"start": cut_start, "end": cut_end},
+        "frames_out": int(motion.num_frames),
+        "fps": rate,
+        "frame_time": motion.frame_time,
+        "resampled": bool(resampled),
+        "duration_s": float((motion.num_frames - 1) / rate),
+        "gaps_filled": gaps,
+        "max_gap_s": max_gap,
+        "joints": rig.names,
+        "joints_dropped": rig.dropped,
+        "bone_lengths_m": {rig.names[j]: round(float(rig.lengths[j]), 5) for j in range(1, J)},
+        "symmetric": symmetric,
+        "filter": filter_report,
+        "units": units,
+        "axes": "Y up, right-handed, rest pose facing +Z",
+    }
+    return motion, report
+
+
+def convert_file(path: str | os.PathLike, *, format: str = "auto", body: int | None = None,
+                 filter: str = "one-euro", fps: float | None = None, units: str = "cm",
+                 **kw) -> tuple[Motion, dict]:
+    """Read a recording file and convert it; returns (motion, report dict)."""
+    rec = read_recording(path, format=format)
+    return convert_recording(rec, body=body, filter=filter, fps=fps, units=units,
+                             source=str(Path(path)), **kw)
