@@ -1,0 +1,87 @@
+"""`armature serve` starts uvicorn + one worker, prints the URL, runs a job end to end and
+stops both on SIGTERM; `armature worker` rejects unknown queues in one line."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import httpx
+
+from tests.test_service_support import ROOT, TINY_BVH, env_for, free_port, wait_job
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                with open(f"/proc/{d}/stat") as f:
+                    fields = f.read().rsplit(")", 1)[1].split()
+                if int(fields[1]) == pid:
+                    out.append(int(d))
+            except OSError:
+                continue
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def test_serve_runs_a_job_and_stops_cleanly_on_sigterm(tmp_path):
+    port = free_port()
+    env = env_for(tmp_path / "var", ARMATURE_HEARTBEAT_INTERVAL="0.5")
+    proc = subprocess.Popen([sys.executable, "-c", "import sys; from armature.cli import main; "
+                             "sys.exit(main(sys.argv[1:]))", "serve", "--port", str(port)],
+                            env=env, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True)
+    try:
+        first = proc.stdout.readline()
+        assert f"http://127.0.0.1:{port}" in first, first
+        base = f"http://127.0.0.1:{port}"
+        deadline = time.monotonic() + 30
+        while True:
+            try:
+                if httpx.get(base + "/readyz", timeout=1).status_code == 200:
+                    break
+            except httpx.HTTPError:
+                pass
+            assert time.monotonic() < deadline, "serve did not become ready"
+            time.sleep(0.2)
+        with httpx.Client(base_url=base, timeout=10) as c:
+            r = c.post("/v1/motions", files={"recording": ("w.bvh", TINY_BVH.encode())})
+            assert r.status_code == 202
+            job = wait_job(c, r.headers["location"], timeout=60)
+            assert job["status"] == "succeeded", job
+            assert c.get(job["links"]["motion.bvh"]).content == TINY_BVH.encode()
+        workers = _children(proc.pid)
+        assert workers, "no worker process"
+        grand = [g for w in workers for g in _children(w)]
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(30)
+        assert proc.returncode == 0
+        time.sleep(0.5)
+        assert not [p for p in workers + grand if _alive(p)], "worker processes left behind"
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        for p in _children(proc.pid):
+            os.kill(p, signal.SIGKILL)
+
+
+def test_worker_rejects_unknown_queue(tmp_path):
+    r = subprocess.run([sys.executable, "-c", "import sys; from armature.cli import main; "
+                        "sys.exit(main(sys.argv[1:]))", "worker", "--queues", "mesh,bogus"],
+                       env=env_for(tmp_path / "var"), cwd=ROOT, capture_output=True, text=True,
+                       timeout=60)
+    assert r.returncode == 2
+    assert r.stderr.strip().count("\n") == 0 and "bogus" in r.stderr
