@@ -1,0 +1,204 @@
+"""Laplacian mesh contraction (Au et al. 2008; seed paper §IV-A).
+
+Each iteration solves, in the least-squares sense,
+
+    [ W_L L ]         [    0    ]
+    [  W_H  ]  V'  =  [ W_H V   ]        i.e.  (W_L² LᵀL + W_H²) V' = W_H² V,
+
+with L the cotangent Laplacian of the current (contracting) mesh, then updates
+``W_L ← s_L W_L`` and ``W_H,i ← W_H,i⁰ √(A_i⁰ / A_i)`` (A_i the one-ring area).
+
+Scale: the mesh is first centred and scaled to unit total area, so the same weights
+work for a mesh in millimetres or in metres (L is dimensionless).
+
+Defaults and why (measured on 5k-vertex proxies of the shared humans, the synthetic
+mannequin and Fertility):
+
+* ``wl0 = 0.25·√F`` (F faces): Au's W_L⁰ = 10⁻³√Ā was stated for their normalisation;
+  skeletor's 1/(10√Ā) becomes 0.1·√F at unit total area. Slightly stronger than that
+  contracts limbs in fewer iterations without collapsing thin limbs before thick ones
+  have moved.
+* ``wh0 = 1``, ``sl = 2`` (the seed's and Au's values): doubling W_L per iteration
+  reaches a thin shape in ~6–9 iterations.
+* stop when the area ratio A/A⁰ falls below ``area_ratio=1e-4`` (Au stop on a volume
+  ratio; area is cheaper and also defined for a nearly flat, zero-volume result), after
+  ``max_iterations=15``, or on divergence (non-finite positions, the area growing by
+  more than 10 %, or the mesh expanding), in which case the last good iterate is kept.
+* solver ``qdldl``: the cotangent Laplacian's sparsity never changes (same faces), so
+  the LDLᵀ symbolic analysis is done once and each iteration only refactors
+  numerically. On a 5k-vertex proxy (2 loaded cores) one solve took: qdldl refactor
+  ~8 ms, qdldl first factorisation ~14 ms, SuperLU ~40 ms, Jacobi-PCG warm-started
+  ~60 ms (it needs many iterations as W_L grows and the system becomes ill-conditioned).
+  ``bench/curve_skeleton.py --solvers`` re-measures this.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+
+from armature.contraction.laplacian import cotangent_laplacian, robust_laplacian, vertex_areas
+
+
+@dataclass
+class ContractionResult:
+    """Contracted vertex positions (input units, same order as the input) and history.
+
+    history: one dict per accepted iteration (area_ratio, volume_ratio, wl, seconds).
+    stop_reason: "area_ratio", "max_iterations", "diverged" or "stalled".
+    """
+
+    vertices: np.ndarray
+    iterations: int
+    stop_reason: str
+    history: list[dict] = field(default_factory=list)
+    seconds: float = 0.0
+    refactorizations: int = 0
+    factorizations: int = 0
+
+
+class _SPDSolver:
+    """Solves A X = B for a sequence of SPD matrices, reusing the symbolic analysis if it can."""
+
+    def __init__(self, kind: str):
+        if kind not in ("qdldl", "superlu", "pcg"):
+            raise ValueError(f"unknown solver {kind!r}")
+        self.kind = kind
+        self._qd = None
+        self._pattern: tuple[np.ndarray, np.ndarray] | None = None
+        self.refactorizations = 0
+        self.factorizations = 0
+
+    def solve(self, A: sp.csc_matrix, B: np.ndarray, x0: np.ndarray) -> np.ndarray:
+        if self.kind == "qdldl":
+            import qdldl
+
+            U = sp.triu(A, format="csc")
+            U.sort_indices()
+            same = (
+                self._pattern is not None
+                and np.array_equal(self._pattern[0], U.indptr)
+                and np.array_equal(self._pattern[1], U.indices)
+            )
+            if same:
+                self._qd.update(U, upper=True)
+                self.refactorizations += 1
+            else:
+                self._qd = qdldl.Solver(U, upper=True)
+                self._pattern = (U.indptr.copy(), U.indices.copy())
+                self.factorizations += 1
+            return np.column_stack([self._qd.solve(np.ascontiguousarray(B[:, k])) for k in range(3)])
+        if self.kind == "superlu":
+            from scipy.sparse.linalg import splu
+
+            lu = splu(A.tocsc())
+            self.factorizations += 1
+            return lu.solve(np.ascontiguousarray(B))
+        from scipy.sparse.linalg import LinearOperator, cg
+
+        d = A.diagonal()
+        M = LinearOperator(A.shape, matvec=lambda x: x / d, dtype=np.float64)
+        out = np.empty_like(B)
+        for k in range(3):
+            out[:, k], _ = cg(A, B[:, k], x0=x0[:, k], M=M, rtol=1e-9, maxiter=2000)
+        self.factorizations += 1
+        return out
+
+
+def contract(
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    *,
+    wl0: float | None = None,
+    wh0: float = 1.0,
+    sl: float = 2.0,
+    area_ratio: float = 1e-4,
+    max_iterations: int = 15,
+    max_wl_factor: float = 2048.0,
+    divergence_growth: float = 1.1,
+    laplacian: str = "cotangent",
+    solver: str = "qdldl",
+    progress: Callable[[int, float], None] | None = None,
+) -> ContractionResult:
+    """Contract a closed triangle mesh towards its curve skeleton.
+
+    vertices (V, 3) any units, faces (F, 3). Returns positions in the same units and
+    frame. wl0: initial Laplacian weight (None: 0.25·√F, see the module docstring);
+    wh0: initial attraction weight; sl: W_L growth per iteration; area_ratio: stop when
+    the surface area falls below this fraction of the original; max_wl_factor: W_L stops
+    growing at wl0·max_wl_factor; laplacian: "cotangent" (fixed pattern, default) or
+    "robust"; solver: "qdldl" (default), "superlu" or "pcg". progress(iteration,
+    fraction of the log-area target reached) is called after each iteration.
+    """
+    t0 = time.perf_counter()
+    v_in = np.asarray(vertices, dtype=np.float64)
+    faces = np.asarray(faces, dtype=np.int64)
+    center = v_in.mean(axis=0)
+    a0_total = float(vertex_areas(v_in, faces).sum() / 3.0)
+    if not a0_total > 0:
+        raise ValueError("cannot contract a mesh of zero area")
+    scale = math.sqrt(a0_total)
+    V = (v_in - center) / scale  # unit total area
+
+    lap = cotangent_laplacian if laplacian == "cotangent" else robust_laplacian
+    if laplacian not in ("cotangent", "robust"):
+        raise ValueError(f"unknown laplacian {laplacian!r}")
+    wl = 0.25 * math.sqrt(len(faces)) if wl0 is None else float(wl0)
+    wl_max = wl * max_wl_factor
+    A0 = np.maximum(vertex_areas(V, faces), 1e-300)
+    WH = np.full(len(V), float(wh0))
+    area_prev = 1.0
+    diag0 = float(np.linalg.norm(V.max(0) - V.min(0)))
+    solver_ = _SPDSolver(solver)
+    history: list[dict] = []
+    stop = "max_iterations"
+    it = 0
+    target_log = -math.log(area_ratio)
+    for it in range(1, max_iterations + 1):
+        ti = time.perf_counter()
+        L = lap(V, faces).tocsc()
+        A = (wl * wl) * (L.T @ L) + sp.diags(WH * WH, format="csc")
+        B = (WH * WH)[:, None] * V
+        Vn = solver_.solve(A.tocsc(), B, V)
+        areas = vertex_areas(Vn, faces)
+        area = float(areas.sum() / 3.0)
+        diag = float(np.linalg.norm(Vn.max(0) - Vn.min(0))) if np.isfinite(Vn).all() else math.inf
+        if not np.isfinite(Vn).all() or area > divergence_growth * area_prev or diag > 1.5 * diag0:
+            stop = "diverged"
+            it -= 1
+            break
+        stalled = area > 0.98 * area_prev and wl >= wl_max
+        V = Vn
+        history.append(
+            {
+                "iteration": it,
+                "area_ratio": area,
+                "wl": wl,
+                "seconds": time.perf_counter() - ti,
+            }
+        )
+        if progress is not None:
+            progress(it, min(1.0, -math.log(max(area, 1e-300)) / target_log))
+        if area < area_ratio:
+            stop = "area_ratio"
+            break
+        if stalled:
+            stop = "stalled"
+            break
+        area_prev = area
+        wl = min(wl * sl, wl_max)
+        WH = wh0 * np.sqrt(A0 / np.maximum(areas, 1e-12 * A0))
+    return ContractionResult(
+        vertices=V * scale + center,
+        iterations=it,
+        stop_reason=stop,
+        history=history,
+        seconds=time.perf_counter() - t0,
+        refactorizations=solver_.refactorizations,
+        factorizations=solver_.factorizations,
+    )

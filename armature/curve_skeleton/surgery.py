@@ -1,0 +1,159 @@
+"""Connectivity surgery: collapse a contracted mesh into a 1D graph (Au et al. 2008 §4.2).
+
+Edges are collapsed shortest first (the seed paper's rule) until no triangle is left;
+edges that no longer belong to any triangle are kept as skeleton edges. The surviving
+node takes the centroid of all the contracted vertices merged into it (the seed uses
+the midpoint; the centroid keeps clusters centred where many vertices pile up). The
+result keeps the surface's handles as graph cycles (a tree for a genus-0 body, up to a
+few spurious short cycles that :mod:`armature.curve_skeleton.graph` removes).
+
+Why a Python loop: each collapse changes the neighbourhood it touches and the order of
+the following ones, which no vectorised formulation reproduces; on a 5k-vertex proxy it
+takes ~0.1 s. A bulk pre-merge of edges far shorter than the typical edge (vectorised,
+union-find through scipy) shrinks the work first; those edges sit inside the clusters a
+contraction produces, where collapsing them in any order gives the same graph.
+"""
+
+from __future__ import annotations
+
+import heapq
+
+import numpy as np
+
+
+def _bulk_merge(points: np.ndarray, faces: np.ndarray, eps: float):
+    """Merge vertices joined by mesh edges shorter than ``eps``; returns labels (V,)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    short = np.linalg.norm(points[e[:, 0]] - points[e[:, 1]], axis=1) < eps
+    n = len(points)
+    g = coo_matrix((np.ones(int(short.sum())), (e[short, 0], e[short, 1])), shape=(n, n))
+    _, labels = connected_components(g, directed=False)
+    return labels
+
+
+def collapse_to_graph(
+    points: np.ndarray, faces: np.ndarray, *, premerge: float = 0.05
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Collapse the triangles of a contracted mesh into a graph.
+
+    points (V, 3) contracted positions, faces (F, 3). premerge: edges shorter than this
+    fraction of the median edge length are merged in bulk first (0 disables).
+    Returns nodes (N, 3), edges (E, 2) int64 with i < j, vertex_node (V,) int64.
+    """
+    points = np.asarray(points, dtype=np.float64)
+    faces = np.asarray(faces, dtype=np.int64)
+    if premerge > 0:
+        e = faces[:, [0, 1]]
+        med = float(np.median(np.linalg.norm(points[e[:, 0]] - points[e[:, 1]], axis=1)))
+        labels = _bulk_merge(points, faces, premerge * med) if med > 0 else np.arange(len(points))
+    else:
+        labels = np.arange(len(points))
+    _, labels = np.unique(labels, return_inverse=True)
+    n = int(labels.max()) + 1
+    weight = np.bincount(labels, minlength=n).astype(np.float64)
+    psum = np.zeros((n, 3))
+    for k in range(3):
+        psum[:, k] = np.bincount(labels, weights=points[:, k], minlength=n)
+    pos = psum / weight[:, None]
+
+    tri = labels[faces]
+    ok = (tri[:, 0] != tri[:, 1]) & (tri[:, 1] != tri[:, 2]) & (tri[:, 0] != tri[:, 2])
+    tri = np.unique(np.sort(tri[ok], axis=1), axis=0)
+    # Edges of the merged complex: those of its faces plus mesh edges whose triangles
+    # degenerated in the merge (they are already 1D).
+    all_e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    all_e = np.sort(labels[all_e], axis=1)
+    all_e = np.unique(all_e[all_e[:, 0] != all_e[:, 1]], axis=0)
+
+    nbrs: list[set[int]] = [set() for _ in range(n)]
+    for a, b in all_e.tolist():
+        nbrs[a].add(b)
+        nbrs[b].add(a)
+    node_faces: list[set[int]] = [set() for _ in range(n)]
+    face_list: list[tuple[int, int, int] | None] = [tuple(t) for t in tri.tolist()]
+    for fid, (a, b, c) in enumerate(face_list):
+        node_faces[a].add(fid)
+        node_faces[b].add(fid)
+        node_faces[c].add(fid)
+    n_faces = len(face_list)
+    parent = np.arange(n)
+    alive = np.ones(n, dtype=bool)
+    P = pos.tolist()
+    W = weight.tolist()
+
+    def length(a: int, b: int) -> float:
+        pa, pb = P[a], P[b]
+        return ((pa[0] - pb[0]) ** 2 + (pa[1] - pb[1]) ** 2 + (pa[2] - pb[2]) ** 2) ** 0.5
+
+    heap = []
+    for a, b, c in face_list:
+        for u, v in ((a, b), (b, c), (a, c)):
+            heap.append((length(u, v), u, v))
+    heapq.heapify(heap)
+
+    while n_faces > 0 and heap:
+        d, u, v = heapq.heappop(heap)
+        if not (alive[u] and alive[v]) or v not in nbrs[u]:
+            continue
+        if not (node_faces[u] & node_faces[v]):
+            continue  # a skeleton edge now: keep it
+        cur = length(u, v)
+        if cur > d * (1 + 1e-9) + 1e-300:
+            heapq.heappush(heap, (cur, u, v))
+            continue
+        # collapse v into u
+        wu, wv = W[u], W[v]
+        P[u] = [(P[u][k] * wu + P[v][k] * wv) / (wu + wv) for k in range(3)]
+        W[u] = wu + wv
+        parent[v] = u
+        alive[v] = False
+        for fid in list(node_faces[v]):
+            f = face_list[fid]
+            if u in f:
+                for x in f:
+                    node_faces[x].discard(fid)
+                face_list[fid] = None
+                n_faces -= 1
+                continue
+            g = tuple(u if x == v else x for x in f)
+            key = set(g)
+            dup = any(set(face_list[h]) == key for h in node_faces[u])
+            node_faces[v].discard(fid)
+            if dup:
+                for x in g:
+                    node_faces[x].discard(fid)
+                face_list[fid] = None
+                n_faces -= 1
+            else:
+                face_list[fid] = g
+                node_faces[u].add(fid)
+        node_faces[v] = set()
+        nbrs[u].discard(v)
+        for w in nbrs[v]:
+            if w != u:
+                nbrs[w].discard(v)
+                nbrs[w].add(u)
+                nbrs[u].add(w)
+        nbrs[v] = set()
+        for w in nbrs[u]:
+            if node_faces[u] & node_faces[w]:
+                heapq.heappush(heap, (length(u, w), u, w) if u < w else (length(u, w), w, u))
+
+    # resolve the vertex -> node map through the collapse chains
+    root = parent.copy()
+    for _ in range(64):
+        nxt = root[root]
+        if np.array_equal(nxt, root):
+            break
+        root = nxt
+    keep = np.flatnonzero(alive)
+    new_index = np.full(n, -1, dtype=np.int64)
+    new_index[keep] = np.arange(len(keep))
+    nodes = np.asarray(P, dtype=np.float64)[keep]
+    edges = sorted({(min(a, b), max(a, b)) for a in keep.tolist() for b in nbrs[a]})
+    edges_arr = new_index[np.asarray(edges, dtype=np.int64).reshape(-1, 2)]
+    vertex_node = new_index[root[labels]]
+    return nodes, edges_arr, vertex_node

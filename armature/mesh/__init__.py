@@ -1,0 +1,29 @@
+"""Meshes: loading (trimesh and our own OBJ/glTF readers), validation, proxy preparation.
+
+Heavy libraries (trimesh, pymeshlab) are imported inside the functions that need them.
+"""
+
+from armature.mesh.io import FORMATS, load_mesh, select_part
+from armature.mesh.model import Mesh
+from armature.mesh.proxy import Proxy, prepare_proxy
+from armature.mesh.validate import MAX_FACES, MAX_VERTICES, validate_arrays
+
+
+def mesh_from_arrays(vertices, faces, *, source: str = "", **limits) -> Mesh:
+    """A validated :class:`Mesh` from in-memory arrays (same checks as :func:`load_mesh`)."""
+    v, f = validate_arrays(vertices, faces, source or "mesh", **limits)
+    return Mesh(vertices=v, faces=f, source=source)
+
+
+__all__ = [
+    "FORMATS",
+    "MAX_FACES",
+    "MAX_VERTICES",
+    "Mesh",
+    "Proxy",
+    "load_mesh",
+    "mesh_from_arrays",
+    "prepare_proxy",
+    "select_part",
+    "validate_arrays",
+]

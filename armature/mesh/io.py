@@ -1,0 +1,248 @@
+"""Reading meshes from files: OBJ, PLY, STL, OFF, GLB and glTF (embedded buffers only).
+
+The result is one :class:`~armature.mesh.model.Mesh` in the file's own coordinates and
+units, whatever the number of pieces. PLY, STL and OFF go through trimesh (after their
+headers' counts are checked against the limits, and with ``process=False`` so the file's
+vertex order is kept: ``vertex_node`` maps every input vertex). OBJ is parsed here, to
+keep groups as selectable parts, keep the file's vertex order and name the bad line.
+glTF has its own reader (:mod:`armature.mesh.gltf`) for the skinning rule.
+Archives are never unpacked (trimesh would: NOTES.md).
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from pathlib import Path
+
+import numpy as np
+
+from armature.errors import InputFormatError, UnsupportedFormatError
+from armature.mesh.model import Mesh
+from armature.mesh.validate import MAX_FACES, MAX_VERTICES, check_limits, validate_arrays
+
+FORMATS = ("obj", "ply", "stl", "off", "glb", "gltf")
+_ARCHIVE_MAGIC = (b"PK\x03\x04", b"PK\x05\x06", b"\x1f\x8b", b"7z\xbc\xaf", b"Rar!", b"BZh")
+#: A file larger than this is refused before reading (bytes).
+MAX_FILE_BYTES = 512 * 1024 * 1024
+
+
+def load_mesh(
+    path: str | os.PathLike,
+    *,
+    part: str | None = None,
+    max_vertices: int | None = MAX_VERTICES,
+    max_faces: int | None = MAX_FACES,
+    max_bytes: int | None = MAX_FILE_BYTES,
+) -> Mesh:
+    """Read a triangle mesh (several pieces merged into one) from ``path``.
+
+    part: keep only the named part (OBJ ``g``/``o`` group, glTF mesh or node name),
+    e.g. ``"body"`` for MakeHuman's skin; its unused vertices are dropped (the vertex
+    order of the kept ones is the file's). Raises UnsupportedFormatError for other
+    extensions and archives, InputFormatError (one line naming the file, and the line
+    for OBJ) for malformed content, LimitExceededError above the size limits, and
+    OSError (FileNotFoundError, ...) when the file cannot be read.
+    """
+    p = Path(path)
+    where = str(path)
+    ext = p.suffix.lower().lstrip(".")
+    if ext not in FORMATS:
+        raise UnsupportedFormatError(
+            f"{where}: unsupported mesh type '.{ext}' (read: {', '.join('.' + f for f in FORMATS)})"
+        )
+    size = p.stat().st_size
+    if max_bytes is not None and size > max_bytes:
+        from armature.errors import LimitExceededError
+
+        raise LimitExceededError(f"{where}: {size:,} bytes exceed the limit of {max_bytes:,}")
+    data = p.read_bytes()
+    if data.startswith(_ARCHIVE_MAGIC):
+        raise UnsupportedFormatError(f"{where}: archives are not read; give the mesh file itself")
+    lim = {"max_vertices": max_vertices, "max_faces": max_faces}
+    if ext == "obj":
+        v, f, parts, pieces = _read_obj(where, data, **lim)
+    elif ext in ("glb", "gltf"):
+        from armature.mesh.gltf import read_gltf
+
+        got = read_gltf(where, data, **lim)
+        if not got:
+            raise InputFormatError(f"{where}: the scene holds no triangle mesh")
+        v, f, parts = _concat([(g.name, g.vertices, g.faces) for g in got])
+        pieces = len(got)
+    else:
+        v, f = _read_with_trimesh(where, data, ext, **lim)
+        parts, pieces = {}, 1
+    v, f = validate_arrays(v, f, where, **lim)
+    mesh = Mesh(vertices=v, faces=f, parts=parts, source=where, pieces=pieces)
+    return select_part(mesh, part) if part is not None else mesh
+
+
+def select_part(mesh: Mesh, name: str) -> Mesh:
+    """The sub-mesh of one named part, unused vertices dropped (file order kept)."""
+    if name not in mesh.parts:
+        known = sorted(mesh.parts)
+        shown = ", ".join(known[:12]) + (", ..." if len(known) > 12 else "")
+        raise InputFormatError(
+            f"{mesh.source or 'mesh'}: no part named {name!r}"
+            + (f" (parts: {shown})" if known else " (the file has no named parts)")
+        )
+    faces = mesh.faces[mesh.parts[name]]
+    used = np.unique(faces)
+    remap = np.full(len(mesh.vertices), -1, dtype=np.int64)
+    remap[used] = np.arange(len(used))
+    return Mesh(
+        vertices=mesh.vertices[used],
+        faces=remap[faces],
+        parts={name: np.arange(len(faces))},
+        source=mesh.source,
+        pieces=1,
+    )
+
+
+def _concat(pieces: list[tuple[str, np.ndarray, np.ndarray]]):
+    vs, fs, parts = [], [], {}
+    nv = nf = 0
+    for name, v, f in pieces:
+        if len(f) and (f.min() < 0 or f.max() >= len(v)):
+            raise InputFormatError(f"mesh piece {name!r} has face indices out of range")
+        vs.append(v)
+        fs.append(f + nv)
+        key = name
+        if key in parts:  # the same name twice: keep both under one part
+            parts[key] = np.concatenate([parts[key], np.arange(nf, nf + len(f))])
+        else:
+            parts[key] = np.arange(nf, nf + len(f))
+        nv += len(v)
+        nf += len(f)
+    v = np.concatenate(vs) if vs else np.zeros((0, 3))
+    f = np.concatenate(fs) if fs else np.zeros((0, 3), dtype=np.int64)
+    return v, f, parts
+
+
+def _read_obj(where: str, data: bytes, *, max_vertices, max_faces):
+    """OBJ: ``v`` and ``f`` records (polygons fan-triangulated), ``g``/``o`` groups as parts."""
+    text = data.decode("utf-8", errors="replace")
+    # Cheap pre-count so a huge file is refused before we build Python lists.
+    check_limits(
+        len(re.findall(rb"(?m)^\s*v\s", data)),
+        len(re.findall(rb"(?m)^\s*f\s", data)),
+        where,
+        max_vertices=max_vertices,
+        max_faces=max_faces,
+    )
+    verts: list[list[float]] = []
+    tris: list[tuple[int, int, int]] = []
+    tri_line: list[int] = []
+    tri_group: list[int] = []
+    groups: dict[str, int] = {}
+    current = groups.setdefault("default", 0)
+    for lineno, raw in enumerate(text.splitlines(), 1):
+        line = raw.strip()
+        if not line or line[0] == "#":
+            continue
+        tag, _, rest = line.partition(" ")
+        if tag == "v":
+            parts = rest.split()
+            try:
+                verts.append([float(parts[0]), float(parts[1]), float(parts[2])])
+            except (ValueError, IndexError):
+                raise InputFormatError(f"{where}: line {lineno}: bad vertex {raw.strip()[:60]!r}") from None
+        elif tag == "f":
+            try:
+                idx = [int(t.split("/", 1)[0]) for t in rest.split()]
+            except ValueError:
+                raise InputFormatError(f"{where}: line {lineno}: bad face {raw.strip()[:60]!r}") from None
+            if len(idx) < 3:
+                raise InputFormatError(f"{where}: line {lineno}: a face needs at least 3 vertices")
+            n = len(verts)
+            for k, i in enumerate(idx):
+                if i == 0:
+                    raise InputFormatError(f"{where}: line {lineno}: vertex index 0 (OBJ counts from 1)")
+                idx[k] = i - 1 if i > 0 else n + i
+            for k in range(1, len(idx) - 1):
+                tris.append((idx[0], idx[k], idx[k + 1]))
+                tri_line.append(lineno)
+                tri_group.append(current)
+        elif tag in ("g", "o"):
+            name = rest.strip() or "default"
+            current = groups.setdefault(name, len(groups))
+    if not verts:
+        raise InputFormatError(f"{where}: no vertices ('v' lines)")
+    if not tris:
+        raise InputFormatError(f"{where}: no faces ('f' lines)")
+    v = np.asarray(verts, dtype=np.float64)
+    f = np.asarray(tris, dtype=np.int64)
+    bad = (f < 0) | (f >= len(v))
+    if bad.any():
+        k = int(np.flatnonzero(bad.any(axis=1))[0])
+        raise InputFormatError(
+            f"{where}: line {tri_line[k]}: face refers to vertex {int(f[k][bad[k]][0]) + 1} "
+            f"but the file has {len(v)} vertices"
+        )
+    g = np.asarray(tri_group, dtype=np.int64)
+    names = {i: n for n, i in groups.items()}
+    parts = {names[i]: np.flatnonzero(g == i) for i in np.unique(g)}
+    return v, f, parts, len(parts)
+
+
+_PLY_ELEMENT = re.compile(rb"^element\s+(\w+)\s+(\d+)\s*$", re.M)
+
+
+def _header_counts(where: str, data: bytes, ext: str) -> tuple[int, int] | None:
+    """Vertex and face counts announced by a PLY / OFF / binary-STL header, if any."""
+    if ext == "ply":
+        end = data.find(b"end_header")
+        if not data.startswith(b"ply") or end < 0:
+            raise InputFormatError(f"{where}: not a PLY file (no 'ply' ... 'end_header' header)")
+        counts = {m.group(1): int(m.group(2)) for m in _PLY_ELEMENT.finditer(data[:end])}
+        return counts.get(b"vertex", 0), counts.get(b"face", 0)
+    if ext == "off":
+        tokens = []
+        for line in data[:65536].splitlines():
+            line = line.split(b"#", 1)[0].strip()
+            if line:
+                tokens.extend(line.split())
+            if len(tokens) >= 4:
+                break
+        if tokens and tokens[0].endswith(b"OFF"):
+            tokens = tokens[1:]
+        try:
+            return int(tokens[0]), int(tokens[1])
+        except (IndexError, ValueError):
+            raise InputFormatError(f"{where}: not an OFF file (no vertex/face counts)") from None
+    if ext == "stl" and not data[:5].lower() == b"solid" and len(data) >= 84:
+        n = int(np.frombuffer(data, dtype="<u4", count=1, offset=80)[0])
+        if 84 + 50 * n != len(data):
+            raise InputFormatError(
+                f"{where}: binary STL header says {n} triangles but the file size does not match"
+            )
+        return 3 * n, n
+    return None
+
+
+def _read_with_trimesh(where: str, data: bytes, ext: str, *, max_vertices, max_faces):
+    counts = _header_counts(where, data, ext)
+    if counts is not None:
+        check_limits(*counts, where, max_vertices=max_vertices, max_faces=max_faces)
+    import io
+
+    import trimesh
+
+    try:
+        loaded = trimesh.load(io.BytesIO(data), file_type=ext, process=False, force="mesh")
+    except Exception as e:  # trimesh raises many types for malformed files
+        msg = str(e).splitlines()[0][:120] if str(e) else type(e).__name__
+        raise InputFormatError(f"{where}: not a readable {ext.upper()} file ({msg})") from None
+    v = np.asarray(getattr(loaded, "vertices", np.zeros((0, 3))))
+    f = np.asarray(getattr(loaded, "faces", np.zeros((0, 3), dtype=np.int64)))
+    if counts is not None and ext in ("ply", "off"):
+        if len(v) != counts[0] or (counts[1] and len(f) > counts[1] * 8):
+            raise InputFormatError(
+                f"{where}: header announces {counts[0]} vertices but {len(v)} were read (truncated?)"
+            )
+    if ext == "stl" and len(v):
+        # STL is a triangle soup: weld exactly equal corners (lossless) into shared vertices.
+        v, inv = np.unique(v, axis=0, return_inverse=True)
+        f = inv.reshape(-1)[f]
+    return v, f

@@ -1,0 +1,238 @@
+"""The contraction proxy: one closed, manifold surface of a working size, from any input.
+
+Steps (pymeshlab, in a size-normalised frame so absolute tolerances mean the same thing
+for a mesh in millimetres or metres):
+
+1. merge duplicate / coincident vertices, drop duplicate, degenerate and unreferenced
+   elements;
+2. when the result is open, non-manifold or in several pieces (most game characters),
+   rebuild one closed envelope (:func:`voxel_envelope`: rasterise, dilate, fill, smoothed
+   distance, marching cubes) and keep its largest shell (the outer envelope);
+3. decimate (quadric edge collapse, topology kept) to about ``target_vertices``.
+
+The proxy is returned in the INPUT mesh's coordinates and units.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from armature.errors import InputFormatError
+from armature.mesh.model import Mesh
+
+#: Cell of the volumetric envelope, as a fraction of the bounding-box diagonal
+#: (about 0.8 % of a standing human's height: fingers fuse, limbs stay apart).
+ENVELOPE_CELL = 0.005
+#: Dilation of the rasterised surface, in cells (seals cracks and open seams; 1.5 made
+#: spurious tunnels on the Quaternius and Robot characters).
+ENVELOPE_OFFSET_CELLS = 1.0
+
+
+@dataclass(frozen=True)
+class Proxy:
+    """A closed manifold proxy of a mesh, input coordinates and units.
+
+    enveloped: True when the surface was rebuilt as a volumetric envelope (input open,
+    non-manifold or multi-piece). genus: of the proxy (0 for a body without handles).
+    stats: timings (s) and counts of each step.
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    enveloped: bool
+    genus: int
+    stats: dict = field(default_factory=dict)
+
+
+def _topology(ms) -> dict:
+    t = ms.get_topological_measures()
+    return {
+        "boundary_edges": int(t["boundary_edges"]),
+        "components": int(t["connected_components_number"]),
+        "non_manifold_edges": int(t["non_two_manifold_edges"]),
+        "non_manifold_vertices": int(t["non_two_manifold_vertices"]),
+        "genus": int(t["genus"]) if t.get("genus", -1) is not None else -1,
+    }
+
+
+def _is_closed_manifold(topo: dict) -> bool:
+    return (
+        topo["boundary_edges"] == 0
+        and topo["components"] == 1
+        and topo["non_manifold_edges"] == 0
+        and topo["non_manifold_vertices"] == 0
+    )
+
+
+def largest_component(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The connected piece (by face adjacency through shared vertices) with the most faces."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    n = len(vertices)
+    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]]])
+    g = coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
+    _, label = connected_components(g, directed=False)
+    face_label = label[faces[:, 0]]
+    best = np.bincount(face_label).argmax()
+    keep = faces[face_label == best]
+    used = np.unique(keep)
+    remap = np.full(n, -1, dtype=np.int64)
+    remap[used] = np.arange(len(used))
+    return vertices[used], remap[keep]
+
+
+def surface_samples(vertices: np.ndarray, faces: np.ndarray, spacing: float) -> np.ndarray:
+    """Points on every triangle, no two neighbours farther apart than ``spacing``.
+
+    A barycentric lattice per triangle (k subdivisions along the longest edge), grouped
+    by k so the work is vectorised: deterministic and without the gaps of random sampling.
+    """
+    a, b, c = (vertices[faces[:, i]] for i in range(3))
+    longest = np.max(
+        [np.linalg.norm(b - a, axis=1), np.linalg.norm(c - b, axis=1), np.linalg.norm(a - c, axis=1)],
+        axis=0,
+    )
+    k = np.maximum(np.ceil(longest / spacing).astype(np.int64), 1)
+    out = [vertices]
+    for kk in np.unique(k):
+        sel = k == kk
+        i, j = np.meshgrid(np.arange(kk + 1), np.arange(kk + 1), indexing="ij")
+        m = (i + j) <= kk
+        u, w = i[m] / kk, j[m] / kk  # barycentric weights of b and c
+        pa, pb, pc = a[sel], b[sel], c[sel]
+        pts = pa[:, None] + u[None, :, None] * (pb - pa)[:, None] + w[None, :, None] * (pc - pa)[:, None]
+        out.append(pts.reshape(-1, 3))
+    return np.concatenate(out)
+
+
+def voxel_envelope(
+    vertices: np.ndarray, faces: np.ndarray, cell: float, offset_cells: float = 1.5
+) -> tuple[np.ndarray, np.ndarray]:
+    """One closed, manifold surface around any triangle soup (open, multi-piece, ...).
+
+    The surface is rasterised into voxels of ``cell`` (input units), dilated by
+    ``offset_cells`` voxels to seal cracks and open seams, its cavities are filled, and a
+    smoothed signed distance of that solid is triangulated by marching cubes; the
+    largest shell is kept. Why not pymeshlab's ``generate_resampled_uniform_mesh``: on
+    the 70-piece Quaternius character it took 1.0-2.6 s here (cells of 0.8-0.5 % of the
+    diagonal) against ~0.05 s for this scipy.ndimage version, for the same envelope.
+    """
+    from scipy import ndimage
+    from skimage.measure import marching_cubes
+
+    pts = surface_samples(vertices, faces, 0.5 * cell)
+    pad = int(np.ceil(offset_cells)) + 4
+    origin = pts.min(axis=0) - pad * cell
+    idx = np.floor((pts - origin) / cell).astype(np.int64)
+    shape = tuple(idx.max(axis=0) + pad + 1)
+    occ = np.zeros(shape, dtype=bool)
+    occ[idx[:, 0], idx[:, 1], idx[:, 2]] = True
+    r = max(int(round(offset_cells)), 1)
+    ball = ndimage.generate_binary_structure(3, 1)
+    shell = ndimage.binary_dilation(occ, structure=ball, iterations=r)
+    solid = ndimage.binary_fill_holes(shell)
+    # A blurred indicator is smooth enough for marching cubes and ~10x cheaper than a
+    # Euclidean distance transform of the whole grid.
+    field = ndimage.gaussian_filter(solid.astype(np.float32), sigma=0.8)
+    mv, mf, _, _ = marching_cubes(field, level=0.5, spacing=(cell, cell, cell))
+    mv = mv.astype(np.float64) + origin
+    mf = mf.astype(np.int64)
+    if len(mf) == 0:
+        return mv, mf
+    mv, mf = largest_component(mv, mf)
+    if signed_volume(mv, mf) < 0:
+        mf = mf[:, ::-1].copy()
+    return mv, mf
+
+
+def signed_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
+    """Signed enclosed volume (positive for outward-facing triangles), input units cubed."""
+    a, b, c = (vertices[faces[:, k]] for k in range(3))
+    return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
+
+
+def prepare_proxy(mesh: Mesh, target_vertices: int = 5000, *, envelope: bool | None = None) -> Proxy:
+    """Build the closed manifold working surface of ``mesh`` (see the module docstring).
+
+    target_vertices: working resolution (default 5,000: enough for fingers-less limbs
+    of a human to contract cleanly, small enough for sub-second contraction).
+    envelope: force (True) or forbid (False) the volumetric envelope; None decides from
+    the topology.
+    """
+    import pymeshlab
+
+    stats: dict = {}
+    t0 = time.perf_counter()
+    lo, hi = mesh.bounding_box()
+    center = (lo + hi) / 2.0
+    scale = float(np.linalg.norm(hi - lo))
+    if not scale > 0:
+        raise InputFormatError(f"{mesh.source or 'mesh'}: all vertices coincide")
+    v = (mesh.vertices - center) / scale
+
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=v, face_matrix=mesh.faces.astype(np.int32)))
+    ms.meshing_remove_duplicate_vertices()
+    ms.meshing_merge_close_vertices(threshold=pymeshlab.PureValue(1e-6))
+    ms.meshing_remove_duplicate_faces()
+    ms.meshing_remove_null_faces()
+    ms.meshing_remove_unreferenced_vertices()
+    if ms.current_mesh().face_number() == 0:
+        raise InputFormatError(f"{mesh.source or 'mesh'}: every face is degenerate")
+    topo = _topology(ms)
+    stats["input_topology"] = topo
+    stats["clean_s"] = time.perf_counter() - t0
+
+    closed = _is_closed_manifold(topo)
+    do_envelope = (not closed) if envelope is None else envelope
+    if do_envelope:
+        t1 = time.perf_counter()
+        m = ms.current_mesh()
+        ev, ef = voxel_envelope(
+            m.vertex_matrix(), m.face_matrix().astype(np.int64), ENVELOPE_CELL, ENVELOPE_OFFSET_CELLS
+        )
+        if len(ef) == 0:
+            raise InputFormatError(f"{mesh.source or 'mesh'}: could not build a closed envelope")
+        ms.clear()
+        ms.add_mesh(pymeshlab.Mesh(vertex_matrix=ev, face_matrix=ef.astype(np.int32)))
+        stats["envelope_s"] = time.perf_counter() - t1
+        stats["envelope_vertices"] = len(ev)
+
+    t2 = time.perf_counter()
+    if ms.current_mesh().vertex_number() > 1.15 * target_vertices:
+        ms.meshing_decimation_quadric_edge_collapse(
+            targetfacenum=max(int(2 * target_vertices) - 4, 8),
+            qualitythr=0.5,
+            preservetopology=True,
+            preserveboundary=True,
+            optimalplacement=True,
+            planarquadric=True,
+            autoclean=True,
+        )
+        ms.meshing_remove_unreferenced_vertices()
+    stats["decimate_s"] = time.perf_counter() - t2
+    m = ms.current_mesh()
+    m.compact()
+    pv = np.ascontiguousarray(m.vertex_matrix(), dtype=np.float64)
+    pf = np.ascontiguousarray(m.face_matrix(), dtype=np.int64)
+    if not closed or do_envelope:
+        pv, pf = largest_component(pv, pf)
+    if signed_volume(pv, pf) < 0:
+        pf = pf[:, ::-1].copy()
+    final = _topology(ms)
+    stats["topology"] = final
+    stats["proxy_vertices"] = len(pv)
+    stats["proxy_faces"] = len(pf)
+    stats["total_s"] = time.perf_counter() - t0
+    genus = max(final["genus"], 0) if final["components"] == 1 else max(final["genus"], 0)
+    return Proxy(
+        vertices=pv * scale + center,
+        faces=pf,
+        enveloped=bool(do_envelope),
+        genus=int(genus),
+        stats=stats,
+    )
