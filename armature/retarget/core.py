@@ -1,0 +1,366 @@
+"""retarget(): play a source motion on a target skeleton.
+
+Pipeline (each step in its own module): map joints by name and hierarchy (``mapping``),
+find each body's up and facing (``axes``) and the rotation ``A`` between the two worlds,
+aim every target bone along its source counterpart frame by frame (``align``), place the
+root (below), optionally pin the feet (``feet``), and return local rotations on the
+target skeleton with a report.
+
+Root placement: the target's hips follow the source's hips scaled by the ratio of leg
+lengths (hip → knee → ankle; torso length when a body has no legs), turned into the
+target's world by ``A``; the target's feet rest on its own rest-pose floor where the
+source's feet rest on theirs (the 5th percentile of the lowest foot point over the motion).
+The horizontal path keeps the source's world placement (scaled), so several characters
+retargeted from one scene keep their relative places. When the target skeleton is the
+source's own skeleton nothing is moved: the motion is returned as it was.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from armature.bvh.model import POSITION_CHANNELS, Motion, Skeleton
+from armature.errors import InputFormatError, NotHumanError
+
+from . import align, axes
+from . import feet as footlock
+from .mapping import map_joints
+from .names import SIDES
+
+DEGENERATE_FRACTION = 1e-3
+
+
+def _rest_of_motion(motion: Motion) -> np.ndarray:
+    """(J, 3) source rest positions: rotations zero, first-frame translations."""
+    skel = motion.skeleton
+    t = motion.translations[0]
+    pos = np.zeros((skel.num_joints, 3))
+    for j, p in enumerate(skel.parents.tolist()):
+        pos[j] = t[j] + (pos[p] if p >= 0 else 0.0)
+    return pos
+
+
+def _rest_of(skel: Skeleton) -> np.ndarray:
+    pos = np.zeros((skel.num_joints, 3))
+    for j, p in enumerate(skel.parents.tolist()):
+        pos[j] = skel.offsets[j] + (pos[p] if p >= 0 else 0.0)
+    return pos
+
+
+def _positions_from_globals(skel: Skeleton, G: np.ndarray, root_pos: np.ndarray
+                            ) -> np.ndarray:
+    """(F, J, 3) positions of a skeleton posed by global rotations G (F, J, 3, 3), its
+    first root at ``root_pos`` (F, 3), other roots at their OFFSET."""
+    F, J = G.shape[:2]
+    P = np.empty((F, J, 3))
+    for j, p in enumerate(skel.parents.tolist()):
+        if p < 0:
+            P[:, j] = root_pos if j == skel.roots[0] else skel.offsets[j]
+        else:
+            P[:, j] = P[:, p] + G[:, p] @ skel.offsets[j]
+    return P
+
+
+def _leg_length(pos: np.ndarray, roles: dict[str, int]) -> float | None:
+    """Hip → knee → ankle length (mean of the sides present); pos is (J, 3) or (F, J, 3)
+    (median over frames)."""
+    out = []
+    for s in SIDES:
+        chain = [roles.get(s + r) for r in ("UpperLeg", "LowerLeg", "Ankle")]
+        if None in chain:
+            continue
+        seg = np.linalg.norm(np.diff(pos[..., chain, :], axis=-2), axis=-1).sum(axis=-1)
+        out.append(float(np.median(seg)))
+    return float(np.mean(out)) if out else None
+
+
+def _torso_length(pos: np.ndarray, roles: dict[str, int]) -> float | None:
+    top = roles.get("Neck", roles.get("Head", roles.get("Chest")))
+    if top is None or "Hips" not in roles:
+        return None
+    return float(np.median(np.linalg.norm(pos[..., top, :] - pos[..., roles["Hips"], :], axis=-1)))
+
+
+def _foot_points(skel: Skeleton, roles: dict[str, int]) -> list[int]:
+    """Ankle joints and everything below them."""
+    out = []
+    for s in SIDES:
+        a = roles.get(s + "Ankle")
+        if a is None:
+            continue
+        stack = [a]
+        while stack:
+            j = stack.pop()
+            out.append(j)
+            stack.extend(skel.children(j))
+    return out
+
+
+def _lowest(skel: Skeleton, P: np.ndarray, G: np.ndarray | None, joints: list[int],
+            up: np.ndarray) -> np.ndarray:
+    """(F,) lowest height along ``up`` of the given joints and their End Sites."""
+    h = P[:, joints] @ up
+    ends = [j for j in joints if j in skel.end_sites]
+    if ends:
+        off = np.stack([skel.end_sites[j] for j in ends])
+        if G is None:
+            e = P[:, ends] + off
+        else:
+            e = P[:, ends] + np.einsum("fjab,jb->fja", G[:, ends], off)
+        h = np.concatenate([h, e @ up], axis=1)
+    return h.min(axis=1)
+
+
+def _same_skeleton(a: Skeleton, b: Skeleton) -> bool:
+    return (a.names == b.names and np.array_equal(a.parents, b.parents)
+            and np.allclose(a.offsets, b.offsets, rtol=0, atol=1e-9))
+
+
+def _check_degenerate(source: Skeleton, pos_s: np.ndarray, roles_s: dict[str, int],
+                      used: set[int]) -> None:
+    pairs = [("Hips", "Neck")]
+    for s in SIDES:
+        pairs += [(s + "UpperArm", s + "LowerArm"), (s + "LowerArm", s + "Wrist"),
+                  (s + "UpperLeg", s + "LowerLeg"), (s + "LowerLeg", s + "Ankle")]
+    size = float(np.median(np.ptp(pos_s, axis=1).max(axis=-1)))
+    checked, bad = 0, []
+    for a, b in pairs:
+        ja, jb = roles_s.get(a), roles_s.get(b)
+        if ja is None or jb is None or ja not in used or jb not in used:
+            continue
+        checked += 1
+        length = float(np.median(np.linalg.norm(pos_s[:, jb] - pos_s[:, ja], axis=-1)))
+        if not length > DEGENERATE_FRACTION * size:
+            bad.append(f"{source.names[ja]}->{source.names[jb]}")
+    if bad:
+        what = "every mapped bone" if len(bad) == checked else f"{len(bad)} mapped bones"
+        raise InputFormatError(
+            f"the motion's {what} ha{'s' if len(bad) == 1 else 've'} zero length "
+            f"({', '.join(bad[:4])}{', ...' if len(bad) > 4 else ''}): it is a pose file or "
+            "a broken skeleton, not a motion that can be retargeted")
+
+
+def _continuous_quats(q: np.ndarray) -> np.ndarray:
+    """Flip quaternion signs along frames (axis 0) so consecutive ones have q·q' ≥ 0."""
+    if len(q) < 2:
+        return q
+    dots = np.einsum("fjc,fjc->fj", q[1:], q[:-1])
+    flips = np.cumprod(np.where(dots < 0, -1.0, 1.0), axis=0)
+    out = q.copy()
+    out[1:] *= flips[..., None]
+    return out
+
+
+def _output_skeleton(target: Skeleton) -> Skeleton:
+    channels = []
+    for j in range(target.num_joints):
+        order = target.rotation_order(j)
+        order = order if order and len(order) == 3 else "ZXY"
+        rot = tuple(f"{ax}rotation" for ax in order)
+        channels.append(POSITION_CHANNELS + rot if target.parents[j] < 0 else rot)
+    return Skeleton(list(target.names), target.parents.copy(), target.offsets.copy(),
+                    channels, dict(target.end_sites))
+
+
+def retarget(target: Skeleton, source: Motion, *, mapping=None, in_place: bool = False,
+             feet: str | None = None, fps: float | None = None) -> tuple[Motion, dict]:
+    """Play ``source`` on the ``target`` skeleton.
+
+    target:   the skeleton to animate (its rest pose, units and axes are kept).
+    source:   any humanoid motion (other names, proportions, rest pose, up axis).
+    mapping:  optional {target joint name: source joint name or None} overriding or adding
+              to the automatic mapping.
+    in_place: no horizontal root travel (the height still moves).
+    feet:     "lock" pins the target's feet during the source's foot contacts; None/"none"
+              leaves them.
+    fps:      resample the output to this frame rate (default: the source's frame time).
+
+    Returns ``(motion, report)``: the motion has the target's hierarchy, names and offsets,
+    position channels on the root and 3 rotation channels per joint (the target's order,
+    ZXY where it has none); the report is JSON-ready (mapping used, unmapped joints, axes,
+    scale, per-bone direction error in degrees, foot contacts).
+    Raises NotHumanError when either skeleton lacks a body (hips plus legs or arms) and
+    InputFormatError when the source's mapped bones have zero length.
+    """
+    from armature.bvh import forward_kinematics, resample
+
+    if feet not in (None, "none", "lock"):
+        raise ValueError(f"feet must be None, 'none' or 'lock', got {feet!r}")
+    if source.num_frames == 0:
+        raise InputFormatError("the motion has no frames")
+    if fps is not None and abs(float(fps) - source.fps) > 1e-9:
+        source = resample(source, float(fps))
+    S = source.skeleton
+    pair, info = map_joints(target, S, mapping)
+    roles_t = {r: target.index(n) for r, n in info["target_roles"].items()}
+    roles_s = {r: S.index(n) for r, n in info["source_roles"].items()}
+    for who, roles, skel in (("target skeleton", roles_t, target), ("motion", roles_s, S)):
+        has_legs = all(s + "UpperLeg" in roles for s in SIDES)
+        has_arms = all(s + "UpperArm" in roles for s in SIDES)
+        if "Hips" not in roles or not (has_legs or has_arms):
+            raise NotHumanError(
+                f"the {who} has no recognisable body: hips and a pair of legs or arms are "
+                f"needed (joints: {', '.join(skel.names[:8])}{', ...' if skel.num_joints > 8 else ''});"
+                " name them or pass --map")
+    if roles_t["Hips"] not in pair:
+        raise NotHumanError("the target's hips could not be matched to the motion; pass --map")
+
+    pos_s, quat_s = forward_kinematics(source)
+    F = source.num_frames
+    _check_degenerate(S, pos_s, roles_s, set(pair.values()))
+    rot_s = Rotation.from_quat(quat_s.reshape(-1, 4)).as_matrix().reshape(F, S.num_joints, 3, 3)
+    rest_t = _rest_of(target)
+    rest_s = _rest_of_motion(source)
+    same = _same_skeleton(target, S)
+
+    try:
+        up_t, right_t = axes.body_axes(rest_t, roles_t)
+        up_s, _ = axes.body_axes(pos_s, roles_s)
+        _, right_s = axes.body_axes(rest_s, roles_s)
+    except ValueError as e:
+        raise NotHumanError(f"cannot find up and facing: {e}") from None
+    frame_t = axes.world_frame(up_t, right_t)
+    frame_s = axes.world_frame(up_s, right_s)
+    up_t, up_s = frame_t[:, 1], frame_s[:, 1]
+    A = np.eye(3) if same else axes.source_to_target(frame_s, frame_t)
+
+    plans = align.build_plan(target, rest_t, S, rest_s, pair, roles_t, A)
+    G = align.solve_global_rotations(plans, target, pos_s, rot_s, A)
+
+    # -- root ---------------------------------------------------------------------------
+    leg_t, leg_s = _leg_length(rest_t, roles_t), _leg_length(pos_s, roles_s)
+    if leg_t and leg_s:
+        scale, scale_by = leg_t / leg_s, "legs"
+    else:
+        tt, ts = _torso_length(rest_t, roles_t), _torso_length(pos_s, roles_s)
+        scale, scale_by = (tt / ts, "torso") if tt and ts else (1.0, "none")
+    if same:
+        scale = 1.0
+    hips_t, hips_s = roles_t["Hips"], pair[roles_t["Hips"]]
+    want_hips = scale * (pos_s[:, hips_s] @ A.T)
+    root = target.roots[0]
+    P0 = _positions_from_globals(target, G, np.zeros((F, 3)))
+    root_pos = want_hips - (P0[:, hips_t] - P0[:, root])
+    feet_t, feet_s = _foot_points(target, roles_t), _foot_points(S, roles_s)
+    floor_info = None
+    if not same:
+        if feet_t and feet_s:
+            floor_s = float(np.percentile(_lowest(S, pos_s, rot_s, feet_s, up_s), 5))
+            floor_t = float(_lowest(target, rest_t[None], None, feet_t, up_t)[0])
+            P1 = _positions_from_globals(target, G, root_pos)
+            now = float(np.percentile(_lowest(target, P1, G, feet_t, up_t), 5))
+            root_pos = root_pos + up_t * (floor_t - now)
+            floor_info = {"source": floor_s, "target": floor_t}
+        else:  # no feet: start at the target's rest height
+            root_pos = root_pos + up_t * float((rest_t[hips_t] - want_hips[0] -
+                                                (P0[0, hips_t] - P0[0, root])) @ up_t)
+    if in_place:
+        h = root_pos @ up_t
+        root_pos = np.outer(h, up_t) + (root_pos[0] - (root_pos[0] @ up_t) * up_t)
+    P = _positions_from_globals(target, G, root_pos)
+
+    # -- feet ---------------------------------------------------------------------------
+    contacts = {}
+    skate_before = skate_after = None
+    for s in SIDES:
+        chain_t = [roles_t.get(s + r) for r in ("UpperLeg", "LowerLeg", "Ankle")]
+        a_s = pair.get(chain_t[2]) if chain_t[2] is not None else None
+        if None in chain_t or a_s is None or not leg_s:
+            continue
+        c = footlock.detect_contacts(pos_s[:, a_s], up_s, leg_s, source.frame_time)
+        contacts[s] = c
+    if contacts:
+        skate_before = _skate(P, roles_t, contacts, up_t)
+    if feet == "lock" and contacts:
+        for s, c in contacts.items():
+            th, kn, an = (roles_t[s + r] for r in ("UpperLeg", "LowerLeg", "Ankle"))
+            goal, w = footlock.pinned_goal(P[:, an], c, up_t, source.frame_time)
+            act = w > 0
+            if not act.any():
+                continue
+            r1, r2 = footlock.two_bone_ik(P[act, th], P[act, kn], P[act, an], goal[act])
+            below_knee = set(_subtree(target, kn))
+            below_ankle = set(_subtree(target, an))
+            for j in _subtree(target, th):
+                if j in below_ankle:
+                    continue
+                r = r2 if j in below_knee else r1
+                G[act, j] = r @ G[act, j]
+        P = _positions_from_globals(target, G, root_pos)
+        skate_after = _skate(P, roles_t, contacts, up_t)
+
+    # -- output -------------------------------------------------------------------------
+    out_skel = _output_skeleton(target)
+    par = target.parents
+    local = np.empty_like(G)
+    for j, p in enumerate(par.tolist()):
+        local[:, j] = G[:, j] if p < 0 else np.swapaxes(G[:, p], -1, -2) @ G[:, j]
+    quats = Rotation.from_matrix(local.reshape(-1, 3, 3)).as_quat().reshape(F, target.num_joints, 4)
+    quats = _continuous_quats(quats)
+    trans = np.broadcast_to(target.offsets, (F, target.num_joints, 3)).copy()
+    trans[:, root] = root_pos
+    if same:  # the motion already lives on this skeleton: keep its own translations
+        for j in range(S.num_joints):
+            if S.has_position(j) or par[j] < 0:
+                trans[:, j] = source.translations[:, j]
+    motion = Motion(out_skel, source.frame_time, quats, trans)
+
+    errors = align.bone_direction_errors(plans, target, P, pos_s, A)
+    used = set(pair.values())
+    report = {
+        "mapping": {target.names[t]: S.names[s] for t, s in pair.items()},
+        "how": info["how"],
+        "unmapped_target": [n for j, n in enumerate(target.names) if j not in pair],
+        "unmapped_source": [n for j, n in enumerate(S.names) if j not in used],
+        "target_roles": info["target_roles"],
+        "source_roles": info["source_roles"],
+        "target_up": axes.axis_label(up_t),
+        "source_up": axes.axis_label(up_s),
+        "target_forward": axes.axis_label(frame_t[:, 2]),
+        "source_forward": axes.axis_label(frame_s[:, 2]),
+        "source_to_target": A.round(9).tolist(),
+        "scale": float(scale),
+        "scale_by": scale_by,
+        "floor": floor_info,
+        "frames": F,
+        "frame_time": source.frame_time,
+        "in_place": bool(in_place),
+        "feet": feet or "none",
+        "bone_error_deg": {b: {"mean": float(e.mean()), "p95": float(np.percentile(e, 95)),
+                               "max": float(e.max())} for b, e in errors.items()},
+        "mean_bone_error_deg": float(np.mean([e.mean() for e in errors.values()]))
+        if errors else 0.0,
+        "contacts": {s: {"frames": int(c.sum()), "segments": int(_segments(c))}
+                     for s, c in contacts.items()},
+        "foot_skate": {"before": skate_before, "after": skate_after,
+                       "units": "target units per frame (mean horizontal ankle speed in contact)"},
+    }
+    return motion, report
+
+
+def _subtree(skel: Skeleton, j: int) -> list[int]:
+    out, stack = [], [j]
+    while stack:
+        k = stack.pop()
+        out.append(k)
+        stack.extend(skel.children(k))
+    return out
+
+
+def _segments(c: np.ndarray) -> int:
+    return int(np.count_nonzero(np.diff(np.concatenate([[0], c.astype(int)])) == 1))
+
+
+def _skate(P: np.ndarray, roles: dict[str, int], contacts: dict[str, np.ndarray],
+           up: np.ndarray) -> float | None:
+    """Mean horizontal ankle speed over contact frames (units per frame)."""
+    speeds = []
+    for s, c in contacts.items():
+        v = footlock.horizontal_speed(P[:, roles[s + "Ankle"]], up)
+        inside = c.copy()
+        inside[0] = False
+        inside[1:] &= c[:-1]  # frame-to-frame moves within a contact
+        speeds.append(v[inside])
+    v = np.concatenate(speeds) if speeds else np.zeros(0)
+    return float(v.mean()) if len(v) else None
