@@ -44,16 +44,58 @@ def normalize_order(order: str) -> str:
 
 
 def euler_to_quat(angles: np.ndarray, order: str) -> np.ndarray:
-    """(..., k) angles in degrees, intrinsic ``order`` of k axes → (..., 4) quaternions."""
+    """(..., k) angles in degrees, intrinsic ``order`` of k axes → (..., 4) quaternions.
+
+    Same rotations as ``Rotation.from_euler(order, angles, degrees=True)`` (the tests check
+    all six orders against it), computed as the product of the per-axis quaternions in
+    numpy: scipy 1.17 takes about 1.5 µs per rotation, 9 s for a 100k-frame × 60-joint
+    file, this about 20x less.
+    """
     order = normalize_order(order)
     a = np.asarray(angles, dtype=np.float64)
+    k = len(order)
+    if a.shape[-1:] != (k,):
+        raise ValueError(f"angles for order {order} must end in an axis of {k}, got {a.shape}")
     shape = a.shape[:-1]
-    if a.size == 0:
-        q = np.zeros(shape + (4,))
-        q[..., 3] = 1.0
-        return q
-    q = Rotation.from_euler(order, a.reshape(-1, len(order)), degrees=True).as_quat()
-    return q.reshape(shape + (4,))
+    cm = np.ascontiguousarray(np.moveaxis(a, -1, 0).reshape(k, -1))
+    out = np.empty((4, cm.shape[1]))
+    euler_to_quat_cm(cm, order, out)
+    return np.moveaxis(out, 0, -1).reshape(shape + (4,))
+
+
+def euler_to_quat_cm(a, order: str, out: np.ndarray) -> None:
+    """Component-major :func:`euler_to_quat`: ``a`` is (k, N) degrees, or a sequence of k
+    (N,) arrays, one per axis of ``order``; ``out`` a (4, N) array receiving x, y, z, w."""
+    out[:3] = 0.0
+    for i, ax in enumerate(order):
+        h = np.radians(a[i]) * 0.5
+        s, c = np.sin(h), np.cos(h)
+        if i == 0:
+            out["XYZ".index(ax)] = s
+            out[3] = c
+        else:
+            _mul_axis(out, ax, s, c)
+
+
+def _mul_axis(q: np.ndarray, axis: str, s: np.ndarray, c: np.ndarray) -> None:
+    """In place ``q ← q ⊗ (s·e_axis, c)`` on a (4, N) component-major quaternion array:
+    the Hamilton product with an elementary rotation, its zero terms dropped."""
+    x, y, z, w = q[0].copy(), q[1].copy(), q[2].copy(), q[3].copy()
+    if axis == "X":
+        np.add(x * c, w * s, out=q[0])
+        np.add(y * c, z * s, out=q[1])
+        np.subtract(z * c, y * s, out=q[2])
+        np.subtract(w * c, x * s, out=q[3])
+    elif axis == "Y":
+        np.subtract(x * c, z * s, out=q[0])
+        np.add(y * c, w * s, out=q[1])
+        np.add(z * c, x * s, out=q[2])
+        np.subtract(w * c, y * s, out=q[3])
+    else:
+        np.add(x * c, y * s, out=q[0])
+        np.subtract(y * c, x * s, out=q[1])
+        np.add(z * c, w * s, out=q[2])
+        np.subtract(w * c, z * s, out=q[3])
 
 
 def _complete(order: str) -> str:
@@ -158,7 +200,7 @@ def motion_euler(motion: Motion) -> np.ndarray:
         js = np.asarray(joints)
         q = motion.rotations[:, js]
         todo = np.ones(len(js), dtype=bool)
-        if cache is not None and cache.angles.shape[:2] == (F, J):
+        if cache is not None and cache.num_frames == F and len(cache.orders) == J:
             cand = np.array([cache.orders[j] == order for j in joints])
             if cand.any():
                 a = cache.angles[:, js[cand], :k]

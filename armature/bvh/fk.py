@@ -39,11 +39,40 @@ def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Rotate (..., 3) vectors ``v`` by (..., 4) unit quaternions ``q`` (x, y, z, w)."""
-    u = q[..., :3]
-    w = q[..., 3:4]
-    t = 2.0 * np.cross(u, v)
-    return v + w * t + np.cross(u, t)
+    """Rotate (..., 3) vectors ``v`` by (..., 4) unit quaternions ``q`` (x, y, z, w):
+    ``v + w·t + u × t`` with ``u`` the vector part and ``t = 2 u × v``."""
+    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    vx, vy, vz = v[..., 0], v[..., 1], v[..., 2]
+    tx = 2.0 * (y * vz - z * vy)
+    ty = 2.0 * (z * vx - x * vz)
+    tz = 2.0 * (x * vy - y * vx)
+    out = np.empty(np.broadcast_shapes(q.shape[:-1], v.shape[:-1]) + (3,), dtype=np.float64)
+    out[..., 0] = vx + w * tx + (y * tz - z * ty)
+    out[..., 1] = vy + w * ty + (z * tx - x * tz)
+    out[..., 2] = vz + w * tz + (x * ty - y * tx)
+    return out
+
+
+def _qmul_cm(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
+    """``out = a ⊗ b`` on (4, F) component-major quaternion arrays."""
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    out[0] = aw * bx + ax * bw + ay * bz - az * by
+    out[1] = aw * by - ax * bz + ay * bw + az * bx
+    out[2] = aw * bz + ax * by - ay * bx + az * bw
+    out[3] = aw * bw - ax * bx - ay * by - az * bz
+
+
+def _qrot_add_cm(q: np.ndarray, v: np.ndarray, base: np.ndarray, out: np.ndarray) -> None:
+    """``out = base + q·v`` on (4, F) quaternions and (3, F) vectors, component-major."""
+    x, y, z, w = q
+    vx, vy, vz = v
+    tx = 2.0 * (y * vz - z * vy)
+    ty = 2.0 * (z * vx - x * vz)
+    tz = 2.0 * (x * vy - y * vx)
+    out[0] = base[0] + vx + w * tx + (y * tz - z * ty)
+    out[1] = base[1] + vy + w * ty + (z * tx - x * tz)
+    out[2] = base[2] + vz + w * tz + (x * ty - y * tx)
 
 
 def forward_kinematics(motion: Motion) -> tuple[np.ndarray, np.ndarray]:
@@ -52,22 +81,23 @@ def forward_kinematics(motion: Motion) -> tuple[np.ndarray, np.ndarray]:
     Returns ``(positions, rotations)``: (F, J, 3) float64 global positions in the file's
     units and (F, J, 4) float64 global rotations as quaternions (x, y, z, w). The loop runs
     over joints only (parents come before children); every step is vectorized over frames.
+    The results are transposed views of joint- and component-major arrays.
     """
     skel = motion.skeleton
     F, J = motion.num_frames, skel.num_joints
-    # Joint-major, component-last copies: each joint's (F, 4) stack is contiguous.
-    local_r = np.ascontiguousarray(motion.rotations.transpose(1, 0, 2))
-    local_t = np.ascontiguousarray(motion.translations.transpose(1, 0, 2))
-    glob_r = np.empty((J, F, 4))
-    glob_p = np.empty((J, F, 3))
+    # (J, 4, F) / (J, 3, F): free for motions from read_bvh, one transpose otherwise.
+    local_r = np.ascontiguousarray(motion.rotations.transpose(1, 2, 0))
+    local_t = np.ascontiguousarray(motion.translations.transpose(1, 2, 0))
+    glob_r = np.empty((J, 4, F))
+    glob_p = np.empty((J, 3, F))
     for j, p in enumerate(skel.parents.tolist()):
         if p < 0:
             glob_r[j] = local_r[j]
             glob_p[j] = local_t[j]
         else:
-            glob_r[j] = quat_multiply(glob_r[p], local_r[j])
-            glob_p[j] = glob_p[p] + quat_rotate(glob_r[p], local_t[j])
-    return glob_p.transpose(1, 0, 2), glob_r.transpose(1, 0, 2)
+            _qmul_cm(glob_r[p], local_r[j], glob_r[j])
+            _qrot_add_cm(glob_r[p], local_t[j], glob_p[p], glob_p[j])
+    return glob_p.transpose(2, 0, 1), glob_r.transpose(2, 0, 1)
 
 
 def global_positions(motion: Motion) -> np.ndarray:

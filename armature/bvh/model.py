@@ -151,14 +151,39 @@ class Motion:
         return self.translations[:, self.skeleton.index(name)]
 
 
-@dataclass(frozen=True)
 class EulerCache:
     """Euler angles as read from a file, for an exact re-write.
 
     orders: per joint, the rotation order (scipy intrinsic axes, e.g. ``"ZXY"``) the angles
             are in, or None for a joint without rotation channels.
     angles: (F, J, 3) float64 degrees, in that order; unused trailing entries are zero.
+            A reader may instead give the parsed (C, F) channel columns and, per joint, the
+            columns of its rotation channels (``columns`` / ``rot_cols``, -1 where absent):
+            the (F, J, 3) array is then only assembled if a writer asks for it.
     """
 
-    orders: tuple[str | None, ...]
-    angles: np.ndarray
+    def __init__(self, orders, angles=None, *, columns=None, rot_cols=None):
+        self.orders = tuple(orders)
+        if angles is None and columns is None:
+            raise ValueError("EulerCache needs angles or columns")
+        self._angles = None if angles is None else np.asarray(angles, dtype=np.float64)
+        self._columns = columns
+        self._rot_cols = None if rot_cols is None else np.asarray(rot_cols, dtype=np.int64)
+
+    @property
+    def num_frames(self) -> int:
+        return self._angles.shape[0] if self._angles is not None else self._columns.shape[1]
+
+    @property
+    def angles(self) -> np.ndarray:
+        if self._angles is None:
+            J = len(self.orders)
+            a = np.zeros((J, 3, self.num_frames))
+            for j in range(J):
+                for r in range(3):
+                    c = self._rot_cols[j, r]
+                    if c >= 0:
+                        a[j, r] = self._columns[c]
+            self._angles = a.transpose(2, 0, 1)
+            self._columns = self._rot_cols = None
+        return self._angles

@@ -29,8 +29,9 @@ import warnings
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
+from armature.bvh import _fastparse
+from armature.bvh.euler import euler_to_quat_cm
 from armature.bvh.model import (
     POSITION_CHANNELS,
     ROTATION_CHANNELS,
@@ -51,6 +52,10 @@ class BVHWarning(UserWarning):
     """A BVH file is readable but inconsistent (e.g. its Frames count disagrees with its rows)."""
 
 
+# MOTION blocks from this size on go through the compiled parser (its import and first
+# call cost more than numpy's parse of a smaller block).
+_FAST_MIN_BYTES = 4 << 20
+_FAST_MIN_JOINT_FRAMES = 200_000
 _ALL_CHANNELS = POSITION_CHANNELS + ROTATION_CHANNELS
 _CHANNEL_BY_LOWER = {c.lower(): c for c in _ALL_CHANNELS}
 _MOTION_RE = re.compile(rb"^[ \t]*MOTION[ \t]*\r?$", re.IGNORECASE | re.MULTILINE)
@@ -304,7 +309,7 @@ def _parse_motion(block: bytes, motion_line: int, skeleton: Skeleton, source: st
         want = "'Frames: N'" if frames_hdr is None else "'Frame Time: seconds'"
         fail(line, f"expected {want} after MOTION, found the end of the file")
     first_data_line = line
-    values, row_lines = _parse_rows(block[pos:], skeleton.num_channels, first_data_line, frames_hdr, source)
+    values = _parse_rows(block[pos:], skeleton.num_channels, first_data_line, frames_hdr, source)
     rows = values.shape[0]
     if rows != frames_hdr:
         warnings.warn(
@@ -315,17 +320,21 @@ def _parse_motion(block: bytes, motion_line: int, skeleton: Skeleton, source: st
     return _motion_from_channels(skeleton, frame_time, values)
 
 
-def _parse_rows(
-    data: bytes, C: int, first_line: int, frames_hdr: int, source: str
-) -> tuple[np.ndarray, np.ndarray]:
-    """(R, C) channel values and the file line number of each row."""
+def _parse_rows(data: bytes, C: int, first_line: int, frames_hdr: int, source: str) -> np.ndarray:
+    """(R, C) channel values, one row per non-blank line of ``data``."""
     if b"\r" in data and b"\n" not in data:
         data = data.replace(b"\r", b"\n")  # classic Mac line ends
-    n_lines = data.count(b"\n") + 1
     if C == 0:
         if data.strip():
             _diagnose(data, 0, C, first_line, source)
-        return np.zeros((frames_hdr, 0)), np.full(frames_hdr, first_line)
+        return np.zeros((frames_hdr, 0))
+    if len(data) >= _FAST_MIN_BYTES and _fastparse.available():
+        values, status, bad_line = _fastparse.parse_rows(data, C)
+        if status == _fastparse.OK:
+            return values
+        if status != _fastparse.NEEDS_SLOW:
+            _diagnose(data, bad_line, C, first_line, source)
+    n_lines = data.count(b"\n") + 1
     # One NaN sentinel per line: rows are the runs between sentinels, so their lengths
     # (and the line of any bad row) fall out of the NaN positions.
     buf = data.replace(b"\n", b" nan\n") + b" nan"
@@ -348,7 +357,7 @@ def _parse_rows(
     if not np.isfinite(values).all():
         r = int(np.flatnonzero(~np.isfinite(values).all(axis=1))[0])
         _diagnose(data, int(full[r]), C, first_line, source)
-    return values, first_line + full
+    return values
 
 
 def _bulk_floats(buf: bytes) -> np.ndarray | None:
@@ -404,39 +413,43 @@ def _diagnose(data: bytes, start: int, C: int, first_line: int, source: str) -> 
 
 
 def _motion_from_channels(skeleton: Skeleton, frame_time: float, values: np.ndarray) -> Motion:
-    """Build a Motion from (F, C) channel values laid out as ``skeleton.channels``."""
+    """Build a Motion from (F, C) channel values laid out as ``skeleton.channels``.
+
+    The arrays are allocated joint- and component-major, (J, 4 or 3, F), and handed to the
+    Motion as (F, J, ·) transposed views: every per-joint, per-component step here and in
+    forward kinematics then runs over contiguous memory with no copy."""
     F, J = values.shape[0], skeleton.num_joints
-    translations = np.broadcast_to(skeleton.offsets, (F, J, 3)).copy()
-    rotations = np.zeros((F, J, 4))
-    rotations[..., 3] = 1.0
-    angles = np.zeros((F, J, 3))
+    cols = np.ascontiguousarray(values.T)  # (C, F); free for the compiled parser's output
+    rot = np.empty((J, 4, F))
+    tr = np.empty((J, 3, F))
+    rot_cols = np.full((J, 3), -1, dtype=np.int64)
+    axes = np.zeros((J, 3), dtype=np.int64)
     orders: list[str | None] = []
-    pos_cols, pos_joint, pos_axis = [], [], []
-    groups: dict[str, tuple[list[int], list[list[int]]]] = {}
     col = 0
     for j, chans in enumerate(skeleton.channels):
-        rot_cols = []
+        tr[j] = skeleton.offsets[j][:, None]
+        r = 0
         for c in chans:
             if c in POSITION_CHANNELS:
-                pos_cols.append(col)
-                pos_joint.append(j)
-                pos_axis.append("XYZ".index(c[0]))
+                tr[j, "XYZ".index(c[0])] = cols[col]
             else:
-                rot_cols.append(col)
+                rot_cols[j, r] = col
+                axes[j, r] = "XYZ".index(c[0])
+                r += 1
             col += 1
-        order = skeleton.rotation_order(j)
-        orders.append(order)
-        if order:
-            g = groups.setdefault(order, ([], []))
-            g[0].append(j)
-            g[1].append(rot_cols)
-    if pos_cols:
-        translations[:, pos_joint, pos_axis] = values[:, pos_cols]
-    for order, (joints, cols) in groups.items():
-        a = values[:, np.asarray(cols)]  # (F, m, k) degrees
-        k = len(order)
-        angles[:, joints, :k] = a
-        if F:
-            q = Rotation.from_euler(order, a.reshape(-1, k), degrees=True).as_quat()
-            rotations[:, joints] = q.reshape(F, len(joints), 4)
-    return Motion(skeleton, frame_time, rotations, translations, EulerCache(tuple(orders), angles))
+        orders.append(skeleton.rotation_order(j))
+    if F * J >= _FAST_MIN_JOINT_FRAMES and _fastparse.available():
+        _fastparse.euler_columns_to_quat(cols, rot_cols, axes, rot)
+    else:
+        for j, order in enumerate(orders):
+            if order:
+                euler_to_quat_cm([cols[c] for c in rot_cols[j, : len(order)]], order, rot[j])
+            else:
+                rot[j] = np.array([0.0, 0.0, 0.0, 1.0])[:, None]
+    return Motion(
+        skeleton,
+        frame_time,
+        rot.transpose(2, 0, 1),
+        tr.transpose(2, 0, 1),
+        EulerCache(orders, columns=cols, rot_cols=rot_cols),
+    )

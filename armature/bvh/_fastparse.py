@@ -1,0 +1,191 @@
+"""A compiled (numba) parser for the MOTION block of large BVH files.
+
+Why not numpy alone: ``np.fromstring`` goes through a locale-safe ``strtod`` per value, about
+110 ns each here -- 2 s for a 100k-frame, 60-joint file, most of the 3 s budget for read +
+FK. This single pass over the bytes parses decimal numbers with the exact "Clinger fast
+path" (an integer mantissa below 2**53 times or divided by an exact power of ten <= 1e22:
+one correctly rounded IEEE operation, so the result is bit-identical to ``strtod``) and
+checks every row's length on the way. Anything outside that fast path (more than 15-16
+significant digits, big exponents) makes it give up, and the caller falls back to numpy.
+
+numba is imported lazily (it costs ~0.3 s) and only for blocks big enough to pay off; the
+compiled function is cached on disk (``cache=True``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+OK, BAD_COUNT, BAD_TOKEN, NEEDS_SLOW = 0, 1, 2, 3
+
+_kernels: dict = {}
+
+
+def _get_kernel(name: str = "parse"):
+    if not _kernels:
+        import numba
+
+        jit = numba.njit(cache=True, nogil=True)
+        _kernels["parse"] = jit(_parse_rows_py)
+        _kernels["euler"] = jit(_euler_to_quat_py)
+    return _kernels[name]
+
+
+def available() -> bool:
+    try:
+        import numba  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def parse_rows(data: bytes, C: int) -> tuple[np.ndarray | None, int, int]:
+    """Parse whitespace-separated rows of ``C`` numbers, one row per non-blank line.
+
+    Returns ``(values, status, line)``: on OK the (R, C) values, a transposed view of a
+    column-major buffer (each channel contiguous, as the Motion builder reads them); on
+    BAD_COUNT / BAD_TOKEN the 0-based index of the first offending line; on NEEDS_SLOW a
+    number outside the exact fast path was met (values None).
+    """
+    buf = np.frombuffer(data, dtype=np.uint8)
+    n_lines = data.count(b"\n") + 1
+    out = np.empty((C, n_lines), dtype=np.float64)
+    rows, status, line = _get_kernel("parse")(buf, C, out, _POW10)
+    if status != OK:
+        return None, int(status), int(line)
+    return out[:, :rows].T, OK, 0
+
+
+_POW10 = 10.0 ** np.arange(23)
+
+
+def _parse_rows_py(buf, C, out, pow10):  # compiled by numba; plain Python otherwise
+    n = buf.shape[0]
+    i = 0
+    line = 0
+    row = 0
+    col = 0
+    while i < n:
+        ch = buf[i]
+        if ch == 10:  # '\n'
+            if col != 0:
+                if col != C:
+                    return row, BAD_COUNT, line
+                row += 1
+                col = 0
+            line += 1
+            i += 1
+            continue
+        if ch == 32 or ch == 9 or ch == 13 or ch == 11 or ch == 12:
+            i += 1
+            continue
+        if col == C:
+            return row, BAD_COUNT, line
+        neg = False
+        if ch == 45 or ch == 43:  # '-' '+'
+            neg = ch == 45
+            i += 1
+        mant = 0
+        nd = 0  # significant digits taken into mant
+        exp10 = 0
+        digits = 0
+        while i < n and 48 <= buf[i] <= 57:
+            d = buf[i] - 48
+            if mant != 0 or d != 0:
+                nd += 1
+            mant = mant * 10 + d
+            digits += 1
+            i += 1
+        if i < n and buf[i] == 46:  # '.'
+            i += 1
+            while i < n and 48 <= buf[i] <= 57:
+                d = buf[i] - 48
+                if mant != 0 or d != 0:
+                    nd += 1
+                mant = mant * 10 + d
+                exp10 -= 1
+                digits += 1
+                i += 1
+        if digits == 0:
+            return row, BAD_TOKEN, line
+        if nd > 18:
+            return row, NEEDS_SLOW, line
+        if i < n and (buf[i] == 101 or buf[i] == 69):  # 'e' 'E'
+            i += 1
+            eneg = False
+            if i < n and (buf[i] == 45 or buf[i] == 43):
+                eneg = buf[i] == 45
+                i += 1
+            e = 0
+            ed = 0
+            while i < n and 48 <= buf[i] <= 57:
+                if e < 100000:
+                    e = e * 10 + (buf[i] - 48)
+                ed += 1
+                i += 1
+            if ed == 0:
+                return row, BAD_TOKEN, line
+            exp10 += -e if eneg else e
+        if i < n:
+            c2 = buf[i]
+            if not (c2 == 32 or c2 == 9 or c2 == 10 or c2 == 13 or c2 == 11 or c2 == 12):
+                return row, BAD_TOKEN, line
+        if mant >= 9007199254740992:  # 2**53: not exact as a double
+            return row, NEEDS_SLOW, line
+        if mant == 0:
+            v = 0.0
+        elif 0 <= exp10 <= 22:
+            v = mant * pow10[exp10]
+        elif -22 <= exp10 < 0:
+            v = mant / pow10[-exp10]
+        else:
+            return row, NEEDS_SLOW, line
+        out[col, row] = -v if neg else v
+        col += 1
+    if col != 0:
+        if col != C:
+            return row, BAD_COUNT, line
+        row += 1
+    return row, OK, line
+
+
+def euler_columns_to_quat(cols: np.ndarray, rot_cols: np.ndarray, axes: np.ndarray, out: np.ndarray) -> None:
+    """Quaternions of every joint from its rotation-channel columns, in one compiled pass.
+
+    cols:     (C, F) channel values (degrees for rotation channels), C-contiguous.
+    rot_cols: (J, 3) column of each joint's 1st/2nd/3rd rotation channel, -1 if absent.
+    axes:     (J, 3) axis (0 = X, 1 = Y, 2 = Z) of those channels.
+    out:      (J, 4, F) receives x, y, z, w; identity for joints without rotation channels.
+    The product is intrinsic (``R = R1 · R2 · R3``), like ``euler.euler_to_quat``.
+    """
+    _get_kernel("euler")(cols, rot_cols.astype(np.int64), axes.astype(np.int64), out)
+
+
+def _euler_to_quat_py(cols, rot_cols, axes, out):  # compiled by numba
+    J = rot_cols.shape[0]
+    F = cols.shape[1]
+    half = np.pi / 360.0
+    for j in range(J):
+        for f in range(F):
+            x = 0.0
+            y = 0.0
+            z = 0.0
+            w = 1.0
+            for r in range(3):
+                c0 = rot_cols[j, r]
+                if c0 < 0:
+                    break
+                h = cols[c0, f] * half
+                s = np.sin(h)
+                c = np.cos(h)
+                a = axes[j, r]
+                if a == 0:
+                    x, y, z, w = x * c + w * s, y * c + z * s, z * c - y * s, w * c - x * s
+                elif a == 1:
+                    x, y, z, w = x * c - z * s, y * c + w * s, z * c + x * s, w * c - y * s
+                else:
+                    x, y, z, w = x * c + y * s, y * c - x * s, z * c + w * s, w * c - z * s
+            out[j, 0, f] = x
+            out[j, 1, f] = y
+            out[j, 2, f] = z
+            out[j, 3, f] = w
