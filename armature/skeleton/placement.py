@@ -223,7 +223,7 @@ def place_joints(tree: Tree, body: Body, points: np.ndarray, faces: np.ndarray,
     for side, lab in (("Left", 2), ("Right", 3)):
         V = P[part == lab]
         path = body.paths[f"{side}Arm"]
-        cl = _smooth(nodes[path])
+        cl = _smooth(nodes[path], passes=4)
         if len(V) < 10:
             V = nodes[path]
         end_dir = _unit(cl[-1] - cl[max(0, int(0.8 * len(cl)) - 1)])
@@ -237,30 +237,43 @@ def place_joints(tree: Tree, body: Body, points: np.ndarray, faces: np.ndarray,
         start_h = float(line.at(0.15 * line.length) @ up)
         band = T[np.abs(ty - start_h) < 0.04 * H]
         centre_lat = float(np.median(band @ lf)) if len(band) >= 5 else float(cl[0] @ lf)
-        half_w = (float(np.quantile(sign * (band @ lf - centre_lat), 0.95))
+        half_w = (float(np.quantile(sign * (band @ lf - centre_lat), 0.99))
                   if len(band) >= 5 else 0.08 * H)
         lat_along = np.array([sign * (line.at(s) @ lf - centre_lat) for s in grid])
         k = np.flatnonzero(lat_along >= half_w)
         s_sh = float(grid[k[0]]) if len(k) else 0.2 * line.length
         s_sh = float(np.clip(s_sh, 0.05 * line.length, 0.35 * line.length))
         shoulder = line.at(s_sh)
-        # wrist: narrowest cross-section of the distal arm (hand widens, forearm thickens)
+        # wrist: where the hand begins — the narrowest cross-section of the distal arm just
+        # before the cross-section widens by a third (the palm); without such a jump, the
+        # usual hand length (29 % of shoulder → fingertip)
         s_tip = line.length
-        prof_s = np.linspace(s_sh + 0.55 * (s_tip - s_sh), s_sh + 0.88 * (s_tip - s_sh), 16)
-        width = []
-        for s in prof_s:
-            ring = V[np.abs(s_all - s) < 0.02 * line.length]
-            width.append(np.ptp(ring @ _ortho(line, s, up)) if len(ring) >= 3 else np.inf)
-        width = np.array(width)
-        s_prior = s_sh + 0.78 * (s_tip - s_sh)
-        if np.isfinite(width).any():
-            wmin = np.nanmin(width)
-            ok = np.flatnonzero(width <= wmin * 1.08)
-            s_w = float(prof_s[ok[np.argmin(np.abs(prof_s[ok] - s_prior))]])
-            s_w = 0.5 * (s_w + s_prior)
-        else:
-            s_w = s_prior
+        s_prior = s_sh + 0.71 * (s_tip - s_sh)
+        prof_s = s_sh + (s_tip - s_sh) * np.linspace(0.5, 0.92, 43)
+        width = np.array([_ring_extent(line, V, s_all, s) for s in prof_s])
+        s_w = s_prior
+        finite = np.isfinite(width)
+        if finite.sum() >= 8:
+            ps, wd = prof_s[finite], width[finite]
+            run_min = np.minimum.accumulate(wd)
+            # a jump that lasts (three samples in a row), not one noisy ring
+            wide = np.array([wd[i:i + 3].min() for i in range(len(wd))])
+            jump = np.flatnonzero((wide > 1.3 * run_min) & (ps > s_sh + 0.6 * (s_tip - s_sh)))
+            if len(jump):
+                j = int(jump[0])
+                s_w = float(ps[int(np.argmin(wd[: j + 1]))])
+                s_w = float(np.clip(s_w, s_sh + 0.62 * (s_tip - s_sh), s_sh + 0.8 * (s_tip - s_sh)))
         wrist = line.at(s_w)
+        # the shoulder joint lies on the upper arm's own axis (ring centres of the arm
+        # surface between shoulder and elbow); a curve skeleton dips towards its chest
+        # junction there, so pull the estimate onto that axis
+        rings = [_ring_centre(line, V, s_all, s_sh + f * (s_w - s_sh))
+                 for f in np.linspace(0.25, 0.5, 6)]
+        rings = np.array([r for r in rings if r is not None])
+        if len(rings) >= 3:
+            c0 = rings.mean(0)
+            axis = np.linalg.svd(rings - c0)[2][0]
+            shoulder = c0 + axis * float((shoulder - c0) @ axis)
         elbow = _limb_middle(line, s_sh, s_w, shoulder, wrist, V)
         joints[f"{side}Shoulder"] = shoulder
         joints[f"{side}Elbow"] = elbow
@@ -275,47 +288,42 @@ def place_joints(tree: Tree, body: Body, points: np.ndarray, faces: np.ndarray,
     head_top = (Hd[np.argmax(Hd @ up)] if len(Hd) else hcl[-1])
     sh_h = float(np.mean(shoulder_h))
     top_h = float(head_top @ up)
-    # narrowest stretch between the shoulders and the head top: horizontal slices of the
-    # head and torso surface
-    HT = P[np.isin(part, (0, 1))]
-    hty = HT @ up
-    hs = np.linspace(sh_h, top_h - 0.05 * H, 30)
-    r = []
+    # the neck's narrowest horizontal section between the shoulders and the head top (all
+    # the surface within a column around the head: arms next to the neck count, so a
+    # shoulder is never mistaken for a neck); the Neck joint sits a little below it (the
+    # base of the neck), the Head joint a little above (the skull's base)
+    HT = P
+    hty = y
+    head_lat = float(np.median(Hd[Hd @ up > top_h - 0.05 * H] @ lf)) if len(Hd) else \
+        float(head_top @ lf)
+    column = np.abs(HT @ lf - head_lat) < 0.12 * H
+    hs = np.linspace(sh_h, top_h - 0.08 * H, 40)
+    widths = []
     for h0 in hs:
-        sl = HT[np.abs(hty - h0) < 0.01 * H]
-        r.append(np.ptp(sl @ lf) if len(sl) >= 4 else np.inf)
-    r = np.array(r)
-    if np.isfinite(r).any():
-        k = int(np.nanargmin(r))
-        rmin = r[k]
-        lo = k
-        while lo > 0 and r[lo - 1] < 1.3 * rmin:
-            lo -= 1
-        hi = k
-        while hi < len(r) - 1 and r[hi + 1] < 1.3 * rmin:
-            hi += 1
-        neck_h, head_h = float(hs[lo]), float(hs[hi])
+        sl = HT[column & (np.abs(hty - h0) < 0.007 * H)]
+        widths.append(np.ptp(sl @ lf) if len(sl) >= 4 else np.inf)
+    widths = np.array(widths)
+    if np.isfinite(widths).any() and len(hs):
+        narrow = float(hs[int(np.argmin(widths))])
     else:
-        neck_h, head_h = sh_h + 0.04 * H, sh_h + 0.1 * H
-    # the narrowest stretch is noisy on coarse or clothed meshes: average it with the
-    # usual neck base a little above the shoulder joints
-    neck_h = 0.5 * (neck_h + sh_h + 0.04 * H)
-    head_h = 0.5 * (head_h + neck_h + 0.05 * H)
-    neck_h = float(np.clip(neck_h, sh_h + 0.01 * H, top_h - 0.12 * H))
-    head_h = float(np.clip(head_h, neck_h + 0.025 * H, top_h - 0.06 * H))
+        narrow = sh_h + 0.06 * H
+    neck_h = float(np.clip(narrow - 0.025 * H, sh_h + 0.005 * H, top_h - 0.12 * H))
+    head_h = float(np.clip(narrow + 0.025 * H, neck_h + 0.02 * H, top_h - 0.06 * H))
 
-    def head_centre(h0):
-        sl = HT[np.abs(hty - h0) < 0.015 * H]
-        if len(sl) < 4:
-            sl = HT[np.argsort(np.abs(hty - h0))[:10]]
-        c = frame(sl.mean(0))
-        return from_frame(np.array([c[0], c[1], h0]))
-
-    joints["Neck"] = head_centre(neck_h)
-    joints["Head"] = head_centre(head_h)
+    # both on the neck's axis: the centroid of the neck's section at the Neck joint (a
+    # slice through the head would be pulled forward by the face and jaw)
+    sl = HT[column & (np.abs(hty - neck_h) < 0.01 * H)]
+    if len(sl) < 4:
+        sl = HT[np.argsort(np.abs(hty - neck_h))[:10]]
+    c = frame(sl)
+    # centroid and box centre disagree when a hood, collar or backpack rides on the
+    # neck: take the middle
+    neck_axis = 0.5 * (c.mean(0) + 0.5 * (c.min(0) + c.max(0)))
+    joints["Neck"] = from_frame(np.array([neck_axis[0], neck_axis[1], neck_h]))
+    joints["Head"] = from_frame(np.array([neck_axis[0], neck_axis[1], head_h]))
     ends["Head"] = head_top
 
-    chest_h = sh_h - 0.03 * H
+    chest_h = sh_h - 0.04 * H
     joints["Hips"] = torso_centre(hips_h)
     chest_h = min(chest_h, neck_h - 0.02 * H)
     joints["Chest"] = torso_centre(chest_h)
@@ -378,6 +386,27 @@ def _crotch_height(P, faces, part, up, fw, lf, mid_lat, ankle_top, floor, H) -> 
     return float(np.median(hits))
 
 
+def _ring_extent(line: Polyline, V: np.ndarray, s_all: np.ndarray, s: float) -> float:
+    """Largest distance (90th percentile) from the centre line at ``s`` of the surface
+    points whose closest centre-line point is within 2 % of the line's length of ``s``,
+    measured across the line: the limb's half-width there, in any direction."""
+    ring = V[np.abs(s_all - s) < 0.02 * line.length]
+    if len(ring) < 4:
+        return np.inf
+    c = line.at(s)
+    d = _unit(line.at(s + 0.02 * line.length) - line.at(s - 0.02 * line.length))
+    r = ring - c
+    r = r - np.outer(r @ d, d)
+    return float(np.quantile(np.linalg.norm(r, axis=1), 0.9))
+
+
+def _ring_centre(line: Polyline, V: np.ndarray, s_all: np.ndarray, s: float):
+    """Centroid of the surface ring around the centre line at ``s`` (points whose closest
+    centre-line point is within 2 % of the line's length), or None if too few."""
+    ring = V[np.abs(s_all - s) < 0.02 * line.length]
+    return ring.mean(0) if len(ring) >= 6 else None
+
+
 def _ortho(line: Polyline, s: float, up: np.ndarray) -> np.ndarray:
     """A unit direction across the limb at ``s`` (perpendicular to the limb, in the plane
     spanned with up where possible) — the hand's width direction in a T- or A-pose."""
@@ -394,7 +423,7 @@ def _limb_middle(line: Polyline, s0: float, s1: float, p0: np.ndarray, p1: np.nd
     line ``line``). A straight limb: the centre of the limb's surface where it crosses the
     plane halfway between p0 and p1 (thigh ≈ shin, upper arm ≈ forearm). A clearly bent
     one: the centre-line point farthest from the p0–p1 chord, blended in as the bend angle
-    p0 → point → p1 grows from 20° to 40°."""
+    p0 → point → p1 grows from 25° to 45°."""
     L = max(s1 - s0, 1e-12)
     d = p1 - p0
     chord = float(np.linalg.norm(d))
@@ -404,7 +433,10 @@ def _limb_middle(line: Polyline, s0: float, s1: float, p0: np.ndarray, p1: np.nd
         t = (V - p0) @ d / chord ** 2
         near = (np.abs(t - 0.5) < 0.04) & (np.linalg.norm(V - mid, axis=1) < 0.35 * chord)
         if near.sum() >= 4:
-            straight = V[near].mean(0)
+            # middle of centroid and box centre: vertex density is uneven across a limb
+            Q = V[near]
+            box = np.array([np.min(Q, 0), np.max(Q, 0)])
+            straight = 0.5 * (Q.mean(0) + box.mean(0))
     if chord <= 0:
         return straight
     cand = np.array([line.at(x) for x in np.linspace(s0 + 0.3 * L, s0 + 0.7 * L, 41)])
@@ -413,7 +445,7 @@ def _limb_middle(line: Polyline, s0: float, s1: float, p0: np.ndarray, p1: np.nd
     c = cand[int(np.argmax(off))]
     a, b = _unit(c - p0), _unit(p1 - c)
     ang = float(np.degrees(np.arccos(np.clip(a @ b, -1.0, 1.0))))
-    if ang > 20:
-        w = min(1.0, (ang - 20) / 20)
+    if ang > 25:
+        w = min(1.0, (ang - 25) / 20)
         return w * c + (1 - w) * straight
     return straight
