@@ -261,10 +261,9 @@ def _best_rotation(a: list[np.ndarray], b: list[np.ndarray], w: list[float]) -> 
     if len(a) == 1:
         return min_rotation(a0, b0)
     h = sum(wk * np.einsum("...i,...j->...ij", bk, ak) for ak, bk, wk in zip(a, b, w, strict=True))
-    r = kabsch(h)
+    r, sv = kabsch(h)
     # fall back to the minimal rotation of the heaviest pair where the set is degenerate
     # (all vectors parallel: the rotation about them is undefined)
-    sv = np.linalg.svd(h, compute_uv=False)
     bad = sv[..., 1] < 1e-6 * np.maximum(sv[..., 0], 1e-300)
     if np.any(bad):
         k = int(np.argmax(w))
@@ -279,14 +278,14 @@ def solve_global_rotations(plans: list[JointPlan], target: Skeleton, pos_s: np.n
     rotations (F, Js, 3, 3)."""
     F = pos_s.shape[0]
     J = target.num_joints
-    G = np.empty((F, J, 3, 3))
+    G = np.empty((J, F, 3, 3)).transpose(1, 0, 2, 3)  # joint-major memory
     At = A.T
     for j, plan in enumerate(plans):
         p = int(target.parents[j])
         if plan.kind == "free":
             G[:, j] = G[:, p] if p >= 0 else np.eye(3)
             continue
-        g0 = A @ rot_s[:, plan.driver] @ At @ plan.correction
+        g0 = A @ rot_s[:, plan.driver] @ (At @ plan.correction)
         if plan.kind == "leaf" or not plan.keys:
             G[:, j] = g0
             continue

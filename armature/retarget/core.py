@@ -18,7 +18,6 @@ source's own skeleton nothing is moved: the motion is returned as it was.
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from armature.bvh.model import POSITION_CHANNELS, Motion, Skeleton
 from armature.errors import InputFormatError, NotHumanError
@@ -27,6 +26,7 @@ from . import align, axes
 from . import feet as footlock
 from .mapping import map_joints
 from .names import SIDES
+from .rotations import matrix_to_quat, quat_to_matrix
 
 DEGENERATE_FRACTION = 1e-3
 
@@ -53,13 +53,21 @@ def _positions_from_globals(skel: Skeleton, G: np.ndarray, root_pos: np.ndarray
     """(F, J, 3) positions of a skeleton posed by global rotations G (F, J, 3, 3), its
     first root at ``root_pos`` (F, 3), other roots at their OFFSET."""
     F, J = G.shape[:2]
-    P = np.empty((F, J, 3))
+    P = np.empty((J, F, 3)).transpose(1, 0, 2)  # joint-major memory: P[:, j] contiguous
     for j, p in enumerate(skel.parents.tolist()):
         if p < 0:
             P[:, j] = root_pos if j == skel.roots[0] else skel.offsets[j]
         else:
             P[:, j] = P[:, p] + G[:, p] @ skel.offsets[j]
     return P
+
+
+def _shifted(skel: Skeleton, G: np.ndarray, P0: np.ndarray, root_pos: np.ndarray) -> np.ndarray:
+    """Positions with the first root moved to ``root_pos``, from those with it at the
+    origin (positions are linear in it when the skeleton has a single root)."""
+    if len(skel.roots) == 1:
+        return P0 + root_pos[:, None]
+    return _positions_from_globals(skel, G, root_pos)
 
 
 def _leg_length(pos: np.ndarray, roles: dict[str, int]) -> float | None:
@@ -134,11 +142,11 @@ def _check_degenerate(source: Skeleton, pos_s: np.ndarray, roles_s: dict[str, in
         if not length > DEGENERATE_FRACTION * size:
             bad.append(f"{source.names[ja]}->{source.names[jb]}")
     if bad:
-        what = "every mapped bone" if len(bad) == checked else f"{len(bad)} mapped bones"
+        what = "all" if len(bad) == checked else f"{len(bad)} of {checked}"
         raise InputFormatError(
-            f"the motion's {what} ha{'s' if len(bad) == 1 else 've'} zero length "
-            f"({', '.join(bad[:4])}{', ...' if len(bad) > 4 else ''}): it is a pose file or "
-            "a broken skeleton, not a motion that can be retargeted")
+            f"{what} of the motion's mapped limb bones have zero length "
+            f"({', '.join(bad[:2])}{', ...' if len(bad) > 2 else ''}): a pose file or a "
+            "broken skeleton, not a motion to retarget")
 
 
 def _continuous_quats(q: np.ndarray) -> np.ndarray:
@@ -209,7 +217,8 @@ def retarget(target: Skeleton, source: Motion, *, mapping=None, in_place: bool =
     pos_s, quat_s = forward_kinematics(source)
     F = source.num_frames
     _check_degenerate(S, pos_s, roles_s, set(pair.values()))
-    rot_s = Rotation.from_quat(quat_s.reshape(-1, 4)).as_matrix().reshape(F, S.num_joints, 3, 3)
+    # joint-major memory (rot_s[:, j] contiguous), like forward_kinematics' outputs
+    rot_s = quat_to_matrix(np.ascontiguousarray(quat_s.transpose(1, 0, 2))).transpose(1, 0, 2, 3)
     rest_t = _rest_of(target)
     rest_s = _rest_of_motion(source)
     same = _same_skeleton(target, S)
@@ -248,7 +257,7 @@ def retarget(target: Skeleton, source: Motion, *, mapping=None, in_place: bool =
         if feet_t and feet_s:
             floor_s = float(np.percentile(_lowest(S, pos_s, rot_s, feet_s, up_s), 5))
             floor_t = float(_lowest(target, rest_t[None], None, feet_t, up_t)[0])
-            P1 = _positions_from_globals(target, G, root_pos)
+            P1 = _shifted(target, G, P0, root_pos)
             now = float(np.percentile(_lowest(target, P1, G, feet_t, up_t), 5))
             root_pos = root_pos + up_t * (floor_t - now)
             floor_info = {"source": floor_s, "target": floor_t}
@@ -258,7 +267,7 @@ def retarget(target: Skeleton, source: Motion, *, mapping=None, in_place: bool =
     if in_place:
         h = root_pos @ up_t
         root_pos = np.outer(h, up_t) + (root_pos[0] - (root_pos[0] @ up_t) * up_t)
-    P = _positions_from_globals(target, G, root_pos)
+    P = _shifted(target, G, P0, root_pos)
 
     # -- feet ---------------------------------------------------------------------------
     contacts = {}
@@ -293,11 +302,10 @@ def retarget(target: Skeleton, source: Motion, *, mapping=None, in_place: bool =
     # -- output -------------------------------------------------------------------------
     out_skel = _output_skeleton(target)
     par = target.parents
-    local = np.empty_like(G)
+    local = np.empty((target.num_joints, F, 3, 3))
     for j, p in enumerate(par.tolist()):
-        local[:, j] = G[:, j] if p < 0 else np.swapaxes(G[:, p], -1, -2) @ G[:, j]
-    quats = Rotation.from_matrix(local.reshape(-1, 3, 3)).as_quat().reshape(F, target.num_joints, 4)
-    quats = _continuous_quats(quats)
+        local[j] = G[:, j] if p < 0 else np.swapaxes(G[:, p], -1, -2) @ G[:, j]
+    quats = _continuous_quats(np.ascontiguousarray(matrix_to_quat(local).transpose(1, 0, 2)))
     trans = np.broadcast_to(target.offsets, (F, target.num_joints, 3)).copy()
     trans[:, root] = root_pos
     if same:  # the motion already lives on this skeleton: keep its own translations
