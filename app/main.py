@@ -41,10 +41,32 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     app.state.celery = make_celery(settings)
     problems.install(app)
     app.add_middleware(UploadLimitMiddleware, limit=settings.max_upload_bytes)
+    app.add_middleware(HeadAsGetMiddleware)
     for module in (skeletons, motions, retarget, jobs, health):
         app.include_router(module.router)
     _install_openapi(app)
     return app
+
+
+class HeadAsGetMiddleware:
+    """Answer HEAD like GET without the body (RFC 9110), for every GET route; clients use
+    it to read an artifact's ETag and size cheaply."""
+
+    def __init__(self, app):
+        self.app = app
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] != "http" or scope["method"] != "HEAD":
+            return await self.app(scope, receive, send)
+
+        async def send_headers_only(message):
+            if message["type"] == "http.response.body":
+                if not message.get("more_body", False):
+                    await send({"type": "http.response.body", "body": b""})
+                return
+            await send(message)
+
+        await self.app({**scope, "method": "GET"}, receive, send_headers_only)
 
 
 def _install_openapi(app: FastAPI) -> None:

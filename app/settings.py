@@ -10,10 +10,10 @@ from __future__ import annotations
 
 from functools import lru_cache
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Literal
 
 from pydantic import Field, field_validator
-from pydantic_settings import BaseSettings, SettingsConfigDict
+from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
 
 class Settings(BaseSettings):
@@ -22,12 +22,12 @@ class Settings(BaseSettings):
     data_dir: Path = Field(Path("./var"), description="root of the embedded database, broker and artifacts")
     database_url: str | None = Field(None, description="SQLAlchemy URL; default sqlite:///DATA_DIR/armature.db")
     broker_url: str | None = Field(None, description="Celery broker URL; default filesystem:// under DATA_DIR/broker")
-    storage: Literal["local", "s3"] = "local"
+    storage: Literal["local", "s3"] = Field("local", description="artifact backend: local directory or S3-compatible bucket")
     storage_dir: Path | None = Field(None, description="local artifact root; default DATA_DIR/artifacts")
-    s3_bucket: str = "armature"
-    s3_prefix: str = ""
-    s3_endpoint_url: str | None = None
-    s3_region: str = "us-east-1"
+    s3_bucket: str = Field("armature", description="bucket for uploads and artifacts (storage=s3)")
+    s3_prefix: str = Field("", description="key prefix inside the bucket")
+    s3_endpoint_url: str | None = Field(None, description="S3-compatible endpoint (MinIO, moto…); default AWS")
+    s3_region: str = Field("us-east-1", description="bucket region; credentials come from the usual AWS variables")
     s3_create_bucket: bool = Field(True, description="create the bucket when it is missing")
 
     max_upload_bytes: int = Field(200 * 1024 * 1024, ge=1, description="413 above this request size")
@@ -45,11 +45,8 @@ class Settings(BaseSettings):
     redis_visibility_timeout: float = Field(3600.0, gt=0, description="Redis redelivery of unacked messages (s)")
     worker_threads: int = Field(1, ge=1, description="BLAS/OpenMP threads per worker process")
 
-    # retarget cache
-    retarget_cache_entries: int = Field(256, ge=0, description="in-process ETag index entries")
-
     # issue 9 hooks: empty = open service
-    api_keys: list[str] = Field(default_factory=list, description="accepted keys (X-API-Key or Bearer); empty = no auth")
+    api_keys: Annotated[list[str], NoDecode] = Field(default_factory=list, description="accepted keys (X-API-Key or Bearer); empty = no auth")
 
     @field_validator("api_keys", mode="before")
     @classmethod

@@ -149,6 +149,10 @@ def test_bvh_motion_job_runs_and_serves_the_file_as_is(client, settings):
     assert set(names) == {"motion.bvh", "report.json"}
     r = client.get(done["links"]["motion.bvh"])
     assert r.status_code == 200 and r.content == TINY_BVH.encode()
+    head = client.head(done["links"]["motion.bvh"])
+    assert head.status_code == 200 and head.content == b""
+    assert head.headers["etag"] == r.headers["etag"]
+    assert head.headers["content-length"] == str(len(TINY_BVH.encode()))
     assert r.headers["content-type"] == "application/octet-stream"
     assert r.headers["content-disposition"].startswith('attachment; filename="my walk.motion.bvh"')
     assert r.headers["etag"] == f'"{names["motion.bvh"]["sha256"]}"'

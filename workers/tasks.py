@@ -180,18 +180,30 @@ def _child_init(**_):
 
 @signals.task_failure.connect
 def _worker_lost(sender=None, task_id=None, exception=None, args=None, **_):
-    """In the main process: a pool child died and Celery gave up retrying -> failed."""
+    """In the main process: the pool child died (crash, after Celery's bounded retries) or
+    was killed at the hard time limit -> the job is failed with the reason."""
     from billiard.exceptions import WorkerLostError
+    from celery.exceptions import TimeLimitExceeded
 
-    if not isinstance(exception, WorkerLostError) or not args:
+    if not isinstance(exception, WorkerLostError | TimeLimitExceeded) or not args:
         return
+    settings = celery_app.armature_settings
     job_id = args[0]
-    with session_scope(celery_app.armature_settings.resolved_database_url) as s:
+    with session_scope(settings.resolved_database_url) as s:
         job = s.get(Job, job_id)
-        if job is not None and job.status == JobStatus.running and not J._pid_alive(job.worker_pid):
-            s.execute(update(Job).where(Job.id == job_id, Job.status == JobStatus.running)
-                      .values(status=JobStatus.failed, finished_at=J.utcnow(), dedupe_key=None,
-                              error=J.crash_problem(job.attempts)))
+        if job is None or job.status != JobStatus.running or J._pid_alive(job.worker_pid):
+            return
+        if isinstance(exception, TimeLimitExceeded):
+            error = ProblemError(500, f"the job ran longer than {settings.hard_time_limit:g} s "
+                                      "and was stopped", title="Time limit exceeded",
+                                 type=TYPE_BASE + "time-limit").body()
+        elif job.attempts < settings.max_attempts:
+            return  # Celery re-sent it (retry_on_worker_lost); the next claim runs it again
+        else:
+            error = J.crash_problem(job.attempts)
+        s.execute(update(Job).where(Job.id == job_id, Job.status == JobStatus.running)
+                  .values(status=JobStatus.failed, finished_at=J.utcnow(), dedupe_key=None,
+                          error=error))
 
 
 def prepare() -> None:

@@ -1,0 +1,184 @@
+// Armature viewer: a skinned, animated glTF (from the Armature API) in three.js.
+// Controls: play/pause, scrub, skeleton on/off, playback frame rate. State for tests and
+// scripts is on window.armatureViewer and <html data-state="loading|ready|error">.
+import * as THREE from 'three';
+import { GLTFLoader } from 'three/addons/loaders/GLTFLoader.js';
+import { OrbitControls } from 'three/addons/controls/OrbitControls.js';
+
+const config = JSON.parse(document.getElementById('armature-config').textContent);
+const $ = (id) => document.getElementById(id);
+const status = $('status');
+const state = {
+  ready: false, error: null, src: config.src, clipDuration: 0, clipName: null,
+  boneCount: 0, jointNames: [], frameCount: 0, nativeFps: 0, fps: 0, playing: false,
+  time: 0, renders: 0, vertexCount: 0,
+};
+window.armatureViewer = state;
+
+function fail(message) {
+  state.error = String(message);
+  document.documentElement.dataset.state = 'error';
+  status.textContent = 'Error: ' + state.error;
+  status.className = 'error';
+}
+window.addEventListener('error', (e) => fail(e.message || e));
+window.addEventListener('unhandledrejection', (e) => fail(e.reason && e.reason.message || e.reason));
+
+const stage = $('stage');
+const renderer = new THREE.WebGLRenderer({ antialias: true });
+renderer.setPixelRatio(Math.min(window.devicePixelRatio || 1, 2));
+stage.appendChild(renderer.domElement);
+const scene = new THREE.Scene();
+scene.background = new THREE.Color(0x1d2024);
+scene.add(new THREE.HemisphereLight(0xffffff, 0x404048, 2.2));
+const sun = new THREE.DirectionalLight(0xffffff, 1.6);
+scene.add(sun);
+const camera = new THREE.PerspectiveCamera(40, 1, 0.01, 1000);
+const controls = new OrbitControls(camera, renderer.domElement);
+
+function resize() {
+  const w = stage.clientWidth || 1, h = stage.clientHeight || 1;
+  renderer.setSize(w, h, false);
+  camera.aspect = w / h;
+  camera.updateProjectionMatrix();
+}
+window.addEventListener('resize', resize);
+resize();
+
+let mixer = null, action = null, clip = null, helper = null, last = performance.now();
+let rootBone = null, lastRoot = null;
+const followBox = $('follow');
+
+// Follow: move the camera with the root bone so a travelling character stays in view.
+function follow() {
+  if (!rootBone || !lastRoot) return;
+  const now = rootBone.getWorldPosition(new THREE.Vector3());
+  if (followBox.checked) {
+    const d = now.clone().sub(lastRoot);
+    camera.position.add(d);
+    controls.target.add(d);
+  }
+  lastRoot = now;
+}
+const scrub = $('scrub'), frameLabel = $('frame'), playBtn = $('play');
+
+function frameOf(t) { return state.nativeFps ? Math.round(t * state.nativeFps) : 0; }
+function showTime() {
+  scrub.value = String(state.time);
+  frameLabel.textContent = clip
+    ? `frame ${frameOf(state.time) + 1} / ${state.frameCount}  ${state.time.toFixed(2)} s`
+    : 'no animation';
+}
+function setTime(t) {
+  if (!clip) return;
+  const d = clip.duration;
+  state.time = d > 0 ? ((t % d) + d) % d : 0;
+  // Shown at the chosen frame rate: the pose is sampled on that frame grid.
+  const shown = state.fps > 0 ? Math.floor(state.time * state.fps + 1e-6) / state.fps : state.time;
+  action.time = Math.min(shown, d);
+  mixer.update(0);
+  showTime();
+}
+function setPlaying(p) {
+  state.playing = !!p && !!clip;
+  playBtn.textContent = state.playing ? 'Pause' : 'Play';
+}
+
+playBtn.addEventListener('click', () => setPlaying(!state.playing));
+scrub.addEventListener('input', () => { setPlaying(false); setTime(parseFloat(scrub.value)); });
+$('skeleton').addEventListener('change', (e) => { if (helper) helper.visible = e.target.checked; });
+$('fps').addEventListener('change', (e) => { state.fps = parseFloat(e.target.value) || state.nativeFps; setTime(state.time); });
+window.addEventListener('keydown', (e) => { if (e.code === 'Space') { e.preventDefault(); setPlaying(!state.playing); } });
+
+state.play = () => setPlaying(true);
+state.pause = () => setPlaying(false);
+state.seek = (t) => { setPlaying(false); setTime(t); };
+
+function frame(now) {
+  const dt = Math.min((now - last) / 1000, 0.25);
+  last = now;
+  if (state.playing) setTime(state.time + dt);
+  follow();
+  controls.update();
+  renderer.render(scene, camera);
+  state.renders += 1;
+  if (!state.ready && state.renders > 1 && !state.error && loaded) {
+    const gl = renderer.getContext();
+    if (gl && !gl.isContextLost()) {
+      state.ready = true;
+      document.documentElement.dataset.state = 'ready';
+      status.textContent = `${state.boneCount} bones` + (clip ? `, ${state.frameCount} frames at ${state.nativeFps.toFixed(1)} fps` : '');
+    }
+  }
+  requestAnimationFrame(frame);
+}
+let loaded = false;
+
+function frameCamera(object) {
+  const box = new THREE.Box3().setFromObject(object, true);  // precise: the skinned pose
+  const size = box.getSize(new THREE.Vector3()), center = box.getCenter(new THREE.Vector3());
+  const radius = Math.max(size.length() / 2, 1e-6);
+  const dist = radius / Math.sin(THREE.MathUtils.degToRad(camera.fov / 2));
+  camera.near = dist / 100; camera.far = dist * 100; camera.updateProjectionMatrix();
+  camera.position.copy(center).add(new THREE.Vector3(0.35, 0.2, 1).normalize().multiplyScalar(dist));
+  controls.target.copy(center);
+  sun.position.copy(center).add(new THREE.Vector3(1, 2, 3).multiplyScalar(radius));
+  const grid = new THREE.GridHelper(radius * 4, 20, 0x555a60, 0x3a3e44);
+  grid.position.set(center.x, box.min.y, center.z);
+  scene.add(grid);
+}
+
+const loader = new GLTFLoader();
+const key = new URLSearchParams(location.hash.slice(1)).get('key');
+if (key) loader.setRequestHeader({ 'X-API-Key': key });
+status.textContent = 'Loading ' + config.src + ' …';
+loader.load(config.src, (gltf) => {
+  const root = gltf.scene;
+  if (config.up === 'z') root.rotation.x = -Math.PI / 2;  // show a Z-up mesh upright
+  scene.add(root);
+  let skinned = null;
+  root.traverse((o) => {
+    if (o.isSkinnedMesh) {
+      if (!skinned) skinned = o;
+      o.frustumCulled = false;  // its bind-pose bounds do not follow the animation
+    }
+  });
+  if (skinned) {
+    state.boneCount = skinned.skeleton.bones.length;
+    state.jointNames = skinned.skeleton.bones.map((b) => b.name);
+    state.vertexCount = skinned.geometry.attributes.position.count;
+  }
+  helper = new THREE.SkeletonHelper(root);
+  helper.material.depthTest = false;
+  helper.visible = $('skeleton').checked;
+  scene.add(helper);
+  rootBone = skinned ? skinned.skeleton.bones.find((b) => !b.parent || !b.parent.isBone) : null;
+  if (gltf.animations.length) {
+    clip = gltf.animations[0];
+    mixer = new THREE.AnimationMixer(root);
+    action = mixer.clipAction(clip);
+    action.play();
+    const n = Math.max(...clip.tracks.map((t) => t.times.length));
+    state.clipDuration = clip.duration;
+    state.clipName = clip.name;
+    state.frameCount = n;
+    state.nativeFps = clip.duration > 0 ? (n - 1) / clip.duration : 0;
+    state.fps = state.nativeFps;
+    scrub.max = String(clip.duration);
+    scrub.step = String(state.nativeFps ? 1 / state.nativeFps : 0.01);
+    const sel = $('fps');
+    sel.options[0].textContent = `native (${state.nativeFps.toFixed(1)} fps)`;
+    sel.options[0].value = String(state.nativeFps);
+    sel.disabled = false; scrub.disabled = false; playBtn.disabled = false;
+    setTime(0);
+    setPlaying(config.autoplay);
+  } else {
+    showTime();
+  }
+  // Frame the first pose (a recording's root may sit far from the mesh's rest position).
+  root.updateMatrixWorld(true);
+  frameCamera(root);
+  if (rootBone) lastRoot = rootBone.getWorldPosition(new THREE.Vector3());
+  loaded = true;
+}, undefined, (err) => fail(`could not load ${config.src}: ${err && err.message || err}`));
+requestAnimationFrame(frame);
