@@ -1,0 +1,42 @@
+"""``armature rig MESH [--motion MOTION] -o OUT.glb``: the mesh bound to its skeleton with
+bone-heat skin weights, as a glTF 2.0 binary; with a motion, animated."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "rig", help="rig and skin a mesh (optionally animated) as a .glb",
+        description="Build the 17-joint skeleton of a human mesh (or take --skeleton), compute "
+                    "bone-heat skin weights (at most 4 joints per vertex) and write the skinned "
+                    "mesh as glTF 2.0 binary. With --motion (a BVH, or a Kinect recording that "
+                    "`armature motion` reads) the motion is retargeted onto the skeleton and "
+                    "stored as an animation. The mesh keeps its own axes and units.")
+    p.add_argument("mesh", help="input mesh (.obj, .ply, .off, .stl, .glb, .gltf)")
+    p.add_argument("-o", "--output", required=True, help="output .glb")
+    p.add_argument("--motion", default=None, help="motion to attach (.bvh or a recording)")
+    p.add_argument("--skeleton", default=None, metavar="SKEL.bvh",
+                   help="use this skeleton (its rest pose in the mesh's space) instead of building one")
+    p.add_argument("--part", default=None, help="rig only this named part of the file")
+    p.add_argument("--up", default="auto", help="up axis for skeleton building (auto, +y, -z, …)")
+    p.add_argument("--forward", default="auto", help="facing axis for skeleton building")
+    p.add_argument("--report", default=None, metavar="R.json", help="write a JSON report here")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from armature.fileio import atomic_output
+    from armature.rig.pipeline import rig_file
+
+    rig = rig_file(args.mesh, skeleton=args.skeleton, motion=args.motion, part=args.part,
+                   up=args.up, forward=args.forward)
+    rig.write_glb(args.output)
+    if args.report:
+        rig.report["output"] = str(args.output)
+        with atomic_output(args.report, "w", encoding="utf-8") as f:
+            json.dump(rig.report, f, indent=2, default=str)
+            f.write("\n")
+    return 0

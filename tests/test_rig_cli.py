@@ -1,0 +1,76 @@
+"""``armature rig``: mesh (+ skeleton, + motion) → validated GLB, atomic, one-line errors."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from armature.bvh import Motion, read_bvh, write_bvh
+from armature.cli import main
+from armature.rig.validate import validate_glb, validator_available
+from tests.test_gltf_export import read_back, wave_motion
+from tests.test_rig_weights import skeleton_of_mannequin
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    import trimesh
+
+    from armature.synthetic.mannequin import make_mannequin
+
+    d = tmp_path_factory.mktemp("rig")
+    m = make_mannequin("a", target_vertices=2000, resolution=80)
+    trimesh.Trimesh(m.vertices, m.faces, process=False).export(d / "body.ply")
+    sk = skeleton_of_mannequin(m)
+    rest = Motion(sk, 1 / 30, np.tile([0.0, 0, 0, 1], (1, sk.num_joints, 1)), sk.offsets[None])
+    write_bvh(rest, d / "skel.bvh")
+    write_bvh(wave_motion(sk, frames=40), d / "wave.bvh")
+    return d
+
+
+def test_rig_with_skeleton_and_motion(files, capsys):
+    out, rep = files / "out.glb", files / "r.json"
+    code = main(["rig", str(files / "body.ply"), "--skeleton", str(files / "skel.bvh"),
+                 "--motion", str(files / "wave.bvh"), "-o", str(out), "--report", str(rep)])
+    assert code == 0, capsys.readouterr().err
+    report = json.loads(rep.read_text())
+    assert report["joints"] == 17 and report["motion"]["frames"] == 40
+    assert report["motion"]["retargeted"] is False
+    g, acc = read_back(out.read_bytes())
+    assert len(g.skins[0].joints) == 17 and len(g.animations) == 1
+    if validator_available():
+        issues = validate_glb(out)["issues"]
+        assert issues["numErrors"] == 0 and issues["numWarnings"] == 0, issues["messages"]
+
+
+def test_rig_retargets_a_motion_from_another_skeleton(files, capsys):
+    sk = read_bvh(files / "skel.bvh").skeleton
+    big = type(sk)(sk.names, sk.parents, sk.offsets * 1.3, sk.channels,
+                   {k: v * 1.3 for k, v in sk.end_sites.items()})
+    write_bvh(wave_motion(big, frames=20), files / "big.bvh")
+    out, rep = files / "rt.glb", files / "rt.json"
+    code = main(["rig", str(files / "body.ply"), "--skeleton", str(files / "skel.bvh"),
+                 "--motion", str(files / "big.bvh"), "-o", str(out), "--report", str(rep)])
+    assert code == 0, capsys.readouterr().err
+    assert json.loads(rep.read_text())["motion"]["retargeted"] is True
+    g, acc = read_back(out.read_bytes())
+    # The animation drives the target's nodes, whose rest offsets stay the target's.
+    np.testing.assert_allclose(g.nodes[1 + sk.index("LeftElbow")].translation,
+                               sk.offsets[sk.index("LeftElbow")], atol=1e-6)
+
+
+@pytest.mark.parametrize("case", ["missing-mesh", "bad-motion"])
+def test_rig_bad_input_exits_2_with_one_line_and_no_output(files, capsys, case):
+    out = files / f"{case}.glb"
+    args = ["rig", str(files / "body.ply"), "--skeleton", str(files / "skel.bvh"), "-o", str(out)]
+    if case == "missing-mesh":
+        args[1] = str(files / "nope.obj")
+    else:
+        (files / "bad.bvh").write_text("HIERARCHY\nROOT Hips\n{\n  OFFSET 0 0\n")
+        args += ["--motion", str(files / "bad.bvh")]
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("armature rig: error:") and "\n" not in err
+    assert not out.exists()
