@@ -22,9 +22,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--filter", default="one-euro", choices=("one-euro", "none"),
                    help="jitter filter on joint positions (default one-euro)")
     p.add_argument("--min-cutoff", type=float, default=None,
-                   help="One Euro min cutoff, Hz (default 2.0)")
+                   help="One Euro min cutoff, Hz (default 0.5)")
     p.add_argument("--beta", type=float, default=None,
-                   help="One Euro speed coefficient, Hz per m/s (default 1.0)")
+                   help="One Euro speed coefficient, Hz per m/s (default 5.0)")
     p.add_argument("--fps", type=float, default=None,
                    help="output frame rate (default: the recording's nominal rate)")
     p.add_argument("--units", default="cm", choices=("cm", "m", "mm"),

@@ -121,3 +121,23 @@ def parents_from_edges(names: list[str], edges: list[tuple[str, str]], root: str
                 parents[c] = j
                 queue.append(c)
     return parents
+
+# Azure Kinect Body Tracking joints (k4abt_joint_id_t order) and the SDK's bone pairs.
+AZURE_KINECT = [
+    "PELVIS", "SPINE_NAVEL", "SPINE_CHEST", "NECK", "CLAVICLE_LEFT", "SHOULDER_LEFT",
+    "ELBOW_LEFT", "WRIST_LEFT", "HAND_LEFT", "HANDTIP_LEFT", "THUMB_LEFT", "CLAVICLE_RIGHT",
+    "SHOULDER_RIGHT", "ELBOW_RIGHT", "WRIST_RIGHT", "HAND_RIGHT", "HANDTIP_RIGHT",
+    "THUMB_RIGHT", "HIP_LEFT", "KNEE_LEFT", "ANKLE_LEFT", "FOOT_LEFT", "HIP_RIGHT",
+    "KNEE_RIGHT", "ANKLE_RIGHT", "FOOT_RIGHT", "HEAD", "NOSE", "EYE_LEFT", "EAR_LEFT",
+    "EYE_RIGHT", "EAR_RIGHT",
+]
+AZURE_BONES = [("SPINE_CHEST", "SPINE_NAVEL"), ("SPINE_NAVEL", "PELVIS"), ("SPINE_CHEST", "NECK"),
+               ("NECK", "HEAD"), ("HEAD", "NOSE")]
+for _S in ("LEFT", "RIGHT"):
+    AZURE_BONES += [("SPINE_CHEST", f"CLAVICLE_{_S}"), (f"CLAVICLE_{_S}", f"SHOULDER_{_S}"),
+                    (f"SHOULDER_{_S}", f"ELBOW_{_S}"), (f"ELBOW_{_S}", f"WRIST_{_S}"),
+                    (f"WRIST_{_S}", f"HAND_{_S}"), (f"HAND_{_S}", f"HANDTIP_{_S}"),
+                    (f"WRIST_{_S}", f"THUMB_{_S}"), ("PELVIS", f"HIP_{_S}"),
+                    (f"HIP_{_S}", f"KNEE_{_S}"), (f"KNEE_{_S}", f"ANKLE_{_S}"),
+                    (f"ANKLE_{_S}", f"FOOT_{_S}"), ("NOSE", f"EYE_{_S}"),
+                    (f"EYE_{_S}", f"EAR_{_S}")]

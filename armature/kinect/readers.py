@@ -33,14 +33,34 @@ UNIT_SCALE = {"m": 1.0, "cm": 0.01, "mm": 0.001, "dm": 0.1, "in": 0.0254, "ft": 
 
 
 def _load_table(path: Path, text: str, delimiter: str | None, ncols: int | None) -> np.ndarray:
-    """Numbers of a delimited text table; InputFormatError naming file and row on failure."""
+    """Numbers of a delimited text table; InputFormatError naming file and line on failure."""
     try:
-        arr = np.loadtxt(io.StringIO(text), delimiter=delimiter, ndmin=2, comments="#",
-                         usecols=range(ncols) if ncols else None)
-    except ValueError as e:
-        msg = str(e).splitlines()[-1] if str(e) else "malformed table"
-        raise InputFormatError(f"{path}: {msg}") from None
-    return arr
+        return np.loadtxt(io.StringIO(text), delimiter=delimiter, ndmin=2, comments="#",
+                          usecols=range(ncols) if ncols else None)
+    except ValueError:
+        raise InputFormatError(_first_bad_line(path, text, delimiter, ncols)) from None
+
+
+def _first_bad_line(path: Path, text: str, delimiter: str | None, ncols: int | None) -> str:
+    """One-line message for the first line of a table that does not parse (slow path)."""
+    width = None
+    for n, line in enumerate(text.splitlines(), 1):
+        s = line.split("#", 1)[0].strip()
+        if not s:
+            continue
+        cells = [c.strip() for c in (s.split(delimiter) if delimiter else s.split())]
+        if delimiter and ncols and len(cells) > ncols and not any(cells[ncols:]):
+            cells = cells[:ncols]  # a trailing delimiter
+        want = ncols or width or len(cells)
+        width = width or len(cells)
+        if len(cells) < want or (not ncols and len(cells) != want):
+            return f"{path}: line {n}: expected {want} values, got {len(cells)}"
+        for k, c in enumerate(cells[:want]):
+            try:
+                float(c)
+            except ValueError:
+                return f"{path}: line {n}: value {k + 1} is not a number: {c[:20]!r}"
+    return f"{path}: malformed table"
 
 
 def _rank_within(groups: np.ndarray) -> np.ndarray:

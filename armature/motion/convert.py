@@ -24,6 +24,7 @@ from armature.kinect import MISSING, TRACKED, Recording, read_recording
 from .filters import OneEuroParams, one_euro
 from .prepare import choose_body, fill_gaps, nominal_fps, sample_weights, to_grid, trim
 from .rig import build_rig
+from .rotations import make_continuous
 from .solve import solve_rotations
 
 UNITS = {"cm": 100.0, "m": 1.0, "mm": 1000.0}
@@ -79,7 +80,7 @@ def convert_recording(recording: Recording, *, body: int | None = None,
 
     rig, tr, wt = build_rig(rec.joint_names, rec.parents, rec.positions, rec.confidence,
                             track, weight, symmetric=symmetric)
-    local = solve_rotations(rig, tr, wt, rate)
+    local = make_continuous(solve_rotations(rig, tr, wt, rate))
 
     scale = UNITS[units]
     J = len(rig.names)
