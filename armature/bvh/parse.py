@@ -74,6 +74,8 @@ def parse_bvh(text: str | bytes, source: str = "<string>") -> Motion:
     data = text.encode("utf-8") if isinstance(text, str) else bytes(text)
     if data.startswith(b"\xef\xbb\xbf"):
         data = data[3:]
+    if b"\n" not in data and b"\r" in data:
+        data = data.replace(b"\r", b"\n")  # classic Mac line ends
     m = _MOTION_RE.search(data)
     header_bytes = data[: m.start()] if m else data
     skeleton = _HierarchyParser(_decode(header_bytes), source).parse(motion_found=m is not None)
@@ -115,7 +117,7 @@ class _HierarchyParser:
                 rest = words[1:]
                 if rest and rest[0].upper() == "SITE":
                     rest = rest[1:]
-                self.tokens.append(("END", lineno, ""))
+                self.tokens.append((words[0], lineno, ""))
                 for w in rest:
                     self.tokens.append((w, lineno, ""))
             else:
@@ -322,8 +324,6 @@ def _parse_motion(block: bytes, motion_line: int, skeleton: Skeleton, source: st
 
 def _parse_rows(data: bytes, C: int, first_line: int, frames_hdr: int, source: str) -> np.ndarray:
     """(R, C) channel values, one row per non-blank line of ``data``."""
-    if b"\r" in data and b"\n" not in data:
-        data = data.replace(b"\r", b"\n")  # classic Mac line ends
     if C == 0:
         if data.strip():
             _diagnose(data, 0, C, first_line, source)
@@ -373,8 +373,9 @@ def _bulk_floats(buf: bytes) -> np.ndarray | None:
 
 
 def _first_unparsable_line(data: bytes, chunk: int = 1 << 20) -> int:
-    """Index of the line where bulk parsing fails: chunks of whole lines are parsed in
-    bulk to find the failing one, so only that chunk is scanned line by line."""
+    """Index of a line at or shortly before the one where bulk parsing fails: chunks of
+    whole lines are parsed in bulk to find the failing one, whose first line is returned,
+    so that only that chunk needs a line-by-line scan."""
     start, line = 0, 0
     while start < len(data):
         end = data.find(b"\n", min(start + chunk, len(data)))
