@@ -3,7 +3,8 @@
 1. Speed: the CMU 02_01 walk (31 joints, 120 fps) repeated to 10,000 frames, retargeted
    onto a 17-joint A-pose skeleton, timed inside the process (best of --repeat; file
    reading excluded). Target: <= 0.5 s without foot locking.
-2. Foot skate: for every shared BVH motion, the mean horizontal ankle speed of the target
+2. Foot skate: for every shared BVH motion and Kinect recording (converted by
+   ``armature.motion.convert_file``), the mean horizontal ankle speed of the target
    during the source's foot contacts, in cm/frame, before and after ``feet="lock"``, and
    the segment-direction error added by the lock.
 
@@ -114,19 +115,29 @@ def main() -> None:
     print("foot skate (mean horizontal ankle speed in contact, cm/frame) and the change of "
           "the mean bone-direction error with --feet lock")
     print(f"  {'target':12s} {'motion':40s} {'contact':>8s} {'before':>8s} {'after':>8s} {'Δerr°':>7s}")
+    motions = [(f.name, read_bvh(f)) for f in sorted((data / "bvh").glob("*/*.bvh"))
+               if f.name != "tpose.bvh"]
+    try:  # the Kinect recordings, through `armature motion`'s core
+        from armature.errors import ArmatureError
+        from armature.motion import convert_file
+
+        for f in sorted((data / "kinect").glob("*/*")):
+            try:
+                motions.append((f.name, convert_file(f)[0]))
+            except ArmatureError:
+                pass  # e.g. MSR's all-zero a13_s09_e02
+    except ImportError:
+        pass
     for name, (skel, upc) in targets.items():
-        for f in sorted((data / "bvh").glob("*/*.bvh")):
-            if f.name == "tpose.bvh":
-                continue
-            src = read_bvh(f)
+        for fname, src in motions:
             free, r0 = retarget(skel, src)
             locked, r1 = retarget(skel, src, feet="lock")
             n = sum(c["frames"] for c in r1["contacts"].values())
             before, after = r0["foot_skate"]["before"], r1["foot_skate"]["after"]
             if before is None or after is None:
-                print(f"  {name:12s} {f.name[:40]:40s} {n:8d}   (no contacts)")
+                print(f"  {name:12s} {fname[:40]:40s} {n:8d}   (no contacts)")
                 continue
-            print(f"  {name:12s} {f.name[:40]:40s} {n:8d} {before / upc:8.3f} {after / upc:8.3f} "
+            print(f"  {name:12s} {fname[:40]:40s} {n:8d} {before / upc:8.3f} {after / upc:8.3f} "
                   f"{seg_delta(free, locked, r0, r1):+7.2f}")
 
 

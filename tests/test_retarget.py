@@ -279,3 +279,24 @@ def test_shared_bvh_files(shared_data):
         out, report = retarget(target, src)
         assert out.num_frames == src.num_frames
         assert report["mean_bone_error_deg"] < 2.0, (f.name, report["mean_bone_error_deg"])
+
+
+def test_twist_is_carried_over():
+    """A forearm spinning about its own axis spins the target's forearm by the same angle,
+    although the target's arm hangs in an A-pose (the rest difference is a pure swing)."""
+    skel = body("T")
+    F = 30
+    rot = np.zeros((F, skel.num_joints, 4))
+    rot[..., 3] = 1
+    elbow = skel.index("LeftElbow")
+    axis = skel.offsets[skel.index("LeftWrist")] / np.linalg.norm(skel.offsets[skel.index("LeftWrist")])
+    rot[:, elbow] = Rotation.from_rotvec(np.linspace(0, 2.5, F)[:, None] * axis).as_quat()
+    src = Motion(skel, 1 / 30, rot, np.broadcast_to(skel.offsets, (F, skel.num_joints, 3)).copy())
+    target = body("A", 1.7)
+    out, _ = retarget(target, src)
+    g_src = Rotation.from_quat(forward_kinematics(src)[1][:, elbow])
+    g_out = Rotation.from_quat(forward_kinematics(out)[1][:, target.index("LeftElbow")])
+    d_t = target.offsets[target.index("LeftWrist")]
+    rest = Rotation.align_vectors([axis], [d_t / np.linalg.norm(d_t)])[0]  # minimal swing
+    diff = (g_out * rest.inv()).inv() * g_src
+    assert np.degrees(diff.magnitude()).max() < 1e-6

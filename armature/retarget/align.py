@@ -201,6 +201,9 @@ def build_plan(target: Skeleton, rest_t: np.ndarray, source: Skeleton, rest_s: n
             chain_s = _path_down(source.parents, sa, sk) if sa != sk else [sa]
             pts = _arc_points(rest_s, chain_s, frac[[i, i + 1]])
             vt = rest_t[path_t[i + 1]] - rest_t[j]
+            if np.linalg.norm(vt) <= tol_t:  # zero-length target bone: nothing to aim
+                plans.append(JointPlan("leaf", driver=mapping[j] if j in mapping else pts[0][0]))
+                continue
             if np.linalg.norm(src_vec(pts[0], pts[1])) <= tol_s:
                 cont = continuation(k)
                 if cont is None:

@@ -142,9 +142,9 @@ def _check_degenerate(source: Skeleton, pos_s: np.ndarray, roles_s: dict[str, in
         if not length > DEGENERATE_FRACTION * size:
             bad.append(f"{source.names[ja]}->{source.names[jb]}")
     if bad:
-        what = "all" if len(bad) == checked else f"{len(bad)} of {checked}"
+        what = f"all {checked}" if len(bad) == checked else f"{len(bad)} of the {checked}"
         raise InputFormatError(
-            f"{what} of the motion's mapped limb bones have zero length "
+            f"{what} mapped limb bones of the motion have zero length "
             f"({', '.join(bad[:2])}{', ...' if len(bad) > 2 else ''}): a pose file or a "
             "broken skeleton, not a motion to retarget")
 
