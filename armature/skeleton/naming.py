@@ -8,6 +8,8 @@ where the neck and arms hang, is ``mixamorig:Spine2`` as in a Mixamo rig.
 
 from __future__ import annotations
 
+from armature.errors import ArmatureError
+
 MIXAMO = {
     "Hips": "mixamorig:Hips", "Spine": "mixamorig:Spine", "Chest": "mixamorig:Spine2",
     "Neck": "mixamorig:Neck", "Head": "mixamorig:Head",
@@ -24,9 +26,9 @@ SCHEMES = ("biovision", "mixamo")
 
 
 def joint_name(canonical: str, naming: str) -> str:
-    """The written name of a canonical joint under ``naming`` (ValueError if unknown)."""
+    """The written name of a canonical joint under ``naming`` (ArmatureError if unknown)."""
     if naming == "biovision":
         return canonical
     if naming == "mixamo":
         return MIXAMO[canonical]
-    raise ValueError(f"naming must be one of {', '.join(SCHEMES)}, got {naming!r}")
+    raise ArmatureError(f"naming must be one of {', '.join(SCHEMES)}, got {naming!r}")

@@ -161,7 +161,8 @@ def place_joints(tree: Tree, body: Body, points: np.ndarray, faces: np.ndarray,
             sl = V[np.abs(vy - h0) < 0.008 * H]
             ext.append(np.ptp(sl @ fw) if len(sl) >= 3 else np.nan)
         ext = np.array(ext)
-        shin = np.nanmedian(ext[heights > sole + 0.09 * H]) if np.any(~np.isnan(ext)) else np.nan
+        upper = ext[heights > sole + 0.09 * H]
+        shin = np.nanmedian(upper) if np.isfinite(upper).any() else np.nan
         ankle_h = sole + 0.045 * H
         if np.isfinite(shin):
             foot_like = np.flatnonzero(ext > 1.35 * shin)
@@ -256,13 +257,19 @@ def place_joints(tree: Tree, body: Body, points: np.ndarray, faces: np.ndarray,
         if finite.sum() >= 8:
             ps, wd = prof_s[finite], width[finite]
             run_min = np.minimum.accumulate(wd)
-            # a jump that lasts (three samples in a row), not one noisy ring
+            # a widening that lasts (three samples in a row), not one noisy ring; it is
+            # trusted more the larger it is (continuous, so that a small change of the
+            # input does not flip the wrist between the two estimates)
             wide = np.array([wd[i:i + 3].min() for i in range(len(wd))])
-            jump = np.flatnonzero((wide > 1.3 * run_min) & (ps > s_sh + 0.6 * (s_tip - s_sh)))
+            ratio = np.where(ps > s_sh + 0.6 * (s_tip - s_sh), wide / run_min, 0.0)
+            jump = np.flatnonzero(ratio > 1.2)
             if len(jump):
                 j = int(jump[0])
-                s_w = float(ps[int(np.argmin(wd[: j + 1]))])
-                s_w = float(np.clip(s_w, s_sh + 0.62 * (s_tip - s_sh), s_sh + 0.8 * (s_tip - s_sh)))
+                s_j = float(ps[int(np.argmin(wd[: j + 1]))])
+                s_j = float(np.clip(s_j, s_sh + 0.62 * (s_tip - s_sh),
+                                    s_sh + 0.8 * (s_tip - s_sh)))
+                w = float(np.clip((ratio.max() - 1.2) / 0.25, 0.0, 1.0))
+                s_w = w * s_j + (1 - w) * s_prior
         wrist = line.at(s_w)
         # the shoulder joint lies on the upper arm's own axis (ring centres of the arm
         # surface between shoulder and elbow); a curve skeleton dips towards its chest

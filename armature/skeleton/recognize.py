@@ -16,7 +16,8 @@ pelvis away from the head, not sideways as a quadruped's do). The naming with th
 cost wins; if even that one breaks a hard limit the input is refused with
 :class:`~armature.errors.NotHumanError`.
 
-Up axis: from the feet to the head tip, snapped to ±X/±Y/±Z within 15°.
+Up axis: from the ankles (80 % of the way down the legs' paths) to the head tip, snapped
+to ±X/±Y/±Z within 15°.
 Facing: the feet — the surface below the ankles sticks out forward of the shins (toes are
 longer than heels). Fallback when the feet give no clear direction (both under 1 % of the
 height, or pointing opposite ways): the knees (they bend forward); if neither, the usual
@@ -203,6 +204,11 @@ def recognize(tree: Tree, points: np.ndarray, vertex_node: np.ndarray, *,
                 if along > -0.5:
                     reason = reason or "its legs do not continue its torso"
                 cost += (max(0.0, along + 0.8) / 0.3) ** 2
+                # both legs leave the pelvis the same way (a quadruped read with its neck
+                # as a leg fails here)
+                legs = [_unit(tree.nodes[leaves[x]] - tree.nodes[pelvis]) for x in (c, d)]
+                if float(np.dot(*legs)) < np.cos(np.radians(110)):
+                    reason = reason or "its legs point apart"
                 # an extremity left out must be minor next to the legs (a spur, a weapon)
                 kept = [x for x in range(k) if x in subset]
                 for x in range(k):
@@ -210,6 +216,8 @@ def recognize(tree: Tree, points: np.ndarray, vertex_node: np.ndarray, *,
                         reach = min(0.5 * (M[x, y] + M[x, z] - M[y, z])
                                     for y, z in itertools.combinations(kept, 2))
                         cost += 4.0 * (reach / f["leg_len"]) ** 2
+                        if reach > 1.5 * f["leg_len"]:
+                            reason = reason or "it has more than four limbs"
                 cand = (cost, reason, subset, h, a, b, c, d, f, pelvis, neck)
                 if reason is not None:
                     reasons.append((cost, reason))
@@ -220,7 +228,10 @@ def recognize(tree: Tree, points: np.ndarray, vertex_node: np.ndarray, *,
                 *best[2:])
     if best is None or best[1] is not None:
         why = best[1] if best is not None else min(reasons)[1] if reasons else "no naming gives a head, two arms and two legs"
-        raise NotHumanError(f"not a recognizable human: found {k} extremities but {why}")
+        if k == 5:
+            raise NotHumanError(f"not a recognizable human: found 5 extremities but {why}")
+        raise NotHumanError(f"not a recognizable human: found {k} extremities, expected 5 "
+                            f"(no five of them read as head, hands and feet: {why})")
     cost, _, subset, h, a, b, c, d, f, pelvis, neck = best
 
     nodes = tree.nodes
@@ -232,7 +243,16 @@ def recognize(tree: Tree, points: np.ndarray, vertex_node: np.ndarray, *,
     shoulder_a = int(np.argmin(dist[h] + dist[a] + dist[c]))
     shoulder_b = int(np.argmin(dist[h] + dist[b] + dist[c]))
     neck = shoulder_a if dist[h][shoulder_a] <= dist[h][shoulder_b] else shoulder_b
-    head_tip, feet_mid = nodes[L[h]], 0.5 * (nodes[L[c]] + nodes[L[d]])
+    head_tip = nodes[L[h]]
+    # a standing body's head is above its ankles, not above its toes: measure up from the
+    # legs' paths at 80 % of the way from the pelvis to the toe tips
+    lower = []
+    for x in (c, d):
+        pts = nodes[path_between(x, pelvis)]
+        seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+        s = np.r_[0.0, np.cumsum(seg)]
+        lower.append([np.interp(0.8 * s[-1], s, pts[:, i]) for i in range(3)])
+    feet_mid = np.mean(lower, axis=0)
 
     # --- up ------------------------------------------------------------------------------
     if up is not None:

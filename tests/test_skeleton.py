@@ -1,0 +1,285 @@
+"""Body recognition and joint placement (issue 5) on generated curve skeletons.
+
+The mannequin (armature.synthetic) gives a surface with known joints; its curve skeleton
+here is generated along the true bone axes (tests/test_skeleton_synth.py) with node noise and
+finger/toe spurs, so these tests exercise recognition and placement independently of the
+contraction pipeline (tests/test_skeleton_cli.py runs the whole command).
+"""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from armature.bvh import format_bvh, parse_bvh, rest_positions
+from armature.errors import ArmatureError, NotHumanError
+from armature.skeleton import JOINTS, skeleton_from_curve
+from armature.skeleton.graph import build_tree
+from armature.skeleton.recognize import snap_axis
+from armature.synthetic.mannequin import make_mannequin, transform
+from tests.test_skeleton_synth import bone_curve
+
+LIMBS = [j for j in JOINTS if j.startswith(("Left", "Right"))]
+
+
+@pytest.fixture(scope="module")
+def mannequins():
+    cache = {}
+
+    def get(pose="t", seed=None, **kw):
+        key = (pose, seed, tuple(sorted(kw.get("proportions", {}).items())))
+        if key not in cache:
+            cache[key] = make_mannequin(pose, seed=seed, **kw)
+        return cache[key]
+
+    return get
+
+
+def errors(result, joints, height):
+    return {j: 100 * float(np.linalg.norm(result.joints[j] - joints[j])) / height
+            for j in JOINTS}
+
+
+def run(m, rng_seed=0, **kw):
+    curve = bone_curve(m.joints, m.vertices, m.height, rng=np.random.default_rng(rng_seed))
+    return skeleton_from_curve(m, curve, **kw)
+
+
+@pytest.mark.parametrize("pose,seed", [("t", None), ("a", None), ("down", None),
+                                       ("t", 3), ("a", 1), ("down", 3)])
+def test_mannequin_poses_joint_error(mannequins, pose, seed):
+    m = mannequins(pose, seed)
+    res = run(m)
+    e = errors(res, m.joints, m.height)
+    limb = np.mean([e[j] for j in LIMBS])
+    assert limb <= 2.0, f"mean limb error {limb:.2f}% of height: {e}"
+    assert max(e[j] for j in LIMBS) <= 4.0, e
+    assert np.mean(list(e.values())) <= 2.5, e
+    rep = res.report
+    assert rep["up"]["axis"] == "+y" and rep["forward"]["axis"] == "+z"
+    assert rep["forward"]["source"] == "feet"
+    # the character's left is +X on the mannequin
+    assert res.joints["LeftShoulder"][0] > 0 > res.joints["RightShoulder"][0]
+    assert res.joints["LeftAnkle"][0] > 0 > res.joints["RightAnkle"][0]
+
+
+def test_proportions_change_the_joints(mannequins):
+    """Long legs and short arms move the joints with the surface (not fixed ratios)."""
+    m = mannequins("a", proportions={"leg_length": 1.15, "arm_length": 0.88})
+    res = run(m)
+    e = errors(res, m.joints, m.height)
+    assert np.mean([e[j] for j in LIMBS]) <= 2.0, e
+    base = run(mannequins("a"))
+    knee_drop = base.joints["LeftKnee"][1] / 1.75 - res.joints["LeftKnee"][1] / m.height
+    true_drop = (mannequins("a").joints["LeftKnee"][1] / 1.75
+                 - m.joints["LeftKnee"][1] / m.height)
+    assert abs(knee_drop - true_drop) < 0.02
+
+
+@pytest.mark.parametrize("angles,scale", [((90, 0, 0), 1.0), ((0, 0, -90), 100.0),
+                                          ((31, -47, 112), 0.01), ((180, 0, 0), 3.0)])
+def test_any_orientation_and_scale(mannequins, angles, scale):
+    m0 = mannequins("a")
+    R = Rotation.from_euler("xyz", angles, degrees=True)
+    m = transform(m0, rotation=R, scale=scale, translation=(5.0 * scale, -2.0 * scale, 1.0))
+    res = run(m)
+    e = errors(res, m.joints, m.height)
+    assert np.mean([e[j] for j in LIMBS]) <= 2.0, e
+    up_true = R.apply([0.0, 1.0, 0.0])
+    fw_true = R.apply([0.0, 0.0, 1.0])
+    assert np.dot(res.report["up"]["vector"], up_true) > np.cos(np.radians(10))
+    assert np.dot(res.report["forward"]["vector"], fw_true) > np.cos(np.radians(20))
+    if np.allclose(np.abs(up_true), np.round(np.abs(up_true)), atol=1e-9):
+        name = snap_axis(up_true)[1]
+        assert res.report["up"]["axis"] == name
+
+
+def test_same_joints_rotated(mannequins):
+    """Rotating the input rotates the joints (up to the tolerance of the method)."""
+    m0 = mannequins("t", 3)
+    R = Rotation.from_euler("zyx", [120, 35, -30], degrees=True)  # far from every axis
+    m1 = transform(m0, rotation=R)
+    c0 = bone_curve(m0.joints, m0.vertices, m0.height, rng=np.random.default_rng(0))
+    c1 = SimpleNamespace(**{**vars(c0), "nodes": R.apply(c0.nodes)})
+    a = skeleton_from_curve(m0, c0)
+    b = skeleton_from_curve(m1, c1)
+    for j in JOINTS:
+        d = np.linalg.norm(R.apply(a.joints[j]) - b.joints[j]) / m0.height
+        assert d < 0.015, (j, d)
+
+
+def test_forced_up_and_forward(mannequins):
+    m = mannequins("a")
+    res = run(m, up="+y", forward="+z")
+    assert res.report["up"]["source"] == "forced"
+    assert res.report["forward"]["source"] == "forced"
+    # forcing the opposite facing makes the character's left the other side
+    back = run(m, forward="-z")
+    assert back.report["forward"]["axis"] == "-z"
+    assert back.joints["LeftShoulder"][0] < 0 < back.joints["RightShoulder"][0]
+    # forcing up on a lying mannequin
+    lying = transform(m, rotation=Rotation.from_euler("x", 90, degrees=True))
+    res = run(lying, up="+z")
+    assert res.report["up"]["axis"] == "+z"
+    with pytest.raises(ArmatureError, match="parallel"):
+        run(m, up="+y", forward="-y")
+    with pytest.raises(ArmatureError, match="axis"):
+        run(m, up="sideways")
+
+
+def test_bvh_rest_pose_is_the_joints(mannequins):
+    m = mannequins("t")
+    res = run(m)
+    motion = parse_bvh(format_bvh(res.motion), "rest.bvh")
+    assert motion.num_frames == 1
+    sk = motion.skeleton
+    assert sk.names[0] == "Hips" and sk.parents[0] == -1
+    pos = rest_positions(sk)
+    for j in JOINTS:
+        np.testing.assert_allclose(pos[sk.index(j)], res.joints[j], atol=1e-5)
+    np.testing.assert_allclose(motion.translations[0, 0], res.joints["Hips"], atol=1e-5)
+    np.testing.assert_allclose(motion.rotations[..., 3], 1.0)
+    assert len(sk.end_sites) == 5
+    head = sk.index("Head")
+    np.testing.assert_allclose(pos[head] + sk.end_sites[head], res.end_sites["HeadTop"],
+                               atol=1e-5)
+    rep = res.report
+    assert set(rep["joints"]) == set(JOINTS)
+    assert rep["bone_lengths"]["LeftKnee"] == pytest.approx(
+        np.linalg.norm(res.joints["LeftKnee"] - res.joints["LeftHip"]))
+    assert {"recognize_s", "place_joints_s", "assemble_s"} <= set(rep["timings"])
+
+
+def test_mixamo_naming(mannequins):
+    res = run(mannequins("t"), naming="mixamo")
+    names = res.skeleton.names
+    assert "mixamorig:LeftArm" in names and "mixamorig:RightUpLeg" in names
+    assert all(n.startswith("mixamorig:") for n in names)
+    # canonical names stay the keys of .joints
+    assert set(res.joints) == set(JOINTS)
+    with pytest.raises(ArmatureError, match="naming"):
+        run(mannequins("t"), naming="maya")
+
+
+def test_extra_branch_is_tolerated(mannequins):
+    """A sword hanging from the hip (a sixth, minor extremity) is left out."""
+    m = mannequins("a")
+    curve = bone_curve(m.joints, m.vertices, m.height, rng=np.random.default_rng(1))
+    hips = int(np.argmin(np.linalg.norm(curve.nodes - m.joints["Hips"], axis=1)))
+    start = curve.nodes[hips]
+    extra = [start + m.height * np.array([0.13, -0.03 - 0.04 * k, 0.05]) for k in range(5)]
+    nodes = np.vstack([curve.nodes, extra])
+    n0 = len(curve.nodes)
+    edges = np.vstack([curve.edges, [[hips, n0]], [[n0 + k, n0 + k + 1] for k in range(4)]])
+    sword = SimpleNamespace(nodes=nodes, edges=edges, radius=np.full(len(nodes), 0.03),
+                            vertex_node=curve.vertex_node, stats={})
+    res = skeleton_from_curve(m, sword)
+    e = errors(res, m.joints, m.height)
+    assert np.mean([e[j] for j in LIMBS]) <= 2.5, e
+    assert res.report["recognition"]["extremities_found"] == 6
+
+
+def quadruped(height=1.0):
+    """A horse-like tree: body along X, four legs down, neck+head forward, a tail."""
+    def line(a, b, k=8):
+        return [np.asarray(a) + t * (np.asarray(b) - np.asarray(a)) for t in np.linspace(0, 1, k)]
+
+    parts = {
+        "spine": line([0, 1.0, 0], [1.4, 1.0, 0], 15),
+        "neck": line([1.4, 1.0, 0], [2.2, 1.7, 0], 9)[1:],
+        "tail": line([0, 1.0, 0], [-0.6, 0.6, 0], 6)[1:],
+        "fl": line([1.4, 1.0, 0], [1.4, 0.0, 0.2])[1:],
+        "fr": line([1.4, 1.0, 0], [1.4, 0.0, -0.2])[1:],
+        "bl": line([0, 1.0, 0], [0, 0.0, 0.2])[1:],
+        "br": line([0, 1.0, 0], [0, 0.0, -0.2])[1:],
+    }
+    nodes, edges = [], []
+    for name, pts in parts.items():
+        start = {"spine": None, "neck": 14, "tail": 0, "fl": 14, "fr": 14, "bl": 0,
+                 "br": 0}[name]
+        prev = start
+        for p in pts:
+            nodes.append(p)
+            cur = len(nodes) - 1
+            if prev is not None:
+                edges.append((prev, cur))
+            prev = cur
+    return np.array(nodes) * height, np.array(edges)
+
+
+def tube_surface(nodes, edges, r):
+    """Surface points around every edge (a stand-in mesh for the refusal tests)."""
+    pts, vnode = [], []
+    for a, b in edges:
+        for t in (0.25, 0.75):
+            c = nodes[a] + t * (nodes[b] - nodes[a])
+            for ang in np.linspace(0, 2 * np.pi, 6, endpoint=False):
+                pts.append(c + r * np.array([np.cos(ang), 0.3, np.sin(ang)]))
+                vnode.append(a if t < 0.5 else b)
+    pts = np.array(pts)
+    faces = np.array([[i, i + 1, i + 2] for i in range(0, len(pts) - 2, 3)])
+    return SimpleNamespace(vertices=pts, faces=faces), np.array(vnode)
+
+
+def test_quadruped_is_refused():
+    nodes, edges = quadruped()
+    mesh, vnode = tube_surface(nodes, edges, 0.08)
+    curve = SimpleNamespace(nodes=nodes, edges=edges, vertex_node=vnode, stats={})
+    with pytest.raises(NotHumanError, match=r"found 6 extremities") as exc:
+        skeleton_from_curve(mesh, curve)
+    assert "\n" not in str(exc.value)
+    # without its tail it has five extremities but still not a human's layout
+    keep = np.ones(len(nodes), bool)
+    keep[23:28] = False  # the tail nodes
+    idx = -np.ones(len(nodes), int)
+    idx[keep] = np.arange(keep.sum())
+    e2 = idx[edges]
+    e2 = e2[(e2 >= 0).all(1)]
+    mesh2, vnode2 = tube_surface(nodes[keep], e2, 0.08)
+    curve2 = SimpleNamespace(nodes=nodes[keep], edges=e2, vertex_node=vnode2, stats={})
+    with pytest.raises(NotHumanError, match="found 5 extremities but"):
+        skeleton_from_curve(mesh2, curve2)
+
+
+def test_too_few_extremities_refused():
+    nodes = np.array([[0, 0, 0], [1, 0, 0], [2, 0, 0], [1, 1, 0], [1, 2, 0], [3, 0, 0]], float)
+    edges = np.array([[0, 1], [1, 2], [1, 3], [3, 4], [2, 5]])
+    mesh, vnode = tube_surface(nodes, edges, 0.1)
+    curve = SimpleNamespace(nodes=nodes, edges=edges, vertex_node=vnode, stats={})
+    with pytest.raises(NotHumanError, match="found 3 extremities, expected 5"):
+        skeleton_from_curve(mesh, curve)
+
+
+def test_tree_joins_pieces_breaks_loops_prunes_spurs():
+    # a plus sign whose right arm is a separate piece, with a loop and a tiny spur
+    nodes = [[x, 0, 0] for x in np.linspace(-1, 0, 6)] + \
+            [[0, y, 0] for y in np.linspace(0.2, 1, 5)] + \
+            [[0, -y, 0] for y in np.linspace(0.2, 1, 5)] + \
+            [[x, 0, 0] for x in np.linspace(0.1, 1, 5)] + [[-0.5, 0.03, 0]]
+    nodes = np.array(nodes, float)
+    edges = [(i, i + 1) for i in range(5)] + [(5, 6)] + [(i, i + 1) for i in range(6, 10)] + \
+            [(5, 11)] + [(i, i + 1) for i in range(11, 15)] + \
+            [(i, i + 1) for i in range(16, 20)] + [(2, 21), (6, 4)]
+    tree = build_tree(nodes, np.array(edges), np.full(len(nodes), 0.05), max_leaves=4)
+    assert tree.components == 2
+    assert tree.loops == 1
+    assert tree.pruned == 1 and not tree.alive[21] and tree.owner[21] == 2
+    assert len(tree.leaves) == 4
+    assert csgraph_connected(tree)
+
+
+def csgraph_connected(tree):
+    from scipy.sparse import csgraph
+
+    sub = tree.adj[tree.alive][:, tree.alive]
+    return csgraph.connected_components(sub, directed=False)[0] == 1
+
+
+def test_snap_axis():
+    v, name = snap_axis(np.array([0.05, 0.99, 0.0]) / np.linalg.norm([0.05, 0.99, 0]))
+    assert name == "+y" and np.allclose(v, [0, 1, 0])
+    v, name = snap_axis(np.array([0.0, 0.7071, -0.7071]))
+    assert name is None
