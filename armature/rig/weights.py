@@ -25,7 +25,7 @@ rounds, because the nearest bone is visible for the great majority of vertices.
 
 Open or multi-piece meshes (clothes, hair cards, eyes, game characters made of pieces) do
 not support a single diffusion; :func:`skin_weights` computes on a closed proxy surface
-(given, or a volumetric envelope built with pymeshlab) and transfers the weights to the
+(given, or a volumetric envelope, :func:`envelope_proxy`) and transfers the weights to the
 original vertices through the closest point of the proxy.
 """
 
@@ -262,49 +262,35 @@ def needs_proxy(vertices, faces) -> bool:
     return len(mesh.split(only_watertight=False)) > 1
 
 
-def envelope_proxy(vertices, faces, *, cell_fraction=0.008, target_faces=10000):
+def envelope_proxy(vertices, faces, *, target_vertices=8000):
     """A closed envelope around an open / multi-piece mesh, for the diffusion.
 
-    pymeshlab's volumetric resampling with *absolute* cell size and offset (a percentage
-    value returns an empty mesh, NOTES.md), keeping its outward shells (inner offset surfaces face inwards),
-    then quadric decimation. Returns ``(proxy_vertices, proxy_faces)`` in the mesh's space.
+    Openings are capped first (pymeshlab ``meshing_close_holes``): the envelope of an open
+    piece would otherwise be a thick-walled cup whose cavity holds the bones, and no bone
+    would be visible from its outer wall. (Non-manifold input can make that filter refuse;
+    the envelope is then built around the pieces as they are.) The envelope itself is the
+    mesh module's proxy (:func:`armature.mesh.prepare_proxy` with ``envelope=True``:
+    voxelize, dilate, fill, marching cubes, outer shell, decimate) — the same surface the
+    skeleton is built from, and ~10x faster than pymeshlab's volumetric resampling.
+    Returns ``(proxy_vertices, proxy_faces)`` in the mesh's space.
     """
     import pymeshlab
-    import trimesh
 
-    extent = float(np.ptp(vertices, axis=0).max())
-    if extent <= 0:
+    from armature.mesh import Mesh, prepare_proxy
+
+    if not float(np.ptp(vertices, axis=0).max()) > 0:
         raise ArmatureError("skin weights: the mesh has no extent")
     ms = pymeshlab.MeshSet()
     ms.add_mesh(pymeshlab.Mesh(np.asarray(vertices, float), np.asarray(faces, np.int32)))
-    # Cap the openings first (sleeves, a neck hole, a cut-off tube): otherwise the envelope
-    # of an open piece is a thick-walled cup whose cavity holds the bones, and no bone is
-    # visible from its outer wall. Non-manifold input can make the filter refuse: the
-    # envelope is then built around the open pieces as they are.
     try:
         ms.meshing_close_holes(maxholesize=max(30, len(vertices) // 4), selfintersection=False)
     except pymeshlab.PyMeshLabException:
         pass
-    cell = cell_fraction * extent
-    ms.generate_resampled_uniform_mesh(
-        cellsize=pymeshlab.PureValue(cell), offset=pymeshlab.PureValue(1.5 * cell), absdist=True
-    )
     m = ms.current_mesh()
-    pv, pf = m.vertex_matrix(), m.face_matrix()
-    if len(pf) == 0:
-        raise ArmatureError("skin weights: could not build a closed envelope around the mesh")
-    # With absdist the result also holds inner offset surfaces inside thick pieces; they
-    # face inwards (negative signed volume). Keep every outward shell: pieces far apart
-    # (a detached hand, a prop) get their own envelope.
-    parts = trimesh.Trimesh(pv, pf, process=True).split(only_watertight=False)
-    outer = [p for p in parts if p.volume > 0] or [max(parts, key=lambda p: abs(p.volume))]
-    env = trimesh.util.concatenate(outer)
-    ms = pymeshlab.MeshSet()
-    ms.add_mesh(pymeshlab.Mesh(env.vertices, env.faces))
-    if len(env.faces) > target_faces:
-        ms.meshing_decimation_quadric_edge_collapse(targetfacenum=target_faces, preservetopology=True)
-    m = ms.current_mesh()
-    return m.vertex_matrix(), m.face_matrix()
+    closed = Mesh(vertices=np.asarray(m.vertex_matrix(), dtype=np.float64),
+                  faces=np.asarray(m.face_matrix(), dtype=np.int64))
+    proxy = prepare_proxy(closed, target_vertices=target_vertices, envelope=True)
+    return proxy.vertices, proxy.faces
 
 
 def closest_points_on_mesh(vertices, faces, points, candidates=12):
