@@ -6,7 +6,7 @@ import contextlib
 import logging
 from urllib.parse import quote
 
-from fastapi import Request, UploadFile
+from fastapi import Request, Response, UploadFile
 from fastapi.responses import FileResponse, JSONResponse, StreamingResponse
 from pydantic import BaseModel
 from sqlalchemy import update
@@ -93,6 +93,9 @@ def content_disposition(filename: str) -> str:
             f"filename*=UTF-8''{quote(filename, safe='')}")
 
 
+SMALL_BLOB = 4 * 1024 * 1024
+
+
 def serve_blob(storage: Storage, key: str, sha256: str, media_type: str, filename: str,
                extra_headers: dict | None = None):
     headers = {"ETag": f'"{sha256}"', "Content-Disposition": content_disposition(filename),
@@ -100,11 +103,16 @@ def serve_blob(storage: Storage, key: str, sha256: str, media_type: str, filenam
     headers.update(extra_headers or {})
     path = storage.local_path(key)
     if path is not None:
-        if not path.is_file():
-            raise ProblemError(404, "the artifact is missing from storage")
-        # FileResponse would compute a weak ETag of its own; ours is the content hash
-        resp = FileResponse(path, media_type=media_type, headers=headers)
-        return resp
+        try:
+            size = path.stat().st_size
+        except FileNotFoundError:
+            raise ProblemError(404, "the artifact is missing from storage") from None
+        if size <= SMALL_BLOB:
+            # we run in a worker thread already: one read beats FileResponse's per-chunk
+            # thread hops for the typical BVH of a few hundred kB
+            return Response(path.read_bytes(), media_type=media_type, headers=headers)
+        # FileResponse would compute a weak ETag of its own; ours (set above) wins
+        return FileResponse(path, media_type=media_type, headers=headers)
     return StreamingResponse(iter_chunks(storage.open(key)), media_type=media_type,
                              headers=headers)
 

@@ -6,17 +6,19 @@ from __future__ import annotations
 import hashlib
 import tempfile
 import threading
+from collections import OrderedDict
 from pathlib import Path as FsPath
 from typing import Annotated, Literal
 
 from fastapi import APIRouter, Depends, Query, Request, Response
+from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from api_schemas.jobs import JobKind, JobStatus
 from app.api import jobviews
 from app.api.deps import api_key_dep, session_dep, settings_dep, storage_dep
-from app.db.models import RetargetEntry
+from app.db.models import Job, RetargetEntry
 from app.jsonutil import to_plain
 from app.problems import ProblemError, problem_responses
 
@@ -24,6 +26,41 @@ router = APIRouter(prefix="/v1", tags=["retarget"], dependencies=[Depends(api_ke
 RETARGET_VERSION = "1"  # bump when the core's retargeting changes its output
 _locks: dict[str, threading.Lock] = {}
 _locks_guard = threading.Lock()
+
+
+class _Hot:
+    """Process-local LRU: (skeleton id, motion id, options) -> (storage key, sha256).
+
+    Succeeded jobs never change their artifacts, so an entry stays right as long as both
+    jobs still exist and are succeeded; that is checked on every hit with one narrow
+    query (no JSON columns), which keeps the cached path to about a millisecond."""
+
+    def __init__(self, size: int = 512):
+        self.size, self.d, self.lock = size, OrderedDict(), threading.Lock()
+
+    def get(self, key):
+        with self.lock:
+            v = self.d.get(key)
+            if v is not None:
+                self.d.move_to_end(key)
+            return v
+
+    def put(self, key, value) -> None:
+        with self.lock:
+            self.d[key] = value
+            while len(self.d) > self.size:
+                self.d.popitem(last=False)
+
+
+_hot = _Hot()
+
+
+def _still_valid(session: Session, skeleton: str, motion: str) -> bool:
+    rows = session.execute(select(Job.id, Job.kind, Job.status).where(
+        Job.id.in_((skeleton, motion)))).all()
+    got = {r.id: (r.kind, r.status) for r in rows}
+    return (got.get(skeleton) == (JobKind.skeleton, JobStatus.succeeded)
+            and got.get(motion) == (JobKind.motion, JobStatus.succeeded))
 
 
 def _etag_matches(header: str | None, sha: str) -> bool:
@@ -65,17 +102,23 @@ def get_retarget(
     session: Session = Depends(session_dep), settings=Depends(settings_dep),
     storage=Depends(storage_dep),
 ):
-    skel_art = _finished(session, JobKind.skeleton, skeleton, "skeleton.bvh")
-    mot_art = _finished(session, JobKind.motion, motion, "motion.bvh")
-    key = hashlib.sha256(f"{RETARGET_VERSION}\n{skel_art['sha256']}\n{mot_art['sha256']}\n"
-                         f"{int(in_place)}\n{feet}".encode()).hexdigest()
-    entry = session.get(RetargetEntry, key)
-    if entry is None:
-        entry = _compute(session, storage, settings, key, skeleton, motion, skel_art,
-                         mot_art, in_place, feet)
-    if _etag_matches(request.headers.get("if-none-match"), entry.sha256):
-        return Response(status_code=304, headers={"ETag": f'"{entry.sha256}"'})
-    return jobviews.serve_blob(storage, entry.storage_key, entry.sha256, "application/octet-stream",
+    hot_key = (skeleton, motion, in_place, feet)
+    hit = _hot.get(hot_key)
+    if hit is None or not _still_valid(session, skeleton, motion):
+        skel_art = _finished(session, JobKind.skeleton, skeleton, "skeleton.bvh")
+        mot_art = _finished(session, JobKind.motion, motion, "motion.bvh")
+        key = hashlib.sha256(f"{RETARGET_VERSION}\n{skel_art['sha256']}\n{mot_art['sha256']}\n"
+                             f"{int(in_place)}\n{feet}".encode()).hexdigest()
+        entry = session.get(RetargetEntry, key)
+        if entry is None:
+            entry = _compute(session, storage, settings, key, skeleton, motion, skel_art,
+                             mot_art, in_place, feet)
+        hit = (entry.storage_key, entry.sha256)
+        _hot.put(hot_key, hit)
+    storage_key, sha = hit
+    if _etag_matches(request.headers.get("if-none-match"), sha):
+        return Response(status_code=304, headers={"ETag": f'"{sha}"'})
+    return jobviews.serve_blob(storage, storage_key, sha, "application/octet-stream",
                                f"retarget-{skeleton[:8]}-{motion[:8]}.bvh")
 
 
