@@ -293,3 +293,38 @@ def test_sweep_resends_orphans(client, settings):
         assert J.sweep(s, settings, app, {"mesh": 0, "motion": 5}) == 1
         assert s.get(Job, job_id).status == "queued"
     assert run_job(settings, job_id) == "succeeded"
+
+
+def test_retarget_is_cached_with_a_strong_etag(tmp_path, shared_data):
+    from app.db.models import RetargetEntry
+
+    settings = Settings(data_dir=tmp_path / "var")
+    client = TestClient(create_app(settings))
+
+    mesh = (shared_data / "cases/cesiumman/mesh.ply").read_bytes()
+    rec = (shared_data / "kinect/v2_csv/Ges03_drawlines.csv").read_bytes()
+    skel = client.post("/v1/skeletons", files={"mesh": ("cesium.ply", mesh)}).json()
+    mot = client.post("/v1/motions", files={"recording": ("draw.csv", rec)}).json()
+    assert run_job(settings, skel["id"]) == "succeeded"
+    assert run_job(settings, mot["id"]) == "succeeded"
+    q = f"/v1/retarget?skeleton={skel['id']}&motion={mot['id']}"
+    first = client.get(q)
+    assert first.status_code == 200, first.text
+    etag = first.headers["etag"]
+    assert etag == f'"{hashlib.sha256(first.content).hexdigest()}"'
+    assert first.headers["content-type"] == "application/octet-stream"
+    assert first.headers["content-disposition"].startswith("attachment;")
+    assert first.content.startswith(b"HIERARCHY")
+    assert client.get(q, headers={"If-None-Match": etag}).status_code == 304
+    assert client.get(q, headers={"If-None-Match": f'"x", W/{etag}'}).status_code == 304
+    assert client.get(q, headers={"If-None-Match": '"other"'}).status_code == 200
+    assert client.head(q).headers["etag"] == etag
+    assert client.get(q).content == first.content
+    with session_scope(settings.resolved_database_url) as s:
+        assert s.query(RetargetEntry).count() == 1  # computed once
+    in_place = client.get(q + "&in_place=true")
+    assert in_place.status_code == 200 and in_place.headers["etag"] != etag
+    assert client.delete(f"/v1/motions/{mot['id']}").status_code == 204
+    assert_problem(client.get(q), 404)  # the hot cache does not outlive its inputs
+    with session_scope(settings.resolved_database_url) as s:
+        assert s.query(RetargetEntry).count() == 0
