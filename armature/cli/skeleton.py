@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 
 AXIS_CHOICES = ["auto", "+x", "-x", "+y", "-y", "+z", "-z"]
 
@@ -16,6 +17,9 @@ def register(sub) -> None:
                     "joints and write a one-frame rest-pose BVH whose joints sit inside the "
                     "mesh (same coordinates and units).",
     )
+    # let "--up -z" work like "--up=-z": argparse takes "-z" for an option unless it looks
+    # like a negative number, so axis names join the numbers (no option here is -x/-y/-z)
+    p._negative_number_matcher = re.compile(r"^-(\d+$|\d*\.\d+$|[xyzXYZ]$)")
     p.add_argument("mesh", help="input mesh (OBJ, PLY, STL, OFF, glTF/GLB)")
     p.add_argument("-o", "--output", required=True, metavar="OUT.bvh", help="BVH to write")
     p.add_argument("--report", metavar="R.json",

@@ -1,0 +1,93 @@
+"""Whole `armature skeleton` wall time per shared human (issue 5: <= 1.5 s for 15k vertices).
+
+Runs the installed command as a subprocess (process start, imports, loading, curve
+skeleton, recognition, placement, BVH writing: what a user waits for) on every human case
+in ../shared/data/cases and on a generated ~15k-vertex mannequin, ``--repeat`` times each,
+and prints the best and median wall times with the per-stage timings of the report. The
+machine is shared: the load average (from /proc/loadavg) is printed before and after.
+
+usage: .venv/bin/python bench/skeleton.py [--repeat 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from armature.shared_data import shared_data_dir  # noqa: E402
+
+HUMANS = ["makehuman", "cesiumman", "quaternius_adventurer"]
+
+
+def load() -> str:
+    try:
+        return Path("/proc/loadavg").read_text().split()[0]
+    except OSError:
+        return "?"
+
+
+def command() -> list[str]:
+    exe = Path(sys.executable).with_name("armature")
+    return [str(exe)] if exe.exists() else [shutil.which("armature") or "armature"]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=3)
+    a = ap.parse_args()
+    tmp = Path(tempfile.mkdtemp(prefix="bench_skeleton_"))
+    inputs = []
+    data = shared_data_dir()
+    if data is not None:
+        inputs += [(name, data / "cases" / name / "mesh.ply") for name in HUMANS]
+    else:
+        print("shared data absent: only the mannequin is measured")
+    from armature.synthetic.mannequin import make_mannequin
+
+    m = make_mannequin("a", target_vertices=15000)
+    mq = tmp / "mannequin_15k.ply"
+    m.to_trimesh().export(mq)
+    inputs.append((f"mannequin ({len(m.vertices)} v)", mq))
+
+    print(f"load average before: {load()}  (2 shared cores)")
+    print(f"{'input':28s} {'verts':>6s} {'best s':>7s} {'median':>7s}  stages of the best run (s)")
+    for name, path in inputs:
+        walls, best_rep = [], None
+        for _ in range(a.repeat):
+            out, rep = tmp / "out.bvh", tmp / "rep.json"
+            t0 = time.perf_counter()
+            r = subprocess.run(command() + ["skeleton", str(path), "-o", str(out),
+                                            "--report", str(rep)],
+                               capture_output=True, text=True)
+            wall = time.perf_counter() - t0
+            if r.returncode != 0:
+                print(f"{name:28s} FAILED: {r.stderr.strip()[:120]}")
+                break
+            report = json.loads(rep.read_text())
+            if not walls or wall < min(walls):
+                best_rep = report
+            walls.append(wall)
+        if not walls:
+            continue
+        t = best_rep["timings"]
+        stages = " ".join(f"{k[:-2]}={v:.2f}" for k, v in t.items() if k.endswith("_s"))
+        print(f"{name:28s} {best_rep['mesh']['vertices']:6d} {min(walls):7.2f} "
+              f"{statistics.median(walls):7.2f}  {stages}")
+    print(f"load average after: {load()}")
+    shutil.rmtree(tmp, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    main()
