@@ -204,3 +204,35 @@ def test_a_job_that_crashes_its_worker_ends_failed(service, shared_data):
     ok = _post(service, "motions", "recording", shared_data / "kinect/v2_csv/Ges03_drawlines.csv",
                force=True)
     assert _wait(service, ok)["status"] == "succeeded"
+
+
+def test_deleting_a_running_job_stops_it(service, shared_data):
+    for _ in range(3):
+        job = _long_job(service, shared_data, force=True)
+        cur = _wait(service, job, until=("running", "succeeded", "failed"))
+        if cur["status"] == "running":
+            break
+    assert cur["status"] == "running"
+    assert service.client.delete(job["links"]["self"]).status_code == 204
+    time.sleep(float(FAST["heartbeat_interval"]) * 4)  # the heartbeat notices and interrupts
+    final = service.client.get(job["links"]["self"]).json()
+    assert final["status"] == "canceled" and final["artifacts"] == []
+    assert not (service.settings.resolved_storage_dir / "jobs" / job["id"]).exists()
+    # the worker is free again at once (it did not finish the canceled job first)
+    ok = _post(service, "motions", "recording", shared_data / "kinect/v2_csv/Ges03_drawlines.csv",
+               force=True)
+    assert _wait(service, ok, timeout=30)["status"] == "succeeded"
+    assert "canceled while running" in service.logs()
+
+
+def test_soft_time_limit_fails_the_job(tmp_path, shared_data):
+    svc = Service(tmp_path, "filesystem+sqlite", soft_time_limit="0.5", hard_time_limit="30")
+    svc.start()
+    try:
+        job = _post(svc, "motions", "recording",
+                    shared_data / "kinect/azure_json/azure_dychair1.json")
+        done = _wait(svc, job, timeout=60)
+        assert done["status"] == "failed", done
+        assert done["error"]["type"].endswith("time-limit"), done["error"]
+    finally:
+        svc.close()
