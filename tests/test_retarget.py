@@ -174,7 +174,7 @@ def test_zero_length_source_bones_and_extra_joints_are_folded():
     for s in ("Left", "Right"):
         mb.update({s + "Shoulder": s + "Arm", s + "Elbow": s + "ForeArm", s + "Wrist": s + "Hand",
                    s + "Hip": s + "UpLeg", s + "Knee": s + "Leg", s + "Ankle": s + "Foot"})
-    assert segment_error(src, out, mb) < 2.0
+    assert segment_error(src, out, mb) < 0.5
 
 
 def test_user_map_overrides_and_renamed_target():

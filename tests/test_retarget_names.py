@@ -166,3 +166,15 @@ def test_mixamo_with_and_without_prefix_agree():
     assert plain["LeftUpperArm"] == "LeftArm" and plain["Chest"] == "Spine2"
     for role in ARM + LEG:
         assert role in plain
+
+
+def test_arms_on_a_girdle_beside_the_neck():
+    """Both arms hang from a 'ShoulderGirdle' joint that is a sibling of the neck: the chest
+    is the joint the girdle and the neck share, and the neck is still found."""
+    r = _roles("Hips Spine<Hips Chest<Spine Neck<Chest Head<Neck ShoulderGirdle<Chest "
+               "LeftShoulder<ShoulderGirdle LeftElbow<LeftShoulder LeftWrist<LeftElbow "
+               "RightShoulder<ShoulderGirdle RightElbow<RightShoulder RightWrist<RightElbow "
+               "HipGirdle<Hips LeftHip<HipGirdle LeftKnee<LeftHip LeftAnkle<LeftKnee "
+               "RightHip<HipGirdle RightKnee<RightHip RightAnkle<RightKnee")
+    assert r["Chest"] == "Chest" and r["Neck"] == "Neck" and r["Hips"] == "Hips"
+    assert r["LeftUpperArm"] == "LeftShoulder" and r["LeftUpperLeg"] == "LeftHip"

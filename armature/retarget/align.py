@@ -52,6 +52,7 @@ class KeyVector:
     src_to: SourcePoint
     weight: float = 1.0
     bone: tuple[int, int] | None = None  # (target joint, target child) when it is a bone
+    lateral: bool = False  # a left→right line: matched exactly, the others best-effort
 
 
 @dataclass
@@ -238,7 +239,7 @@ def build_plan(target: Skeleton, rest_t: np.ndarray, source: Skeleton, rest_s: n
                 vt = rest_t[m2] - rest_t[m1]
                 p, q = (mapping[m1], mapping[m1], 0.0), (mapping[m2], mapping[m2], 0.0)
                 if np.linalg.norm(vt) > tol_t and np.linalg.norm(src_vec(p, q)) > tol_s:
-                    keys.append(KeyVector(vt, p, q, W_LATERAL))
+                    keys.append(KeyVector(vt, p, q, W_LATERAL, lateral=True))
         plans.append(JointPlan("branch", driver=mapping[a], keys=keys))
 
     # rest-pose corrections C: target rest vectors -> A · source rest vectors
@@ -253,16 +254,51 @@ def build_plan(target: Skeleton, rest_t: np.ndarray, source: Skeleton, rest_s: n
             plan.correction = _best_rotation(
                 [normalize(k.target) for k in plan.keys],
                 [normalize(A @ src_vec(k.src_from, k.src_to)) for k in plan.keys],
-                [k.weight for k in plan.keys])
+                [k.weight for k in plan.keys], _primary(plan.keys))
     return plans
 
 
-def _best_rotation(a: list[np.ndarray], b: list[np.ndarray], w: list[float]) -> np.ndarray:
-    """Rotation taking unit vectors a_k onto b_k: the minimal one for a single pair (or
-    parallel pairs), weighted Kabsch otherwise. Works batched: a_k, b_k are (..., 3)."""
+def _primary(keys: list[KeyVector]) -> int | None:
+    for i, k in enumerate(keys):
+        if k.lateral:
+            return i
+    return None
+
+
+def _axis_angle(n: np.ndarray, theta: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) rotations by ``theta`` (radians) about unit axes ``n``."""
+    c, s = np.cos(theta)[..., None, None], np.sin(theta)[..., None, None]
+    k = np.zeros(n.shape[:-1] + (3, 3))
+    k[..., 0, 1], k[..., 0, 2], k[..., 1, 2] = -n[..., 2], n[..., 1], -n[..., 0]
+    k[..., 1, 0], k[..., 2, 0], k[..., 2, 1] = n[..., 2], -n[..., 1], n[..., 0]
+    return c * np.eye(3) + s * k + (1 - c) * (n[..., :, None] * n[..., None, :])
+
+
+def _best_rotation(a: list[np.ndarray], b: list[np.ndarray], w: list[float],
+                   primary: int | None = None) -> np.ndarray:
+    """Rotation taking unit vectors a_k onto b_k, batched over leading axes.
+
+    With ``primary`` (the index of a left→right line), that pair is matched exactly (the
+    scored, most visible line of hips and shoulders) and the rotation about it is the
+    weighted best fit of the other pairs; else a single pair gives the minimal rotation
+    and several the weighted Kabsch rotation."""
     a0, b0 = np.broadcast_arrays(a[0], b[0])
     if len(a) == 1:
         return min_rotation(a0, b0)
+    if primary is not None:
+        ap, n = np.broadcast_arrays(a[primary], b[primary])
+        r1 = min_rotation(ap, n)
+        num = np.zeros(n.shape[:-1])
+        den = np.zeros(n.shape[:-1])
+        for i, (ak, bk, wk) in enumerate(zip(a, b, w, strict=True)):
+            if i == primary:
+                continue
+            c = np.einsum("...ij,...j->...i", r1, ak)
+            c = c - (c * n).sum(-1, keepdims=True) * n
+            d = bk - (bk * n).sum(-1, keepdims=True) * n
+            num += wk * (np.cross(c, d) * n).sum(-1)
+            den += wk * (c * d).sum(-1)
+        return _axis_angle(n, np.arctan2(num, den)) @ r1
     h = sum(wk * np.einsum("...i,...j->...ij", bk, ak) for ak, bk, wk in zip(a, b, w, strict=True))
     r, sv = kabsch(h)
     # fall back to the minimal rotation of the heaviest pair where the set is degenerate
@@ -273,6 +309,46 @@ def _best_rotation(a: list[np.ndarray], b: list[np.ndarray], w: list[float]) -> 
         ak, bk = np.broadcast_arrays(a[k], b[k])
         r = np.where(bad[..., None, None], min_rotation(ak, bk), r)
     return r
+
+
+def straighten_torso(G: np.ndarray, target: Skeleton, hips: int, neck: int,
+                     pos_s: np.ndarray, src_hips: int, src_neck: int, A: np.ndarray) -> None:
+    """Turn the target's lower spine so that the whole hips → neck line points where the
+    source's does (in place on G, (F, J, 3, 3)).
+
+    The bones of the spine follow the source spine piece by piece, but with other
+    proportions and curvature the sum of the pieces leans differently; the lean of the
+    whole torso is what the eye (and the scorer) reads first. The correction is the
+    minimal rotation of the spine bones below the chest, about the first spine joint,
+    that puts the neck on the source's hips → neck line; the chest (and its shoulders'
+    line), neck, head and arm directions are global and stay as they were."""
+    path = [neck]
+    while path[-1] != hips:
+        p = int(target.parents[path[-1]])
+        if p < 0:
+            return
+        path.append(p)
+    path = path[::-1]  # hips, spine..., neck
+    if len(path) < 3:
+        return
+    # turn the spine joints below the last one (the chest keeps its shoulders' line);
+    # with no spine joint below the chest, turn the chest itself
+    turn = path[1:-2] if len(path) >= 4 else path[1:-1]
+    off = target.offsets
+    bone = {j: G[:, j] @ off[c] for j, c in zip(path[:-1], path[1:], strict=True)}
+    s = bone[hips]
+    v = sum(bone[j] for j in turn)
+    w = sum((bone[j] for j in path[1:-1] if j not in turn), np.zeros_like(s))
+    r2 = (v * v).sum(-1)
+    if not np.all(r2 > 0):
+        return
+    u = normalize((pos_s[:, src_neck] - pos_s[:, src_hips]) @ A.T)
+    q = s + w  # the neck is at t·u: the turned part must span from s to t·u - w
+    uq = (u * q).sum(-1)
+    t = uq + np.sqrt(np.maximum(uq**2 - (q * q).sum(-1) + r2, 0.0))
+    rc = min_rotation(normalize(v), normalize(t[:, None] * u - q))
+    for j in turn:
+        G[:, j] = rc @ G[:, j]
 
 
 def solve_global_rotations(plans: list[JointPlan], target: Skeleton, pos_s: np.ndarray,
@@ -295,7 +371,7 @@ def solve_global_rotations(plans: list[JointPlan], target: Skeleton, pos_s: np.n
         cur = [normalize(g0 @ k.target) for k in plan.keys]
         want = [normalize((_point(pos_s, k.src_to) - _point(pos_s, k.src_from)) @ At)
                 for k in plan.keys]
-        delta = _best_rotation(cur, want, [k.weight for k in plan.keys])
+        delta = _best_rotation(cur, want, [k.weight for k in plan.keys], _primary(plan.keys))
         G[:, j] = delta @ g0
     return G
 

@@ -236,6 +236,10 @@ def retarget(target: Skeleton, source: Motion, *, mapping=None, in_place: bool =
 
     plans = align.build_plan(target, rest_t, S, rest_s, pair, roles_t, A)
     G = align.solve_global_rotations(plans, target, pos_s, rot_s, A)
+    neck_t = roles_t.get("Neck")
+    if neck_t is not None and neck_t in pair and not same:
+        align.straighten_torso(G, target, roles_t["Hips"], neck_t, pos_s,
+                               pair[roles_t["Hips"]], pair[neck_t], A)
 
     # -- root ---------------------------------------------------------------------------
     leg_t, leg_s = _leg_length(rest_t, roles_t), _leg_length(pos_s, roles_s)

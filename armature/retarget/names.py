@@ -19,8 +19,8 @@ walking each limb from the body outwards:
 - ``hip`` is the thigh unless an ``UpLeg``/``Thigh`` joint is below it, and ``hipjoint``
   (CMU ``LHipJoint``) / a sided ``pelvis`` is the pelvis branch (folded, never mapped);
 - ``foot`` is the ankle unless an ``ankle`` joint is above it (Kinect: AnkleLeft → FootLeft);
-- ``Chest`` is the lowest common ancestor of the two upper arms and ``Hips`` that of the two
-  thighs and the chest, whatever they are called (MakeHuman's ``Root``/``root``, Unreal's
+- ``Chest`` is the lowest common ancestor of the two upper arms and the neck, and ``Hips``
+  that of the two thighs and the chest, whatever they are called (MakeHuman's ``Root``/``root``, Unreal's
   ``pelvis``, Kinect's ``SpineBase``).
 
 Joints whose name starts with ``__`` (MakeHuman helper joints) and twist/roll bones never
@@ -266,9 +266,14 @@ def joint_roles(names: list[str], parents: np.ndarray) -> dict[str, int]:
 
     arms = [roles.get(s + "UpperArm") for s in SIDES]
     arms = [a for a in arms if a is not None]
+    # the neck/head outside the arms: the chest is where arms and neck part (a rig may
+    # hang both arms from a "ShoulderGirdle" joint beside the neck)
+    in_arm = {k for a in arms for k in range(len(names)) if k == a or is_ancestor(parents, a, k)}
+    axial = [j for j in (pick({"neck"}, sided=False), pick({"head"}, sided=False))
+             if j is not None and j not in in_arm]
     chest = None
     if len(arms) == 2:
-        chest = lowest_common_ancestor(parents, arms)
+        chest = lowest_common_ancestor(parents, arms + axial[:1])
         if chest in arms:
             chest = None
     elif len(arms) == 1:  # one arm only: the collar's parent, else the upper arm's parent
