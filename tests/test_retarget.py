@@ -300,3 +300,21 @@ def test_twist_is_carried_over():
     rest = Rotation.align_vectors([axis], [d_t / np.linalg.norm(d_t)])[0]  # minimal swing
     diff = (g_out * rest.inv()).inv() * g_src
     assert np.degrees(diff.magnitude()).max() < 1e-6
+
+
+def test_bad_map_and_degenerate_target(tmp_path):
+    from armature.retarget import load_map
+
+    p = tmp_path / "map.json"
+    p.write_text('{"LeftShoulder": 3}')
+    with pytest.raises(InputFormatError, match="map.json"):
+        load_map(p)
+    p.write_text('{"LeftShoulder": "LeftArm",\n oops}')
+    with pytest.raises(InputFormatError, match="line 2"):
+        load_map(p)
+    p.write_text('{"mapping": {"LeftShoulder": "LeftArm", "Spine": null}}')
+    assert load_map(p) == {"LeftShoulder": "LeftArm", "Spine": None}
+    skel = body("T")
+    flat = skeleton_from_positions(skel.names, skel.parents, np.zeros((skel.num_joints, 3)))
+    with pytest.raises(InputFormatError, match="target skeleton have zero length"):
+        retarget(flat, wiggle(skel))

@@ -121,12 +121,17 @@ def _lowest(skel: Skeleton, P: np.ndarray, G: np.ndarray | None, joints: list[in
 
 
 def _same_skeleton(a: Skeleton, b: Skeleton) -> bool:
-    return (a.names == b.names and np.array_equal(a.parents, b.parents)
-            and np.allclose(a.offsets, b.offsets, rtol=0, atol=1e-9))
+    """Same names, hierarchy and offsets (to the 6 decimals a BVH file keeps)."""
+    if a.names != b.names or not np.array_equal(a.parents, b.parents):
+        return False
+    size = max(float(np.abs(a.offsets).max(initial=0.0)), 1.0)
+    return bool(np.allclose(a.offsets, b.offsets, rtol=0, atol=1e-6 * size))
 
 
 def _check_degenerate(source: Skeleton, pos_s: np.ndarray, roles_s: dict[str, int],
-                      used: set[int]) -> None:
+                      used: set[int], who: str = "motion") -> None:
+    """InputFormatError when mapped limb bones (hips→neck, upper arm, forearm, thigh,
+    shin) have zero length: pos_s is (F, J, 3) (or (1, J, 3) for a rest pose)."""
     pairs = [("Hips", "Neck")]
     for s in SIDES:
         pairs += [(s + "UpperArm", s + "LowerArm"), (s + "LowerArm", s + "Wrist"),
@@ -144,7 +149,7 @@ def _check_degenerate(source: Skeleton, pos_s: np.ndarray, roles_s: dict[str, in
     if bad:
         what = f"all {checked}" if len(bad) == checked else f"{len(bad)} of the {checked}"
         raise InputFormatError(
-            f"{what} mapped limb bones of the motion have zero length "
+            f"{what} mapped limb bones of the {who} have zero length "
             f"({', '.join(bad[:2])}{', ...' if len(bad) > 2 else ''}): a pose file or a "
             "broken skeleton, not a motion to retarget")
 
@@ -217,6 +222,7 @@ def retarget(target: Skeleton, source: Motion, *, mapping=None, in_place: bool =
     pos_s, quat_s = forward_kinematics(source)
     F = source.num_frames
     _check_degenerate(S, pos_s, roles_s, set(pair.values()))
+    _check_degenerate(target, _rest_of(target)[None], roles_t, set(pair), "target skeleton")
     # joint-major memory (rot_s[:, j] contiguous), like forward_kinematics' outputs
     rot_s = quat_to_matrix(np.ascontiguousarray(quat_s.transpose(1, 0, 2))).transpose(1, 0, 2, 3)
     rest_t = _rest_of(target)
