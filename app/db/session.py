@@ -69,11 +69,15 @@ def session_scope(url: str) -> Iterator[Session]:
 
 
 def reset_engines() -> None:
-    """Forget engines inherited through fork (their sockets belong to the parent)."""
-    with _lock:
-        for engine, _ in _engines.values():
-            engine.dispose(close=False)
-        _engines.clear()
+    """Forget engines inherited through fork (their sockets belong to the parent).
+
+    Called first thing in a forked child: a fresh lock, since another thread of the
+    parent may have held the old one at the moment of the fork."""
+    global _lock
+    _lock = threading.Lock()
+    for engine, _ in _engines.values():
+        engine.dispose(close=False)
+    _engines.clear()
 
 
 def init_db(url: str) -> None:
