@@ -172,7 +172,16 @@ def test_view_page_points_at_the_rigged_glb_and_escapes_input():
     assert r.status_code == 200 and "</script><b>" not in r.text
 
 
-@pytest.mark.parametrize("params", [{}, {"skeleton": "../etc"}, {"skeleton": "a", "motion": "b c"},
+def test_view_without_a_model_explains_itself():
+    r = TestClient(make_app()).get("/v1/view")
+    if view.three_dir() is None:
+        pytest.skip("three.js not installed")
+    assert r.status_code == 200
+    cfg = r.text.split('id="armature-config">')[1].split("</script>")[0]
+    assert json.loads(cfg)["src"] is None
+
+
+@pytest.mark.parametrize("params", [{"skeleton": "../etc"}, {"skeleton": "a", "motion": "b c"},
                                     {"src": "//evil.example/x.glb"}, {"src": "http://x/y.glb"},
                                     {"src": "/a.glb", "up": "w"}])
 def test_view_rejects_bad_parameters(params):

@@ -1,4 +1,5 @@
-"""The browser viewer: ``GET /v1/view?skeleton={id}&motion={id}`` (or ``?src=/path.glb``).
+"""The browser viewer, ``GET /v1/view?skeleton={id}&motion={id}`` (or ``?src=/path.glb``),
+and the GLB it shows, ``GET /v1/skeletons/{id}/rigged.glb[?motion={id}]``.
 
 A small three.js page (three.js from npm, served from this app — no CDN) that loads the
 rigged GLB, plays its animation (play/pause, scrub, skeleton on/off, playback frame rate)
@@ -11,19 +12,26 @@ fragment to the server, and the page passes it as ``X-API-Key`` on its own reque
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import re
+import tempfile
+import threading
 from functools import lru_cache
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Literal
 
-from fastapi import APIRouter, Query
+from fastapi import APIRouter, Depends, Query, Request, Response
+from fastapi import Path as PathParam
 from fastapi.responses import FileResponse, HTMLResponse
+from sqlalchemy.orm import Session
 
-from app.problems import ProblemError
+from app.api.deps import api_key_dep, session_dep, settings_dep, storage_dep
+from app.problems import ProblemError, problem_responses
 
-router = APIRouter(prefix="/v1/view", tags=["viewer"])
+page_router = APIRouter(prefix="/v1/view", tags=["viewer"])
+rigged_router = APIRouter(prefix="/v1", tags=["skeletons"], dependencies=[Depends(api_key_dep)])
 
 STATIC = Path(__file__).resolve().parents[2] / "static" / "viewer"
 ASSETS = {"viewer.js": "text/javascript", "viewer.css": "text/css"}
@@ -44,18 +52,24 @@ def three_dir() -> Path | None:
     return None
 
 
-def glb_url(skeleton: str | None, motion: str | None, src: str | None) -> str:
+ID_PATTERN = r"^[A-Za-z0-9_-]{1,64}$"
+#: A path on this server: one leading slash, no backslash (no "//host" or "http://").
+SRC_PATTERN = r"^/(?:[^/\\][^\\]*)?$"
+
+
+def glb_url(skeleton: str | None, motion: str | None, src: str | None) -> str | None:
     """The GLB the page loads: ``src`` (a same-origin path) or the service's rigged-GLB
-    resource of ``skeleton`` (animated with ``motion`` when given)."""
+    resource of ``skeleton`` (animated with ``motion`` when given); None when neither is
+    given (the page then says how to open a model)."""
     if src is not None:
-        if not src.startswith("/") or src.startswith("//") or "\\" in src:
+        if not re.match(SRC_PATTERN, src):
             raise ProblemError(422, "src must be a path on this server, starting with a single /")
         return src
-    if skeleton is None:
-        raise ProblemError(422, "give skeleton (a skeleton job id) or src (a GLB path)")
     for name, value in (("skeleton", skeleton), ("motion", motion)):
         if value is not None and not _ID.match(value):
             raise ProblemError(422, f"{name} must be a job id (letters, digits, - and _)")
+    if skeleton is None:
+        return None
     url = f"/v1/skeletons/{skeleton}/rigged.glb"
     return url + (f"?motion={motion}" if motion else "")
 
@@ -96,11 +110,15 @@ def _json_for_html(obj) -> str:
     return json.dumps(obj).replace("<", "\\u003c").replace(">", "\\u003e").replace("&", "\\u0026")
 
 
-@router.get("", response_class=HTMLResponse, summary="Browser viewer of a rigged, animated mesh")
+@page_router.get("", response_class=HTMLResponse, summary="Browser viewer of a rigged, animated mesh",
+                 responses=problem_responses(422, 503))
 def view(
-    skeleton: str | None = Query(None, description="skeleton job id (its mesh is rigged)"),
-    motion: str | None = Query(None, description="motion job id, retargeted onto the skeleton"),
-    src: str | None = Query(None, description="instead of ids: a GLB path on this server"),
+    skeleton: str | None = Query(None, pattern=ID_PATTERN,
+                                 description="skeleton job id (its mesh is rigged)"),
+    motion: str | None = Query(None, pattern=ID_PATTERN,
+                               description="motion job id, retargeted onto the skeleton"),
+    src: str | None = Query(None, pattern=SRC_PATTERN,
+                            description="instead of ids: a GLB path on this server"),
     up: Literal["y", "z"] = Query("y", description="the mesh's up axis (z: shown rotated upright)"),
     autoplay: bool = Query(True, description="start playing the animation"),
 ) -> HTMLResponse:
@@ -116,14 +134,14 @@ def view(
                                        "Referrer-Policy": "no-referrer"})
 
 
-@router.get("/assets/{name}", include_in_schema=False)
+@page_router.get("/assets/{name}", include_in_schema=False)
 def asset(name: str):
     if name not in ASSETS:
         raise ProblemError(404, f"no viewer asset {name!r}")
     return FileResponse(STATIC / name, media_type=ASSETS[name])
 
 
-@router.get("/vendor/three/{path:path}", include_in_schema=False)
+@page_router.get("/vendor/three/{path:path}", include_in_schema=False)
 def three(path: str):
     root = three_dir()
     if root is None:
@@ -135,3 +153,94 @@ def three(path: str):
         raise ProblemError(404, "not a three.js module")
     return FileResponse(target, media_type="text/javascript",
                         headers={"Cache-Control": "public, max-age=86400"})
+
+
+# -- the rigged GLB -------------------------------------------------------------------
+
+RIG_VERSION = "1"  # bump when armature.rig changes its output
+_rig_locks: dict[str, threading.Lock] = {}
+_rig_guard = threading.Lock()
+
+
+def _succeeded(session: Session, kind, job_id: str, artifact: str):
+    from api_schemas.jobs import JobStatus
+    from app.api import jobviews
+
+    job = jobviews.job_or_404(session, kind, job_id)
+    if job.status != JobStatus.succeeded:
+        raise ProblemError(409, f"{kind} job {job_id} is {job.status}; rigging needs it succeeded",
+                           job_status=job.status)
+    return job, job.artifacts[artifact]
+
+
+@rigged_router.get(
+    "/skeletons/{job_id}/rigged.glb", response_class=Response,
+    summary="The mesh skinned to its skeleton (glTF binary), animated with a motion",
+    responses={200: {"content": {"model/gltf-binary": {"schema": {"type": "string",
+                                                                    "format": "binary"}}},
+                     "description": "GLB: mesh, skin (bone-heat weights), optional animation",
+                     "headers": {"ETag": {"schema": {"type": "string"}}}},
+               304: {"description": "Not Modified (If-None-Match matched)"},
+               **problem_responses(404, 409, 422)})
+def rigged_glb(
+    request: Request,
+    job_id: Annotated[str, PathParam(max_length=36, description="a succeeded skeleton job id")],
+    motion: Annotated[str | None, Query(max_length=36,
+                                        description="a succeeded motion job id to animate with")] = None,
+    session: Session = Depends(session_dep), settings=Depends(settings_dep),
+    storage=Depends(storage_dep),
+):
+    """Computed on first request (bone-heat weights on the uploaded mesh, the motion
+    retargeted onto the skeleton), then served from storage; the ETag is derived from the
+    inputs' content hashes."""
+    from api_schemas.jobs import JobKind
+    from app.api import jobviews
+
+    job, skel_art = _succeeded(session, JobKind.skeleton, job_id, "skeleton.bvh")
+    mot_art = _succeeded(session, JobKind.motion, motion, "motion.bvh")[1] if motion else None
+    part = (job.params or {}).get("part")
+    key = hashlib.sha256(f"{RIG_VERSION}\n{job.input_sha256}\n{skel_art['sha256']}\n"
+                         f"{mot_art['sha256'] if mot_art else ''}\n{part or ''}".encode()).hexdigest()
+    storage_key = f"rigged/{key[:2]}/{key}.glb"
+    if request.headers.get("if-none-match", "").strip().strip('"') == key and storage.exists(storage_key):
+        return Response(status_code=304, headers={"ETag": f'"{key}"'})
+    if not storage.exists(storage_key):
+        with _rig_guard:
+            lock = _rig_locks.setdefault(key, threading.Lock())
+        with lock:  # one computation per input set in this process
+            if not storage.exists(storage_key):
+                _compute_rig(storage, settings, storage_key, job, skel_art, mot_art, part)
+    name = f"rigged-{job_id[:8]}" + (f"-{motion[:8]}" if motion else "") + ".glb"
+    return jobviews.serve_blob(storage, storage_key, key, "model/gltf-binary", name)
+
+
+def _compute_rig(storage, settings, storage_key, job, skel_art, mot_art, part) -> None:
+    from pathlib import Path as FsPath
+
+    from armature.errors import ArmatureError
+    from armature.rig import rig_file
+
+    settings.tmp_dir.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=settings.tmp_dir) as d:
+        d = FsPath(d)
+        mesh = d / f"input{job.input_ext or '.bin'}"
+        storage.fetch(job.input_key, mesh)
+        storage.fetch(skel_art["key"], d / "skeleton.bvh")
+        motion_path = None
+        if mot_art is not None:
+            motion_path = d / "motion.bvh"
+            storage.fetch(mot_art["key"], motion_path)
+        try:
+            rig = rig_file(mesh, skeleton=d / "skeleton.bvh", motion=motion_path, part=part)
+        except ArmatureError as e:
+            raise ProblemError(422, f"could not rig this mesh: {e}") from None
+        out = d / "rigged.glb"
+        rig.write_glb(out)
+        storage.put_file(storage_key, out)
+
+
+#: What the app includes: the viewer page and its assets (public), and the rigged GLB
+#: (behind the API key like every /v1 resource).
+router = APIRouter()
+router.include_router(page_router)
+router.include_router(rigged_router)

@@ -131,6 +131,10 @@ function frameCamera(object) {
 const loader = new GLTFLoader();
 const key = new URLSearchParams(location.hash.slice(1)).get('key');
 if (key) loader.setRequestHeader({ 'X-API-Key': key });
+if (!config.src) {
+  document.documentElement.dataset.state = 'empty';
+  status.textContent = 'Nothing to show: open /v1/view?skeleton=JOB_ID&motion=JOB_ID (or ?src=/file.glb)';
+} else {
 status.textContent = 'Loading ' + config.src + ' …';
 loader.load(config.src, (gltf) => {
   const root = gltf.scene;
@@ -181,4 +185,5 @@ loader.load(config.src, (gltf) => {
   if (rootBone) lastRoot = rootBone.getWorldPosition(new THREE.Vector3());
   loaded = true;
 }, undefined, (err) => fail(`could not load ${config.src}: ${err && err.message || err}`));
+}
 requestAnimationFrame(frame);
