@@ -330,3 +330,25 @@ def test_symmetric_bone_lengths():
     _, rep = convert_recording(rec, filter="none", symmetric=True)
     assert rep["bone_lengths_m"]["LeftWrist"] == pytest.approx(0.26, abs=1e-4)
     assert rep["bone_lengths_m"]["RightWrist"] == pytest.approx(0.26, abs=1e-4)
+
+
+def test_degenerate_inputs_give_a_motion_or_a_clear_error(tmp_path):
+    truth, _ = truth_recording("v2", F=1)
+    m, rep = convert_recording(truth)  # a single frame
+    assert m.num_frames == 1 and rep["frames_out"] == 1
+    # a generic skeleton of unknown names, one bone of zero length, one joint never seen
+    doc = {"fps": 30, "joints": [{"name": "root"}, {"name": "a", "parent": "root"},
+                                 {"name": "b", "parent": "a"}, {"name": "c", "parent": "b"},
+                                 {"name": "ghost", "parent": "c"}],
+           "frames": [{"time": k / 30, "positions": [[0, 1, 0], [0, 1, 0], [0.1 * k, 1.5, 0],
+                                                     [0.2, 1.8, 0.01 * k], None]}
+                      for k in range(10)]}
+    p = tmp_path / "odd.json"
+    p.write_text(json.dumps(doc))
+    m, rep = convert_file(p, filter="none")
+    assert rep["joints_dropped"] == ["ghost"] and "ghost" not in m.skeleton.names
+    assert np.all(np.isfinite(m.rotations)) and np.all(np.isfinite(m.translations))
+    doc["frames"][3]["time"] = 0.0
+    p.write_text(json.dumps(doc))
+    with pytest.raises(ArmatureError, match="timestamps do not increase"):
+        convert_file(p)
