@@ -12,24 +12,34 @@ Scale: the mesh is first centred and scaled to unit total area, so the same weig
 work for a mesh in millimetres or in metres (L is dimensionless).
 
 Defaults and why (measured on 5k-vertex proxies of the shared humans, the synthetic
-mannequin and Fertility):
+mannequin and Fertility, on 2 shared, loaded cores):
 
-* ``wl0 = 0.25·√F`` (F faces): Au's W_L⁰ = 10⁻³√Ā was stated for their normalisation;
-  skeletor's 1/(10√Ā) becomes 0.1·√F at unit total area. Slightly stronger than that
-  contracts limbs in fewer iterations without collapsing thin limbs before thick ones
-  have moved.
-* ``wh0 = 1``, ``sl = 2`` (the seed's and Au's values): doubling W_L per iteration
-  reaches a thin shape in ~6–9 iterations.
-* stop when the area ratio A/A⁰ falls below ``area_ratio=1e-4`` (Au stop on a volume
-  ratio; area is cheaper and also defined for a nearly flat, zero-volume result), after
-  ``max_iterations=15``, or on divergence (non-finite positions, the area growing by
-  more than 10 %, or the mesh expanding), in which case the last good iterate is kept.
-* solver ``qdldl``: the cotangent Laplacian's sparsity never changes (same faces), so
-  the LDLᵀ symbolic analysis is done once and each iteration only refactors
-  numerically. On a 5k-vertex proxy (2 loaded cores) one solve took: qdldl refactor
-  ~8 ms, qdldl first factorisation ~14 ms, SuperLU ~40 ms, Jacobi-PCG warm-started
-  ~60 ms (it needs many iterations as W_L grows and the system becomes ill-conditioned).
-  ``bench/curve_skeleton.py --solvers`` re-measures this.
+* ``laplacian="robust"``: the intrinsic-Delaunay Laplacian of ``robust-laplacian``.
+  The extrinsic cotangent Laplacian on the mesh's own connectivity (its pattern never
+  changes, which would allow a numeric-only refactorisation) diverged on every human at
+  the 3rd-4th iteration, with any clamping of the cotangents tried ([1e-4, 1e3],
+  [-1e3, 1e3], [0, 100], [1e-3, 10]): the area ratio went 0.31, 0.12, then back up
+  to 0.4-0.9, because needle triangles of a contracting mesh make the extrinsic
+  operator meaningless. The intrinsic operator does not care and contracts
+  monotonically; it is kept as ``laplacian="cotangent"`` for comparison.
+* ``wl0 = 0.25·√F`` (F faces) at unit total area: skeletor's 1/(10√Ā) is 0.1·√F in
+  that normalisation; 0.25 contracts limbs in fewer iterations. Nodes' mean distance
+  to the mannequin's true axes was 0.46 % of the height with 0.1, 0.61 % with 0.25,
+  1.0 % with 1.0 (on the contracted vertices; refined nodes are ~0.45 % with 0.25).
+* ``wh0 = 1``, ``sl = 2`` (the seed's and Au's values).
+* stop after ``max_iterations=10`` (the area ratio is then 2-5e-3 and the skeleton the
+  same as after 15: leaf counts and axis distance unchanged; 5-6 iterations were not
+  always enough for CesiumMan's head), below ``area_ratio=1e-3``, when an iteration
+  shrinks the area by less than 2 % once W_L has stopped growing, or on divergence
+  (non-finite positions, the area growing by 10 %, or the mesh expanding), in which
+  case the last good iterate is kept.
+* ``solver="qdldl"``: LDLᵀ with AMD ordering. The intrinsic Laplacian's pattern changes
+  with its edge flips, so each iteration is usually a fresh factorisation; when the
+  pattern is unchanged (identical ``indptr``/``indices``) only the numeric
+  refactorisation (``update``) runs. Per iteration on a 5k proxy: qdldl 30 ms
+  (Laplacian included), SuperLU 33-148 ms, Jacobi-PCG warm-started 600-1000 ms
+  (the system gets ill-conditioned as W_L grows). ``bench/curve_skeleton.py``
+  re-measures this.
 """
 
 from __future__ import annotations
@@ -117,11 +127,11 @@ def contract(
     wl0: float | None = None,
     wh0: float = 1.0,
     sl: float = 2.0,
-    area_ratio: float = 1e-4,
-    max_iterations: int = 15,
+    area_ratio: float = 1e-3,
+    max_iterations: int = 10,
     max_wl_factor: float = 2048.0,
     divergence_growth: float = 1.1,
-    laplacian: str = "cotangent",
+    laplacian: str = "robust",
     solver: str = "qdldl",
     progress: Callable[[int, float], None] | None = None,
 ) -> ContractionResult:
@@ -131,8 +141,8 @@ def contract(
     frame. wl0: initial Laplacian weight (None: 0.25·√F, see the module docstring);
     wh0: initial attraction weight; sl: W_L growth per iteration; area_ratio: stop when
     the surface area falls below this fraction of the original; max_wl_factor: W_L stops
-    growing at wl0·max_wl_factor; laplacian: "cotangent" (fixed pattern, default) or
-    "robust"; solver: "qdldl" (default), "superlu" or "pcg". progress(iteration,
+    growing at wl0·max_wl_factor; laplacian: "robust" (default) or "cotangent" (fixed
+    pattern, unstable past a few iterations); solver: "qdldl" (default), "superlu" or "pcg". progress(iteration,
     fraction of the log-area target reached) is called after each iteration.
     """
     t0 = time.perf_counter()

@@ -32,6 +32,34 @@ def winding_number(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray) 
     return out
 
 
-def inside(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """(N,) bool: the point lies inside the closed surface (winding number > 1/2)."""
-    return winding_number(points, vertices, faces) > 0.5
+def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(V, 3) unit area-weighted vertex normals (outward for an outward-oriented mesh)."""
+    a, b, c = (vertices[faces[:, k]] for k in range(3))
+    fn = np.cross(b - a, c - a)  # length = 2 x area: area weighting for free
+    n = np.stack(
+        [np.bincount(faces.reshape(-1), weights=np.repeat(fn[:, k], 3), minlength=len(vertices)) for k in range(3)],
+        axis=1,
+    )
+    return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+
+
+def inside(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray, tree=None) -> np.ndarray:
+    """(N,) bool: the point lies inside the closed, outward-oriented surface.
+
+    Points clearly behind the surface at their nearest vertex (offset against its
+    normal by more than half their distance) are inside; the exact winding number
+    decides the others (near the surface or in concave places). tree: an optional
+    scipy cKDTree of ``vertices``.
+    """
+    from scipy.spatial import cKDTree
+
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    tree = tree if tree is not None else cKDTree(vertices)
+    d, i = tree.query(points)
+    normals = vertex_normals(vertices, faces)
+    s = np.einsum("ij,ij->i", points - vertices[i], normals[i])
+    out = s < -0.5 * d
+    unsure = ~out
+    if unsure.any():
+        out[unsure] = winding_number(points[unsure], vertices, faces) > 0.5
+    return out

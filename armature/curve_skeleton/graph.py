@@ -149,35 +149,56 @@ def leaf_branches(n: int, edges: np.ndarray) -> list[list[int]]:
     return out
 
 
-def prune_branches(nodes, edges, vertex_node, weights, radius: np.ndarray, factor: float):
-    """Remove leaf branches shorter than ``factor`` x the radius at their junction.
+def prune_branches(
+    nodes,
+    edges,
+    vertex_node,
+    weights,
+    radius: np.ndarray,
+    factor: float,
+    *,
+    min_mass: float = 0.0,
+    log: list | None = None,
+):
+    """Remove spurious leaf branches, the least significant first, until none is left.
 
-    Repeats until stable, shortest branch first (removing a spur can turn its junction
-    into a plain node and lengthen the neighbouring branch). The removed nodes' vertices
-    go to the junction. ``radius`` is per node and is carried through merges.
+    A branch (leaf ... junction) is spurious when its length is below ``factor`` x the
+    radius at its junction, or when the nodes of the branch (junction excluded) carry
+    less than ``min_mass`` of the total ``weights`` (surface area mapped to them:
+    fingers, toes, ears, noses are under 1 % of a body, a head or a limb over 4 %).
+    Removing a spur can turn its junction into a plain node and lengthen the
+    neighbouring branch, so the branches are recomputed after each removal. The removed
+    nodes' vertices go to the junction, which keeps its position. ``radius`` is per
+    node. ``log`` (optional) receives one dict per removed branch.
     """
+    total = float(weights.sum()) or 1.0
     while True:
         branches = leaf_branches(len(nodes), edges)
         if not branches:
             break
-        lengths = [
-            float(np.linalg.norm(np.diff(nodes[b], axis=0), axis=1).sum()) for b in branches
-        ]
-        cand = [
-            (ln, b) for ln, b in zip(lengths, branches, strict=True) if ln < factor * radius[b[-1]]
-        ]
+        cand = []
+        for b in branches:
+            ln = float(np.linalg.norm(np.diff(nodes[b], axis=0), axis=1).sum())
+            jr = float(radius[b[-1]])
+            mass = float(weights[b[:-1]].sum()) / total
+            rel = ln / max(jr, 1e-300)
+            if rel < factor or mass < min_mass:
+                cand.append((min(rel / max(factor, 1e-300), mass / max(min_mass, 1e-300)), b, rel, mass))
         if not cand:
             break
-        _, b = min(cand, key=lambda t: t[0])
+        _, b, rel, mass = min(cand, key=lambda t: t[0])
+        if log is not None:
+            log.append({"nodes": len(b) - 1, "length_over_radius": rel, "mass": mass})
         label = np.arange(len(nodes))
         label[b[:-1]] = b[-1]
-        # keep the junction where it is: only its weight grows
         w = weights.copy()
-        w[b[:-1]] = 0.0
+        w[b[:-1]] = 0.0  # the junction keeps its place: only its weight grows
         new_nodes, edges, vertex_node, _ = relabel(nodes, edges, vertex_node, label, w)
         _, lab = np.unique(label, return_inverse=True)
         weights = np.bincount(lab, weights=weights)
-        radius = np.bincount(lab, weights=np.where(np.isin(np.arange(len(nodes)), b[:-1]), 0, radius))
+        gone = np.zeros(len(nodes), dtype=bool)
+        gone[b[:-1]] = True
+        radius = np.bincount(lab, weights=np.where(gone, 0.0, radius))
         nodes = new_nodes
     return nodes, edges, vertex_node, weights
 

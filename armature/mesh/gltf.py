@@ -117,7 +117,7 @@ def _parse_json(path: str, raw: bytes) -> dict:
         doc = json.loads(raw.decode("utf-8-sig"))
     except (UnicodeDecodeError, json.JSONDecodeError) as e:
         line = getattr(e, "lineno", None)
-        where = f" line {line}" if line else ""
+        where = f" line {line}:" if line else ""
         raise InputFormatError(f"{path}:{where} not valid glTF JSON ({type(e).__name__})") from None
     if not isinstance(doc, dict) or "asset" not in doc:
         raise InputFormatError(f"{path}: not a glTF document (no 'asset')")

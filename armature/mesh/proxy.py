@@ -9,6 +9,7 @@ for a mesh in millimetres or metres):
    rebuild one closed envelope (:func:`voxel_envelope`: rasterise, dilate, fill, smoothed
    distance, marching cubes) and keep its largest shell (the outer envelope);
 3. decimate (quadric edge collapse, topology kept) to about ``target_vertices``.
+   (:func:`_decimate`: fast-simplification, checked, else pymeshlab).
 
 The proxy is returned in the INPUT mesh's coordinates and units.
 """
@@ -155,6 +156,78 @@ def signed_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
     return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
 
 
+def _euler(v: np.ndarray, f: np.ndarray) -> int:
+    e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+    return len(np.unique(f)) - len(np.unique(e, axis=0)) + len(f)
+
+
+def _closed_manifold(f: np.ndarray) -> bool:
+    """Every directed edge once and its reverse once: closed, manifold along edges, oriented."""
+    d = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    key = d[:, 0] * (int(d.max()) + 1) + d[:, 1]
+    rkey = d[:, 1] * (int(d.max()) + 1) + d[:, 0]
+    if len(np.unique(key)) != len(key):
+        return False
+    return bool(np.isin(rkey, key).all())
+
+
+def _decimate(ms, v: np.ndarray, f: np.ndarray, target_vertices: int):
+    """Quadric decimation to ~target_vertices keeping the topology.
+
+    fast-simplification (Fast-Quadric-Mesh-Simplification, MIT) first: 0.06 s against
+    pymeshlab's 0.6-0.8 s on MakeHuman's 27k faces here; it does not promise to keep the
+    topology, so its result is checked (closed, oriented, same Euler characteristic, one
+    piece) and pymeshlab's topology-preserving collapse is the fallback.
+    """
+    import pymeshlab
+
+    target_faces = max(int(2 * target_vertices) - 4, 8)
+    try:
+        import fast_simplification
+
+        # It has absolute internal tolerances: at unit diagonal it produced non-manifold
+        # results on MakeHuman and the Robot; at diagonal 100 it did not.
+        v2, f2 = fast_simplification.simplify(
+            (v * 100.0).astype(np.float32),
+            f.astype(np.int32),
+            target_reduction=1.0 - target_faces / len(f),
+        )
+        v2, f2 = np.asarray(v2, dtype=np.float64) / 100.0, np.asarray(f2, dtype=np.int64)
+        used = np.unique(f2)
+        if len(used) != len(v2):
+            remap = np.full(len(v2), -1, dtype=np.int64)
+            remap[used] = np.arange(len(used))
+            v2, f2 = v2[used], remap[f2]
+        if (
+            len(f2)
+            and _closed_manifold(f2)
+            and _euler(v2, f2) == _euler(v, f)
+            and len(largest_component(v2, f2)[1]) == len(f2)
+        ):
+            return v2, f2, "fast-simplification"
+    except ImportError:
+        pass
+    ms.clear()
+    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=v, face_matrix=f.astype(np.int32)))
+    ms.meshing_decimation_quadric_edge_collapse(
+        targetfacenum=target_faces,
+        qualitythr=0.5,
+        preservetopology=True,
+        preserveboundary=True,
+        optimalplacement=True,
+        planarquadric=True,
+        autoclean=True,
+    )
+    ms.meshing_remove_unreferenced_vertices()
+    m = ms.current_mesh()
+    m.compact()
+    return (
+        np.ascontiguousarray(m.vertex_matrix(), dtype=np.float64),
+        np.ascontiguousarray(m.face_matrix(), dtype=np.int64),
+        "pymeshlab",
+    )
+
+
 def prepare_proxy(mesh: Mesh, target_vertices: int = 5000, *, envelope: bool | None = None) -> Proxy:
     """Build the closed manifold working surface of ``mesh`` (see the module docstring).
 
@@ -203,32 +276,24 @@ def prepare_proxy(mesh: Mesh, target_vertices: int = 5000, *, envelope: bool | N
         stats["envelope_vertices"] = len(ev)
 
     t2 = time.perf_counter()
-    if ms.current_mesh().vertex_number() > 1.15 * target_vertices:
-        ms.meshing_decimation_quadric_edge_collapse(
-            targetfacenum=max(int(2 * target_vertices) - 4, 8),
-            qualitythr=0.5,
-            preservetopology=True,
-            preserveboundary=True,
-            optimalplacement=True,
-            planarquadric=True,
-            autoclean=True,
-        )
-        ms.meshing_remove_unreferenced_vertices()
-    stats["decimate_s"] = time.perf_counter() - t2
     m = ms.current_mesh()
     m.compact()
     pv = np.ascontiguousarray(m.vertex_matrix(), dtype=np.float64)
     pf = np.ascontiguousarray(m.face_matrix(), dtype=np.int64)
     if not closed or do_envelope:
         pv, pf = largest_component(pv, pf)
+    if len(pv) > 1.15 * target_vertices:
+        pv, pf, stats["decimator"] = _decimate(ms, pv, pf, target_vertices)
+    stats["decimate_s"] = time.perf_counter() - t2
     if signed_volume(pv, pf) < 0:
         pf = pf[:, ::-1].copy()
-    final = _topology(ms)
-    stats["topology"] = final
+    if not _closed_manifold(pf):
+        raise InputFormatError(f"{mesh.source or 'mesh'}: could not build a closed manifold proxy")
+    genus = max((2 - _euler(pv, pf)) // 2, 0)
     stats["proxy_vertices"] = len(pv)
     stats["proxy_faces"] = len(pf)
+    stats["genus"] = int(genus)
     stats["total_s"] = time.perf_counter() - t0
-    genus = max(final["genus"], 0) if final["components"] == 1 else max(final["genus"], 0)
     return Proxy(
         vertices=pv * scale + center,
         faces=pf,
