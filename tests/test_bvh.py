@@ -14,7 +14,7 @@ from armature.bvh import (
     BVHWarning,
     Motion,
     Skeleton,
-    _fastparse,
+    _compiled,
     bone_lengths,
     channel_values,
     depth_first_order,
@@ -157,7 +157,7 @@ def test_euler_to_quat_matches_scipy(order):
     # the compiled kernel computes the same product
     cols = np.ascontiguousarray(a.T)
     out = np.empty((1, 4, 500))
-    _fastparse.euler_columns_to_quat(cols, np.array([[0, 1, 2]]), np.array([["XYZ".index(c) for c in order]]), out)
+    _compiled.euler_columns_to_quat(cols, np.array([[0, 1, 2]]), np.array([["XYZ".index(c) for c in order]]), out)
     assert same_rotation(out[0].T, Rotation.from_euler(order, a, degrees=True).as_quat())
 
 
@@ -308,8 +308,8 @@ def test_compiled_and_numpy_parsers_agree(monkeypatch):
     body = "\n".join(rows[:20]) + "\n\n\t" + "\r\n".join(rows[20:]) + "\n \n"
     text = TINY.split("MOTION")[0] + f"MOTION\nFrames: 40\nFrame Time: 0.1\n{body}"
     slow = parse_bvh(text)
-    fast_vals, status, _ = _fastparse.parse_rows(body.encode(), 9)
-    assert status == _fastparse.OK
+    fast_vals, status, _ = _compiled.parse_rows(body.encode(), 9)
+    assert status == _compiled.OK
     np.testing.assert_array_equal(fast_vals, np.fromstring(body, sep=" ").reshape(40, 9))
     monkeypatch.setattr(parse, "_FAST_MIN_BYTES", 0)
     monkeypatch.setattr(parse, "_FAST_MIN_JOINT_FRAMES", 0)
@@ -318,7 +318,7 @@ def test_compiled_and_numpy_parsers_agree(monkeypatch):
     assert same_rotation(fast.rotations, slow.rotations, atol=1e-15)
     # more digits than the exact fast path takes: falls back to numpy, same values
     long_body = "0.12345678901234567890 " * 9 + "\n"
-    assert _fastparse.parse_rows(long_body.encode(), 9)[1] == _fastparse.NEEDS_SLOW
+    assert _compiled.parse_rows(long_body.encode(), 9)[1] == _compiled.NEEDS_SLOW
     m = parse_bvh(TINY.split("MOTION")[0] + "MOTION\nFrames: 1\nFrame Time: 1\n" + long_body)
     np.testing.assert_array_equal(m.translations[0, 0], [0.12345678901234567890] * 3)
 
@@ -500,3 +500,20 @@ def test_component_major_euler_helper_accepts_rows():
     out = np.empty((4, 2))
     euler_to_quat_cm(list(a), "XYZ", out)
     assert same_rotation(out.T, Rotation.from_euler("XYZ", a.T, degrees=True).as_quat())
+
+
+@pytest.mark.parametrize("decimals", [0, 3, 6])
+def test_compiled_row_formatter_matches_python(decimals, monkeypatch):
+    from armature.bvh import write
+
+    rng = np.random.default_rng(4)
+    v = rng.normal(0, 100, (300, 7))
+    v[0] = [-1e-9, 5e-7, -5e-7, 0.1234565, -0.0, 0.9999995, -2.5e-7]
+    fast = _compiled.format_rows(v, decimals)
+    monkeypatch.setattr(write, "_COMPILED_MIN_VALUES", 1 << 62)
+    assert fast == write._format_rows(v, decimals)
+    zero = "0" + ("." + "0" * decimals if decimals else "")
+    assert fast.split(b"\n")[0].split()[0].decode() == zero  # -1e-9 prints without a sign
+    assert _compiled.format_rows(np.array([[1e12]]), 6) is None  # too big for exact digits
+    monkeypatch.setattr(write, "_COMPILED_MIN_VALUES", 0)
+    assert write._format_rows(np.array([[1e12, -0.5]]), 6) == b"1000000000000.000000 -0.500000\n"

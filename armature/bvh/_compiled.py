@@ -1,4 +1,5 @@
-"""A compiled (numba) parser for the MOTION block of large BVH files.
+"""Compiled (numba) kernels for large BVH files: MOTION parsing, Euler → quaternion, and
+fixed-point formatting of the rows.
 
 Why not numpy alone: ``np.fromstring`` goes through a locale-safe ``strtod`` per value, about
 110 ns each here -- 2 s for a 100k-frame, 60-joint file, most of the 3 s budget for read +
@@ -8,8 +9,13 @@ one correctly rounded IEEE operation, so the result is bit-identical to ``strtod
 checks every row's length on the way. Anything outside that fast path (more than 15-16
 significant digits, big exponents) makes it give up, and the caller falls back to numpy.
 
-numba is imported lazily (it costs ~0.3 s) and only for blocks big enough to pay off; the
-compiled function is cached on disk (``cache=True``).
+The Euler kernel fuses the per-axis quaternion products of every joint into one pass
+(numpy needs ~20 temporaries per joint). The formatter prints ``round(v · 10^d)`` as
+digits -- the same characters as ``"%.{d}f" % np.round(v, d)`` -- about 20x faster than
+Python's ``%`` formatting (18 s for 100k × 60 joints).
+
+numba is imported lazily (it costs ~0.3 s) and only for inputs big enough to pay off; the
+compiled functions are cached on disk (``cache=True``).
 """
 
 from __future__ import annotations
@@ -28,6 +34,8 @@ def _get_kernel(name: str = "parse"):
         jit = numba.njit(cache=True, nogil=True)
         _kernels["parse"] = jit(_parse_rows_py)
         _kernels["euler"] = jit(_euler_to_quat_py)
+        _kernels["format"] = jit(_format_rows_py)
+        _kernels["match"] = jit(_angles_match_py)
     return _kernels[name]
 
 
@@ -189,3 +197,105 @@ def _euler_to_quat_py(cols, rot_cols, axes, out):  # compiled by numba
             out[j, 1, f] = y
             out[j, 2, f] = z
             out[j, 3, f] = w
+
+
+def format_rows(values: np.ndarray, decimals: int) -> bytes | None:
+    """The (F, C) values as text rows: ``decimals`` digits after the point, one space
+    between values, ``\n`` after each row, no ``-0``. None when a value is too large for
+    exact integer digits (|v| · 10^decimals ≥ 2^53) or not finite: use Python then."""
+    F, C = values.shape
+    with np.errstate(invalid="ignore", over="ignore"):
+        k = np.rint(values * 10.0**decimals)
+    if not np.isfinite(k).all() or (k.size and np.abs(k).max() >= 2.0**53):
+        return None
+    k = k.astype(np.int64)
+    width = len(str(int(np.abs(k).max()))) if k.size else 1
+    out = np.empty(F * (C * (max(width, decimals + 1) + 3) + 1), dtype=np.uint8)
+    n = _get_kernel("format")(k, decimals, out)
+    return out[:n].tobytes()
+
+
+def _format_rows_py(k, decimals, out):  # compiled by numba
+    F, C = k.shape
+    scale = 1
+    for _ in range(decimals):
+        scale *= 10
+    digits = np.empty(24, dtype=np.uint8)
+    p = 0
+    for f in range(F):
+        for c in range(C):
+            if c > 0:
+                out[p] = 32
+                p += 1
+            v = k[f, c]
+            if v < 0:
+                out[p] = 45
+                p += 1
+                v = -v
+            ip = v // scale
+            fp = v - ip * scale
+            nd = 0
+            while True:
+                digits[nd] = 48 + ip % 10
+                nd += 1
+                ip //= 10
+                if ip == 0:
+                    break
+            for i in range(nd - 1, -1, -1):
+                out[p] = digits[i]
+                p += 1
+            if decimals > 0:
+                out[p] = 46
+                p += 1
+                for i in range(decimals - 1, -1, -1):
+                    out[p + i] = 48 + fp % 10
+                    fp //= 10
+                p += decimals
+        out[p] = 10
+        p += 1
+    return p
+
+
+def angles_match(angles: np.ndarray, rotations: np.ndarray, axes: np.ndarray, nax: np.ndarray,
+                 tol: float = 1e-12) -> np.ndarray:
+    """(J,) bool: joint j's (F, J, 3) Euler angles (degrees, its first ``nax[j]`` axes
+    ``axes[j]``, intrinsic) give its (F, J, 4) quaternions to ``tol`` in every component,
+    up to sign, on every frame. ``nax[j] == 0`` means "do not check" (False). Any layout."""
+    ok = np.zeros(angles.shape[1], dtype=np.bool_)
+    _get_kernel("match")(angles, rotations, axes.astype(np.int64), nax.astype(np.int64), tol, ok)
+    return ok
+
+
+def _angles_match_py(angles, rotations, axes, nax, tol, ok):  # compiled by numba
+    F, J = angles.shape[0], angles.shape[1]
+    half = np.pi / 360.0
+    for j in range(J):
+        if nax[j] == 0:
+            continue
+        good = True
+        for f in range(F):
+            x = 0.0
+            y = 0.0
+            z = 0.0
+            w = 1.0
+            for r in range(nax[j]):
+                h = angles[f, j, r] * half
+                s = np.sin(h)
+                c = np.cos(h)
+                a = axes[j, r]
+                if a == 0:
+                    x, y, z, w = x * c + w * s, y * c + z * s, z * c - y * s, w * c - x * s
+                elif a == 1:
+                    x, y, z, w = x * c - z * s, y * c + w * s, z * c + x * s, w * c - y * s
+                else:
+                    x, y, z, w = x * c + y * s, y * c - x * s, z * c + w * s, w * c - z * s
+            qx = rotations[f, j, 0]
+            qy = rotations[f, j, 1]
+            qz = rotations[f, j, 2]
+            qw = rotations[f, j, 3]
+            dp = max(abs(x - qx), abs(y - qy), abs(z - qz), abs(w - qw))
+            dm = max(abs(x + qx), abs(y + qy), abs(z + qz), abs(w + qw))
+            if min(dp, dm) > tol:
+                good = False
+                break
+        ok[j] = good

@@ -21,6 +21,7 @@ import warnings
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from armature.bvh import _compiled
 from armature.bvh.model import EulerCache, Motion, Skeleton
 
 __all__ = [
@@ -30,6 +31,7 @@ __all__ = [
     "quat_to_euler_continuous",
     "motion_euler",
     "motion_from_euler",
+    "joint_quats_cm",
 ]
 
 _GIMBAL_DEG = 1e-4  # middle angle this close to ±90° counts as gimbal lock
@@ -181,38 +183,73 @@ def _fix_gimbal(e: np.ndarray, q: np.ndarray, order: str) -> None:
         ef[f, m, 2] = c
 
 
+# From this many joint-frames on, Euler → quaternion runs in the compiled kernel.
+_COMPILED_MIN_JOINT_FRAMES = 200_000
+
+
+def joint_quats_cm(angles: np.ndarray, orders) -> np.ndarray:
+    """(J, 4, F) quaternions (x, y, z, w rows) of (F, J, 3) angles in degrees, joint j in
+    ``orders[j]`` (its first ``len(order)`` angles; identity where the order is None)."""
+    a = np.asarray(angles, dtype=np.float64)
+    F, J = a.shape[:2]
+    out = np.empty((J, 4, F))
+    cols = np.ascontiguousarray(a.transpose(1, 2, 0)).reshape(J * 3, F)
+    if F * J >= _COMPILED_MIN_JOINT_FRAMES and _compiled.available():
+        rot_cols = np.full((J, 3), -1, dtype=np.int64)
+        axes = np.zeros((J, 3), dtype=np.int64)
+        for j, o in enumerate(orders):
+            if o:
+                rot_cols[j, : len(o)] = 3 * j + np.arange(len(o))
+                axes[j, : len(o)] = ["XYZ".index(ax) for ax in o]
+        _compiled.euler_columns_to_quat(cols, rot_cols, axes, out)
+        return out
+    for j, o in enumerate(orders):
+        if o:
+            euler_to_quat_cm(cols[3 * j : 3 * j + len(o)], o, out[j])
+        else:
+            out[j] = np.array([0.0, 0.0, 0.0, 1.0])[:, None]
+    return out
+
+
 def motion_euler(motion: Motion) -> np.ndarray:
     """(F, J, 3) degrees: each joint's rotation in its own channel order (see
     ``Skeleton.rotation_order``), continuous over frames; zeros where a joint has no
     rotation channel (or beyond its 1 or 2 axes). Reuses the angles read from the file
-    (``motion.source_euler``) for every joint where they still reproduce the rotations."""
+    (``motion.source_euler``) for every joint where they still reproduce the rotations
+    (to 1e-12 in every quaternion component)."""
     skel = motion.skeleton
     F, J = motion.num_frames, skel.num_joints
     out = np.zeros((F, J, 3))
+    orders = [skel.rotation_order(j) for j in range(J)]
+    valid = np.zeros(J, dtype=bool)
+    cache = motion.source_euler
+    if cache is not None and cache.num_frames == F and len(cache.orders) == J and F:
+        cand = np.array([j for j in range(J) if orders[j] and cache.orders[j] == orders[j]], dtype=np.int64)
+        if len(cand):
+            angles = cache.angles
+            if F * J >= _COMPILED_MIN_JOINT_FRAMES and _compiled.available():
+                # one fused pass, stopping at a joint's first mismatching frame
+                axes = np.zeros((J, 3), dtype=np.int64)
+                nax = np.zeros(J, dtype=np.int64)
+                for j in cand:
+                    nax[j] = len(orders[j])
+                    axes[j, : nax[j]] = ["XYZ".index(ax) for ax in orders[j]]
+                valid = _compiled.angles_match(angles, motion.rotations, axes, nax)
+            else:
+                qc = joint_quats_cm(angles[:, cand], [orders[j] for j in cand])
+                qs = motion.rotations[:, cand].transpose(1, 2, 0)
+                err = np.minimum(np.abs(qc - qs).max(axis=1), np.abs(qc + qs).max(axis=1))
+                valid[cand[(err <= 1e-12).all(axis=1)]] = True
+            if valid.all():
+                out[...] = angles
+            elif valid.any():
+                out[:, valid] = angles[:, valid]
     groups: dict[str, list[int]] = {}
     for j in range(J):
-        o = skel.rotation_order(j)
-        if o:
-            groups.setdefault(o, []).append(j)
-    cache = motion.source_euler
+        if orders[j] and not valid[j]:
+            groups.setdefault(orders[j], []).append(j)
     for order, joints in groups.items():
-        k = len(order)
-        js = np.asarray(joints)
-        q = motion.rotations[:, js]
-        todo = np.ones(len(js), dtype=bool)
-        if cache is not None and cache.num_frames == F and len(cache.orders) == J:
-            cand = np.array([cache.orders[j] == order for j in joints])
-            if cand.any():
-                a = cache.angles[:, js[cand], :k]
-                qc = euler_to_quat(a, order)
-                qs = q[:, cand]
-                err = np.minimum(np.abs(qc - qs).max(axis=-1), np.abs(qc + qs).max(axis=-1))
-                ok = np.zeros(len(js), dtype=bool)
-                ok[np.flatnonzero(cand)[(err <= 1e-12).all(axis=0)]] = True
-                out[:, js[ok], :k] = cache.angles[:, js[ok], :k]
-                todo &= ~ok
-        if todo.any():
-            out[:, js[todo], :k] = quat_to_euler_continuous(q[:, todo], order)
+        out[:, joints, : len(order)] = quat_to_euler_continuous(motion.rotations[:, joints], order)
     return out
 
 
@@ -230,26 +267,18 @@ def motion_from_euler(
     root_translation: optional (F, 3) translation of every root (file units);
     translations:     or a full (F, J, 3) local translation array. Without either, joints
                       sit at their OFFSETs.
+    The angles are kept (``source_euler``), so writing the motion prints them as given.
     """
     a = np.asarray(angles, dtype=np.float64)
     J = skeleton.num_joints
     if a.ndim != 3 or a.shape[1:] != (J, 3):
         raise ValueError(f"angles must be (F, {J}, 3), got {a.shape}")
     F = a.shape[0]
-    rot = np.zeros((F, J, 4))
-    rot[..., 3] = 1.0
-    orders: list[str | None] = []
-    groups: dict[str, list[int]] = {}
-    for j in range(J):
-        o = skeleton.rotation_order(j)
-        orders.append(o)
-        if o:
-            groups.setdefault(o, []).append(j)
-    clean = np.zeros_like(a)
-    for order, joints in groups.items():
-        k = len(order)
-        rot[:, joints] = euler_to_quat(a[:, joints, :k], order)
-        clean[:, joints, :k] = a[:, joints, :k]
+    orders = [skeleton.rotation_order(j) for j in range(J)]
+    clean = a.copy()
+    for j, o in enumerate(orders):
+        clean[:, j, len(o or "") :] = 0.0
+    rot = joint_quats_cm(clean, orders).transpose(2, 0, 1)
     if translations is not None:
         tr = np.asarray(translations, dtype=np.float64)
     else:

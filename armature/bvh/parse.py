@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from armature.bvh import _fastparse
+from armature.bvh import _compiled
 from armature.bvh.euler import euler_to_quat_cm
 from armature.bvh.model import (
     POSITION_CHANNELS,
@@ -328,11 +328,11 @@ def _parse_rows(data: bytes, C: int, first_line: int, frames_hdr: int, source: s
         if data.strip():
             _diagnose(data, 0, C, first_line, source)
         return np.zeros((frames_hdr, 0))
-    if len(data) >= _FAST_MIN_BYTES and _fastparse.available():
-        values, status, bad_line = _fastparse.parse_rows(data, C)
-        if status == _fastparse.OK:
+    if len(data) >= _FAST_MIN_BYTES and _compiled.available():
+        values, status, bad_line = _compiled.parse_rows(data, C)
+        if status == _compiled.OK:
             return values
-        if status != _fastparse.NEEDS_SLOW:
+        if status != _compiled.NEEDS_SLOW:
             _diagnose(data, bad_line, C, first_line, source)
     n_lines = data.count(b"\n") + 1
     # One NaN sentinel per line: rows are the runs between sentinels, so their lengths
@@ -439,8 +439,8 @@ def _motion_from_channels(skeleton: Skeleton, frame_time: float, values: np.ndar
                 r += 1
             col += 1
         orders.append(skeleton.rotation_order(j))
-    if F * J >= _FAST_MIN_JOINT_FRAMES and _fastparse.available():
-        _fastparse.euler_columns_to_quat(cols, rot_cols, axes, rot)
+    if F * J >= _FAST_MIN_JOINT_FRAMES and _compiled.available():
+        _compiled.euler_columns_to_quat(cols, rot_cols, axes, rot)
     else:
         for j, order in enumerate(orders):
             if order:

@@ -14,12 +14,16 @@ import os
 
 import numpy as np
 
+from armature.bvh import _compiled
 from armature.bvh.euler import motion_euler
 from armature.bvh.model import POSITION_CHANNELS, Motion, Skeleton
 from armature.bvh.ops import set_rotation_order
 from armature.fileio import atomic_output
 
 __all__ = ["format_bvh", "write_bvh", "channel_values"]
+
+# From this many values on, rows are formatted by the compiled kernel (same characters).
+_COMPILED_MIN_VALUES = 200_000
 
 
 def write_bvh(
@@ -33,22 +37,34 @@ def write_bvh(
     order: None keeps each joint's rotation order; a string such as ``"ZXY"`` sets it for
     every joint with rotation channels; a dict ``{joint name or index: order}`` sets it per
     joint (a joint without rotation channels gains them).
+    decimals: digits after the decimal point for every number (default 6).
     """
-    text = format_bvh(motion, order=order, decimals=decimals)
-    with atomic_output(path, "w", encoding="utf-8", newline="\n") as f:
-        f.write(text)
+    header, rows = _format_parts(motion, order, decimals)
+    with atomic_output(path, "wb") as f:
+        f.write(header.encode("utf-8"))
+        f.write(rows)
 
 
 def format_bvh(motion: Motion, order: str | dict | None = None, decimals: int = 6) -> str:
-    """The BVH text of ``motion`` (see :func:`write_bvh` for ``order``)."""
+    """The BVH text of ``motion`` (see :func:`write_bvh` for ``order`` and ``decimals``)."""
+    header, rows = _format_parts(motion, order, decimals)
+    return header + rows.decode("ascii")
+
+
+def _format_parts(motion: Motion, order, decimals: int) -> tuple[str, bytes]:
+    decimals = int(decimals)
+    if not 0 <= decimals <= 15:
+        raise ValueError(f"decimals must be between 0 and 15, got {decimals}")
     if order is not None:
         motion = set_rotation_order(motion, order)
     values = channel_values(motion)
     skel = motion.skeleton
-    parts = ["HIERARCHY\n", _format_hierarchy(skel, decimals)]
-    parts.append(f"MOTION\nFrames: {motion.num_frames}\nFrame Time: {_short(motion.frame_time)}\n")
-    parts.append(_format_rows(values, decimals))
-    return "".join(parts)
+    header = "".join([
+        "HIERARCHY\n",
+        _format_hierarchy(skel, decimals),
+        f"MOTION\nFrames: {motion.num_frames}\nFrame Time: {_short(motion.frame_time)}\n",
+    ])
+    return header, _format_rows(values, decimals)
 
 
 def channel_values(motion: Motion) -> np.ndarray:
@@ -146,12 +162,16 @@ def _format_hierarchy(skel: Skeleton, decimals: int) -> str:
     return "".join(out)
 
 
-def _format_rows(values: np.ndarray, decimals: int) -> str:
+def _format_rows(values: np.ndarray, decimals: int) -> bytes:
     F, C = values.shape
     if F == 0:
-        return ""
+        return b""
     if C == 0:
-        return "\n" * F
-    v = np.round(values, decimals) + 0.0
+        return b"\n" * F
+    if values.size >= _COMPILED_MIN_VALUES and _compiled.available():
+        rows = _compiled.format_rows(values, decimals)
+        if rows is not None:
+            return rows
+    v = np.round(values, decimals) + 0.0  # + 0.0: no "-0.000000"
     fmt = " ".join([f"%.{decimals}f"] * C)
-    return "\n".join([fmt % tuple(row) for row in v.tolist()]) + "\n"
+    return ("\n".join([fmt % tuple(row) for row in v.tolist()]) + "\n").encode("ascii")
