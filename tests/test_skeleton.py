@@ -283,3 +283,27 @@ def test_snap_axis():
     assert name == "+y" and np.allclose(v, [0, 1, 0])
     v, name = snap_axis(np.array([0.0, 0.7071, -0.7071]))
     assert name is None
+
+
+@pytest.mark.parametrize("angle", [45, 70])
+def test_dancer_with_a_raised_leg(mannequins, angle):
+    """A leg swung forward (an arabesque-like pose): up comes from the standing leg and
+    the raised leg's joints from its own frame."""
+    from armature.synthetic.mannequin import SEGMENTS
+
+    m = mannequins("a")
+    V = m.vertices.copy()
+    J = {k: v.copy() for k, v in m.joints.items()}
+    segs = [i for i, (a, _) in enumerate(SEGMENTS) if a in ("LeftHip", "LeftKnee", "LeftAnkle")]
+    moved = np.isin(m.vertex_bone, segs)
+    R = Rotation.from_euler("x", -angle, degrees=True)  # the left leg swings forward (+Z)
+    c = J["LeftHip"]
+    V[moved] = R.apply(V[moved] - c) + c
+    for k in ("LeftKnee", "LeftAnkle", "LeftToeTip"):
+        J[k] = R.apply(J[k] - c) + c
+    dancer = SimpleNamespace(vertices=V, faces=m.faces)
+    res = skeleton_from_curve(dancer, bone_curve(J, V, m.height))
+    assert res.report["up"]["axis"] == "+y"
+    e = errors(res, J, m.height)
+    assert np.mean([e[j] for j in LIMBS]) <= 2.5, e
+    assert max(e[j] for j in ("LeftKnee", "LeftAnkle")) <= 5.0, e

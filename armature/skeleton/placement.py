@@ -76,18 +76,6 @@ class Polyline:
         k = np.argmin(d, axis=1)
         return self.s[k] + t[np.arange(len(p)), k] * np.sqrt(L2[k])
 
-    def bend(self, s0: float, s1: float, window: float) -> tuple[float, float]:
-        """(arc length, angle in degrees) of the strongest bend between s0 and s1, comparing
-        the directions over ``window`` before and after each sample."""
-        best = (0.5 * (s0 + s1), 0.0)
-        for s in np.linspace(s0, s1, 41):
-            a = _unit(self.at(s) - self.at(s - window))
-            b = _unit(self.at(s + window) - self.at(s))
-            ang = float(np.degrees(np.arccos(np.clip(np.dot(a, b), -1, 1))))
-            if ang > best[1]:
-                best = (float(s), ang)
-        return best
-
 
 def _smooth(pts: np.ndarray, passes: int = 2) -> np.ndarray:
     """Light Laplacian smoothing of a polyline, ends fixed (removes node zig-zag)."""
@@ -148,18 +136,30 @@ def place_joints(tree: Tree, body: Body, points: np.ndarray, faces: np.ndarray,
         return c[0] * lf + c[1] * fw + c[2] * up
 
     # ---- legs ---------------------------------------------------------------------------
+    # Each leg is read in its own frame: "down" is -up for a standing leg (its sole on the
+    # floor), else the direction from the pelvis junction to the foot's tip (a raised leg);
+    # the foot's length is measured along the facing direction made perpendicular to it.
     leg_info = {}
     for side, lab in (("Left", 4), ("Right", 5)):
         V = P[part == lab]
         if len(V) < 10:  # the leg owns almost no surface: fall back to its nodes
             V = nodes[body.paths[f"{side}Leg"]]
-        vy = V @ up
+        foot_leaf = nodes[body.paths[f"{side}Leg"][-1]]
+        standing = float((V @ up).min()) - floor < 0.1 * H
+        if standing:
+            dn = -up
+        else:
+            dn = _unit(foot_leaf - nodes[body.pelvis])
+        ax_up = -dn
+        ax_fw = _unit(fw - (fw @ ax_up) * ax_up)
+        ax_lf = np.cross(ax_up, ax_fw)
+        vy = V @ ax_up
         sole = float(vy.min())
         ext = []
         heights = sole + H * np.linspace(0.005, 0.14, 28)
         for h0 in heights:
             sl = V[np.abs(vy - h0) < 0.008 * H]
-            ext.append(np.ptp(sl @ fw) if len(sl) >= 3 else np.nan)
+            ext.append(np.ptp(sl @ ax_fw) if len(sl) >= 3 else np.nan)
         ext = np.array(ext)
         upper = ext[heights > sole + 0.09 * H]
         shin = np.nanmedian(upper) if np.isfinite(upper).any() else np.nan
@@ -172,11 +172,12 @@ def place_joints(tree: Tree, body: Body, points: np.ndarray, faces: np.ndarray,
         shin_sl = V[(vy > ankle_h + 0.015 * H) & (vy < ankle_h + 0.06 * H)]
         if len(shin_sl) < 3:
             shin_sl = V[np.argsort(np.abs(vy - ankle_h))[:10]]
-        c = frame(shin_sl.mean(0))
-        ankle = from_frame(np.array([c[0], c[1], ankle_h]))
+        c = shin_sl.mean(0)
+        ankle = (c @ ax_lf) * ax_lf + (c @ ax_fw) * ax_fw + ankle_h * ax_up
         foot = V[vy < sole + 0.05 * H]
-        toe = foot[np.argmax(foot @ fw)] if len(foot) else nodes[body.feet[0]]
-        leg_info[side] = dict(V=V, vy=vy, sole=sole, ankle=ankle, toe=toe)
+        toe = foot[np.argmax(foot @ ax_fw)] if len(foot) else foot_leaf
+        leg_info[side] = dict(V=V, vy=V @ up, sole=sole, ankle=ankle, toe=toe,
+                              standing=standing)
         joints[f"{side}Ankle"] = ankle
         ends[f"{side}Ankle"] = toe
 
@@ -185,8 +186,9 @@ def place_joints(tree: Tree, body: Body, points: np.ndarray, faces: np.ndarray,
     lat_l = float(np.median(leg_info["Left"]["V"] @ lf))
     lat_r = float(np.median(leg_info["Right"]["V"] @ lf))
     mid_lat = 0.5 * (lat_l + lat_r)
-    ankle_top = max(float(joints["LeftAnkle"] @ up), float(joints["RightAnkle"] @ up))
-    crotch = _crotch_height(P, faces, part, up, fw, lf, mid_lat, ankle_top, floor, H)
+    # rays start above the lower ankle: with a raised leg the other one still stands
+    ankle_low = min(float(joints["LeftAnkle"] @ up), float(joints["RightAnkle"] @ up))
+    crotch = _crotch_height(P, faces, part, up, fw, lf, mid_lat, ankle_low, floor, H)
     for side in ("Left", "Right"):
         info = leg_info[side]
         V, vy = info["V"], info["vy"]
@@ -197,7 +199,13 @@ def place_joints(tree: Tree, body: Body, points: np.ndarray, faces: np.ndarray,
         thigh = P[side_mask & (y < crotch - 0.03 * H) & (y > crotch - 0.09 * H)]
         if len(thigh) < 3:
             thigh = V[np.argsort(np.abs(vy - (crotch - 0.05 * H)))[:10]]
+        # lateral from the thigh; front-to-back from the thigh too when the leg stands, from
+        # the pelvis when it is raised (the raised thigh would pull the joint forward)
         c = frame(thigh.mean(0))
+        if not info["standing"]:
+            pelvis_sl = P[np.isin(part, (0, 4, 5)) & (np.abs(y - (crotch + 0.04 * H)) < 0.02 * H)]
+            if len(pelvis_sl) >= 5:
+                c[1] = float(np.median(pelvis_sl @ fw))
         hip = from_frame(np.array([c[0], c[1], crotch + 0.04 * H]))
         joints[f"{side}Hip"] = hip
         # knee: bend of the leg centre line between hip and ankle, else halfway
@@ -412,16 +420,6 @@ def _ring_centre(line: Polyline, V: np.ndarray, s_all: np.ndarray, s: float):
     centre-line point is within 2 % of the line's length), or None if too few."""
     ring = V[np.abs(s_all - s) < 0.02 * line.length]
     return ring.mean(0) if len(ring) >= 6 else None
-
-
-def _ortho(line: Polyline, s: float, up: np.ndarray) -> np.ndarray:
-    """A unit direction across the limb at ``s`` (perpendicular to the limb, in the plane
-    spanned with up where possible) — the hand's width direction in a T- or A-pose."""
-    d = _unit(line.at(s + 0.02 * line.length) - line.at(s - 0.02 * line.length))
-    w = np.cross(d, up)
-    if np.linalg.norm(w) < 0.3:
-        w = np.cross(d, np.roll(up, 1))
-    return _unit(w)
 
 
 def _limb_middle(line: Polyline, s0: float, s1: float, p0: np.ndarray, p1: np.ndarray,

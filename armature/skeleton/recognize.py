@@ -253,6 +253,11 @@ def recognize(tree: Tree, points: np.ndarray, vertex_node: np.ndarray, *,
         s = np.r_[0.0, np.cumsum(seg)]
         lower.append([np.interp(0.8 * s[-1], s, pts[:, i]) for i in range(3)])
     feet_mid = np.mean(lower, axis=0)
+    # one leg raised (a dancer): measure from the standing one
+    rough = _unit(head_tip - feet_mid)
+    drop = float(np.dot(np.subtract(*lower), rough))
+    if abs(drop) > 0.08 * float(np.linalg.norm(head_tip - feet_mid)):
+        feet_mid = np.asarray(lower[1] if drop > 0 else lower[0])
 
     # --- up ------------------------------------------------------------------------------
     if up is not None:
