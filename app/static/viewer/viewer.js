@@ -114,15 +114,33 @@ function frame(now) {
 }
 let loaded = false;
 
-function frameCamera(object) {
+// The character's facing in the shown pose: forward = left × up, with "left" from the
+// hip (else shoulder) joints named Left*/Right* — the camera is put in front of it.
+function facing(bones) {
+  const byName = (n) => bones.find((b) => b.name === n);
+  for (const [l, r] of [['LeftHip', 'RightHip'], ['LeftShoulder', 'RightShoulder']]) {
+    const bl = byName(l), br = byName(r);
+    if (!bl || !br) continue;
+    const left = bl.getWorldPosition(new THREE.Vector3()).sub(br.getWorldPosition(new THREE.Vector3()));
+    left.y = 0;
+    if (left.lengthSq() < 1e-12) continue;
+    return left.normalize().cross(new THREE.Vector3(0, 1, 0)).normalize();
+  }
+  return new THREE.Vector3(0, 0, 1);
+}
+
+function frameCamera(object, bones) {
   const box = new THREE.Box3().setFromObject(object, true);  // precise: the skinned pose
   const size = box.getSize(new THREE.Vector3()), center = box.getCenter(new THREE.Vector3());
   const radius = Math.max(size.length() / 2, 1e-6);
   const dist = radius / Math.sin(THREE.MathUtils.degToRad(camera.fov / 2));
   camera.near = dist / 100; camera.far = dist * 100; camera.updateProjectionMatrix();
-  camera.position.copy(center).add(new THREE.Vector3(0.35, 0.2, 1).normalize().multiplyScalar(dist));
+  const fwd = facing(bones);
+  const side = new THREE.Vector3(0, 1, 0).cross(fwd);
+  const dir = fwd.clone().add(side.multiplyScalar(0.35)).add(new THREE.Vector3(0, 0.2, 0)).normalize();
+  camera.position.copy(center).add(dir.multiplyScalar(dist));
   controls.target.copy(center);
-  sun.position.copy(center).add(new THREE.Vector3(1, 2, 3).multiplyScalar(radius));
+  sun.position.copy(center).add(new THREE.Vector3(1, 2, 0).add(fwd.clone().multiplyScalar(3)).multiplyScalar(radius));
   const grid = new THREE.GridHelper(radius * 4, 20, 0x555a60, 0x3a3e44);
   grid.position.set(center.x, box.min.y, center.z);
   scene.add(grid);
@@ -181,7 +199,7 @@ loader.load(config.src, (gltf) => {
   }
   // Frame the first pose (a recording's root may sit far from the mesh's rest position).
   root.updateMatrixWorld(true);
-  frameCamera(root);
+  frameCamera(root, skinned ? skinned.skeleton.bones : []);
   if (rootBone) lastRoot = rootBone.getWorldPosition(new THREE.Vector3());
   loaded = true;
 }, undefined, (err) => fail(`could not load ${config.src}: ${err && err.message || err}`));
