@@ -238,14 +238,27 @@ def test_readyz_reports_an_unreachable_broker(tmp_path):
 
 
 def test_api_keys_when_configured(tmp_path):
-    s = Settings(data_dir=tmp_path, api_keys="k1,k2")
+    from app.api.deps import key_digest
+
+    s = Settings(data_dir=tmp_path, api_keys=f"k1,sha256:{key_digest('k2')}")
+    k1, k2 = {"X-API-Key": "k1"}, {"Authorization": "Bearer k2"}
     with TestClient(create_app(s)) as c:
         r = c.get("/v1/jobs")
         assert_problem(r, 401)
         assert r.headers["www-authenticate"] == "Bearer"
-        assert c.get("/v1/jobs", headers={"X-API-Key": "k2"}).status_code == 200
-        assert c.get("/v1/jobs", headers={"Authorization": "Bearer k1"}).status_code == 200
+        assert_problem(c.get("/v1/jobs", headers={"X-API-Key": "k3"}), 401)
+        assert c.get("/v1/jobs", headers=k1).status_code == 200
+        assert c.get("/v1/jobs", headers=k2).status_code == 200  # stored only as a hash
         assert c.get("/healthz").status_code == 200
+        files = {"recording": ("w.bvh", TINY_BVH.encode())}
+        mine = c.post("/v1/motions", files=files, headers=k1).json()
+        theirs = c.post("/v1/motions", files=files, headers=k2)
+        assert theirs.status_code == 202 and theirs.json()["id"] != mine["id"]  # no sharing
+        assert c.get(f"/v1/motions/{mine['id']}", headers=k1).status_code == 200
+        assert_problem(c.get(f"/v1/motions/{mine['id']}", headers=k2), 404)
+        assert_problem(c.delete(f"/v1/motions/{mine['id']}", headers=k2), 404)
+        assert [j["id"] for j in c.get("/v1/jobs", headers=k1).json()["items"]] == [mine["id"]]
+        assert_problem(c.get(f"/v1/retarget?skeleton=x&motion={mine['id']}", headers=k2), 404)
 
 
 # -- the job record as the source of truth ------------------------------------------------

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import logging
 from urllib.parse import quote
 
@@ -15,6 +16,7 @@ from sqlalchemy.orm import Session
 
 from api_schemas.jobs import FINISHED, JobKind, JobStatus, params_digest
 from app import jobs as J
+from app.api.deps import current_owner
 from app.api.uploads import ascii_name, display_name, extension, save_upload
 from app.db.models import Job
 from app.problems import ProblemError
@@ -25,8 +27,11 @@ log = logging.getLogger("armature.api")
 
 
 def job_or_404(session: Session, kind: JobKind, job_id: str) -> Job:
+    """The job, or 404 when it does not exist, is another kind, or (with API keys) belongs
+    to another key."""
     job = session.get(Job, job_id) if len(job_id) <= 36 else None
-    if job is None or job.kind != kind:
+    owner = current_owner.get()
+    if job is None or job.kind != kind or (owner is not None and job.owner != owner):
         raise ProblemError(404, f"no {kind} job {job_id!r}")
     return job
 
@@ -43,7 +48,10 @@ def submit(request: Request, *, kind: JobKind, upload: UploadFile, field: str,
     stored = save_upload(upload, storage, settings.tmp_dir)
     if stored.size == 0:
         raise ProblemError(422, f"{field} {name!r} is empty", title="Invalid request")
+    owner = current_owner.get()
     digest = params_digest(kind, stored.sha256, params)
+    if owner is not None:  # identical uploads of two keys are two jobs
+        digest = hashlib.sha256(f"{owner}\n{digest}".encode()).hexdigest()
     route = J.ROUTE_OF[kind]
     if not force:
         existing = session.query(Job).filter(Job.dedupe_key == digest).one_or_none()
@@ -54,7 +62,8 @@ def submit(request: Request, *, kind: JobKind, upload: UploadFile, field: str,
     job = Job(id=J.new_id(), kind=kind, status=JobStatus.queued, progress=0.0, stage="queued",
               created_at=J.utcnow(), attempts=0, input_filename=name, input_ext=ext,
               input_size=stored.size, input_sha256=stored.sha256, input_key=stored.key,
-              params=params.model_dump(mode="json"), dedupe_key=digest, artifacts={})
+              params=params.model_dump(mode="json"), dedupe_key=digest, artifacts={},
+              owner=owner)
     session.add(job)
     try:
         session.commit()

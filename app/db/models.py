@@ -48,10 +48,12 @@ class Job(Base):
     result: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
     error: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
     artifacts: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)
+    owner: Mapped[str | None] = mapped_column(String(64), nullable=True)
 
     __table_args__ = (
         Index("ix_jobs_status_kind", "status", "kind"),
         Index("ix_jobs_created_at", "created_at"),
+        Index("ix_jobs_owner_created_at", "owner", "created_at"),
     )
 
 

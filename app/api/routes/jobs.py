@@ -11,7 +11,7 @@ from sqlalchemy.orm import Session
 
 from api_schemas.jobs import JobKind, JobPage, JobStatus
 from app import jobs as J
-from app.api.deps import api_key_dep, session_dep
+from app.api.deps import api_key_dep, current_owner, session_dep
 from app.db.models import Job
 from app.problems import problem_responses
 
@@ -31,6 +31,8 @@ def list_jobs(
         where.append(Job.kind == kind)
     if status is not None:
         where.append(Job.status == status)
+    if (owner := current_owner.get()) is not None:
+        where.append(Job.owner == owner)
     total = session.scalar(select(func.count()).select_from(Job).where(*where)) or 0
     rows = session.scalars(select(Job).where(*where).order_by(Job.created_at.desc(), Job.id)
                            .limit(limit).offset(offset)).all()

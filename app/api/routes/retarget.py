@@ -17,7 +17,7 @@ from sqlalchemy.orm import Session
 
 from api_schemas.jobs import JobKind, JobStatus
 from app.api import jobviews
-from app.api.deps import api_key_dep, session_dep, settings_dep, storage_dep
+from app.api.deps import api_key_dep, current_owner, session_dep, settings_dep, storage_dep
 from app.db.models import Job, RetargetEntry
 from app.jsonutil import to_plain
 from app.problems import ProblemError, problem_responses
@@ -55,10 +55,10 @@ class _Hot:
 _hot = _Hot()
 
 
-def _still_valid(session: Session, skeleton: str, motion: str) -> bool:
-    rows = session.execute(select(Job.id, Job.kind, Job.status).where(
+def _still_valid(session: Session, skeleton: str, motion: str, owner: str | None) -> bool:
+    rows = session.execute(select(Job.id, Job.kind, Job.status, Job.owner).where(
         Job.id.in_((skeleton, motion)))).all()
-    got = {r.id: (r.kind, r.status) for r in rows}
+    got = {r.id: (r.kind, r.status) for r in rows if owner is None or r.owner == owner}
     return (got.get(skeleton) == (JobKind.skeleton, JobStatus.succeeded)
             and got.get(motion) == (JobKind.motion, JobStatus.succeeded))
 
@@ -102,9 +102,10 @@ def get_retarget(
     session: Session = Depends(session_dep), settings=Depends(settings_dep),
     storage=Depends(storage_dep),
 ):
-    hot_key = (skeleton, motion, in_place, feet)
+    owner = current_owner.get()
+    hot_key = (skeleton, motion, in_place, feet, owner)
     hit = _hot.get(hot_key)
-    if hit is None or not _still_valid(session, skeleton, motion):
+    if hit is None or not _still_valid(session, skeleton, motion, owner):
         skel_art = _finished(session, JobKind.skeleton, skeleton, "skeleton.bvh")
         mot_art = _finished(session, JobKind.motion, motion, "motion.bvh")
         key = hashlib.sha256(f"{RETARGET_VERSION}\n{skel_art['sha256']}\n{mot_art['sha256']}\n"
