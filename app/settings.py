@@ -46,7 +46,7 @@ class Settings(BaseSettings):
     worker_threads: int = Field(1, ge=1, description="BLAS/OpenMP threads per worker process")
 
     # issue 9 hooks: empty = open service
-    api_keys: Annotated[list[str], NoDecode] = Field(default_factory=list, description="accepted keys (X-API-Key or Bearer); empty = no auth")
+    api_keys: Annotated[list[str], NoDecode] = Field(default_factory=list, description="comma-separated keys or sha256:<hex> digests of keys (X-API-Key or Bearer); each key sees only its own jobs; empty = open service")
 
     @field_validator("api_keys", mode="before")
     @classmethod
