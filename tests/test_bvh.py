@@ -286,9 +286,10 @@ Frame Time: 0.04
 
 
 def test_frame_count_disagreement_warns_and_uses_rows():
-    with pytest.warns(BVHWarning, match=r"Frames: 5 but there are 3 data rows"):
+    with pytest.warns(BVHWarning, match=r"Frames: 5 but there are 3 data rows") as rec:
         m = parse_bvh(TINY.replace("Frames: 3", "Frames: 5"), source="t.bvh")
     assert m.num_frames == 3
+    assert rec[0].filename == __file__  # the warning points at the caller
 
 
 def test_zero_frames():

@@ -19,7 +19,6 @@ from __future__ import annotations
 import warnings
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from armature.bvh import _compiled
 from armature.bvh.model import EulerCache, Motion, Skeleton
@@ -116,6 +115,8 @@ def quat_to_euler(q: np.ndarray, order: str) -> np.ndarray:
     shape = q.shape[:-1]
     if q.size == 0:
         return np.zeros(shape + (len(order),))
+    from scipy.spatial.transform import Rotation  # lazy: ~0.3 s of import, not needed to read
+
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)  # gimbal lock: handled by the caller
         e = Rotation.from_quat(q.reshape(-1, 4)).as_euler(_complete(order), degrees=True)
@@ -163,6 +164,8 @@ def _fix_gimbal(e: np.ndarray, q: np.ndarray, order: str) -> None:
     locked[0] = False
     if not locked.any():
         return
+    from scipy.spatial.transform import Rotation
+
     F = e.shape[0]
     ef = e.reshape(F, -1, 3)
     qf = q.reshape(F, -1, 4)

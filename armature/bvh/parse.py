@@ -66,11 +66,16 @@ _FRAME_TIME_RE = re.compile(r"^frame\s*time\s*:?\s*(.*)$", re.IGNORECASE)
 def read_bvh(path: str | os.PathLike) -> Motion:
     """Read the BVH file at ``path`` (see the module docstring for what is accepted)."""
     path = Path(path)
-    return parse_bvh(path.read_bytes(), source=str(path))
+    return _parse(path.read_bytes(), str(path), stacklevel=4)
 
 
 def parse_bvh(text: str | bytes, source: str = "<string>") -> Motion:
     """Parse BVH content given as text or bytes; ``source`` names it in error messages."""
+    return _parse(text, source, stacklevel=4)
+
+
+def _parse(text: str | bytes, source: str, stacklevel: int) -> Motion:
+    """``stacklevel`` points warnings at the caller of the public function."""
     data = text.encode("utf-8") if isinstance(text, str) else bytes(text)
     if data.startswith(b"\xef\xbb\xbf"):
         data = data[3:]
@@ -80,7 +85,7 @@ def parse_bvh(text: str | bytes, source: str = "<string>") -> Motion:
     header_bytes = data[: m.start()] if m else data
     skeleton = _HierarchyParser(_decode(header_bytes), source).parse(motion_found=m is not None)
     motion_line = header_bytes.count(b"\n") + 1
-    return _parse_motion(data[m.end() :], motion_line, skeleton, source)
+    return _parse_motion(data[m.end() :], motion_line, skeleton, source, stacklevel)
 
 
 def _decode(b: bytes) -> str:
@@ -273,7 +278,9 @@ class _HierarchyParser:
         return v
 
 
-def _parse_motion(block: bytes, motion_line: int, skeleton: Skeleton, source: str) -> Motion:
+def _parse_motion(
+    block: bytes, motion_line: int, skeleton: Skeleton, source: str, stacklevel: int = 2
+) -> Motion:
     def fail(line: int, what: str):
         raise BVHParseError(f"{source}: line {line}: {what}")
 
@@ -317,7 +324,7 @@ def _parse_motion(block: bytes, motion_line: int, skeleton: Skeleton, source: st
         warnings.warn(
             f"{source}: the header says Frames: {frames_hdr} but there are {rows} data rows; using {rows}",
             BVHWarning,
-            stacklevel=3,
+            stacklevel=stacklevel,
         )
     return _motion_from_channels(skeleton, frame_time, values)
 
