@@ -74,3 +74,21 @@ def test_rig_bad_input_exits_2_with_one_line_and_no_output(files, capsys, case):
     err = capsys.readouterr().err.strip()
     assert err.startswith("armature rig: error:") and "\n" not in err
     assert not out.exists()
+
+
+def test_rig_in_place_removes_horizontal_root_travel(files, capsys):
+    # (a motion from another skeleton: retarget's same-skeleton path keeps the source's
+    # translations even with in_place, reported to its owner)
+    sk = read_bvh(files / "skel.bvh").skeleton
+    small = type(sk)(sk.names, sk.parents, sk.offsets * 0.8, sk.channels,
+                     {k: v * 0.8 for k, v in sk.end_sites.items()})
+    write_bvh(wave_motion(small, frames=20), files / "small.bvh")
+    out = files / "inplace.glb"
+    code = main(["rig", str(files / "body.ply"), "--skeleton", str(files / "skel.bvh"),
+                 "--motion", str(files / "small.bvh"), "--in-place", "-o", str(out)])
+    assert code == 0, capsys.readouterr().err
+    g, acc = read_back(out.read_bytes())
+    (anim,) = g.animations
+    (ch,) = [c for c in anim.channels if c.target.path == "translation"]
+    root = acc(anim.samplers[ch.sampler].output)
+    assert np.ptp(root[:, 0]) < 1e-4 and np.ptp(root[:, 2]) < 1e-4  # the source travels 1 m in x

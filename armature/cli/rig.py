@@ -23,6 +23,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--part", default=None, help="rig only this named part of the file")
     p.add_argument("--up", default="auto", help="up axis for skeleton building (auto, +y, -z, …)")
     p.add_argument("--forward", default="auto", help="facing axis for skeleton building")
+    p.add_argument("--in-place", action="store_true", help="retarget with no horizontal root travel")
+    p.add_argument("--feet", default="none", choices=("lock", "none"),
+                   help="lock: pin the feet during foot contacts when retargeting (default none)")
     p.add_argument("--report", default=None, metavar="R.json", help="write a JSON report here")
     p.set_defaults(func=run)
 
@@ -32,7 +35,7 @@ def run(args: argparse.Namespace) -> int:
     from armature.rig.pipeline import rig_file
 
     rig = rig_file(args.mesh, skeleton=args.skeleton, motion=args.motion, part=args.part,
-                   up=args.up, forward=args.forward)
+                   up=args.up, forward=args.forward, in_place=args.in_place, feet=args.feet)
     rig.write_glb(args.output)
     if args.report:
         rig.report["output"] = str(args.output)

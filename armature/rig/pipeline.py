@@ -72,16 +72,20 @@ def load_motion(path: str | os.PathLike):
     return convert_file(p)
 
 
-def fit_motion(skeleton, motion):
+def fit_motion(skeleton, motion, *, in_place: bool = False, feet: str | None = None):
     """``motion`` on ``skeleton``: as is when it already has the skeleton's joints and
-    offsets, else retargeted (:func:`armature.retarget.retarget`). Returns (motion, report)."""
+    offsets (and no option asks for a change), else retargeted
+    (:func:`armature.retarget.retarget`, with ``in_place`` and ``feet``). Returns
+    (motion, report)."""
     same = (list(motion.skeleton.names) == list(skeleton.names)
+            and motion.skeleton.offsets.shape == skeleton.offsets.shape
             and np.allclose(motion.skeleton.offsets, skeleton.offsets, atol=1e-6))
-    if same:
+    if same and not in_place and feet in (None, "none"):
         return motion, {"retargeted": False}
     from armature.retarget import retarget
 
-    out, report = retarget(skeleton, motion)
+    out, report = retarget(skeleton, motion, in_place=in_place,
+                           feet=None if feet in (None, "none") else feet)
     return out, {"retargeted": True, **report}
 
 
@@ -110,9 +114,10 @@ def _textured_load(path: Path, vertices: np.ndarray):
             np.asarray(uv, dtype=np.float64), image)
 
 
-def rig_arrays(vertices, faces, skeleton, *, motion=None, proxy=None, uvs=None, texture=None):
+def rig_arrays(vertices, faces, skeleton, *, motion=None, proxy=None, uvs=None, texture=None,
+               in_place: bool = False, feet: str | None = None):
     """Skin weights for (vertices, faces) on ``skeleton`` and, with ``motion``, the motion
-    fitted to the skeleton. Returns a :class:`RiggedMesh`."""
+    fitted to the skeleton (:func:`fit_motion`). Returns a :class:`RiggedMesh`."""
     import time
 
     from armature.rig.weights import skin_weights
@@ -122,19 +127,21 @@ def rig_arrays(vertices, faces, skeleton, *, motion=None, proxy=None, uvs=None, 
     report = {"vertices": int(len(vertices)), "faces": int(len(faces)),
               "joints": int(skeleton.num_joints), "weights_s": round(time.perf_counter() - t0, 4)}
     if motion is not None:
-        motion, mreport = fit_motion(skeleton, motion)
+        motion, mreport = fit_motion(skeleton, motion, in_place=in_place, feet=feet)
         report["motion"] = {"frames": int(motion.num_frames), "fps": float(motion.fps), **mreport}
     return RiggedMesh(np.asarray(vertices, dtype=np.float64), np.asarray(faces, dtype=np.int64),
                       skeleton, idx, w, uvs=uvs, texture=texture, motion=motion, report=report)
 
 
-def rig_file(mesh_path, *, skeleton=None, motion=None, part=None, up="auto", forward="auto"):
+def rig_file(mesh_path, *, skeleton=None, motion=None, part=None, up="auto", forward="auto",
+             in_place: bool = False, feet: str | None = None):
     """Rig the mesh file at ``mesh_path``.
 
     skeleton: a Skeleton in the mesh's space, a path to such a BVH, or None to build one
         (:func:`armature.skeleton.build_skeleton`; its report is kept).
     motion: a Motion, a path (BVH or a recording), or None.
     part: one named part of the file (as for ``armature skeleton --part``).
+    in_place, feet: retargeting options (no horizontal root travel; "lock" pins the feet).
     """
     from armature.mesh import load_mesh
 
@@ -163,7 +170,8 @@ def rig_file(mesh_path, *, skeleton=None, motion=None, part=None, up="auto", for
     if len(vertices) == 0:
         raise InputFormatError(f"{path}: the mesh has no vertices")
     try:
-        rig = rig_arrays(vertices, faces, skeleton, motion=motion, uvs=uvs, texture=texture)
+        rig = rig_arrays(vertices, faces, skeleton, motion=motion, uvs=uvs, texture=texture,
+                         in_place=in_place, feet=feet)
     except ArmatureError as e:
         raise type(e)(f"{path}: {e}") from None
     rig.report = {**report, **rig.report, "uvs": uvs is not None, "texture": texture is not None}

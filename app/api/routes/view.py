@@ -187,6 +187,8 @@ def rigged_glb(
     job_id: Annotated[str, PathParam(max_length=36, description="a succeeded skeleton job id")],
     motion: Annotated[str | None, Query(max_length=36,
                                         description="a succeeded motion job id to animate with")] = None,
+    in_place: Annotated[bool, Query(description="retarget with no horizontal root travel")] = False,
+    feet: Annotated[Literal["lock", "none"], Query(description="'lock' pins feet in contact")] = "none",
     session: Session = Depends(session_dep), settings=Depends(settings_dep),
     storage=Depends(storage_dep),
 ):
@@ -200,7 +202,8 @@ def rigged_glb(
     mot_art = _succeeded(session, JobKind.motion, motion, "motion.bvh")[1] if motion else None
     part = (job.params or {}).get("part")
     key = hashlib.sha256(f"{RIG_VERSION}\n{job.input_sha256}\n{skel_art['sha256']}\n"
-                         f"{mot_art['sha256'] if mot_art else ''}\n{part or ''}".encode()).hexdigest()
+                         f"{mot_art['sha256'] if mot_art else ''}\n{part or ''}\n{int(in_place)}\n{feet}"
+                         .encode()).hexdigest()
     storage_key = f"rigged/{key[:2]}/{key}.glb"
     if request.headers.get("if-none-match", "").strip().strip('"') == key and storage.exists(storage_key):
         return Response(status_code=304, headers={"ETag": f'"{key}"'})
@@ -209,12 +212,14 @@ def rigged_glb(
             lock = _rig_locks.setdefault(key, threading.Lock())
         with lock:  # one computation per input set in this process
             if not storage.exists(storage_key):
-                _compute_rig(storage, settings, storage_key, job, skel_art, mot_art, part)
+                _compute_rig(storage, settings, storage_key, job, skel_art, mot_art, part,
+                             in_place, feet)
     name = f"rigged-{job_id[:8]}" + (f"-{motion[:8]}" if motion else "") + ".glb"
     return jobviews.serve_blob(storage, storage_key, key, "model/gltf-binary", name)
 
 
-def _compute_rig(storage, settings, storage_key, job, skel_art, mot_art, part) -> None:
+def _compute_rig(storage, settings, storage_key, job, skel_art, mot_art, part, in_place=False,
+                 feet="none") -> None:
     from pathlib import Path as FsPath
 
     from armature.errors import ArmatureError
@@ -231,7 +236,8 @@ def _compute_rig(storage, settings, storage_key, job, skel_art, mot_art, part) -
             motion_path = d / "motion.bvh"
             storage.fetch(mot_art["key"], motion_path)
         try:
-            rig = rig_file(mesh, skeleton=d / "skeleton.bvh", motion=motion_path, part=part)
+            rig = rig_file(mesh, skeleton=d / "skeleton.bvh", motion=motion_path, part=part,
+                           in_place=in_place, feet=feet)
         except ArmatureError as e:
             raise ProblemError(422, f"could not rig this mesh: {e}") from None
         out = d / "rigged.glb"
