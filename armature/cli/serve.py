@@ -19,6 +19,9 @@ def register(sub) -> None:
     p.add_argument("--port", type=int, default=8000)
     p.add_argument("--concurrency", type=int, default=1, help="worker processes (default 1)")
     p.add_argument("--no-worker", action="store_true", help="run the API only")
+    p.add_argument("--keep-alive", type=float, default=75.0,
+                   help="seconds an idle HTTP connection stays open (default 75: longer than "
+                        "common client and proxy pools, so they close first)")
     p.add_argument("--log-level", default="info")
     p.set_defaults(func=run_serve)
 
@@ -60,7 +63,8 @@ def run_serve(args) -> int:
         worker = subprocess.Popen(cmd, start_new_session=True)
     url = settings.public_url or f"http://{args.host}:{args.port}"
     config = uvicorn.Config("app.main:create_app", factory=True, host=args.host, port=args.port,
-                            log_level=args.log_level, proxy_headers=True)
+                            log_level=args.log_level, proxy_headers=True,
+                            timeout_keep_alive=args.keep_alive)
     server = uvicorn.Server(config)
     print(f"Armature API on {url}  (docs {url}/docs; data in {settings.data_dir.resolve()})",
           flush=True)
