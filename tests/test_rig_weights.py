@@ -193,17 +193,21 @@ def test_mannequin_weights_are_valid_and_dominated_by_the_true_bone(rigged_manne
     check_rows(idx, w, sk.num_joints)
     owner = np.array([sk.index(m.segments[b][0]) for b in m.vertex_bone])
     dominated = idx[:, 0] == owner
-    # Measured (t, a, down; nominal and seed 1): 0.90 of all vertices, 0.94-0.96 of limb
-    # vertices, 0.97-0.98 of the vertices in the middle 60 % of their bone and 1.00 of such
-    # limb vertices. The misses sit on boundaries where the mannequin's overlapping capsules
-    # and the skeleton's axes disagree (upper flank: spine capsule vs clavicle axis; chin;
-    # heel; top of the thigh) — below the 95 % over all vertices.
+    # Measured (t, a, down; nominal and seed 1): 0.90 of all vertices; 0.956-0.962 of the
+    # vertices whose projection falls within their labelled bone's span; 0.94-0.96 of limb
+    # vertices; 1.00 of limb vertices in the middle 60 % of their bone. Two thirds of the
+    # misses lie *beyond the ends* of the bone the mannequin labels them with (its capsules
+    # overlap past the joints: the fat spine capsule's cap above the Chest joint, the head
+    # sphere below the Head joint, the heel behind the ankle), where the BVH hierarchy gives
+    # them to the neighbouring joint. Below the 95 % over all vertices.
     assert dominated.mean() >= 0.88
-    limb = np.array([tuple(m.segments[b]) in LIMB_SEGMENTS for b in m.vertex_bone])
-    assert dominated[limb].mean() >= 0.93
     ends = m.segment_endpoints()[m.vertex_bone]
     ab = ends[:, 1] - ends[:, 0]
     t = np.einsum("vk,vk->v", m.vertices - ends[:, 0], ab) / np.einsum("vk,vk->v", ab, ab)
+    within = (t >= 0) & (t <= 1)
+    assert dominated[within].mean() >= 0.95
+    limb = np.array([tuple(m.segments[b]) in LIMB_SEGMENTS for b in m.vertex_bone])
+    assert dominated[limb].mean() >= 0.93
     mid = (t > 0.2) & (t < 0.8)
     assert dominated[mid].mean() >= 0.95
     assert dominated[mid & limb].mean() >= 0.99
