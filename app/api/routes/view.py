@@ -195,11 +195,22 @@ def rigged_glb(
     """Computed on first request (bone-heat weights on the uploaded mesh, the motion
     retargeted onto the skeleton), then served from storage; the ETag is derived from the
     inputs' content hashes."""
+    return rigged_response(request, session, settings, storage, job_id, motion,
+                           in_place=in_place, feet=feet)
+
+
+def rigged_response(request: Request, session: Session, settings, storage, skeleton_id: str,
+                    motion_id: str | None = None, *, in_place: bool = False,
+                    feet: str = "none") -> Response:
+    """The rigged GLB of skeleton job ``skeleton_id`` (animated with motion job
+    ``motion_id``) as a response: 404/409 problems for unknown or unfinished jobs, 304 on
+    a matching If-None-Match. Shared by ``/v1/skeletons/{id}/rigged.glb`` and (for the
+    service) ``/v1/retarget?...&format=glb``."""
     from api_schemas.jobs import JobKind
     from app.api import jobviews
 
-    job, skel_art = _succeeded(session, JobKind.skeleton, job_id, "skeleton.bvh")
-    mot_art = _succeeded(session, JobKind.motion, motion, "motion.bvh")[1] if motion else None
+    job, skel_art = _succeeded(session, JobKind.skeleton, skeleton_id, "skeleton.bvh")
+    mot_art = _succeeded(session, JobKind.motion, motion_id, "motion.bvh")[1] if motion_id else None
     part = (job.params or {}).get("part")
     key = hashlib.sha256(f"{RIG_VERSION}\n{job.input_sha256}\n{skel_art['sha256']}\n"
                          f"{mot_art['sha256'] if mot_art else ''}\n{part or ''}\n{int(in_place)}\n{feet}"
@@ -214,7 +225,7 @@ def rigged_glb(
             if not storage.exists(storage_key):
                 _compute_rig(storage, settings, storage_key, job, skel_art, mot_art, part,
                              in_place, feet)
-    name = f"rigged-{job_id[:8]}" + (f"-{motion[:8]}" if motion else "") + ".glb"
+    name = f"rigged-{skeleton_id[:8]}" + (f"-{motion_id[:8]}" if motion_id else "") + ".glb"
     return jobviews.serve_blob(storage, storage_key, key, "model/gltf-binary", name)
 
 
