@@ -307,3 +307,19 @@ def test_dancer_with_a_raised_leg(mannequins, angle):
     e = errors(res, J, m.height)
     assert np.mean([e[j] for j in LIMBS]) <= 2.5, e
     assert max(e[j] for j in ("LeftKnee", "LeftAnkle")) <= 5.0, e
+
+
+def test_facing_fallback_without_feet(mannequins):
+    """Feet that stick out neither way (toes cut back to the ankle) leave the facing to the
+    documented fallback: the knees when bent, else the modelling convention (+Z, Y-up)."""
+    m = mannequins("a")
+    V = m.vertices.copy()
+    for side in ("Left", "Right"):
+        ankle = m.joints[f"{side}Ankle"]
+        low = V[:, 1] < ankle[1] + 0.02 * m.height
+        near = low & (np.abs(V[:, 0] - ankle[0]) < 0.08 * m.height)
+        V[near, 2] = ankle[2] + np.clip(V[near, 2] - ankle[2], -0.015, 0.015) * m.height / 1.75
+    flat = SimpleNamespace(vertices=V, faces=m.faces)
+    res = skeleton_from_curve(flat, bone_curve(m.joints, V, m.height))
+    assert res.report["forward"]["source"] in ("knees", "convention")
+    assert res.report["forward"]["axis"] == "+z"

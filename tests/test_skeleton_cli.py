@@ -100,3 +100,18 @@ def test_rotated_real_mesh_gives_rotated_joints(shared_data, tmp_path):
     # left/right follow the character, not the axes
     assert a.joints["LeftWrist"] @ np.array([0, 1, 0]) > 0
     assert np.linalg.norm(a.joints["LeftWrist"] - gt["joints"]["LWrist"]) < 0.06 * height
+
+
+def test_build_skeleton_progress_and_errors(mannequin_file):
+    m, path = mannequin_file
+    seen = []
+    res = build_skeleton(path, progress=lambda stage, f: seen.append((stage, f)))
+    fractions = [f for _, f in seen]
+    assert seen and all(0.0 <= f <= 1.0 for f in fractions)
+    assert fractions == sorted(fractions)
+    assert res.motion.num_frames == 1 and res.skeleton.num_joints == 17
+    assert res.curve is not None and len(res.curve.vertex_node) == len(m.vertices)
+    from armature.errors import ArmatureError
+
+    with pytest.raises(ArmatureError):
+        build_skeleton(path, up="+w")

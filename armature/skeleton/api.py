@@ -175,7 +175,7 @@ def build_skeleton(path, *, up="auto", forward="auto", part=None, target_vertice
     ``progress(stage, fraction)`` is called as the stages advance (fraction in [0, 1]).
     Raises armature.errors.* for unreadable or non-human input (one-line messages).
     """
-    from armature.curve_skeleton import compute_curve_skeleton
+    from armature.curve_skeleton import STAGES, compute_curve_skeleton
     from armature.mesh import load_mesh
 
     timings = {}
@@ -186,10 +186,15 @@ def build_skeleton(path, *, up="auto", forward="auto", part=None, target_vertice
     t1 = time.perf_counter()
     timings["load_s"] = round(t1 - t0, 4)
 
-    def curve_progress(stage, fraction=None):
-        if progress:
-            f = 0.05 + 0.75 * float(fraction if fraction is not None else 0.0)
-            progress(f"curve skeleton: {stage}", min(max(f, 0.05), 0.8))
+    done = [0.05]
+
+    def curve_progress(stage, fraction=0.0):
+        # the curve skeleton reports a fraction within each of its STAGES: spread them
+        # evenly over 5 %..80 % of the whole job, never going backwards
+        k = STAGES.index(stage) if stage in STAGES else len(STAGES) - 1
+        f = 0.05 + 0.75 * (k + min(max(float(fraction), 0.0), 1.0)) / len(STAGES)
+        done[0] = max(done[0], f)
+        progress(f"curve skeleton: {stage}", done[0])
 
     curve = compute_curve_skeleton(mesh, target_vertices=target_vertices,
                                    progress=curve_progress if progress else None)

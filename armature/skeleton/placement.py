@@ -4,18 +4,23 @@ The curve skeleton says *which* surface belongs to which limb (every mesh vertex
 to a node, every node to a body part); the joints are then read off that surface in the
 body frame (``up``, ``forward``, ``left``):
 
-- ankles: where the foot begins — the lowest height at which the leg's cross-section is
-  still as short front-to-back as the shin — on the shin's centre line;
-- hips (thigh joints): on the thigh's centre line just below the crotch (the highest point
-  of the gap between the legs), a fraction of the thigh radius above it;
-- knees and elbows: where the limb's centre line bends most when it is bent, otherwise
-  halfway along the limb (thigh ≈ shin, upper arm ≈ forearm);
-- wrists: where the hand begins — the narrowest cross-section of the distal forearm;
-- shoulders: on the arm's centre line where it enters the torso's outline (the torso's
-  half-width at the shoulder junction, less the upper arm's radius);
-- Hips (root), Spine, Chest: on the torso's centre line (centroids of horizontal slices
-  of the torso surface), Hips between the thigh joints, Chest at the armpits;
-- Neck and Head: the bottom and the top of the narrowest stretch of the head branch;
+- ankles: where the foot begins — the top of the part of the leg whose section is
+  elongated front-to-back like a foot (1.35× the shin's) — on the shin's centre; a raised
+  leg (its sole off the floor) is read in its own frame, along the leg;
+- hips (thigh joints): on the thigh's centre just below the crotch (the first surface met
+  by rays cast up between the legs), 4 % of the height above the crotch;
+- knees and elbows: the centre of the limb's surface where it crosses the plane halfway
+  between its end joints (thigh ≈ shin, upper arm ≈ forearm); a clearly bent limb
+  (> 25°) moves it towards the centre-line point farthest from the chord (the bend);
+- wrists: where the arm's section widens into the palm (by a lasting 20 % or more), else
+  71 % of the way from the shoulder to the fingertip (a blend between the two);
+- shoulders: where the arm's centre line leaves the torso's outline (the torso's half
+  width at that height), moved onto the upper arm's own axis (ring centres);
+- Hips (root): between the thigh joints, 1.5 % of the height above them, centred in the
+  torso's section; Chest 4 % of the height below the shoulders and level with them
+  front-to-back; Spine 30 % of the way from Hips to Chest;
+- Neck and Head: 2.5 % of the height below and above the neck's narrowest horizontal
+  section, on the neck's axis;
 - End Sites: the head top, the fingertip and the toe tip (surface points).
 
 Everything is in the input mesh's coordinates and units; the only constants are ratios
