@@ -192,13 +192,16 @@ def test_user_map_overrides_and_renamed_target():
         retarget(target, src, mapping={"Nope": "LeftElbow"})
 
 
-def test_in_place_and_fps():
+@pytest.mark.parametrize("feet", [None, "lock"])
+def test_in_place_and_fps(feet):
     src = wiggle(body("T"), frames=61)
-    out, _ = retarget(body("A", 2.0), src, in_place=True, fps=60)
+    out, _ = retarget(body("A", 2.0), src, in_place=True, fps=60, feet=feet)
     assert out.num_frames == 121 and out.frame_time == pytest.approx(1 / 60)
     hips = forward_kinematics(out)[0][:, 0]
     assert np.ptp(hips[:, [0, 2]], axis=0).max() < 1e-9
     assert np.ptp(hips[:, 1]) > 1.0  # the bob is kept
+    same, _ = retarget(src.skeleton, src, in_place=True)
+    assert np.ptp(forward_kinematics(same)[0][:, 0, [0, 2]], axis=0).max() < 1e-9
 
 
 def test_degenerate_and_non_human_motions_are_refused():

@@ -184,7 +184,9 @@ def retarget(target: Skeleton, source: Motion, *, mapping=None, in_place: bool =
     source:   any humanoid motion (other names, proportions, rest pose, up axis).
     mapping:  optional {target joint name: source joint name or None} overriding or adding
               to the automatic mapping.
-    in_place: no horizontal root travel (the height still moves).
+    in_place: no horizontal root travel (the height still moves); feet are pinned before
+              the travel is removed, so an engine moving the character along the path
+              sees no skating.
     feet:     "lock" pins the target's feet during the source's foot contacts; None/"none"
               leaves them.
     fps:      resample the output to this frame rate (default: the source's frame time).
@@ -274,9 +276,6 @@ def retarget(target: Skeleton, source: Motion, *, mapping=None, in_place: bool =
         else:  # no feet: start at the target's rest height
             root_pos = root_pos + up_t * float((rest_t[hips_t] - want_hips[0] -
                                                 (P0[0, hips_t] - P0[0, root])) @ up_t)
-    if in_place:
-        h = root_pos @ up_t
-        root_pos = np.outer(h, up_t) + (root_pos[0] - (root_pos[0] @ up_t) * up_t)
     P = _shifted(target, G, P0, root_pos)
 
     # -- feet ---------------------------------------------------------------------------
@@ -309,6 +308,14 @@ def retarget(target: Skeleton, source: Motion, *, mapping=None, in_place: bool =
         P = _positions_from_globals(target, G, root_pos)
         skate_after = _skate(P, roles_t, contacts, up_t)
 
+    # In place: the horizontal travel is removed after the feet are pinned, so the motion
+    # plays without skating when an engine moves the character along the source's path.
+    if in_place:
+        h = root_pos @ up_t
+        shift = (root_pos[0] - np.outer(h[:1], up_t)[0]) - (root_pos - np.outer(h, up_t))
+        root_pos = root_pos + shift
+        P = P + shift[:, None]
+
     # -- output -------------------------------------------------------------------------
     out_skel = _output_skeleton(target)
     par = target.parents
@@ -320,7 +327,7 @@ def retarget(target: Skeleton, source: Motion, *, mapping=None, in_place: bool =
     trans[:, root] = root_pos
     if same:  # the motion already lives on this skeleton: keep its own translations
         for j in range(S.num_joints):
-            if S.has_position(j) or par[j] < 0:
+            if S.has_position(j) and par[j] >= 0:
                 trans[:, j] = source.translations[:, j]
     motion = Motion(out_skel, source.frame_time, quats, trans)
 
