@@ -92,3 +92,29 @@ def test_rig_in_place_removes_horizontal_root_travel(files, capsys):
     (ch,) = [c for c in anim.channels if c.target.path == "translation"]
     root = acc(anim.samplers[ch.sampler].output)
     assert np.ptp(root[:, 0]) < 1e-4 and np.ptp(root[:, 2]) < 1e-4  # the source travels 1 m in x
+
+
+def test_rig_keeps_obj_uvs_and_texture(files, tmp_path, capsys):
+    import trimesh
+    from PIL import Image
+
+    from armature.synthetic.mannequin import make_mannequin
+
+    m = make_mannequin("a", target_vertices=2000, resolution=80)  # same body as body.ply
+    uv = (m.vertices[:, :2] - m.vertices[:, :2].min(0)) / np.ptp(m.vertices[:, :2], axis=0)
+    img = Image.fromarray((np.indices((32, 32)).sum(0) % 2 * 200 + 30).astype(np.uint8)).convert("RGB")
+    mesh = trimesh.Trimesh(m.vertices, m.faces, process=False,
+                           visual=trimesh.visual.TextureVisuals(uv=uv, image=img))
+    mesh.export(tmp_path / "body.obj")
+    assert (tmp_path / "body.obj").read_text().count("mtllib") == 1
+    out = tmp_path / "tex.glb"
+    code = main(["rig", str(tmp_path / "body.obj"), "--skeleton", str(files / "skel.bvh"),
+                 "-o", str(out)])
+    assert code == 0, capsys.readouterr().err
+    g, acc = read_back(out.read_bytes())
+    prim = g.meshes[0].primitives[0]
+    assert prim.attributes.TEXCOORD_0 is not None and len(g.images) == 1
+    assert g.materials[0].pbrMetallicRoughness.baseColorTexture.index == 0
+    if validator_available():
+        issues = validate_glb(out)["issues"]
+        assert issues["numErrors"] == 0 and issues["numWarnings"] == 0, issues["messages"]

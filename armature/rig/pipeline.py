@@ -110,6 +110,13 @@ def _textured_load(path: Path, vertices: np.ndarray):
         return None
     mat = getattr(tm.visual, "material", None)
     image = getattr(mat, "baseColorTexture", None) or getattr(mat, "image", None)
+    # trimesh gives UV-mapped meshes without a material a flat 2x2 placeholder image: that
+    # is no texture (the GLB then gets the default material).
+    if image is not None and hasattr(image, "getextrema"):
+        ext = image.getextrema()
+        bands = ext if isinstance(ext[0], tuple) else (ext,)
+        if all(lo == hi for lo, hi in bands):
+            image = None
     return (np.asarray(tm.vertices, dtype=np.float64), np.asarray(tm.faces, dtype=np.int64),
             np.asarray(uv, dtype=np.float64), image)
 
