@@ -126,7 +126,11 @@ def test_tiny_fk_by_hand():
                                      * Rotation.from_euler("x", 90, degrees=True)).as_quat())
 
 
-def test_fk_matches_reference_on_frame_major_motion():
+@pytest.mark.parametrize("compiled", [False, True])
+def test_fk_matches_reference_on_frame_major_motion(compiled, monkeypatch):
+    from armature.bvh import fk
+
+    monkeypatch.setattr(fk, "_COMPILED_MIN_JOINT_FRAMES", 0 if compiled else 1 << 62)
     rng = np.random.default_rng(3)
     skel = skeleton_from_positions([f"j{i}" for i in range(6)], [-1, 0, 1, 1, 3, 0],
                                    rng.normal(size=(6, 3)), rotation_order="YXZ")
@@ -309,9 +313,11 @@ def test_compiled_and_numpy_parsers_agree(monkeypatch):
     body = "\n".join(rows[:20]) + "\n\n\t" + "\r\n".join(rows[20:]) + "\n \n"
     text = TINY.split("MOTION")[0] + f"MOTION\nFrames: 40\nFrame Time: 0.1\n{body}"
     slow = parse_bvh(text)
-    fast_vals, status, _ = _compiled.parse_rows(body.encode(), 9)
-    assert status == _compiled.OK
-    np.testing.assert_array_equal(fast_vals, np.fromstring(body, sep=" ").reshape(40, 9))
+    expected = np.fromstring(body, sep=" ").reshape(40, 9)
+    for hint in (0, 40, 3):  # 3: the header undercounts, the output buffer grows
+        fast_vals, status, _ = _compiled.parse_rows(("xx" + body).encode(), 2, 9, hint)
+        assert status == _compiled.OK
+        np.testing.assert_array_equal(fast_vals, expected)
     monkeypatch.setattr(parse, "_FAST_MIN_BYTES", 0)
     monkeypatch.setattr(parse, "_FAST_MIN_JOINT_FRAMES", 0)
     fast = parse_bvh(text)
@@ -319,7 +325,7 @@ def test_compiled_and_numpy_parsers_agree(monkeypatch):
     assert same_rotation(fast.rotations, slow.rotations, atol=1e-15)
     # more digits than the exact fast path takes: falls back to numpy, same values
     long_body = "0.12345678901234567890 " * 9 + "\n"
-    assert _compiled.parse_rows(long_body.encode(), 9)[1] == _compiled.NEEDS_SLOW
+    assert _compiled.parse_rows(long_body.encode(), 0, 9)[1] == _compiled.NEEDS_SLOW
     m = parse_bvh(TINY.split("MOTION")[0] + "MOTION\nFrames: 1\nFrame Time: 1\n" + long_body)
     np.testing.assert_array_equal(m.translations[0, 0], [0.12345678901234567890] * 3)
 

@@ -9,6 +9,10 @@ one correctly rounded IEEE operation, so the result is bit-identical to ``strtod
 checks every row's length on the way. Anything outside that fast path (more than 15-16
 significant digits, big exponents) makes it give up, and the caller falls back to numpy.
 
+Forward kinematics is fused the same way: numpy's version allocates ~30 (F,)
+temporaries per joint, and at 100k frames their page faults cost more than the
+arithmetic (1.3-1.8 s of CPU against ~0.1 s compiled).
+
 The Euler kernel fuses the per-axis quaternion products of every joint into one pass
 (numpy needs ~20 temporaries per joint). The formatter prints ``round(v · 10^d)`` as
 digits -- the same characters as ``"%.{d}f" % np.round(v, d)`` -- about 20x faster than
@@ -22,7 +26,7 @@ from __future__ import annotations
 
 import numpy as np
 
-OK, BAD_COUNT, BAD_TOKEN, NEEDS_SLOW = 0, 1, 2, 3
+OK, BAD_COUNT, BAD_TOKEN, NEEDS_SLOW, FULL = 0, 1, 2, 3, 4
 
 _kernels: dict = {}
 
@@ -36,6 +40,7 @@ def _get_kernel(name: str = "parse"):
         _kernels["euler"] = jit(_euler_to_quat_py)
         _kernels["format"] = jit(_format_rows_py)
         _kernels["match"] = jit(_angles_match_py)
+        _kernels["fk"] = jit(_fk_py)
     return _kernels[name]
 
 
@@ -47,21 +52,27 @@ def available() -> bool:
     return True
 
 
-def parse_rows(data: bytes, C: int) -> tuple[np.ndarray | None, int, int]:
-    """Parse whitespace-separated rows of ``C`` numbers, one row per non-blank line.
+def parse_rows(data: bytes, start: int, C: int, rows_hint: int = 0) -> tuple[np.ndarray | None, int, int]:
+    """Parse ``data[start:]`` (no copy) as whitespace-separated rows of ``C`` numbers, one
+    row per non-blank line; ``rows_hint`` (the header's frame count) sizes the output, which
+    is re-sized and re-parsed only if the file has more rows.
 
     Returns ``(values, status, line)``: on OK the (R, C) values, a transposed view of a
     column-major buffer (each channel contiguous, as the Motion builder reads them); on
-    BAD_COUNT / BAD_TOKEN the 0-based index of the first offending line; on NEEDS_SLOW a
-    number outside the exact fast path was met (values None).
+    BAD_COUNT / BAD_TOKEN the 0-based index (from ``start``) of the first offending line;
+    on NEEDS_SLOW a number outside the exact fast path was met (values None).
     """
-    buf = np.frombuffer(data, dtype=np.uint8)
-    n_lines = data.count(b"\n") + 1
-    out = np.empty((C, n_lines), dtype=np.float64)
-    rows, status, line = _get_kernel("parse")(buf, C, out, _POW10)
-    if status != OK:
-        return None, int(status), int(line)
-    return out[:, :rows].T, OK, 0
+    buf = np.frombuffer(data, dtype=np.uint8, offset=start)
+    cap = rows_hint + 2 if rows_hint > 0 else data.count(b"\n", start) + 1
+    while True:
+        out = np.empty((C, cap), dtype=np.float64)
+        rows, status, line = _get_kernel("parse")(buf, C, out, _POW10)
+        if status == FULL:
+            cap = data.count(b"\n", start) + 1
+            continue
+        if status != OK:
+            return None, int(status), int(line)
+        return out[:, :rows].T, OK, 0
 
 
 _POW10 = 10.0 ** np.arange(23)
@@ -89,6 +100,8 @@ def _parse_rows_py(buf, C, out, pow10):  # compiled by numba; plain Python other
             continue
         if col == C:
             return row, BAD_COUNT, line
+        if row == out.shape[1]:
+            return row, FULL, line
         neg = False
         if ch == 45 or ch == 43:  # '-' '+'
             neg = ch == 45
@@ -299,3 +312,46 @@ def _angles_match_py(angles, rotations, axes, nax, tol, ok):  # compiled by numb
                 good = False
                 break
         ok[j] = good
+
+
+def forward_kinematics(local_r: np.ndarray, local_t: np.ndarray, parents: np.ndarray,
+                       glob_r: np.ndarray, glob_p: np.ndarray) -> None:
+    """Global rotations / positions, (J, 4, F) and (J, 3, F), from local ones of the same
+    shapes (any memory layout); ``parents[j] < j``. See ``fk.forward_kinematics``."""
+    _get_kernel("fk")(local_r, local_t, parents.astype(np.int64), glob_r, glob_p)
+
+
+def _fk_py(lr, lt, parents, gr, gp):  # compiled by numba
+    J = lr.shape[0]
+    F = lr.shape[2]
+    for j in range(J):
+        p = parents[j]
+        if p < 0:
+            for f in range(F):
+                for i in range(4):
+                    gr[j, i, f] = lr[j, i, f]
+                for i in range(3):
+                    gp[j, i, f] = lt[j, i, f]
+            continue
+        for f in range(F):
+            ax = gr[p, 0, f]
+            ay = gr[p, 1, f]
+            az = gr[p, 2, f]
+            aw = gr[p, 3, f]
+            bx = lr[j, 0, f]
+            by = lr[j, 1, f]
+            bz = lr[j, 2, f]
+            bw = lr[j, 3, f]
+            gr[j, 0, f] = aw * bx + ax * bw + ay * bz - az * by
+            gr[j, 1, f] = aw * by - ax * bz + ay * bw + az * bx
+            gr[j, 2, f] = aw * bz + ax * by - ay * bx + az * bw
+            gr[j, 3, f] = aw * bw - ax * bx - ay * by - az * bz
+            vx = lt[j, 0, f]
+            vy = lt[j, 1, f]
+            vz = lt[j, 2, f]
+            tx = 2.0 * (ay * vz - az * vy)
+            ty = 2.0 * (az * vx - ax * vz)
+            tz = 2.0 * (ax * vy - ay * vx)
+            gp[j, 0, f] = gp[p, 0, f] + vx + aw * tx + (ay * tz - az * ty)
+            gp[j, 1, f] = gp[p, 1, f] + vy + aw * ty + (az * tx - ax * tz)
+            gp[j, 2, f] = gp[p, 2, f] + vz + aw * tz + (ax * ty - ay * tx)

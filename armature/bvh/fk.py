@@ -14,7 +14,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from armature.bvh import _compiled
 from armature.bvh.model import Motion, Skeleton
+
+# From this many joint-frames on, FK runs in the compiled kernel (same results).
+_COMPILED_MIN_JOINT_FRAMES = 200_000
 
 __all__ = [
     "forward_kinematics",
@@ -85,11 +89,17 @@ def forward_kinematics(motion: Motion) -> tuple[np.ndarray, np.ndarray]:
     """
     skel = motion.skeleton
     F, J = motion.num_frames, skel.num_joints
+    glob_r = np.empty((J, 4, F))
+    glob_p = np.empty((J, 3, F))
+    if F * J >= _COMPILED_MIN_JOINT_FRAMES and _compiled.available():
+        # same arithmetic, fused (see _compiled); takes any memory layout without a copy
+        _compiled.forward_kinematics(motion.rotations.transpose(1, 2, 0),
+                                     motion.translations.transpose(1, 2, 0),
+                                     skel.parents, glob_r, glob_p)
+        return glob_p.transpose(2, 0, 1), glob_r.transpose(2, 0, 1)
     # (J, 4, F) / (J, 3, F): free for motions from read_bvh, one transpose otherwise.
     local_r = np.ascontiguousarray(motion.rotations.transpose(1, 2, 0))
     local_t = np.ascontiguousarray(motion.translations.transpose(1, 2, 0))
-    glob_r = np.empty((J, 4, F))
-    glob_p = np.empty((J, 3, F))
     for j, p in enumerate(skel.parents.tolist()):
         if p < 0:
             glob_r[j] = local_r[j]

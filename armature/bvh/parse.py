@@ -85,7 +85,7 @@ def _parse(text: str | bytes, source: str, stacklevel: int) -> Motion:
     header_bytes = data[: m.start()] if m else data
     skeleton = _HierarchyParser(_decode(header_bytes), source).parse(motion_found=m is not None)
     motion_line = header_bytes.count(b"\n") + 1
-    return _parse_motion(data[m.end() :], motion_line, skeleton, source, stacklevel)
+    return _parse_motion(data, m.end(), motion_line, skeleton, source, stacklevel)
 
 
 def _decode(b: bytes) -> str:
@@ -279,13 +279,15 @@ class _HierarchyParser:
 
 
 def _parse_motion(
-    block: bytes, motion_line: int, skeleton: Skeleton, source: str, stacklevel: int = 2
+    block: bytes, start: int, motion_line: int, skeleton: Skeleton, source: str, stacklevel: int = 2
 ) -> Motion:
+    """Frames / Frame Time and the rows of ``block[start:]`` (not sliced: no copy)."""
+
     def fail(line: int, what: str):
         raise BVHParseError(f"{source}: line {line}: {what}")
 
     # The rest of the MOTION line (usually just its line end), then Frames / Frame Time.
-    nl = block.find(b"\n")
+    nl = block.find(b"\n", start)
     pos = len(block) if nl < 0 else nl + 1
     line = motion_line + 1
     frames_hdr = frame_time = None
@@ -318,7 +320,7 @@ def _parse_motion(
         want = "'Frames: N'" if frames_hdr is None else "'Frame Time: seconds'"
         fail(line, f"expected {want} after MOTION, found the end of the file")
     first_data_line = line
-    values = _parse_rows(block[pos:], skeleton.num_channels, first_data_line, frames_hdr, source)
+    values = _parse_rows(block, pos, skeleton.num_channels, first_data_line, frames_hdr, source)
     rows = values.shape[0]
     if rows != frames_hdr:
         warnings.warn(
@@ -329,18 +331,21 @@ def _parse_motion(
     return _motion_from_channels(skeleton, frame_time, values)
 
 
-def _parse_rows(data: bytes, C: int, first_line: int, frames_hdr: int, source: str) -> np.ndarray:
-    """(R, C) channel values, one row per non-blank line of ``data``."""
+def _parse_rows(
+    whole: bytes, start: int, C: int, first_line: int, frames_hdr: int, source: str
+) -> np.ndarray:
+    """(R, C) channel values, one row per non-blank line of ``whole[start:]``."""
+    if len(whole) - start >= _FAST_MIN_BYTES and _compiled.available() and C:
+        values, status, bad_line = _compiled.parse_rows(whole, start, C, frames_hdr)
+        if status == _compiled.OK:
+            return values
+        if status != _compiled.NEEDS_SLOW:
+            _diagnose(whole[start:], bad_line, C, first_line, source)
+    data = whole[start:]
     if C == 0:
         if data.strip():
             _diagnose(data, 0, C, first_line, source)
         return np.zeros((frames_hdr, 0))
-    if len(data) >= _FAST_MIN_BYTES and _compiled.available():
-        values, status, bad_line = _compiled.parse_rows(data, C)
-        if status == _compiled.OK:
-            return values
-        if status != _compiled.NEEDS_SLOW:
-            _diagnose(data, bad_line, C, first_line, source)
     n_lines = data.count(b"\n") + 1
     # One NaN sentinel per line: rows are the runs between sentinels, so their lengths
     # (and the line of any bad row) fall out of the NaN positions.
@@ -427,7 +432,9 @@ def _motion_from_channels(skeleton: Skeleton, frame_time: float, values: np.ndar
     Motion as (F, J, ·) transposed views: every per-joint, per-component step here and in
     forward kinematics then runs over contiguous memory with no copy."""
     F, J = values.shape[0], skeleton.num_joints
-    cols = np.ascontiguousarray(values.T)  # (C, F); free for the compiled parser's output
+    cols = values.T  # (C, F): each channel contiguous as the compiled parser leaves them
+    if F and cols.strides[1] != cols.itemsize:
+        cols = np.ascontiguousarray(cols)
     rot = np.empty((J, 4, F))
     tr = np.empty((J, 3, F))
     rot_cols = np.full((J, 3), -1, dtype=np.int64)
