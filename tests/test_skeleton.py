@@ -323,3 +323,16 @@ def test_facing_fallback_without_feet(mannequins):
     res = skeleton_from_curve(flat, bone_curve(m.joints, V, m.height))
     assert res.report["forward"]["source"] in ("knees", "convention")
     assert res.report["forward"]["axis"] == "+z"
+
+
+@pytest.mark.parametrize("props", [
+    {"head_size": 2.0, "leg_length": 0.6, "arm_length": 0.7, "girth": 1.3},  # chibi
+    {"girth": 1.6},  # heavy: the thighs touch down to the knees
+    {"shoulder_width": 1.3, "girth": 1.2, "arm_length": 1.1},
+])
+def test_unusual_proportions(mannequins, props):
+    m = mannequins("a", proportions=props)
+    res = run(m)
+    e = errors(res, m.joints, m.height)
+    assert np.mean([e[j] for j in LIMBS]) <= 2.5, e
+    assert max(e.values()) <= 6.0, e

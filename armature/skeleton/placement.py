@@ -194,6 +194,10 @@ def place_joints(tree: Tree, body: Body, points: np.ndarray, faces: np.ndarray,
     # rays start above the lower ankle: with a raised leg the other one still stands
     ankle_low = min(float(joints["LeftAnkle"] @ up), float(joints["RightAnkle"] @ up))
     crotch = _crotch_height(P, faces, part, up, fw, lf, mid_lat, ankle_low, floor, H)
+    # thighs that touch (a heavy body, a low-poly one) stop the rays at the contact, low
+    # down: then the curve skeleton's leg junction, if higher, is the better guess
+    if crotch < floor + 0.38 * H:
+        crotch = max(crotch, float(nodes[body.pelvis] @ up) - 0.03 * H)
     for side in ("Left", "Right"):
         info = leg_info[side]
         V, vy = info["V"], info["vy"]
@@ -380,7 +384,8 @@ def _between(p0: np.ndarray, p1: np.ndarray, pts: np.ndarray) -> Polyline:
 
 def _crotch_height(P, faces, part, up, fw, lf, mid_lat, ankle_top, floor, H) -> float:
     """Height (along up) of the crotch: median first hit of rays cast up from between the
-    ankles; falls back to 47 % of the height when the legs are not separated (a robe)."""
+    ankles (kept between 20 % and 65 % of the height); 47 % of the height when no ray gives
+    one (a robe)."""
     import trimesh
 
     body = np.isin(part, (0, 4, 5))
@@ -399,7 +404,7 @@ def _crotch_height(P, faces, part, up, fw, lf, mid_lat, ankle_top, floor, H) -> 
         h = h[h > start]
         if len(h):
             hits.append(h.min())
-    lo, hi = floor + 0.3 * H, floor + 0.62 * H
+    lo, hi = floor + 0.2 * H, floor + 0.65 * H
     hits = [h for h in hits if lo <= h <= hi]
     if len(hits) < 2:
         return floor + 0.47 * H

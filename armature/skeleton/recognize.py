@@ -109,11 +109,11 @@ def _unit(v: np.ndarray) -> np.ndarray:
 
 # Soft ranges of a human naming (ratios to the mean leg branch length): (low, high) inside
 # which the cost is zero, and hard limits outside which the naming is not human at all.
-_SOFT = {"head": (0.12, 0.6), "torso": (0.3, 1.5), "arm": (0.5, 1.4)}
+_SOFT = {"head": (0.12, 0.75), "torso": (0.3, 1.5), "arm": (0.5, 1.4)}
 _WIDTH = {"head": 0.25, "torso": 0.5, "arm": 0.25}
 # (the torso limit is loose: curve skeletons of characters whose thighs touch split the
 # legs low, at the knees)
-_HARD = {"head": (0.03, 0.9), "torso": (0.1, 4.0), "arm": (0.3, 2.5)}
+_HARD = {"head": (0.03, 1.5), "torso": (0.1, 4.0), "arm": (0.3, 2.5)}
 
 
 def _range_cost(x: float, lo: float, hi: float, width: float = 0.25) -> float:
