@@ -2,8 +2,9 @@
 
 Mesh: the synthetic mannequin at ~15k vertices (closed: diffused on itself) and, second,
 the same body cut in two open pieces at the neck (through the envelope proxy). Motion: 1,000 frames of
-smooth joint waves at 30 fps. Prints wall times per stage; the machine is shared, so run
-it a few times and note the load (printed from /proc/loadavg).
+smooth joint waves at 30 fps. Prints wall times per stage (the one-time import of the
+geometry libraries is printed apart); the machine is shared, so run it a few times and
+note the load (printed from /proc/loadavg).
 """
 
 from __future__ import annotations
@@ -53,6 +54,14 @@ def run(label, v, f, sk, motion, out):
 
 def main():
     print("load average:", open("/proc/loadavg").read().split()[:3])
+    t = time.perf_counter()
+    import pygltflib  # noqa: F401
+    import qdldl  # noqa: F401
+    import robust_laplacian  # noqa: F401
+    import trimesh  # noqa: F401
+
+    print(f"imports (trimesh, embree, robust_laplacian, qdldl, pygltflib; once per process): "
+          f"{time.perf_counter() - t:.2f} s — not counted below")
     m = make_mannequin("a", target_vertices=15000, resolution=220)
     sk = skeleton_of_mannequin(m)
     motion = wave(sk)

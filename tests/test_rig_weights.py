@@ -108,6 +108,19 @@ def test_tube_chain_weights_follow_the_bones():
     assert np.all(w[mid, 0] > 0.75)
 
 
+def test_split_vertices_are_welded_so_seams_do_not_crack():
+    """A triangle soup (every face with its own three vertices, like STL): coincident
+    vertices get identical weights, equal to those of the welded mesh."""
+    v, f = tube(edge=0.12)
+    sk = chain_skeleton()
+    soup_v = v[f.reshape(-1)]
+    soup_f = np.arange(len(soup_v)).reshape(-1, 3)
+    idx_s, w_s = skin_weights(soup_v, soup_f, sk)
+    idx, w = skin_weights(v, f, sk)
+    np.testing.assert_array_equal(idx_s, idx[f.reshape(-1)])
+    np.testing.assert_allclose(w_s, w[f.reshape(-1)], atol=1e-9)
+
+
 def test_joint_positions_form_equals_skeleton_form():
     v, f = tube()
     sk = chain_skeleton()

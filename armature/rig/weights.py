@@ -387,16 +387,23 @@ def skin_weights(
         )
         num_joints = len(parents)
 
-    if proxy is None and needs_proxy(vertices, faces):
-        proxy = envelope_proxy(vertices, faces)
     if proxy is None:
-        W, nearest = bone_heat_dense(vertices, faces, a, b, owner, num_joints, heat=heat,
-                                     candidates=candidates)
-    else:
-        pv = np.asarray(proxy[0], dtype=np.float64)
-        pf = np.asarray(proxy[1], dtype=np.int64)
-        Wp, _ = bone_heat_dense(pv, pf, a, b, owner, num_joints, heat=heat, candidates=candidates)
-        W = transfer_weights(Wp, pv, pf, vertices)
-        _, dist_all = closest_points_on_segments(vertices, a, b)
-        nearest = owner[np.argmin(dist_all, axis=1)]
+        # UV and normal seams split vertices that share a position; diffusing on the split
+        # mesh would let the two sides of a seam drift apart (a crack when animated), so
+        # the weights are computed on the welded mesh and copied back.
+        welded, inverse = np.unique(vertices, axis=0, return_inverse=True)
+        inverse = inverse.reshape(-1)
+        wf = inverse[faces]
+        wf = wf[(wf[:, 0] != wf[:, 1]) & (wf[:, 1] != wf[:, 2]) & (wf[:, 2] != wf[:, 0])]
+        if len(wf) and not needs_proxy(welded, wf):
+            W, nearest = bone_heat_dense(welded, wf, a, b, owner, num_joints, heat=heat,
+                                         candidates=candidates)
+            return limit_influences(W[inverse], max_influences, fallback=nearest[inverse])
+        proxy = envelope_proxy(vertices, faces)
+    pv = np.asarray(proxy[0], dtype=np.float64)
+    pf = np.asarray(proxy[1], dtype=np.int64)
+    Wp, _ = bone_heat_dense(pv, pf, a, b, owner, num_joints, heat=heat, candidates=candidates)
+    W = transfer_weights(Wp, pv, pf, vertices)
+    _, dist_all = closest_points_on_segments(vertices, a, b)
+    nearest = owner[np.argmin(dist_all, axis=1)]
     return limit_influences(W, max_influences, fallback=nearest)
