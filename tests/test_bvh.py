@@ -524,3 +524,16 @@ def test_compiled_row_formatter_matches_python(decimals, monkeypatch):
     assert _compiled.format_rows(np.array([[1e12]]), 6) is None  # too big for exact digits
     monkeypatch.setattr(write, "_COMPILED_MIN_VALUES", 0)
     assert write._format_rows(np.array([[1e12, -0.5]]), 6) == b"1000000000000.000000 -0.500000\n"
+
+
+def test_short_orders_refuse_rotations_they_cannot_hold():
+    skel = Skeleton(["a"], [-1], [[0, 0, 0]], [("Zrotation",)])
+    rz = Rotation.from_euler("z", [[40]], degrees=True).as_quat().reshape(1, 1, 4)
+    assert "40.000000" in format_bvh(Motion(skel, 1.0, rz, np.zeros((1, 1, 3))))
+    rx = Rotation.from_euler("xz", [[10, 40]], degrees=True).as_quat().reshape(1, 1, 4)
+    with pytest.raises(ValueError, match="more axes than its channels"):
+        format_bvh(Motion(skel, 1.0, rx, np.zeros((1, 1, 3))))
+    text = format_bvh(Motion(skel, 1.0, rx, np.zeros((1, 1, 3))), order="ZXY")
+    assert same_rotation(parse_bvh(text).rotations[0, 0], rx[0, 0], atol=1e-9)
+    with pytest.raises(ValueError, match="unknown joint"):
+        skeleton_from_positions(["a"], [-1], [[0, 0, 0]], end_sites={"b": [0, 1, 0]})

@@ -5,6 +5,13 @@ Conventions (see ``model.py``): joints in depth-first file order; a joint's loca
 is ``T(translation) · R`` with R the product of its rotation channels in the listed order
 (scipy intrinsic Euler, degrees); quaternions are scalar-last ``(x, y, z, w)``; lengths are
 in the file's own units.
+
+Modules: ``model`` (Skeleton, Motion), ``parse`` (read_bvh, parse_bvh), ``write``
+(write_bvh, format_bvh), ``fk`` (forward kinematics, rest and End Site positions),
+``euler`` (Euler ⇄ quaternion with continuity across frames), ``ops`` (skeleton from
+positions, bone lengths, rotation order, resampling, renaming). Large inputs (from ~200k
+joint-frames / 4 MB of MOTION text) go through compiled kernels in ``_compiled`` (numba,
+imported lazily) that give the same results as the numpy code.
 """
 
 from armature.bvh.euler import (

@@ -252,7 +252,19 @@ def motion_euler(motion: Motion) -> np.ndarray:
         if orders[j] and not valid[j]:
             groups.setdefault(orders[j], []).append(j)
     for order, joints in groups.items():
-        out[:, joints, : len(order)] = quat_to_euler_continuous(motion.rotations[:, joints], order)
+        q = motion.rotations[:, joints]
+        e = quat_to_euler_continuous(q, order)
+        if len(order) < 3:  # fewer channels than a general rotation needs: check they suffice
+            back = euler_to_quat(e, order)
+            err = np.minimum(np.abs(back - q).max(axis=-1), np.abs(back + q).max(axis=-1))
+            bad = np.flatnonzero((err > 1e-9).any(axis=0))
+            if len(bad):
+                j = joints[int(bad[0])]
+                raise ValueError(
+                    f"joint {skel.names[j]!r} rotates about more axes than its channels "
+                    f"({order}) hold; give it three with set_rotation_order"
+                )
+        out[:, joints, : len(order)] = e
     return out
 
 

@@ -88,9 +88,10 @@ def skeleton_from_positions(
     channels = [POSITION_CHANNELS + rot if p < 0 else rot for p in new_parents.tolist()]
     ends: dict[int, np.ndarray] = {}
     for key, g in (end_sites or {}).items():
-        old = names.index(key) if isinstance(key, str) else int(key)
-        if not 0 <= old < len(names):
+        old = names.index(key) if isinstance(key, str) and key in names else key
+        if isinstance(old, str) or not 0 <= int(old) < len(names):
             raise ValueError(f"end site for unknown joint {key!r}")
+        old = int(old)
         g = np.asarray(g, dtype=np.float64).reshape(3)
         ends[int(inv[old])] = g - pos[old]
     return Skeleton([names[i] for i in perm], new_parents, offsets, channels, ends)

@@ -16,9 +16,12 @@ the line number and what was expected there.
 
 Angles in the file are degrees; the rotation of a joint is the product of its rotation
 channels in the listed order (scipy's intrinsic ``from_euler``), see ``model.py``.
-The MOTION block is parsed in one bulk C call (``np.fromstring``) with a sentinel at every
-line end, which checks each row's length without a Python loop; a Python scan runs only to
-word the error when something is wrong.
+
+Speed: a MOTION block of 4 MB or more goes through one compiled pass (``_compiled``, numba)
+that parses and checks every row in place; a smaller one through one bulk C call
+(``np.fromstring``) with a NaN sentinel at every line end, which checks each row's length
+without a Python loop. Either way a Python scan runs only to word the error when something
+is wrong. The Motion's arrays are transposed views of joint- and component-major buffers.
 """
 
 from __future__ import annotations
