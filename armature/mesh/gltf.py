@@ -6,8 +6,10 @@ is ignored (its vertices are in the bind-pose space). trimesh 5 also resolves ex
 URIs and unpacks archives. This reader only decodes what the geometry needs: POSITION and
 indices of triangle primitives (modes 4, 5, 6), node hierarchy transforms, nothing else.
 
-Rules: skinned nodes (with ``skin``) keep the primitives' own positions; other nodes get
-their global transform (a mirrored transform flips the winding). Buffers must be the GLB
+Rules: when every mesh node is skinned, the primitives keep their own positions (the
+bind space; the spec ignores a skinned node's transform). Rigid nodes get their global
+transform (a mirrored transform flips the winding); in a file that has rigid nodes,
+skinned ones are posed at rest by their joints so all pieces share the scene space. Buffers must be the GLB
 binary chunk or base64 ``data:`` URIs; any other URI is refused. Compressed geometry
 (Draco, meshopt) is refused.
 """
@@ -55,11 +57,18 @@ def read_gltf(path: str, data: bytes, *, max_vertices=None, max_faces=None) -> l
     buffers = _load_buffers(path, doc, bin_chunk)
     reader = _AccessorReader(path, doc, buffers)
     meshes = doc.get("meshes", []) or []
-    instances = list(_mesh_instances(path, doc))
+    worlds: dict[int, np.ndarray] = {}
+    instances = list(_mesh_instances(path, doc, worlds))
+    # One coordinate space for every piece: when every mesh is skinned, the bind space
+    # of the primitives' own positions (the glTF rule: a skinned node's transform is
+    # ignored); when rigid pieces are present too (RobotExpressive: rigid parts and
+    # skinned hands), the scene space, with the skinned pieces posed at rest by their
+    # joints (linear blend skinning with the rest-pose joint matrices).
+    all_skinned = all(skin is not None for _, _, skin, _ in instances)
 
     # Count before decoding: a hostile file must not make us allocate first.
     nv = nf = 0
-    for mesh_index, _, _ in instances:
+    for mesh_index, _, _, _ in instances:
         for prim in _primitives(path, meshes, mesh_index):
             pos = prim["attributes"]["POSITION"]
             nv += reader.count(pos)
@@ -68,7 +77,7 @@ def read_gltf(path: str, data: bytes, *, max_vertices=None, max_faces=None) -> l
     check_limits(nv, nf, path, max_vertices=max_vertices, max_faces=max_faces)
 
     pieces: list[GltfPiece] = []
-    for mesh_index, matrix, node_name in instances:
+    for mesh_index, world, skin, node_name in instances:
         mesh = meshes[mesh_index]
         name = mesh.get("name") or node_name or f"mesh{mesh_index}"
         for prim in _primitives(path, meshes, mesh_index):
@@ -78,12 +87,50 @@ def read_gltf(path: str, data: bytes, *, max_vertices=None, max_faces=None) -> l
             idx = prim.get("indices")
             ind = reader.read(idx).reshape(-1).astype(np.int64) if idx is not None else np.arange(len(v))
             f = _triangles(ind, prim.get("mode", 4))
-            if matrix is not None:
-                v = v @ matrix[:3, :3].T + matrix[:3, 3]
-                if np.linalg.det(matrix[:3, :3]) < 0:
-                    f = f[:, ::-1]
+            if skin is None:
+                v, f = _apply(world, v, f)
+            elif not all_skinned:
+                v = _skin_at_rest(path, doc, reader, prim, skin, worlds, v)
             pieces.append(GltfPiece(name=name, vertices=v, faces=np.ascontiguousarray(f)))
     return pieces
+
+
+def _apply(matrix: np.ndarray, v: np.ndarray, f: np.ndarray):
+    v = v @ matrix[:3, :3].T + matrix[:3, 3]
+    if np.linalg.det(matrix[:3, :3]) < 0:
+        f = f[:, ::-1]
+    return v, f
+
+
+def _skin_at_rest(path, doc, reader, prim, skin: int, worlds: dict, v: np.ndarray) -> np.ndarray:
+    """Vertices posed by their joints at rest: sum_k w_k (G_j(k) IBM_j(k)) v."""
+    skins = doc.get("skins", []) or []
+    if not 0 <= skin < len(skins):
+        raise InputFormatError(f"{path}: a node refers to a missing skin {skin}")
+    sk = skins[skin]
+    joints = sk.get("joints", []) or []
+    attrs = prim.get("attributes", {})
+    if "JOINTS_0" not in attrs or "WEIGHTS_0" not in attrs or not joints:
+        return v
+    if "inverseBindMatrices" in sk:
+        ibm = reader.read(sk["inverseBindMatrices"]).astype(np.float64).reshape(-1, 4, 4)
+        ibm = np.transpose(ibm, (0, 2, 1))  # column-major
+    else:
+        ibm = np.tile(np.eye(4), (len(joints), 1, 1))
+    if len(ibm) < len(joints):
+        raise InputFormatError(f"{path}: skin {skin} has fewer inverse bind matrices than joints")
+    mats = np.stack([worlds.get(j, np.eye(4)) @ ibm[k] for k, j in enumerate(joints)])
+    jidx = reader.read(attrs["JOINTS_0"]).astype(np.int64)
+    w = reader.read(attrs["WEIGHTS_0"]).astype(np.float64)
+    if jidx.shape != (len(v), 4) or w.shape != (len(v), 4) or jidx.max() >= len(joints) or jidx.min() < 0:
+        raise InputFormatError(f"{path}: skin {skin} has malformed JOINTS_0 / WEIGHTS_0")
+    w = w / np.maximum(w.sum(axis=1, keepdims=True), 1e-12)
+    vh = np.concatenate([v, np.ones((len(v), 1))], axis=1)
+    out = np.zeros_like(v)
+    for k in range(4):
+        m = mats[jidx[:, k]]  # (n, 4, 4)
+        out += w[:, k : k + 1] * np.einsum("nij,nj->ni", m, vh)[:, :3]
+    return out
 
 
 def _split_container(path: str, data: bytes) -> tuple[dict, bytes | None]:
@@ -264,8 +311,11 @@ def _node_matrix(node: dict) -> np.ndarray:
     return m
 
 
-def _mesh_instances(path: str, doc: dict):
-    """Yield (mesh index, 4x4 global matrix or None for skinned nodes, node name)."""
+def _mesh_instances(path: str, doc: dict, worlds: dict | None = None):
+    """Yield (mesh index, 4x4 global matrix, skin index or None, node name).
+
+    ``worlds`` (optional) receives every visited node's global matrix.
+    """
     nodes = doc.get("nodes", []) or []
     meshes = doc.get("meshes", []) or []
     scenes = doc.get("scenes", []) or []
@@ -289,9 +339,12 @@ def _mesh_instances(path: str, doc: dict):
             world = parent @ _node_matrix(node)
         except (ValueError, TypeError):
             raise InputFormatError(f"{path}: node {i} has a malformed transform") from None
+        if worlds is not None:
+            worlds[i] = world
         if "mesh" in node:
             m = node["mesh"]
             if not isinstance(m, int) or not 0 <= m < len(meshes):
                 raise InputFormatError(f"{path}: node {i} refers to a missing mesh {m!r}")
-            yield m, (None if "skin" in node else world), node.get("name", f"node{i}")
+            skin = node.get("skin")
+            yield m, world, (skin if isinstance(skin, int) else None), node.get("name", f"node{i}")
         stack.extend((c, world) for c in reversed(node.get("children", []) or []))

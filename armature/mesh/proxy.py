@@ -1,10 +1,10 @@
 """The contraction proxy: one closed, manifold surface of a working size, from any input.
 
-Steps (pymeshlab, in a size-normalised frame so absolute tolerances mean the same thing
-for a mesh in millimetres or metres):
+Steps, in a size-normalised frame (unit bounding-box diagonal) so absolute tolerances
+mean the same thing for a mesh in millimetres or metres:
 
 1. merge duplicate / coincident vertices, drop duplicate, degenerate and unreferenced
-   elements;
+   elements (:func:`clean_mesh`, numpy);
 2. when the result is open, non-manifold or in several pieces (most game characters),
    rebuild one closed envelope (:func:`voxel_envelope`: rasterise, dilate, fill, smoothed
    distance, marching cubes) and keep its largest shell (the outer envelope);
@@ -46,26 +46,6 @@ class Proxy:
     enveloped: bool
     genus: int
     stats: dict = field(default_factory=dict)
-
-
-def _topology(ms) -> dict:
-    t = ms.get_topological_measures()
-    return {
-        "boundary_edges": int(t["boundary_edges"]),
-        "components": int(t["connected_components_number"]),
-        "non_manifold_edges": int(t["non_two_manifold_edges"]),
-        "non_manifold_vertices": int(t["non_two_manifold_vertices"]),
-        "genus": int(t["genus"]) if t.get("genus", -1) is not None else -1,
-    }
-
-
-def _is_closed_manifold(topo: dict) -> bool:
-    return (
-        topo["boundary_edges"] == 0
-        and topo["components"] == 1
-        and topo["non_manifold_edges"] == 0
-        and topo["non_manifold_vertices"] == 0
-    )
 
 
 def largest_component(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -156,31 +136,53 @@ def signed_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
     return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
 
 
-def _euler(v: np.ndarray, f: np.ndarray) -> int:
+def _edge_keys(f: np.ndarray) -> np.ndarray:
+    """One int64 per undirected edge of the faces (1D keys: np.unique(axis=0) is ~10x slower)."""
     e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
-    return len(np.unique(f)) - len(np.unique(e, axis=0)) + len(f)
+    return e[:, 0] * (int(f.max()) + 1) + e[:, 1]
+
+
+def _euler(v: np.ndarray, f: np.ndarray) -> int:
+    return len(np.unique(f)) - len(np.unique(_edge_keys(f))) + len(f)
 
 
 def _closed_manifold(f: np.ndarray) -> bool:
-    """Every directed edge once and its reverse once: closed, manifold along edges, oriented."""
-    d = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
-    key = d[:, 0] * (int(d.max()) + 1) + d[:, 1]
-    rkey = d[:, 1] * (int(d.max()) + 1) + d[:, 0]
-    if len(np.unique(key)) != len(key):
+    """Closed, edge-manifold and consistently oriented: every undirected edge is used
+    exactly twice and no directed edge twice (so the two uses run in opposite ways)."""
+    if len(f) == 0:
         return False
-    return bool(np.isin(rkey, key).all())
+    n = int(f.max()) + 1
+    d = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    if len(np.unique(d[:, 0] * n + d[:, 1])) != len(d):
+        return False
+    _, count = np.unique(_edge_keys(f), return_counts=True)
+    return bool((count == 2).all())
 
 
-def _decimate(ms, v: np.ndarray, f: np.ndarray, target_vertices: int):
+def _face_components(f: np.ndarray) -> int:
+    """Pieces connected through shared edges (a pinch vertex does not connect)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    k = _edge_keys(f)
+    fid = np.tile(np.arange(len(f)), 3)
+    order = np.argsort(k, kind="stable")
+    k, fid = k[order], fid[order]
+    same = k[1:] == k[:-1]
+    a, b = fid[:-1][same], fid[1:][same]
+    g = coo_matrix((np.ones(len(a)), (a, b)), shape=(len(f), len(f)))
+    return int(connected_components(g, directed=False)[0])
+
+
+def _decimate(v: np.ndarray, f: np.ndarray, target_vertices: int, *, keep_genus: bool = True):
     """Quadric decimation to ~target_vertices keeping the topology.
 
     fast-simplification (Fast-Quadric-Mesh-Simplification, MIT) first: 0.06 s against
     pymeshlab's 0.6-0.8 s on MakeHuman's 27k faces here; it does not promise to keep the
     topology, so its result is checked (closed, oriented, same Euler characteristic, one
-    piece) and pymeshlab's topology-preserving collapse is the fallback.
+    piece) and pymeshlab's topology-preserving collapse is the fallback. keep_genus=False
+    (envelopes, whose tiny tunnels are artefacts) accepts a change of genus.
     """
-    import pymeshlab
-
     target_faces = max(int(2 * target_vertices) - 4, 8)
     try:
         import fast_simplification
@@ -201,13 +203,16 @@ def _decimate(ms, v: np.ndarray, f: np.ndarray, target_vertices: int):
         if (
             len(f2)
             and _closed_manifold(f2)
-            and _euler(v2, f2) == _euler(v, f)
-            and len(largest_component(v2, f2)[1]) == len(f2)
+            and (not keep_genus or _euler(v2, f2) == _euler(v, f))
+            and _face_components(f2) == 1
+            and _euler(v2, f2) % 2 == 0
         ):
             return v2, f2, "fast-simplification"
     except ImportError:
         pass
-    ms.clear()
+    import pymeshlab
+
+    ms = pymeshlab.MeshSet()
     ms.add_mesh(pymeshlab.Mesh(vertex_matrix=v, face_matrix=f.astype(np.int32)))
     ms.meshing_decimation_quadric_edge_collapse(
         targetfacenum=target_faces,
@@ -228,16 +233,65 @@ def _decimate(ms, v: np.ndarray, f: np.ndarray, target_vertices: int):
     )
 
 
+def clean_mesh(v: np.ndarray, f: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray]:
+    """Merge vertices closer than ``tol`` (grid snapping), drop degenerate, duplicate
+    and unreferenced elements. numpy only: pymeshlab's filters did the same but its
+    import alone costs ~0.2 s of process start."""
+    q = np.round(v / tol).astype(np.int64)
+    q -= q.min(axis=0)
+    span = q.max(axis=0) + 1
+    if float(span[0]) * float(span[1]) * float(span[2]) < 9e18:  # one int64 key per vertex
+        key = (q[:, 0] * span[1] + q[:, 1]) * span[2] + q[:, 2]
+        _, first, inv = np.unique(key, return_index=True, return_inverse=True)
+    else:
+        _, first, inv = np.unique(q, axis=0, return_index=True, return_inverse=True)
+    v = v[first]
+    f = inv.reshape(-1)[f]
+    ok = (f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])
+    f = f[ok]
+    a, b, c = (v[f[:, k]] for k in range(3))
+    area2 = np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    f = f[area2 > tol * tol]
+    fs = np.sort(f, axis=1)
+    n = int(f.max()) + 1 if len(f) else 1
+    if float(n) ** 3 < 9e18:
+        _, keep = np.unique((fs[:, 0] * n + fs[:, 1]) * n + fs[:, 2], return_index=True)
+    else:
+        _, keep = np.unique(fs, axis=0, return_index=True)
+    f = f[np.sort(keep)]
+    used = np.unique(f)
+    remap = np.full(len(v), -1, dtype=np.int64)
+    remap[used] = np.arange(len(used))
+    return v[used], remap[f]
+
+
+def topology(f: np.ndarray) -> dict:
+    """Boundary / non-manifold edge counts, components and Euler characteristic."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+    n = int(f.max()) + 1 if len(f) else 0
+    _, count = np.unique(e[:, 0] * n + e[:, 1], return_counts=True)
+    g = coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
+    comps = int(connected_components(g, directed=False)[0]) - (n - len(np.unique(f)))
+    return {
+        "boundary_edges": int((count == 1).sum()),
+        "non_manifold_edges": int((count > 2).sum()),
+        "components": comps,
+        "oriented": _closed_manifold(f) if (count == 2).all() else False,
+        "euler": int(len(np.unique(f)) - len(count) + len(f)),
+    }
+
+
 def prepare_proxy(mesh: Mesh, target_vertices: int = 5000, *, envelope: bool | None = None) -> Proxy:
     """Build the closed manifold working surface of ``mesh`` (see the module docstring).
 
     target_vertices: working resolution (default 5,000: enough for fingers-less limbs
     of a human to contract cleanly, small enough for sub-second contraction).
     envelope: force (True) or forbid (False) the volumetric envelope; None decides from
-    the topology.
+    the topology (open, non-manifold, badly oriented or several pieces -> envelope).
     """
-    import pymeshlab
-
     stats: dict = {}
     t0 = time.perf_counter()
     lo, hi = mesh.bounding_box()
@@ -245,45 +299,31 @@ def prepare_proxy(mesh: Mesh, target_vertices: int = 5000, *, envelope: bool | N
     scale = float(np.linalg.norm(hi - lo))
     if not scale > 0:
         raise InputFormatError(f"{mesh.source or 'mesh'}: all vertices coincide")
-    v = (mesh.vertices - center) / scale
-
-    ms = pymeshlab.MeshSet()
-    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=v, face_matrix=mesh.faces.astype(np.int32)))
-    ms.meshing_remove_duplicate_vertices()
-    ms.meshing_merge_close_vertices(threshold=pymeshlab.PureValue(1e-6))
-    ms.meshing_remove_duplicate_faces()
-    ms.meshing_remove_null_faces()
-    ms.meshing_remove_unreferenced_vertices()
-    if ms.current_mesh().face_number() == 0:
+    v, f = clean_mesh((mesh.vertices - center) / scale, mesh.faces, 1e-7)
+    if len(f) == 0:
         raise InputFormatError(f"{mesh.source or 'mesh'}: every face is degenerate")
-    topo = _topology(ms)
+    topo = topology(f)
     stats["input_topology"] = topo
     stats["clean_s"] = time.perf_counter() - t0
-
-    closed = _is_closed_manifold(topo)
+    closed = (
+        topo["boundary_edges"] == 0
+        and topo["non_manifold_edges"] == 0
+        and topo["components"] == 1
+        and topo["oriented"]
+    )
     do_envelope = (not closed) if envelope is None else envelope
     if do_envelope:
         t1 = time.perf_counter()
-        m = ms.current_mesh()
-        ev, ef = voxel_envelope(
-            m.vertex_matrix(), m.face_matrix().astype(np.int64), ENVELOPE_CELL, ENVELOPE_OFFSET_CELLS
-        )
-        if len(ef) == 0:
+        v, f = voxel_envelope(v, f, ENVELOPE_CELL, ENVELOPE_OFFSET_CELLS)
+        if len(f) == 0:
             raise InputFormatError(f"{mesh.source or 'mesh'}: could not build a closed envelope")
-        ms.clear()
-        ms.add_mesh(pymeshlab.Mesh(vertex_matrix=ev, face_matrix=ef.astype(np.int32)))
         stats["envelope_s"] = time.perf_counter() - t1
-        stats["envelope_vertices"] = len(ev)
+        stats["envelope_vertices"] = len(v)
 
     t2 = time.perf_counter()
-    m = ms.current_mesh()
-    m.compact()
-    pv = np.ascontiguousarray(m.vertex_matrix(), dtype=np.float64)
-    pf = np.ascontiguousarray(m.face_matrix(), dtype=np.int64)
-    if not closed or do_envelope:
-        pv, pf = largest_component(pv, pf)
+    pv, pf = v, f
     if len(pv) > 1.15 * target_vertices:
-        pv, pf, stats["decimator"] = _decimate(ms, pv, pf, target_vertices)
+        pv, pf, stats["decimator"] = _decimate(pv, pf, target_vertices, keep_genus=not do_envelope)
     stats["decimate_s"] = time.perf_counter() - t2
     if signed_volume(pv, pf) < 0:
         pf = pf[:, ::-1].copy()
