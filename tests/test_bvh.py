@@ -238,7 +238,7 @@ def test_written_angles_are_reused_only_while_valid():
 
 def test_reads_any_case_crlf_tabs_blank_lines_and_bom():
     text = TINY.replace("HIERARCHY", "hierarchy").replace("ROOT", "root").replace("JOINT", "Joint")
-    text = text.replace("End Site", "end site").replace("OFFSET", "offset").replace("CHANNELS", "channels")
+    text = text.replace("End Site", "end site HeadTop_end").replace("OFFSET", "offset").replace("CHANNELS", "channels")
     text = text.replace("Zrotation", "zROTATION").replace("MOTION", "motion").replace("Frames:", "FRAMES:")
     text = text.replace("  ", "\t").replace("\n1 2 3 0", "\n\n  1\t2 3 0")
     text = "\ufeff" + text.replace("\n", "\r\n") + "\r\n\r\n"

@@ -126,8 +126,9 @@ class _HierarchyParser:
                 if rest and rest[0].upper() == "SITE":
                     rest = rest[1:]
                 self.tokens.append((words[0], lineno, ""))
-                for w in rest:
-                    self.tokens.append((w, lineno, ""))
+                # some exporters name the End Site ("End Site LeftToe_end"): ignore the name
+                if rest and rest[-1] == "{":
+                    self.tokens.append(("{", lineno, ""))
             else:
                 for w in words:
                     self.tokens.append((w, lineno, ""))
