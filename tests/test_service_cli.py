@@ -85,3 +85,43 @@ def test_worker_rejects_unknown_queue(tmp_path):
                        timeout=60)
     assert r.returncode == 2
     assert r.stderr.strip().count("\n") == 0 and "bogus" in r.stderr
+
+
+def test_migrations_go_up_and_down(tmp_path, monkeypatch):
+    """The Alembic chain (app/alembic.ini, as an operator runs it) upgrades, downgrades to
+    nothing and upgrades again, on SQLite and PostgreSQL."""
+    from alembic import command
+    from alembic.config import Config
+    from alembic.runtime.migration import MigrationContext
+    from sqlalchemy import inspect
+
+    from app.db.session import get_engine
+    from app.settings import Settings
+    from tests.test_service_support import PgSchema, postgres_available
+
+    cfg = Config(str(ROOT / "app/alembic.ini"))
+    pg = PgSchema() if postgres_available() else None
+    urls = [None] + ([pg.url] if pg else [])
+    try:
+        for url in urls:
+            monkeypatch.setenv("ARMATURE_DATA_DIR", str(tmp_path / "var"))
+            if url:
+                monkeypatch.setenv("ARMATURE_DATABASE_URL", url)
+            engine = get_engine(Settings().resolved_database_url)
+
+            def state(engine=engine):
+                with engine.connect() as c:
+                    return (MigrationContext.configure(c).get_current_revision(),
+                            set(inspect(c).get_table_names()))
+
+            command.upgrade(cfg, "head")
+            rev, tables = state()
+            assert rev == "0002" and {"jobs", "retarget_cache"} <= tables
+            command.downgrade(cfg, "base")
+            rev, tables = state()
+            assert rev is None and not ({"jobs", "retarget_cache"} & tables)
+            command.upgrade(cfg, "head")
+            assert state()[0] == "0002"
+    finally:
+        if pg is not None:
+            pg.drop()
