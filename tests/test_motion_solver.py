@@ -15,7 +15,9 @@ from armature.motion.rotations import (
     fit_branch,
     kabsch,
     make_continuous,
+    matrix_to_quat,
     normalize,
+    steady_angle,
     swing,
     twist_angle,
 )
@@ -164,3 +166,41 @@ def test_one_euro_smooths_stillness_and_follows_motion():
     moving = np.stack([1.0 * t, 0 * t, 0 * t], axis=1)[:, None]  # 1 m/s, no noise
     lag = np.abs(one_euro(moving, 30.0) - moving)[60:, 0, 0].max()
     assert lag < 0.04  # about 30 ms behind at 1 m/s
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=seeds)
+def test_matrix_to_quat_matches_scipy(seed):
+    R = Rotation.random(200, random_state=seed)
+    # include the awkward half turns about each axis and the identity
+    extra = Rotation.concatenate([Rotation.from_rotvec(np.pi * np.eye(3)), Rotation.identity(1)])
+    R = Rotation.concatenate([R, extra])
+    q = matrix_to_quat(R.as_matrix())
+    ref = R.as_quat()
+    assert np.allclose(np.abs(np.sum(q * ref, axis=1)), 1.0, atol=1e-12)
+
+
+def test_steady_angle_follows_trusted_frames_and_bridges_the_rest():
+    t = np.arange(120) / 30.0
+    true = 1.5 * np.sin(2 * np.pi * 0.5 * t) + 2.8  # crosses ±π when wrapped
+    raw = np.angle(np.exp(1j * true))
+    trust = np.ones(120)
+    assert np.allclose(steady_angle(raw, trust, t), np.unwrap(raw), atol=1e-5)
+    # a straight limb for 20 frames: the reference there is noise, trust 0
+    rng = np.random.default_rng(1)
+    noisy = raw.copy()
+    noisy[50:70] = rng.uniform(-np.pi, np.pi, 20)
+    trust[50:70] = 0.0
+    got = steady_angle(noisy, trust, t)
+    assert np.abs(np.diff(got)).max() < 0.5  # no flip (π); the bridge is a phasor chord
+    assert np.allclose(got[:50], np.unwrap(raw)[:50], atol=1e-4)
+    # scattered, weakly trusted, noisy frames are pulled toward their neighbours
+    trust[:] = 1.0
+    odd = np.arange(30, 90, 4)
+    noisy = raw.copy()
+    noisy[odd] += rng.choice([-1, 1], len(odd)) * rng.uniform(1.5, 3.0, len(odd))
+    trust[odd] = 0.3
+    got = steady_angle(noisy, trust, t)
+    err = np.abs(np.angle(np.exp(1j * (got - true))))[odd]
+    assert err.max() < 0.25 * np.abs(np.angle(np.exp(1j * (noisy - true))))[odd].min()
+    assert np.all(steady_angle(raw, np.zeros(120), t) == 0)

@@ -104,10 +104,12 @@ def synthetic_take(kind: str, F: int = 90, seed: int = 0, speed: float = 1.0):
             continue
         rp = _unit(off[c])
         alpha = _smooth(rng, F, speed, 0.5, 1)[:, 0]
-        if not one:  # c branches: keep its widest pair's line in the plane (rp, line)
-            ends = [off[k] for k in kids[c]]
-            line = max(((a - b) for i, a in enumerate(ends) for b in ends[i + 1:]),
-                       key=lambda v: np.linalg.norm(v - (v @ rp) * rp))
+        pairs = [(a, b) for a in kids[c] for b in kids[c]
+                 if names[a].startswith("Left") and names[b] == "Right" + names[a][4:]]
+        if not one and not pairs:  # e.g. a wrist: its hand is the next bone
+            q = _unit(off[next(k for k in kids[c] if names[k].endswith("Hand"))])
+        if pairs:  # c branches: keep its left/right line in the plane (rp, line)
+            line = off[pairs[0][0]] - off[pairs[0][1]]
             n = _unit(np.cross(rp, line))
             alpha = alpha * min(1.0, (np.arccos(abs(_unit(line) @ rp)) - 0.35) / 0.5)
         elif abs(q @ rp) < 0.95:
@@ -118,7 +120,7 @@ def synthetic_take(kind: str, F: int = 90, seed: int = 0, speed: float = 1.0):
             n = _unit(np.cross(rp, _FLEX.get(base, (0, 0, 1))))
             alpha = 0.8 + 0.3 * np.sin(alpha)
         R = Rotation.from_rotvec(n[None] * alpha[:, None])
-        if one and not leaf_below:
+        if not pairs and not leaf_below:  # the twist about the next bone is c's own
             R = R * Rotation.from_rotvec(q[None] * _smooth(rng, F, speed, 0.5, 1))
         local[c] = R
     yaw = Rotation.from_euler("y", np.pi + _smooth(rng, F, speed, 0.6)[:, :1])

@@ -75,12 +75,10 @@ def one_euro(x: np.ndarray, fps: float, params: OneEuroParams = OneEuroParams())
     x = np.asarray(x, dtype=float)
     if x.shape[0] < 2:
         return x.copy()
-    from scipy.signal import lfilter
-
     ad = float(_alpha(params.d_cutoff, fps))
     vel = np.zeros_like(x)
     vel[1:] = np.diff(x, axis=0) * fps
-    vel_hat = lfilter([ad], [1.0, -(1.0 - ad)], vel, axis=0)
+    vel_hat = affine_scan(np.full(len(x), 1.0 - ad)[:, None, None], ad * vel)
     cutoff = params.min_cutoff + params.beta * np.linalg.norm(vel_hat, axis=-1)
     a = _alpha(cutoff, fps)[..., None]  # (F, J, 1)
     b = a * x

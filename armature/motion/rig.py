@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .rotations import fit_branch, kabsch, normalize
+from .rotations import apply_t, dot, fit_branch, kabsch, normalize
 
 _X, _Y, _Z = np.eye(3)
 # Residual of the branch fit (degrees, 95th percentile) above which a child gets its own
@@ -24,6 +24,9 @@ BRANCH_RESIDUAL_DEG = 0.5
 # Tilt of a left/right line (degrees, 95th percentile) that fixed lengths would cause,
 # above which the pair hangs from a girdle joint at its midpoint.
 GIRDLE_LINE_DEG = 1.0
+# The rest layout and the joint-insertion tests are statistics over the take; this many
+# evenly spaced frames estimate them as well as all of a long take, at a fixed cost.
+MAX_FIT_FRAMES = 3000
 _CHAIN = {"Spine", "Chest", "Neck", "Head"}
 _ARM = ("Collar", "Shoulder", "Elbow", "Wrist", "Hand", "HandTip")
 # Direction a hinge's far bone takes when the hinge bends, in the T-pose, by the name of
@@ -226,7 +229,7 @@ def rest_directions(names: list[str], parents: np.ndarray, track: np.ndarray,
         B = np.broadcast_to(np.eye(3), (len(track), 3, 3))
     for j in range(1, J):
         if rules[j] is None:
-            local = np.einsum("fji,fj->fi", B, obs[:, j])  # Bᵀ d
+            local = apply_t(B, obs[:, j])  # Bᵀ d
             m = normalize(np.nansum(local * weight[:, j, None], axis=0))
             rules[j] = m if np.linalg.norm(m) > 0 else _Y.copy()
         dirs[j] = rules[j]
@@ -241,7 +244,7 @@ def rest_directions(names: list[str], parents: np.ndarray, track: np.ndarray,
         d, w = obs[:, kids], weight[:, kids]
         for _ in range(3):
             R = fit_branch(r, d, w, primary)
-            local = np.einsum("fji,fnj->fni", R, d)  # Rᵀ d per child
+            local = apply_t(R, d)  # Rᵀ d per child
             m = normalize(np.sum(local * w[..., None], axis=0))
             r = _align_to_rules(m, target, primary)
         dirs[kids] = r
@@ -267,7 +270,8 @@ def build_rig(names_src: list[str], parents_src: np.ndarray, samples: np.ndarray
     L = bone_lengths(samples, conf, order, parents, tr)
     if symmetric:
         L = symmetrize(names, L)
-    dirs = rest_directions(names, parents, tr, wt)
+    rows = sample_rows(len(tr))
+    dirs = rest_directions(names, parents, tr[rows], wt[rows])
     offsets = dirs * L[:, None]
     J = len(names)
     end_sites = {}
@@ -289,9 +293,13 @@ def branch_joint_name(names: list[str], child: str) -> str:
     return name
 
 
+def sample_rows(n: int, at_most: int = MAX_FIT_FRAMES) -> np.ndarray:
+    """Evenly spaced frame indices (all of them for a short take)."""
+    return np.arange(n) if n <= at_most else np.linspace(0, n - 1, at_most).astype(np.int64)
+
+
 def _angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return np.degrees(np.arccos(np.clip(np.einsum("fi,fi->f", normalize(a), normalize(b)),
-                                        -1.0, 1.0)))
+    return np.degrees(np.arccos(np.clip(dot(normalize(a), normalize(b)), -1.0, 1.0)))
 
 
 def insert_branch_joints(rig: Rig, track: np.ndarray, weight: np.ndarray,
@@ -316,6 +324,9 @@ def insert_branch_joints(rig: Rig, track: np.ndarray, weight: np.ndarray,
       rotation carries exactly what the fit misses.
     """
     names = rig.names
+    full_track, full_weight = track, weight
+    rows = sample_rows(len(track))
+    track, weight = track[rows], weight[rows]
     girdles: list[tuple[int, int, int]] = []
     collars: list[int] = []
     for p in range(len(names)):
@@ -339,11 +350,12 @@ def insert_branch_joints(rig: Rig, track: np.ndarray, weight: np.ndarray,
         rest = normalize(rig.offsets[kids])
         obs = normalize(track[:, kids] - track[:, p, None])
         G = fit_branch(rest, obs, np.minimum(weight[:, kids], weight[:, p, None]), primary)
-        got = np.einsum("fij,nj->fni", G, rest)
-        err = np.degrees(np.arccos(np.clip(np.einsum("fni,fni->fn", got, obs), -1, 1)))
+        got = np.matmul(rest, np.swapaxes(G, 1, 2))
+        err = np.degrees(np.arccos(np.clip(dot(got, obs), -1, 1)))
         p95 = np.percentile(err, 95, axis=0)
         collars += [c for i, c in enumerate(kids) if i != primary and c not in in_pair
                     and p95[i] > max_residual_deg]
+    track, weight = full_track, full_weight
     if not girdles and not collars:
         return rig, track, weight
 

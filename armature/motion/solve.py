@@ -16,56 +16,85 @@ import numpy as np
 
 from .rig import Rig, flex_direction, primary_child
 from .rotations import (
+    apply_t,
     axis_angle,
-    fill_unreliable_angles,
     fit_branch,
     matrix_to_quat,
     normalize,
     perpendicular_part,
+    steady_angle,
     swing,
     twist_angle,
 )
 
-# A bend is trusted for the twist when the next bone leaves the bone's line by more than
-# this (sine of the bend angle, about 11°).
+# The next bone's plane sets the twist fully when the bend's sine exceeds FULL_BEND_SINE
+# (about 24°), not at all below MIN_BEND_SINE (about 11.5°), and proportionally between;
+# what it does not set is interpolated in time from the frames around.
 MIN_BEND_SINE = 0.2
+FULL_BEND_SINE = 0.4
+
+
+def _next_bone(rig: Rig, c: int, r: np.ndarray, track: np.ndarray, g: int, rest: np.ndarray):
+    """Twist reference from the bone c -> g (rest vector ``rest``)."""
+    nxt = normalize(rest)
+    perp = nxt - (nxt @ r) * r
+    ref = normalize(perp) if np.linalg.norm(perp) > 0.3 else flex_direction(rig.names[c], r)
+    return ref, track[:, g] - track[:, c]
+
+
+def _widest_lr_pair(rig: Rig, ends: list, r: np.ndarray):
+    """(perpendicular width, (a, va), (b, vb)) of the Left/Right pair among ``ends``
+    (joint, rest vector) farthest apart across the axis ``r``, or None."""
+    best = None
+    for ia, (a, va) in enumerate(ends):
+        for b, vb in ends[ia + 1:]:
+            na, nb = rig.names[a], rig.names[b]
+            if not (na.startswith("Left") and nb == "Right" + na[4:]
+                    or nb.startswith("Left") and na == "Right" + nb[4:]):
+                continue
+            v = va - vb
+            n = float(np.linalg.norm(v - (v @ r) * r))
+            if n > 0 and (best is None or n > best[0]):
+                best = (n, (a, va), (b, vb))
+    return best
 
 
 def _twist_reference(rig: Rig, j: int, c: int, track: np.ndarray, r: np.ndarray):
-    """(rest reference ⊥ r (3,), observed reference (F, 3)) for single-child joint j."""
+    """(rest reference ⊥ r (3,), observed reference (F, 3)) for single-child joint j.
+
+    The child branches: its left/right pair's line when it has one (the shoulder line
+    turns the spine, the eyes the head), else its main child's bone (the hand, not the
+    thumb, turns the forearm). The child has one child: that next bone. A leaf: None.
+    """
     kids = rig.children(c)
-    if len(kids) >= 2:  # the child branches: use its widest pair (shoulder/hip line)
-        ends = [e for k in kids for e in rig.ends(k)]
-        best, pair = -1.0, (ends[0], ends[1])
-        for ia, ea in enumerate(ends):
-            for eb in ends[ia + 1:]:
-                v = ea[1] - eb[1]
-                n = np.linalg.norm(v - (v @ r) * r)
-                if n > best:
-                    best, pair = n, (ea, eb)
-        (a, va), (b, vb) = pair
+    if not kids:
+        return None, None
+    if len(kids) == 1:
+        return _next_bone(rig, c, r, track, kids[0], rig.offsets[kids[0]])
+    ends = [e for k in kids for e in rig.ends(k)]
+    pair = _widest_lr_pair(rig, ends, r)
+    if pair is not None:
+        _, (a, va), (b, vb) = pair
         v = va - vb
         return normalize(v - (v @ r) * r), track[:, a] - track[:, b]
-    if not kids:  # the child is a leaf: nothing tells the twist
-        return None, None
-    g = kids[0]
-    nxt = normalize(rig.offsets[g])
-    perp = nxt - (nxt @ r) * r
-    if np.linalg.norm(perp) > 0.3:
-        ref = normalize(perp)
-    else:
-        ref = flex_direction(rig.names[c], r)
-    return ref, track[:, g] - track[:, c]
+    prim = primary_child(rig.names, kids)
+    g, rest = ends[0] if prim is None else rig.ends(kids[prim])[0]
+    return _next_bone(rig, c, r, track, g, rest)
 
 
 def _twist(G0: np.ndarray, r: np.ndarray, ref: np.ndarray, s_obs: np.ndarray,
            t: np.ndarray) -> np.ndarray:
-    """Twist angles (F,) about the rest bone ``r`` turning ``ref`` toward ``s_obs``."""
-    s_local = np.einsum("fji,fj->fi", G0, s_obs)  # (P S)ᵀ s
-    n_obs = np.linalg.norm(s_obs, axis=-1)
-    n_perp = np.linalg.norm(perpendicular_part(s_local, r), axis=-1)
-    reliable = n_perp > MIN_BEND_SINE * np.maximum(n_obs, 1e-12)
-    return fill_unreliable_angles(twist_angle(ref, s_local, r), reliable, t)
+    """Twist angles (F,) about the rest bone ``r`` turning ``ref`` toward ``s_obs``.
+
+    Where the reference is weak (a nearly straight limb, whose bend direction is mostly
+    sensor noise) the angle blends toward the one interpolated from the frames where it
+    is strong, so a straight arm never flips its twist.
+    """
+    s_local = apply_t(G0, s_obs)  # (P S)ᵀ s
+    n_obs = np.maximum(np.linalg.norm(s_obs, axis=-1), 1e-12)
+    sine = np.linalg.norm(perpendicular_part(s_local, r), axis=-1) / n_obs
+    trust = np.clip((sine - MIN_BEND_SINE) / (FULL_BEND_SINE - MIN_BEND_SINE), 0.0, 1.0)
+    return steady_angle(twist_angle(ref, s_local, r), trust, t)
 
 
 def solve_rotations(rig: Rig, track: np.ndarray, weight: np.ndarray, fps: float) -> np.ndarray:
@@ -86,7 +115,7 @@ def solve_rotations(rig: Rig, track: np.ndarray, weight: np.ndarray, fps: float)
         if j in rig.girdles:  # left side exactly, right side opposite; no twist
             c = kids[0] if rig.names[kids[0]].startswith("Left") else kids[1]
             r = normalize(rig.offsets[c])
-            d_local = normalize(np.einsum("fji,fj->fi", P, track[:, c] - track[:, j]))
+            d_local = normalize(apply_t(P, track[:, c] - track[:, j]))
             G = P @ swing(r, d_local)
         elif len(kids) >= 2:
             ends, first = [], []
@@ -104,7 +133,7 @@ def solve_rotations(rig: Rig, track: np.ndarray, weight: np.ndarray, fps: float)
             r = normalize(rig.offsets[c])
             bone = track[:, c] - track[:, j]
             ok = np.linalg.norm(bone, axis=-1) > 1e-9
-            d_local = np.einsum("fji,fj->fi", P, bone)  # Pᵀ d
+            d_local = apply_t(P, bone)  # Pᵀ d
             d_local = np.where(ok[:, None], normalize(d_local), r)
             S = swing(r, d_local)
             G0 = P @ S
@@ -116,7 +145,7 @@ def solve_rotations(rig: Rig, track: np.ndarray, weight: np.ndarray, fps: float)
                 G = G0 @ axis_angle(r, _twist(G0, r, ref, s_obs, t))
         else:
             G = P
-        local_R = G if p < 0 else np.einsum("fji,fjk->fik", P, G)  # Pᵀ G
+        local_R = G if p < 0 else np.matmul(np.swapaxes(P, 1, 2), G)  # Pᵀ G
         local[:, j] = matrix_to_quat(local_R)
         if kids:
             glob[j] = G
