@@ -321,3 +321,29 @@ def test_bad_map_and_degenerate_target(tmp_path):
     flat = skeleton_from_positions(skel.names, skel.parents, np.zeros((skel.num_joints, 3)))
     with pytest.raises(InputFormatError, match="target skeleton have zero length"):
         retarget(flat, wiggle(skel))
+
+
+def test_rotation_order_avoids_gimbal_lock(tmp_path):
+    """An elbow bending through 90° about X would flip its ZXY angles; the output switches
+    that joint to an order that stays continuous and says so in the report."""
+    skel = body("T")
+    F = 60
+    rot = np.zeros((F, skel.num_joints, 4))
+    rot[..., 3] = 1
+    elbow = skel.index("LeftElbow")
+    rot[:, elbow] = Rotation.from_euler("ZXY", np.stack(
+        [np.linspace(0, 40, F), np.linspace(0, 150, F), np.linspace(0, 30, F)], 1),
+        degrees=True).as_quat()
+    src = Motion(skel, 1 / 30, rot, np.broadcast_to(skel.offsets, (F, skel.num_joints, 3)).copy())
+    out, report = retarget(body("T", 1.2), src)  # same rest pose: same local rotations
+    assert "LeftElbow" in report["rotation_orders_changed"]
+    assert "RightElbow" not in report["rotation_orders_changed"]
+    path = tmp_path / "o.bvh"
+    write_bvh(out, path)
+    back = read_bvh(path)
+    j = back.skeleton.index("LeftElbow")
+    from armature.bvh import motion_euler
+
+    angles = motion_euler(back)[:, j]
+    assert np.abs(np.diff(angles, axis=0)).max() < 10.0
+    assert segment_error(src, back) < 0.5

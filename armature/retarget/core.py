@@ -165,11 +165,37 @@ def _continuous_quats(q: np.ndarray) -> np.ndarray:
     return out
 
 
-def _output_skeleton(target: Skeleton) -> Skeleton:
-    channels = []
+ORDERS = ("ZXY", "XYZ", "YZX", "ZYX", "XZY", "YXZ")
+GIMBAL_MARGIN_DEG = 15.0
+
+
+def _rotation_orders(target: Skeleton, local: np.ndarray) -> list[str]:
+    """Each joint's rotation order for the output: the target's own, unless its middle
+    angle comes within GIMBAL_MARGIN_DEG of ±90° during the motion (where Euler angles
+    flip by up to 180° between frames); then the order that stays furthest from it.
+
+    local: (J, F, 3, 3) local rotation matrices. For intrinsic axes (a, b, c) the sine of
+    the middle angle is ±R[a, c]."""
+    limit = np.sin(np.radians(90.0 - GIMBAL_MARGIN_DEG))
+    out = []
     for j in range(target.num_joints):
-        order = target.rotation_order(j)
-        order = order if order and len(order) == 3 else "ZXY"
+        own = target.rotation_order(j)
+        own = own if own and len(own) == 3 else "ZXY"
+
+        def worst(order, j=j):
+            a, c = "XYZ".index(order[0]), "XYZ".index(order[2])
+            return float(np.abs(local[j, :, a, c]).max(initial=0.0))
+
+        if worst(own) <= limit:
+            out.append(own)
+        else:
+            out.append(min(ORDERS, key=lambda o: (worst(o), o != own)))
+    return out
+
+
+def _output_skeleton(target: Skeleton, orders: list[str]) -> Skeleton:
+    channels = []
+    for j, order in enumerate(orders):
         rot = tuple(f"{ax}rotation" for ax in order)
         channels.append(POSITION_CHANNELS + rot if target.parents[j] < 0 else rot)
     return Skeleton(list(target.names), target.parents.copy(), target.offsets.copy(),
@@ -193,7 +219,8 @@ def retarget(target: Skeleton, source: Motion, *, mapping=None, in_place: bool =
 
     Returns ``(motion, report)``: the motion has the target's hierarchy, names and offsets,
     position channels on the root and 3 rotation channels per joint (the target's order,
-    ZXY where it has none); the report is JSON-ready (mapping used, unmapped joints, axes,
+    ZXY where it has none, another order where that one would pass near gimbal lock:
+    listed in the report); the report is JSON-ready (mapping used, unmapped joints, axes,
     scale, per-bone direction error in degrees, foot contacts).
     Raises NotHumanError when either skeleton lacks a body (hips plus legs or arms) and
     InputFormatError when the source's mapped bones have zero length.
@@ -317,11 +344,12 @@ def retarget(target: Skeleton, source: Motion, *, mapping=None, in_place: bool =
         P = P + shift[:, None]
 
     # -- output -------------------------------------------------------------------------
-    out_skel = _output_skeleton(target)
     par = target.parents
     local = np.empty((target.num_joints, F, 3, 3))
     for j, p in enumerate(par.tolist()):
         local[j] = G[:, j] if p < 0 else np.swapaxes(G[:, p], -1, -2) @ G[:, j]
+    orders = _rotation_orders(target, local)
+    out_skel = _output_skeleton(target, orders)
     quats = _continuous_quats(np.ascontiguousarray(matrix_to_quat(local).transpose(1, 0, 2)))
     trans = np.broadcast_to(target.offsets, (F, target.num_joints, 3)).copy()
     trans[:, root] = root_pos
@@ -352,6 +380,10 @@ def retarget(target: Skeleton, source: Motion, *, mapping=None, in_place: bool =
         "frame_time": source.frame_time,
         "in_place": bool(in_place),
         "feet": feet or "none",
+        "rotation_orders_changed": {
+            target.names[j]: o for j, o in enumerate(orders)
+            if o != (target.rotation_order(j) if target.rotation_order(j)
+                     and len(target.rotation_order(j)) == 3 else "ZXY")},
         "bone_error_deg": {b: {"mean": float(e.mean()), "p95": float(np.percentile(e, 95)),
                                "max": float(e.max())} for b, e in errors.items()},
         "mean_bone_error_deg": float(np.mean([e.mean() for e in errors.values()]))
