@@ -64,8 +64,10 @@ def test_submit_returns_202_job_with_location(client):
     assert job["input"] == {"filename": "walk.bvh", "size": len(TINY_BVH.encode()),
                             "sha256": hashlib.sha256(TINY_BVH.encode()).hexdigest()}
     assert job["parameters"]["filter"] == "one-euro"
-    got = client.get(r.headers["location"]).json()
-    assert got["id"] == job["id"] and got["created_at"] == job["created_at"]
+    assert r.headers["retry-after"] == "1"
+    got = client.get(r.headers["location"])
+    assert got.json()["id"] == job["id"] and got.json()["created_at"] == job["created_at"]
+    assert got.headers["retry-after"] == "1"
 
 
 def test_same_bytes_and_parameters_return_the_existing_job(client):
@@ -141,7 +143,9 @@ def test_bvh_motion_job_runs_and_serves_the_file_as_is(client, settings):
     job = post_bvh(client, name="my walk.bvh").json()
     assert_problem(client.get(f"/v1/motions/{job['id']}/motion.bvh"), 409)
     assert run_job(settings, job["id"]) == "succeeded"
-    done = client.get(f"/v1/motions/{job['id']}").json()
+    r = client.get(f"/v1/motions/{job['id']}")
+    assert "retry-after" not in r.headers
+    done = r.json()
     assert done["status"] == "succeeded" and done["progress"] == 1
     assert done["started_at"] and done["finished_at"] and done["attempts"] == 1
     assert done["result"]["frames"] == 3 and done["result"]["joints"] == 2

@@ -82,9 +82,18 @@ def submit(request: Request, *, kind: JobKind, upload: UploadFile, field: str,
 
 
 def _job_response(job: Job, status: int) -> JSONResponse:
+    resp = job_json(job, status)
+    resp.headers["Location"] = resp.headers["Content-Location"]
+    return resp
+
+
+def job_json(job: Job, status: int = 200) -> JSONResponse:
+    """The job; while it is unfinished, ``Retry-After`` tells pollers when to look again."""
     out = J.to_out(job)
-    return JSONResponse(out.model_dump(mode="json"), status_code=status,
-                        headers={"Location": out.links["self"]})
+    headers = {"Content-Location": out.links["self"]}
+    if job.status not in FINISHED:
+        headers["Retry-After"] = "1"
+    return JSONResponse(out.model_dump(mode="json"), status_code=status, headers=headers)
 
 
 def artifact(job: Job, name: str, storage: Storage, *, download_name: str) -> object:

@@ -8,7 +8,6 @@ from fastapi import APIRouter, Depends, File, Form, Path, Query, Request, Respon
 from sqlalchemy.orm import Session
 
 from api_schemas.jobs import JobKind, JobOut, MotionParams
-from app import jobs as J
 from app.api import jobviews
 from app.api.deps import api_key_dep, celery_dep, session_dep, settings_dep, storage_dep
 from app.problems import ProblemError, problem_responses
@@ -58,7 +57,7 @@ def create_motion(
 
 @router.get("/{job_id}", response_model=JobOut, responses=problem_responses(404))
 def get_motion(job_id: JobId, session: Session = Depends(session_dep)):
-    return J.to_out(jobviews.job_or_404(session, JobKind.motion, job_id))
+    return jobviews.job_json(jobviews.job_or_404(session, JobKind.motion, job_id))
 
 
 @router.delete("/{job_id}", status_code=204, responses=problem_responses(404),
