@@ -47,6 +47,8 @@ def test_real_recording_reproduced(shared_data, rel):
     motion, report = convert_file(path, filter="none", units="m")
     assert _segment_error(rec, motion) < 0.5
     assert report["frames_out"] == motion.num_frames and report["body"] in (0, 1)
+    for name in report["joints_added"]:  # helper joints: zero length or a girdle
+        assert name.endswith(("Collar", "Pelvis", "Root", "Girdle")), name
     # joints keep fixed lengths: the rest offsets are the reported bone lengths
     L = np.linalg.norm(motion.skeleton.offsets, axis=1)
     for name, length in report["bone_lengths_m"].items():

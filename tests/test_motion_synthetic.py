@@ -184,7 +184,7 @@ def test_round_trip_recovers_rotations_and_positions(tmp_path, fmt, kind, kw):
         ang = _angle(motion.rotations[:, j], rots[n].as_quat())
         assert ang.max() < 0.01, (n, np.degrees(ang.max()))
     assert report["frames_in"] == report["frames_out"] == truth.num_rows
-    assert report["gaps_filled"] == {}
+    assert report["gaps_filled"] == {} and report["joints_added"] == []
 
 
 def test_bvh_file_round_trip_and_units(tmp_path):
