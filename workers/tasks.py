@@ -44,6 +44,10 @@ def _raise_in(thread_id: int, exc: type[BaseException]) -> None:
     ctypes.pythonapi.PyThreadState_SetAsyncExc(ctypes.c_ulong(thread_id), ctypes.py_object(exc))
 
 
+def _clear_async(thread_id: int) -> None:
+    ctypes.pythonapi.PyThreadState_SetAsyncExc(ctypes.c_ulong(thread_id), None)
+
+
 class Heartbeat(threading.Thread):
     """Refresh the job's heartbeat; interrupt the job thread when the record is canceled."""
 
@@ -127,7 +131,12 @@ def execute(job_id: str, settings=None) -> str:
                                    "media_type": J.MEDIA.get(Path(name).suffix, "application/octet-stream")}
             status = JobStatus.succeeded
         finally:
+            # no interrupt may outlive this block: stop the thread, then withdraw one it
+            # may have scheduled but the interpreter has not delivered yet
             beat.stop.set()
+            beat.join()
+            if beat.lost:
+                _clear_async(beat.target)
     except JobCanceled:
         log.info("job %s: canceled while running", job_id)
         with contextlib.suppress(Exception):
