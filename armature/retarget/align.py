@@ -10,9 +10,11 @@ see :mod:`armature.retarget.axes`):
   length. Intermediate source joints the target lacks (CMU ``Spine1``, ``Neck1``,
   ``LHipJoint``) are thereby folded into the chain, and zero-length source bones never
   define a direction (a chain of zero length borrows the direction of the next one);
-- a joint where the body branches (hips, chest) takes the weighted best rotation
-  (Kabsch) that aims its branches at the source's and, above all, keeps the left→right
-  line (hips, shoulders) and the spine direction;
+- a joint where the body branches (hips, chest) matches its left→right line (thighs,
+  shoulders) exactly and turns about it to fit the spine/neck direction and its branches
+  best (weighted); without such a line, the weighted best rotation (Kabsch);
+- after that the lower spine is turned so that the whole hips → neck line leans exactly
+  like the source's (:func:`straighten_torso`);
 - a mapped joint with nothing mapped below it (head, wrist, ankle) copies the source
   joint's rotation, corrected by the rest-pose difference of the bones below them;
 - an unmapped joint with nothing mapped below it keeps its rest pose relative to its parent.
