@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from contextlib import asynccontextmanager
 
 from fastapi import FastAPI
@@ -42,11 +43,34 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     problems.install(app)
     app.add_middleware(UploadLimitMiddleware, limit=settings.max_upload_bytes)
     app.add_middleware(HeadAsGetMiddleware)
+    app.add_middleware(ServerTimingMiddleware)
     for module in (skeletons, motions, retarget, jobs, health):
         app.include_router(module.router)
     app.include_router(__import__("app.api.routes.view", fromlist=["router"]).router)  # viewer + rigged.glb (issue 8)
     _install_openapi(app)
     return app
+
+
+class ServerTimingMiddleware:
+    """``Server-Timing: app;dur=<ms>``: time from request arrival to response start, as the
+    server saw it (lets clients tell network/scheduling delay from our own work)."""
+
+    def __init__(self, app):
+        self.app = app
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] != "http":
+            return await self.app(scope, receive, send)
+        t0 = time.perf_counter()
+
+        async def timed(message):
+            if message["type"] == "http.response.start":
+                dur = (time.perf_counter() - t0) * 1000.0
+                message = {**message, "headers": [*message.get("headers", []),
+                                                  (b"server-timing", f"app;dur={dur:.2f}".encode())]}
+            await send(message)
+
+        await self.app(scope, receive, timed)
 
 
 class HeadAsGetMiddleware:

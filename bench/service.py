@@ -78,6 +78,7 @@ async def client_loop(c: httpx.AsyncClient, files: list[tuple[str, bytes]], stop
             stats["errors"].append(f"submit: {type(e).__name__}")
             continue
         stats["submit"].append(time.perf_counter() - t0)
+        stats["submit_server"].append(server_ms(r) / 1000.0)
         if r.status_code != 202:
             stats["errors"].append(f"submit {r.status_code}: {r.text[:120]}")
             continue
@@ -107,7 +108,8 @@ async def client_loop(c: httpx.AsyncClient, files: list[tuple[str, bytes]], stop
 
 
 async def load(url: str, clients: int, duration: float, files) -> dict:
-    stats = {"submit": [], "poll": [], "errors": [], "done": 0, "unfinished": 0}
+    stats = {"submit": [], "submit_server": [], "poll": [], "errors": [], "done": 0,
+             "unfinished": 0}
     limits = httpx.Limits(max_connections=clients + 5, max_keepalive_connections=clients + 5)
     async with httpx.AsyncClient(base_url=url, timeout=60, limits=limits) as c:
         t0 = time.monotonic()
@@ -115,6 +117,14 @@ async def load(url: str, clients: int, duration: float, files) -> dict:
         await asyncio.gather(*(client_loop(c, files, stop_at, k, stats) for k in range(clients)))
         stats["elapsed"] = time.monotonic() - t0
     return stats
+
+
+def server_ms(r: httpx.Response) -> float:
+    """The API's own time for a request (its Server-Timing header), in ms."""
+    for part in r.headers.get("server-timing", "").split(","):
+        if part.strip().startswith("app;dur="):
+            return float(part.strip()[8:])
+    return float("nan")
 
 
 def wait(c: httpx.Client, href: str, timeout=300) -> dict:
@@ -142,17 +152,18 @@ def retarget_latency(url: str, shared: Path, n: int) -> dict:
         compute = time.perf_counter() - t0
         assert first.status_code == 200, first.text
         etag = first.headers["etag"]
-        full, cond, errors = [], [], 0
+        full, cond, server, errors = [], [], [], 0
         for _ in range(n):
             t0 = time.perf_counter()
             r = c.get(q)
             full.append(time.perf_counter() - t0)
+            server.append(server_ms(r) / 1000.0)
             errors += r.status_code != 200 or r.content != first.content
             t0 = time.perf_counter()
             r = c.get(q, headers={"If-None-Match": etag})
             cond.append(time.perf_counter() - t0)
             errors += r.status_code != 304
-        return {"compute": compute, "full": full, "cond": cond, "errors": errors,
+        return {"compute": compute, "full": full, "cond": cond, "server": server, "errors": errors,
                 "bytes": len(first.content)}
 
 
@@ -183,6 +194,8 @@ def main() -> int:
         print(f"submissions      {len(st['submit'])}  ({len(st['submit']) / st['elapsed']:.1f}/s)")
         print(f"submit latency   p50 {pct(st['submit'], 50):.1f} ms   p99 {pct(st['submit'], 99):.1f} ms"
               f"   max {pct(st['submit'], 100):.1f} ms")
+        print(f"submit, server   p50 {pct(st['submit_server'], 50):.1f} ms   p99 {pct(st['submit_server'], 99):.1f} ms"
+              "   (Server-Timing)")
         print(f"poll latency     p50 {pct(st['poll'], 50):.1f} ms   p99 {pct(st['poll'], 99):.1f} ms"
               f"   ({len(st['poll'])} polls)")
         print(f"jobs completed   {st['done']} in {st['elapsed']:.1f} s = {st['done'] / st['elapsed']:.2f} jobs/s"
@@ -195,6 +208,8 @@ def main() -> int:
               f"{rt['bytes']} bytes; first, computing: {rt['compute'] * 1000:.0f} ms)")
         print(f"200 full body    p50 {pct(rt['full'], 50):.1f} ms   p99 {pct(rt['full'], 99):.1f} ms")
         print(f"304 If-None-Match p50 {pct(rt['cond'], 50):.1f} ms   p99 {pct(rt['cond'], 99):.1f} ms")
+        print(f"200, server side p50 {pct(rt['server'], 50):.1f} ms   p99 {pct(rt['server'], 99):.1f} ms"
+              "   (Server-Timing: the API's own time, without client and scheduling delay)")
         print(f"errors           {rt['errors']}")
         bad = len(st["errors"]) + rt["errors"]
     finally:

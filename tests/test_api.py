@@ -156,6 +156,7 @@ def test_bvh_motion_job_runs_and_serves_the_file_as_is(client, settings):
     head = client.head(done["links"]["motion.bvh"])
     assert head.status_code == 200 and head.content == b""
     assert head.headers["etag"] == r.headers["etag"]
+    assert r.headers["server-timing"].startswith("app;dur=")
     assert head.headers["content-length"] == str(len(TINY_BVH.encode()))
     assert r.headers["content-type"] == "application/octet-stream"
     assert r.headers["content-disposition"].startswith('attachment; filename="my walk.motion.bvh"')
