@@ -27,9 +27,9 @@ mannequin and Fertility, on 2 shared, loaded cores):
   to the mannequin's true axes was 0.46 % of the height with 0.1, 0.61 % with 0.25,
   1.0 % with 1.0 (on the contracted vertices; refined nodes are ~0.45 % with 0.25).
 * ``wh0 = 1``, ``sl = 2`` (the seed's and Au's values).
-* stop after ``max_iterations=10`` (the area ratio is then 2-5e-3 and the skeleton the
-  same as after 15: leaf counts and axis distance unchanged; 5-6 iterations were not
-  always enough for CesiumMan's head), below ``area_ratio=1e-3``, when an iteration
+* stop after ``max_iterations=8`` (the area ratio is then 3-8e-3 and the skeleton the
+  same as after 10 or 15: leaf counts, leaf significance and axis distance unchanged on
+  the humans and mannequins; 5-6 iterations were not always enough for CesiumMan's head), below ``area_ratio=1e-3``, when an iteration
   shrinks the area by less than 2 % once W_L has stopped growing, or on divergence
   (non-finite positions, the area growing by 10 %, or the mesh expanding), in which
   case the last good iterate is kept.
@@ -128,7 +128,7 @@ def contract(
     wh0: float = 1.0,
     sl: float = 2.0,
     area_ratio: float = 1e-3,
-    max_iterations: int = 10,
+    max_iterations: int = 8,
     max_wl_factor: float = 2048.0,
     divergence_growth: float = 1.1,
     laplacian: str = "robust",

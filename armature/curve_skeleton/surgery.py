@@ -12,7 +12,8 @@ the following ones, which no vectorised formulation reproduces; on a 5k-vertex p
 takes ~0.1 s. A bulk pre-merge of edges far shorter than the typical edge (vectorised,
 union-find through scipy) shrinks the work first; those edges sit inside the clusters a
 contraction produces, where collapsing them in any order gives the same graph
-(measured on MakeHuman: 5,000 -> 2,400 vertices, 127 -> 115 final nodes, same leaves).
+(measured on MakeHuman at 0.2 / 0.5: 5,000 -> 2,400 / 1,600 vertices, 127 -> 115 / 97
+nodes after surgery, the same leaves after pruning; 0.35 is the default).
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ def _bulk_merge(points: np.ndarray, faces: np.ndarray, eps: float):
 
 
 def collapse_to_graph(
-    points: np.ndarray, faces: np.ndarray, *, premerge: float = 0.2
+    points: np.ndarray, faces: np.ndarray, *, premerge: float = 0.35
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Collapse the triangles of a contracted mesh into a graph.
 

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from armature.errors import InputFormatError, UnsupportedFormatError
+from armature.mesh.arrays import used_vertices
 from armature.mesh.model import Mesh
 from armature.mesh.validate import MAX_FACES, MAX_VERTICES, check_limits, validate_arrays
 
@@ -88,7 +89,7 @@ def select_part(mesh: Mesh, name: str) -> Mesh:
             + (f" (parts: {shown})" if known else " (the file has no named parts)")
         )
     faces = mesh.faces[mesh.parts[name]]
-    used = np.unique(faces)
+    used = used_vertices(faces)
     remap = np.full(len(mesh.vertices), -1, dtype=np.int64)
     remap[used] = np.arange(len(used))
     return Mesh(

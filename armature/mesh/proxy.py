@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from armature.errors import InputFormatError
+from armature.mesh.arrays import unique_ints, used_vertices
 from armature.mesh.model import Mesh
 
 #: Cell of the volumetric envelope, as a fraction of the bounding-box diagonal
@@ -60,7 +61,7 @@ def largest_component(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarr
     face_label = label[faces[:, 0]]
     best = np.bincount(face_label).argmax()
     keep = faces[face_label == best]
-    used = np.unique(keep)
+    used = used_vertices(keep)
     remap = np.full(n, -1, dtype=np.int64)
     remap[used] = np.arange(len(used))
     return vertices[used], remap[keep]
@@ -143,7 +144,7 @@ def _edge_keys(f: np.ndarray) -> np.ndarray:
 
 
 def _euler(v: np.ndarray, f: np.ndarray) -> int:
-    return len(np.unique(f)) - len(np.unique(_edge_keys(f))) + len(f)
+    return len(used_vertices(f)) - len(unique_ints(_edge_keys(f))) + len(f)
 
 
 def _closed_manifold(f: np.ndarray) -> bool:
@@ -153,7 +154,7 @@ def _closed_manifold(f: np.ndarray) -> bool:
         return False
     n = int(f.max()) + 1
     d = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
-    if len(np.unique(d[:, 0] * n + d[:, 1])) != len(d):
+    if len(unique_ints(d[:, 0] * n + d[:, 1])) != len(d):
         return False
     _, count = np.unique(_edge_keys(f), return_counts=True)
     return bool((count == 2).all())
@@ -195,7 +196,7 @@ def _decimate(v: np.ndarray, f: np.ndarray, target_vertices: int, *, keep_genus:
             target_reduction=1.0 - target_faces / len(f),
         )
         v2, f2 = np.asarray(v2, dtype=np.float64) / 100.0, np.asarray(f2, dtype=np.int64)
-        used = np.unique(f2)
+        used = used_vertices(f2)
         if len(used) != len(v2):
             remap = np.full(len(v2), -1, dtype=np.int64)
             remap[used] = np.arange(len(used))
@@ -259,7 +260,7 @@ def clean_mesh(v: np.ndarray, f: np.ndarray, tol: float) -> tuple[np.ndarray, np
     else:
         _, keep = np.unique(fs, axis=0, return_index=True)
     f = f[np.sort(keep)]
-    used = np.unique(f)
+    used = used_vertices(f)
     remap = np.full(len(v), -1, dtype=np.int64)
     remap[used] = np.arange(len(used))
     return v[used], remap[f]
@@ -274,13 +275,13 @@ def topology(f: np.ndarray) -> dict:
     n = int(f.max()) + 1 if len(f) else 0
     _, count = np.unique(e[:, 0] * n + e[:, 1], return_counts=True)
     g = coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
-    comps = int(connected_components(g, directed=False)[0]) - (n - len(np.unique(f)))
+    comps = int(connected_components(g, directed=False)[0]) - (n - len(used_vertices(f)))
     return {
         "boundary_edges": int((count == 1).sum()),
         "non_manifold_edges": int((count > 2).sum()),
         "components": comps,
         "oriented": _closed_manifold(f) if (count == 2).all() else False,
-        "euler": int(len(np.unique(f)) - len(count) + len(f)),
+        "euler": int(len(used_vertices(f)) - len(count) + len(f)),
     }
 
 
