@@ -178,3 +178,33 @@ def test_arms_on_a_girdle_beside_the_neck():
                "RightHip<HipGirdle RightKnee<RightHip RightAnkle<RightKnee")
     assert r["Chest"] == "Chest" and r["Neck"] == "Neck" and r["Hips"] == "Hips"
     assert r["LeftUpperArm"] == "LeftShoulder" and r["LeftUpperLeg"] == "LeftHip"
+
+
+@pytest.mark.parametrize("name, side, token", [
+    ("lShldrBend", "Left", "shldr"),
+    ("rForearmBend", "Right", "forearm"),
+    ("lThighBend", "Left", "thigh"),
+    ("Character1_LeftUpLeg", "Left", "upleg"),
+    ("Bip001 L Forearm", "Left", "forearm"),
+    ("UpperArm.L", "Left", "upperarm"),
+    ("LowerLeg_R", "Right", "lowerleg"),
+])
+def test_parse_more_families(name, side, token):
+    p = parse_name(name)
+    assert (p.side, p.token) == (side, token) and not p.helper
+
+
+def test_daz_genesis_names():
+    r = _roles("hip abdomenLower<hip abdomenUpper<abdomenLower chestLower<abdomenUpper "
+               "chestUpper<chestLower neckLower<chestUpper neckUpper<neckLower head<neckUpper "
+               "lCollar<chestUpper lShldrBend<lCollar lShldrTwist<lShldrBend "
+               "lForearmBend<lShldrTwist lForearmTwist<lForearmBend lHand<lForearmTwist "
+               "rCollar<chestUpper rShldrBend<rCollar rShldrTwist<rShldrBend "
+               "rForearmBend<rShldrTwist rForearmTwist<rForearmBend rHand<rForearmTwist "
+               "pelvis<hip lThighBend<pelvis lThighTwist<lThighBend lShin<lThighTwist "
+               "lFoot<lShin rThighBend<pelvis rThighTwist<rThighBend rShin<rThighTwist "
+               "rFoot<rShin")
+    assert r["LeftCollar"] == "lCollar" and r["LeftUpperArm"] == "lShldrBend"
+    assert r["LeftLowerArm"] == "lForearmBend" and r["LeftWrist"] == "lHand"
+    assert r["LeftUpperLeg"] == "lThighBend" and r["LeftLowerLeg"] == "lShin"
+    assert r["Hips"] == "hip" and r["Chest"] == "chestUpper" and r["Head"] == "head"

@@ -60,7 +60,7 @@ _KINDS = {
     "headtip": "headend", "skull": "headend",
     # arms
     "collar": "collar", "clavicle": "collar", "collarbone": "collar", "clav": "collar",
-    "shoulder": "shoulder",
+    "shoulder": "shoulder", "shldr": "shoulder",
     "arm": "upperarm", "upperarm": "upperarm", "uparm": "upperarm", "humerus": "upperarm",
     "armupper": "upperarm",
     "forearm": "forearm", "lowerarm": "forearm", "loarm": "forearm", "elbow": "forearm",
@@ -83,11 +83,11 @@ _KINDS = {
 _PRIORITY = {"lowerneck": 1, "necklower": 1, "shouldercenter": 1, "neckbase": 1}
 _PREFIXES = re.compile(
     r"^(?:valvebiped[._ ]?|bip0*1[._ ]?|bip[._ ]|j[._]bip[._]|cc[._]base[._]|def[-_.]|org[-_.]|"
-    r"mch[-_.]|jnt[._]|joint[._]|b[._])", re.I)
+    r"mch[-_.]|jnt[._]|joint[._]|b[._]|character\d*[._])", re.I)
 _SIDE_WORD = re.compile(r"left|right", re.I)
 _SIDE_SUFFIX = re.compile(r"[._\- ]([lr])$", re.I)
 _SIDE_PREFIX = re.compile(r"^([lr])[._\- ]", re.I)
-_SIDE_PREFIX_CAMEL = re.compile(r"^([LR])(?=[A-Z][a-z])")
+_SIDE_PREFIX_CAMEL = re.compile(r"^([LR])(?=[A-Z][a-z])|^([lr])(?=[A-Z])")  # LThumb, lShldr
 _SIDE_PREFIX_LOWER = re.compile(r"^([lr])(hand|fingers|thumb|foot|toe|toes|arm|forearm|uparm|"
                                 r"loarm|upleg|loleg|leg|shoulder|collar|clavicle|elbow|wrist|"
                                 r"knee|ankle|hip|hipjoint|index|middle|ring|pinky)\d*$")
@@ -126,7 +126,7 @@ def parse_name(name: str) -> ParsedName:
         for rx in (_SIDE_SUFFIX, _SIDE_PREFIX, _SIDE_PREFIX_CAMEL):
             m = rx.search(n)
             if m:
-                side = "Left" if m.group(1).lower() == "l" else "Right"
+                side = "Left" if (m.group(1) or m.group(2)).lower() == "l" else "Right"
                 n = n[: m.start()] + n[m.end():]
                 break
         else:
@@ -136,8 +136,9 @@ def parse_name(name: str) -> ParsedName:
                 n = n[1:]
     token = re.sub(r"[^a-z0-9]", "", n.lower())
     token = re.sub(r"\d+$", "", token)
-    if re.search(r"roll|twist|share|bend|helper|nub|ik$|pole", token):
+    if re.search(r"roll|twist|share|helper|nub|ik$|pole", token):
         helper = True
+    token = re.sub(r"(?<=.)bend$", "", token)  # Daz Genesis: lShldrBend, lThighBend
     kind = _KINDS.get(token)
     if kind is None and token.endswith("end") and _KINDS.get(token[:-3]) == "head":
         kind = "headend"
