@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -36,7 +37,7 @@ def run(args: argparse.Namespace) -> int:
     from armature.fileio import atomic_output
     from armature.retarget import load_map, retarget
 
-    if args.fps is not None and not args.fps > 0:
+    if args.fps is not None and not (math.isfinite(args.fps) and args.fps > 0):
         raise ArmatureError(f"--fps must be a positive number, got {args.fps}")
     target = read_bvh(args.skeleton).skeleton
     source = read_bvh(args.motion)
