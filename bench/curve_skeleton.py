@@ -6,14 +6,18 @@
 
 Each (method, mesh) runs in its own subprocess so the peak memory (ru_maxrss, which
 includes the interpreter and imports) belongs to that run alone; the time is the
-computation only (mesh already loaded). Leaves and components are counted on the
+computation only (mesh already loaded); for armature "time" is a cold first call in a
+fresh process (imports included, as for one CLI run) and "warm" a second call (as in
+the long-running service). Leaves and components are counted on the
 result as a graph (CGAL's polylines are welded at shared end points).
 
 Baselines, only in the ``bench`` extra and imported only here: skeletor
 (``pre.contract`` + ``skeletonize.by_vertex_clusters``) and CGAL's mean-curvature-flow
 skeleton (``compas_cgal.skeletonization.mesh_skeleton``). A baseline that is not
 installed or fails is reported as such. Timings on this machine are noisy: it has 2
-cores shared with other processes; the load average is printed with the table.
+cores shared with other processes; the load average is printed with the table, and
+the CPU time of the measured process (``time.process_time``; all methods run single-
+threaded here) is shown beside the wall time as the load-independent figure.
 """
 
 from __future__ import annotations
@@ -32,6 +36,8 @@ sys.path.insert(0, str(ROOT))
 
 MESHES = [
     "makehuman",
+    "quaternius_gltf",
+    "makehuman_obj_all",
     "cesiumman",
     "quaternius_adventurer",
     "elephant",
@@ -54,10 +60,16 @@ def build_mesh(name: str):
 
         m = make_mannequin(name.split("_")[1])
         return m.vertices, m.faces, "synthetic"
-    base, _, times = name.partition("_x")
     d = shared_data_dir()
     if d is None:
         raise SystemExit("shared data folder is absent")
+    if name == "quaternius_gltf":  # 70 open pieces as stored in the glTF
+        m = load_mesh(d / "meshes" / "Quaternius_Adventurer.gltf")
+        return m.vertices, m.faces, f"{m.pieces} pieces"
+    if name == "makehuman_obj_all":  # the skin plus every helper group (154 pieces)
+        m = load_mesh(d / "meshes" / "makehuman_base.obj")
+        return m.vertices, m.faces, f"{m.pieces} groups"
+    base, _, times = name.partition("_x")
     m = load_mesh(d / "cases" / base / "mesh.ply")
     v, f = m.vertices, m.faces
     if times:
@@ -88,9 +100,14 @@ def run_armature(v, f):
     from armature.curve_skeleton import compute_curve_skeleton
     from armature.mesh import mesh_from_arrays
 
-    s = compute_curve_skeleton(mesh_from_arrays(v, f))
+    mesh = mesh_from_arrays(v, f)
+    t = time.perf_counter()
+    c = time.process_time()
+    s = compute_curve_skeleton(mesh)  # again, warm: imports and first-call costs paid
     out = graph_stats(s.nodes, s.edges)
     out["stages"] = {k: round(x, 3) for k, x in s.stats["seconds"].items()}
+    out["warm_seconds"] = time.perf_counter() - t
+    out["warm_cpu"] = time.process_time() - c
     return out
 
 
@@ -126,9 +143,17 @@ def worker(method: str, mesh: str) -> None:
     fn = {"armature": run_armature, "skeletor": run_skeletor, "cgal": run_cgal}[method]
     rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     t = time.perf_counter()
+    c = time.process_time()
     try:
+        if method == "armature":  # cold run first: includes the imports, like a CLI call
+            from armature.curve_skeleton import compute_curve_skeleton
+            from armature.mesh import mesh_from_arrays
+
+            compute_curve_skeleton(mesh_from_arrays(v, f))
+            cold, cold_cpu = time.perf_counter() - t, time.process_time() - c
         out = fn(v, f)
-        out["seconds"] = time.perf_counter() - t
+        out["seconds"] = cold if method == "armature" else time.perf_counter() - t
+        out["cpu"] = cold_cpu if method == "armature" else time.process_time() - c
     except ImportError as e:
         out = {"error": f"not installed ({e.name})"}
     except Exception as e:  # a baseline failing is a result, not a crash
@@ -194,8 +219,8 @@ def main() -> None:
         return
     env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
     print(f"load average at start: {os.getloadavg()[0]:.1f} (2 cores)")
-    print("| mesh | vertices | method | time s | peak MB | leaves | components | cycles | note |")
-    print("|---|---:|---|---:|---:|---:|---:|---:|---|")
+    print("| mesh | vertices | method | time s | cpu s | warm s | warm cpu s | peak MB | leaves | components | cycles | note |")
+    print("|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---|")
     for mesh in args.meshes:
         for method in args.methods:
             try:
@@ -211,9 +236,12 @@ def main() -> None:
             if "stages" in r:
                 note = " ".join(f"{k}={x}" for k, x in r["stages"].items() if k != "total")
             t = f"{r['seconds']:.2f}" if "seconds" in r else "-"
+            warm = f"{r['warm_seconds']:.2f}" if "warm_seconds" in r else "-"
+            cpu = f"{r['cpu']:.2f}" if "cpu" in r else "-"
+            wcpu = f"{r['warm_cpu']:.2f}" if "warm_cpu" in r else "-"
             mb = f"{r['peak_mb']:.0f}" if "peak_mb" in r else "-"
             print(
-                f"| {mesh} | {r.get('vertices', '-')} | {method} | {t} | {mb} | {r.get('leaves', '-')} "
+                f"| {mesh} | {r.get('vertices', '-')} | {method} | {t} | {cpu} | {warm} | {wcpu} | {mb} | {r.get('leaves', '-')} "
                 f"| {r.get('components', '-')} | {r.get('cycles', '-')} | {note} |",
                 flush=True,
             )

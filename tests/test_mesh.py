@@ -245,3 +245,48 @@ def test_shared_meshes_load(shared_data):
     np.testing.assert_allclose(cesium.vertices.max(0), ccase.vertices.max(0), atol=1e-5)
     fert = prepare_proxy(load_mesh(shared_data / "meshes" / "libigl_fertility.off"))
     assert fert.genus == 4 and not fert.enveloped
+
+
+def test_gltf_mixed_rigid_and_skinned_share_the_scene_space(tmp_path):
+    """Rigid pieces get their node transform; skinned ones are posed at rest by their joints."""
+    pos = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], dtype="<f4")
+    idx = np.array([0, 1, 2], dtype="<u2")
+    joints = np.zeros((3, 4), dtype="<u1")
+    weights = np.tile(np.array([1, 0, 0, 0], dtype="<f4"), (3, 1))
+    ibm = np.eye(4, dtype="<f4")
+    ibm[3, 1] = -2.0  # column-major translation (0, -2, 0): the joint's bind position is y=2
+    blob = pos.tobytes() + idx.tobytes() + b"\0\0" + joints.tobytes() + weights.tobytes() + ibm.tobytes()
+    views = [(0, 36), (36, 6), (44, 12), (56, 48), (104, 64)]
+    doc = {
+        "asset": {"version": "2.0"},
+        "scenes": [{"nodes": [0, 1, 2]}],
+        "nodes": [
+            {"mesh": 0, "translation": [5, 0, 0]},  # rigid
+            {"mesh": 1, "skin": 0, "translation": [100, 100, 100]},  # transform ignored
+            {"translation": [0, 10, 0]},  # the joint, at y=10 in the rest pose
+        ],
+        "skins": [{"joints": [2], "inverseBindMatrices": 4}],
+        "meshes": [
+            {"name": "rigid", "primitives": [{"attributes": {"POSITION": 0}, "indices": 1}]},
+            {"name": "skinned", "primitives": [
+                {"attributes": {"POSITION": 0, "JOINTS_0": 2, "WEIGHTS_0": 3}, "indices": 1}]},
+        ],  # fmt: skip
+        "accessors": [
+            {"bufferView": 0, "componentType": 5126, "count": 3, "type": "VEC3"},
+            {"bufferView": 1, "componentType": 5123, "count": 3, "type": "SCALAR"},
+            {"bufferView": 2, "componentType": 5121, "count": 3, "type": "VEC4"},
+            {"bufferView": 3, "componentType": 5126, "count": 3, "type": "VEC4"},
+            {"bufferView": 4, "componentType": 5126, "count": 1, "type": "MAT4"},
+        ],
+        "bufferViews": [{"buffer": 0, "byteOffset": o, "byteLength": n} for o, n in views],
+        "buffers": [{"byteLength": len(blob), "uri": "data:application/octet-stream;base64,"
+                     + base64.b64encode(blob).decode()}],  # fmt: skip
+    }
+    p = tmp_path / "mixed.gltf"
+    p.write_text(json.dumps(doc))
+    m = load_mesh(p)
+    rigid = m.vertices[np.unique(m.faces[m.parts["rigid"]])]
+    skinned = m.vertices[np.unique(m.faces[m.parts["skinned"]])]
+    np.testing.assert_allclose(rigid, pos + [5, 0, 0])
+    np.testing.assert_allclose(skinned, pos + [0, 8, 0])  # joint moved from y=2 to y=10
+    assert m.pieces == 2

@@ -143,7 +143,8 @@ def contract(
     the surface area falls below this fraction of the original; max_wl_factor: W_L stops
     growing at wl0·max_wl_factor; laplacian: "robust" (default) or "cotangent" (fixed
     pattern, unstable past a few iterations); solver: "qdldl" (default), "superlu" or "pcg". progress(iteration,
-    fraction of the log-area target reached) is called after each iteration.
+    fraction done: of the iteration cap or of the log-area target, whichever is further)
+    is called after each iteration.
     """
     t0 = time.perf_counter()
     v_in = np.asarray(vertices, dtype=np.float64)
@@ -193,7 +194,8 @@ def contract(
             }
         )
         if progress is not None:
-            progress(it, min(1.0, -math.log(max(area, 1e-300)) / target_log))
+            done = max(it / max_iterations, -math.log(max(area, 1e-300)) / target_log)
+            progress(it, min(1.0, done))
         if area < area_ratio:
             stop = "area_ratio"
             break

@@ -4,7 +4,7 @@ The body is a smooth union of tapered capsules (with elliptic cross-sections for
 torso, hands and feet) around the bone axes of the canonical 17-joint skeleton of
 CONVENTIONS.md. Its signed distance field is sampled on a regular grid, triangulated with
 marching cubes (scikit-image, Lewiner: a closed, manifold, watertight surface) and
-decimated with pymeshlab's quadric edge collapse to a few thousand vertices.
+decimated by quadric edge collapse (topology kept) to a few thousand vertices.
 
 Conventions: metres, +Y up, the character faces +Z, its own left is at +X, the soles
 touch y = 0 and the top of the head is at y = ``height`` (before :func:`transform`).
@@ -334,26 +334,12 @@ def _signed_volume(v: np.ndarray, f: np.ndarray) -> float:
 
 
 def _decimate(verts: np.ndarray, faces: np.ndarray, target_vertices: int):
-    """Quadric edge collapse (pymeshlab) keeping topology, to about ``target_vertices``."""
-    import pymeshlab
+    """Quadric decimation keeping the topology (the proxy's checked fast-simplification,
+    pymeshlab's topology-preserving collapse as its fallback), to ~``target_vertices``."""
+    from armature.mesh.proxy import _decimate as decimate_checked
 
-    ms = pymeshlab.MeshSet()
-    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=verts, face_matrix=faces.astype(np.int32)))
-    ms.meshing_decimation_quadric_edge_collapse(
-        targetfacenum=int(2 * target_vertices - 4),
-        qualitythr=0.5,
-        preservetopology=True,
-        optimalplacement=True,
-        planarquadric=True,
-        autoclean=True,
-    )
-    ms.meshing_remove_unreferenced_vertices()
-    m = ms.current_mesh()
-    m.compact()
-    return (
-        np.ascontiguousarray(m.vertex_matrix(), dtype=np.float64),
-        np.ascontiguousarray(m.face_matrix(), dtype=np.int64),
-    )
+    v, f, _ = decimate_checked(verts, faces, target_vertices)
+    return v, f
 
 
 def _nearest_part(verts: np.ndarray, prims: list[_Primitive]) -> np.ndarray:
