@@ -347,3 +347,21 @@ def test_rotation_order_avoids_gimbal_lock(tmp_path):
     angles = motion_euler(back)[:, j]
     assert np.abs(np.diff(angles, axis=0)).max() < 10.0
     assert segment_error(src, back) < 0.5
+
+
+def test_a_motion_lying_on_the_floor_is_not_stood_up():
+    """A body lying on its back and sliding along the floor (feet first, along +Z): its mean
+    hips→neck direction is horizontal, but the world's up is still +Y."""
+    skel = body("T")
+    F = 40
+    rot = np.zeros((F, skel.num_joints, 4))
+    rot[..., 3] = 1
+    rot[:, 0] = Rotation.from_euler("x", [-90], degrees=True).as_quat()  # head towards -Z
+    tr = np.broadcast_to(skel.offsets, (F, skel.num_joints, 3)).copy()
+    tr[:, 0] = np.stack([np.zeros(F), np.full(F, 10.0), np.linspace(0, 300, F)], 1)
+    src = Motion(skel, 1 / 30, rot, tr)
+    out, report = retarget(body("A", 1.5, up="z"), src)
+    assert report["source_up"] == "+y" and report["target_up"] == "+z"
+    hips = forward_kinematics(out)[0][:, 0]
+    assert np.ptp(hips[:, 2]) < 1e-6  # slides along the floor, does not rise
+    assert segment_error(src, out) < 0.5

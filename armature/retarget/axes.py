@@ -1,7 +1,8 @@
 """Up and facing of a skeleton, found from its geometry, and the rotation between worlds.
 
 Up is the direction from the hips to the neck (head, chest), averaged over the frames of a
-motion or taken from a skeleton's rest pose; right is the line from the left to the right
+motion (see :func:`motion_up` for motions that are not upright) or taken from a skeleton's
+rest pose; right is the line from the left to the right
 thigh (or shoulder). A direction within 25° of a coordinate axis is snapped onto it, since
 files are written with axis-aligned worlds and a 5° lean of an A-pose spine must not tilt
 the floor. Forward is ``up × right`` (right-handed; a Y-up character facing +Z has its
@@ -62,6 +63,24 @@ def body_axes(positions: np.ndarray, roles: dict[str, int]) -> tuple[np.ndarray,
     if right is None:
         raise ValueError("a left/right pair of thighs or shoulders is needed to find facing")
     return up, right
+
+
+def motion_up(pos: np.ndarray, rest: np.ndarray, roles: dict[str, int]) -> np.ndarray:
+    """World up of a motion (F, J, 3) whose rest pose is ``rest`` (J, 3): the body's mean
+    up over the frames, snapped to an axis; when that disagrees with the rest pose's up,
+    the one along which the body's lowest point stays the more level (a floor) wins, so a
+    crawl or a lie-down is not stood up, and a file whose rest pose lies in another axis
+    convention than its motion is still read right."""
+    up_motion = snap(body_axes(pos, roles)[0])
+    up_rest = snap(body_axes(rest, roles)[0])
+    if np.allclose(up_motion, up_rest) or len(pos) < 2:
+        return up_motion
+
+    def unevenness(up):
+        low = (pos @ up).min(axis=1)
+        return float(np.std(low))
+
+    return up_rest if unevenness(up_rest) < 0.5 * unevenness(up_motion) else up_motion
 
 
 def world_frame(up: np.ndarray, right: np.ndarray) -> np.ndarray:

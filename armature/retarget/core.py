@@ -260,7 +260,7 @@ def retarget(target: Skeleton, source: Motion, *, mapping=None, in_place: bool =
 
     try:
         up_t, right_t = axes.body_axes(rest_t, roles_t)
-        up_s, _ = axes.body_axes(pos_s, roles_s)
+        up_s = axes.motion_up(pos_s, rest_s, roles_s)
         _, right_s = axes.body_axes(rest_s, roles_s)
     except ValueError as e:
         raise NotHumanError(f"cannot find up and facing: {e}") from None
