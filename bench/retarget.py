@@ -6,7 +6,7 @@
 2. Foot skate: for every shared BVH motion and Kinect recording (converted by
    ``armature.motion.convert_file``), the mean horizontal ankle speed of the target
    during the source's foot contacts, in cm/frame, before and after ``feet="lock"``, and
-   the segment-direction error added by the lock.
+   the change of the report's mean bone-direction error (degrees) the lock causes.
 
 Targets are built from the artist joints of ../shared/data/cases/{makehuman,cesiumman}
 (decimetres Y-up and metres Z-up) with ``skeleton_from_positions``, or from
