@@ -537,3 +537,11 @@ def test_short_orders_refuse_rotations_they_cannot_hold():
     assert same_rotation(parse_bvh(text).rotations[0, 0], rx[0, 0], atol=1e-9)
     with pytest.raises(ValueError, match="unknown joint"):
         skeleton_from_positions(["a"], [-1], [[0, 0, 0]], end_sites={"b": [0, 1, 0]})
+
+
+def test_two_axis_order_beyond_90_degrees():
+    # Rz(30) · Rx(150): scipy's principal ZXY decomposition puts 180° on the unlisted Y
+    q = euler_to_quat(np.array([[30.0, 150.0], [-100.0, -120.0]]), "ZX")
+    e = quat_to_euler(q, "ZX")
+    assert same_rotation(euler_to_quat(e, "ZX"), q, atol=1e-12)
+    np.testing.assert_allclose(e, [[30, 150], [-100, -120]], atol=1e-9)

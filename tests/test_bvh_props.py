@@ -131,3 +131,38 @@ def test_resample_keeps_endpoints_and_unit_quaternions(m, fps):
     np.testing.assert_allclose(np.linalg.norm(r.rotations, axis=-1), 1.0, atol=1e-12)
     assert same_rotation(r.rotations[0], m.rotations[0], atol=1e-12)
     np.testing.assert_allclose(r.translations[0], m.translations[0])
+
+
+def _all_compiled():
+    """Every compiled kernel on, whatever the input size."""
+    from contextlib import ExitStack
+    from unittest import mock
+
+    from armature.bvh import euler, fk, parse, write
+
+    stack = ExitStack()
+    for mod, name in ((parse, "_FAST_MIN_BYTES"), (parse, "_FAST_MIN_JOINT_FRAMES"),
+                      (euler, "_COMPILED_MIN_JOINT_FRAMES"), (fk, "_COMPILED_MIN_JOINT_FRAMES"),
+                      (write, "_COMPILED_MIN_VALUES")):
+        stack.enter_context(mock.patch.object(mod, name, 0))
+    return stack
+
+
+@SETTINGS
+@given(motions())
+def test_compiled_kernels_agree_with_numpy(m):
+    text = format_bvh(m)
+    back = parse_bvh(text)
+    pos, rot = forward_kinematics(back)
+    with _all_compiled():
+        text_c = format_bvh(m)
+        back_c = parse_bvh(text_c)
+        pos_c, rot_c = forward_kinematics(back_c)
+        uncached = Motion(m.skeleton, m.frame_time, m.rotations, m.translations)  # fresh angles
+        fresh_c = format_bvh(uncached)
+    assert text_c == text
+    np.testing.assert_array_equal(back_c.translations, back.translations)
+    assert same_rotation(back_c.rotations, back.rotations, atol=1e-15)
+    np.testing.assert_allclose(pos_c, pos, rtol=0, atol=1e-12 * _scale(m))
+    assert same_rotation(rot_c, rot, atol=1e-12)
+    assert fresh_c == format_bvh(uncached)

@@ -120,6 +120,13 @@ def quat_to_euler(q: np.ndarray, order: str) -> np.ndarray:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)  # gimbal lock: handled by the caller
         e = Rotation.from_quat(q.reshape(-1, 4)).as_euler(_complete(order), degrees=True)
+    if len(order) == 2:
+        # of the two decompositions, the one whose unlisted third angle vanishes (scipy's
+        # principal one has it at ±180° when the middle angle is beyond ±90°)
+        alt = e + np.array([180.0, 0.0, 180.0])
+        alt[:, 1] = 180.0 - e[:, 1]
+        use_alt = np.abs(_wrap(alt[:, 2])) < np.abs(_wrap(e[:, 2]))
+        e = _wrap(np.where(use_alt[:, None], alt, e))
     return e[:, : len(order)].reshape(shape + (len(order),))
 
 
