@@ -18,8 +18,8 @@ CASES = {
         TINY.replace("JOINT Spine\n  {\n", "JOINT Spine\n"),
         7, r"expected '\{' after JOINT Spine, found 'OFFSET'"),
     "missing closing brace": (
-        TINY.replace("  }\n}\nMOTION", "  }\nMOTION"),
-        15, r"expected '\}' closing ROOT Hips \(opened at line 2\) before MOTION"),
+        TINY.replace("  }\n}\nMOTION", "  }\n\n\nMOTION"),
+        17, r"expected '\}' closing ROOT Hips \(opened at line 2\) before MOTION"),
     "unmatched closing brace": (
         TINY.replace("}\nMOTION", "}\n}\nMOTION"),
         16, r"found '\}' with no open ROOT, JOINT or End Site"),

@@ -86,8 +86,8 @@ def _parse(text: str | bytes, source: str, stacklevel: int) -> Motion:
         data = data.replace(b"\r", b"\n")  # classic Mac line ends
     m = _MOTION_RE.search(data)
     header_bytes = data[: m.start()] if m else data
-    skeleton = _HierarchyParser(_decode(header_bytes), source).parse(motion_found=m is not None)
     motion_line = header_bytes.count(b"\n") + 1
+    skeleton = _HierarchyParser(_decode(header_bytes), source).parse(motion_line if m else None)
     return _parse_motion(data, m.end(), motion_line, skeleton, source, stacklevel)
 
 
@@ -136,7 +136,9 @@ class _HierarchyParser:
     def fail(self, line: int, what: str) -> None:
         raise BVHParseError(f"{self.source}: line {line}: {what}")
 
-    def parse(self, motion_found: bool) -> Skeleton:
+    def parse(self, motion_line: int | None) -> Skeleton:
+        """The Skeleton; ``motion_line`` is the MOTION keyword's line (None if absent)."""
+        motion_found = motion_line is not None
         toks = self.tokens
         if not toks or toks[0][0].upper() != "HIERARCHY":
             found = f"found {toks[0][0]!r}" if toks else "the file is empty"
@@ -259,7 +261,7 @@ class _HierarchyParser:
             where = "MOTION" if motion_found else "the end of the file"
             opened_at = stack[-1][3]
             self.fail(
-                self.last_line + (1 if motion_found else 0),
+                motion_line if motion_found else self.last_line,
                 f"expected '}}' closing {self._what(stack[-1], names)} (opened at line {opened_at}) before {where}",
             )
         if not names:
