@@ -346,3 +346,24 @@ def test_retarget_is_cached_with_a_strong_etag(tmp_path, shared_data):
     assert_problem(client.get(q), 404)  # the hot cache does not outlive its inputs
     with session_scope(settings.resolved_database_url) as s:
         assert s.query(RetargetEntry).count() == 0
+
+
+def test_a_runner_presumed_dead_cannot_touch_its_successor(client, settings):
+    job_id = post_bvh(client).json()["id"]
+    url = settings.resolved_database_url
+    with session_scope(url) as s:  # attempt 1 starts elsewhere, then goes silent
+        assert J.claim(s, job_id, settings, pid=999_999)[0] == "run"
+        s.get(Job, job_id).heartbeat_at = J.utcnow() - timedelta(seconds=60)
+    assert run_job(settings, job_id) == "succeeded"  # attempt 2 takes over and finishes
+    done = client.get(f"/v1/motions/{job_id}").json()
+    assert done["attempts"] == 2
+    keys = [a["href"] for a in done["artifacts"]]
+    assert keys and all("/a2/" not in k for k in keys)  # hrefs stay stable…
+    with session_scope(url) as s:
+        arts = s.get(Job, job_id).artifacts
+        assert all(a["key"].startswith(f"jobs/{job_id}/a2/") for a in arts.values())  # …keys per attempt
+        # the late attempt 1 can neither overwrite the record nor its files
+        assert not J.finish(s, job_id, 999_999, status="failed", error={"title": "x"})
+        assert not J.heartbeat(s, job_id, 999_999)
+    assert client.get(f"/v1/motions/{job_id}").json()["status"] == "succeeded"
+    assert client.get(done["links"]["motion.bvh"]).content == TINY_BVH.encode()

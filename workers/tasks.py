@@ -109,7 +109,11 @@ def execute(job_id: str, settings=None) -> str:
         if verdict != "run":
             return job.status if job is not None else "missing"
         kind, params, input_key, ext = job.kind, dict(job.params), job.input_key, _ext(job)
-    log.info("job %s (%s): running, attempt %s", job_id, kind, job.attempts)
+        attempt = job.attempts
+    # each attempt writes under its own prefix: a runner presumed dead that wakes up late
+    # can only ever remove its own files, never those of the attempt that replaced it
+    prefix = f"jobs/{job_id}/a{attempt}"
+    log.info("job %s (%s): running, attempt %s", job_id, kind, attempt)
     storage = get_storage(settings)
     settings.tmp_dir.mkdir(parents=True, exist_ok=True)
     work = Path(tempfile.mkdtemp(prefix=f"job-{job_id[:8]}-", dir=settings.tmp_dir))
@@ -125,7 +129,7 @@ def execute(job_id: str, settings=None) -> str:
             result, files = RUNNERS[kind](input_path, params, work, progress)
             progress("storing", 0.99)
             for name, path in files.items():
-                stored = storage.put_file(f"jobs/{job_id}/{name}", path)
+                stored = storage.put_file(f"{prefix}/{name}", path)
                 artifacts[name] = {"key": stored.key, "sha256": stored.sha256,
                                    "size": stored.size,
                                    "media_type": J.MEDIA.get(Path(name).suffix, "application/octet-stream")}
@@ -140,7 +144,7 @@ def execute(job_id: str, settings=None) -> str:
     except JobCanceled:
         log.info("job %s: canceled while running", job_id)
         with contextlib.suppress(Exception):
-            storage.delete_prefix(f"jobs/{job_id}")
+            storage.delete_prefix(prefix)
         shutil.rmtree(work, ignore_errors=True)
         return JobStatus.canceled
     except ArmatureError as e:
@@ -160,9 +164,9 @@ def execute(job_id: str, settings=None) -> str:
     with session_scope(url) as s:
         ok = J.finish(s, job_id, pid, status=status, result=result, error=error,
                       artifacts=artifacts)
-    if not ok:  # canceled (or taken over) meanwhile: drop what we stored
+    if not ok:  # canceled (or taken over) meanwhile: drop what this attempt stored
         with contextlib.suppress(Exception):
-            storage.delete_prefix(f"jobs/{job_id}")
+            storage.delete_prefix(prefix)
         return "canceled"
     log.info("job %s: %s", job_id, status)
     return status
