@@ -101,8 +101,8 @@ def build_tree(nodes, edges, radius, *, points=None, vertex_node=None,
     """Make the curve skeleton a tree and prune short spurs down to its extremities.
 
     nodes (N, 3), edges (E, 2) int, radius (N,) in mesh units. Pieces are joined by their
-    closest nodes, loops are opened with a minimum spanning tree (the longest edge of each
-    loop goes), then leaf branches are pruned least significant first. A branch's
+    closest nodes, loops are opened at their longest-for-its-radius edge, then leaf
+    branches are pruned least significant first. A branch's
     *protrusion* is how far the surface it carries reaches beyond its junction's sphere:
     ``max |p - junction| - radius(junction)`` over the surface points ``points`` (V, 3)
     mapped to the branch by ``vertex_node`` (V,), or, without a surface, the branch length
@@ -119,9 +119,6 @@ def build_tree(nodes, edges, radius, *, points=None, vertex_node=None,
     if len(edges):
         edges = np.unique(np.sort(edges, axis=1), axis=0)
     edges, ncomp = _join_components(nodes, edges)
-    full = _edge_matrix(n, edges, nodes)
-    mst = csgraph.minimum_spanning_tree(full)
-    adj = (mst + mst.T).tocsr()
     loops = len(edges) - (n - 1)
 
     rad = np.where(np.isfinite(radius) & (radius > 0), radius, np.nan)
@@ -129,6 +126,22 @@ def build_tree(nodes, edges, radius, *, points=None, vertex_node=None,
         rad = np.full(n, 1e-9)
     else:
         rad = np.where(np.isnan(rad), np.nanmedian(rad), rad)
+
+    # Loops (a hand resting on a hip, an arm against the body) are opened at the edge that
+    # is longest for its thickness (weight length / min radius, so the minimum spanning
+    # tree drops it): a contact bridge between a thin wrist and a thigh goes, a long but
+    # thick torso edge stays.
+    full = _edge_matrix(n, edges, nodes)
+    if loops > 0:
+        length = np.linalg.norm(nodes[edges[:, 0]] - nodes[edges[:, 1]], axis=1)
+        thin = (length + 1e-12 * float(np.ptp(nodes))) / np.maximum(
+            np.minimum(rad[edges[:, 0]], rad[edges[:, 1]]), 1e-300)
+        w = sp.coo_matrix((thin, (edges[:, 0], edges[:, 1])), shape=(n, n))
+        keep = csgraph.minimum_spanning_tree((w + w.T).tocsr()).tocoo()
+        adj = _edge_matrix(n, np.stack([keep.row, keep.col], axis=1), nodes)
+    else:
+        mst = csgraph.minimum_spanning_tree(full)
+        adj = (mst + mst.T).tocsr()
 
     alive = np.ones(n, dtype=bool)
     owner = np.arange(n)

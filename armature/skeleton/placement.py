@@ -125,8 +125,12 @@ def place_joints(tree: Tree, body: Body, points: np.ndarray, faces: np.ndarray,
     curve-skeleton node.
     """
     up, fw, lf = body.up, body.forward, body.left
-    P = np.asarray(points, dtype=np.float64)
-    part = _segment_vertices(tree, body, vertex_node)
+    verts = np.asarray(points, dtype=np.float64)
+    vpart = _segment_vertices(tree, body, vertex_node)
+    # Slices, rings and centroids are taken over the vertices plus an area-uniform sample
+    # of the surface (labelled like their nearest vertex): a low-poly or unevenly
+    # decimated mesh has too few, too unevenly spread vertices for them on its own.
+    P, part = _dense_surface(verts, np.asarray(faces, dtype=np.int64), vpart)
     y = P @ up
     floor, top = float(y.min()), float(y.max())
     H = top - floor
@@ -193,7 +197,7 @@ def place_joints(tree: Tree, body: Body, points: np.ndarray, faces: np.ndarray,
     mid_lat = 0.5 * (lat_l + lat_r)
     # rays start above the lower ankle: with a raised leg the other one still stands
     ankle_low = min(float(joints["LeftAnkle"] @ up), float(joints["RightAnkle"] @ up))
-    crotch = _crotch_height(P, faces, part, up, fw, lf, mid_lat, ankle_low, floor, H)
+    crotch = _crotch_height(verts, faces, vpart, up, fw, lf, mid_lat, ankle_low, floor, H)
     # thighs that touch (a heavy body, a low-poly one) stop the rays at the contact, low
     # down: then the curve skeleton's leg junction, if higher, is the better guess
     if crotch < floor + 0.38 * H:
@@ -226,10 +230,15 @@ def place_joints(tree: Tree, body: Body, points: np.ndarray, faces: np.ndarray,
     T = P[part == 0]
     ty = T @ up
 
+    # the trunk's centre line: slices of torso and leg surface (the pelvis belongs to
+    # whichever the curve skeleton gave it), never of the arms
+    trunk = P[np.isin(part, (0, 4, 5))]
+    trunk_y = trunk @ up
+
     def torso_centre(h0: float) -> np.ndarray:
-        sl = T[np.abs(ty - h0) < 0.02 * H]
+        sl = trunk[np.abs(trunk_y - h0) < 0.02 * H]
         if len(sl) < 5:
-            sl = T[np.argsort(np.abs(ty - h0))[:20]]
+            sl = trunk[np.argsort(np.abs(trunk_y - h0))[:20]]
         c = frame(sl.mean(0))
         return from_frame(np.array([c[0], c[1], h0]))
 
@@ -261,6 +270,13 @@ def place_joints(tree: Tree, body: Body, points: np.ndarray, faces: np.ndarray,
         k = np.flatnonzero(lat_along >= half_w)
         s_sh = float(grid[k[0]]) if len(k) else 0.2 * line.length
         s_sh = float(np.clip(s_sh, 0.05 * line.length, 0.35 * line.length))
+        # arms hanging down: the centre line rises from the chest to the top of the
+        # shoulder and then falls along the arm, and the torso outline is only met on the
+        # way down; the joint is at the top of that arch, not on the upper arm
+        heights = np.array([line.at(x) @ up for x in grid])
+        apex = int(np.argmax(np.where(grid <= 0.4 * line.length, heights, -np.inf)))
+        if heights[apex] - line.at(s_sh) @ up > 0.04 * H and grid[apex] < s_sh:
+            s_sh = float(grid[apex])
         shoulder = line.at(s_sh)
         # wrist: where the hand begins — the narrowest cross-section of the distal arm just
         # before the cross-section widens by a third (the palm); without such a jump, the
@@ -298,6 +314,20 @@ def place_joints(tree: Tree, body: Body, points: np.ndarray, faces: np.ndarray,
             c0 = rings.mean(0)
             axis = np.linalg.svd(rings - c0)[2][0]
             shoulder = c0 + axis * float((shoulder - c0) @ axis)
+        # ... and about one upper-arm radius below the top of the shoulder's surface: a
+        # curve skeleton whose arm leaves the chest low (arms hanging down) would put it
+        # on the upper arm otherwise, so raise it (never lower it) to that level
+        prox = V[(s_all > s_sh) & (s_all < s_sh + 0.3 * (s_w - s_sh))]
+        if len(prox) >= 6 and len(rings) >= 3:
+            rel = prox - c0
+            arm_r = float(np.median(np.linalg.norm(rel - np.outer(rel @ axis, axis), axis=1)))
+            sc = frame(shoulder)
+            cap = (part != 1) & (np.abs(P @ lf - sc[0]) < 0.015 * H) & \
+                (np.abs(P @ fw - sc[1]) < 0.05 * H) & (y < sc[2] + 0.15 * H)
+            if cap.sum() >= 3:
+                lift = float(y[cap].max()) - arm_r - sc[2]
+                if lift > 0:
+                    shoulder = shoulder + min(lift, 0.05 * H) * up
         elbow = _limb_middle(line, s_sh, s_w, shoulder, wrist, V)
         joints[f"{side}Shoulder"] = shoulder
         joints[f"{side}Elbow"] = elbow
@@ -321,7 +351,7 @@ def place_joints(tree: Tree, body: Body, points: np.ndarray, faces: np.ndarray,
     head_lat = float(np.median(Hd[Hd @ up > top_h - 0.05 * H] @ lf)) if len(Hd) else \
         float(head_top @ lf)
     column = np.abs(HT @ lf - head_lat) < 0.12 * H
-    hs = np.linspace(sh_h, top_h - 0.08 * H, 40)
+    hs = np.linspace(sh_h - 0.04 * H, top_h - 0.08 * H, 44)
     widths = []
     for h0 in hs:
         sl = HT[column & (np.abs(hty - h0) < 0.007 * H)]
@@ -367,6 +397,19 @@ def place_joints(tree: Tree, body: Body, points: np.ndarray, faces: np.ndarray,
             c[1] = 0.7 * hips_f[1] + 0.3 * sh_mid[1]
         joints[name] = from_frame(c)
     return joints, ends
+
+
+def _dense_surface(V: np.ndarray, F: np.ndarray, label: np.ndarray, n: int = 30000):
+    """Vertices plus ``n`` area-uniform surface samples (fixed seed), with the label of
+    each sample's nearest vertex: (points (V + n, 3), labels (V + n,))."""
+    import trimesh
+    from scipy.spatial import cKDTree
+
+    if len(F) == 0:
+        return V, label
+    S = trimesh.sample.sample_surface(trimesh.Trimesh(V, F, process=False), n, seed=0)[0]
+    near = cKDTree(V).query(S)[1]
+    return np.vstack([V, S]), np.concatenate([label, label[near]])
 
 
 def _between(p0: np.ndarray, p1: np.ndarray, pts: np.ndarray) -> Polyline:
