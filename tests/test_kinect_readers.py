@@ -192,3 +192,15 @@ def test_real_recordings(shared_data):
         assert np.nanmedian(head[:, 1] - hips[:, 1]) > 0.3, rel  # Y up, metres
     zero = read_recording(k / "msr_action3d/a13_s09_e02_skeleton3D.txt")
     assert (zero.confidence == MISSING).all() and zero.body_frame_counts() == {}
+
+
+def test_recording_does_not_modify_the_callers_arrays():
+    from armature.kinect import Recording
+
+    pos = np.ones((2, 1, 3))
+    conf = np.array([[TRACKED], [MISSING]], dtype=np.uint8)
+    rec = Recording(pos, conf, [0, 1], ["Hips"], [-1], [0, 0], [0, 1])
+    assert np.isnan(rec.positions[1]).all() and np.all(pos == 1.0)
+    pos[0] = np.nan
+    assert Recording(pos, np.full((2, 1), TRACKED), [0, 1], ["Hips"], [-1], [0, 0],
+                     [0, 1]).confidence[0, 0] == MISSING

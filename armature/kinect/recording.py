@@ -45,12 +45,13 @@ class Recording:
     source_joint_names: list[str] = field(default_factory=list)
 
     def __post_init__(self) -> None:
-        self.positions = np.asarray(self.positions, dtype=np.float64)
+        # copies: the consistency fixes below must not write into the caller's arrays
+        self.positions = np.array(self.positions, dtype=np.float64)
         F = self.positions.shape[0]
         J = len(self.joint_names)
         if self.positions.shape != (F, J, 3):
             raise ValueError(f"positions must be (F, {J}, 3), got {self.positions.shape}")
-        self.confidence = np.asarray(self.confidence, dtype=np.uint8).reshape(F, J)
+        self.confidence = np.array(self.confidence, dtype=np.uint8).reshape(F, J)
         self.timestamps = np.asarray(self.timestamps, dtype=np.float64).reshape(F)
         self.parents = np.asarray(self.parents, dtype=np.int64).reshape(J)
         self.body_ids = np.asarray(self.body_ids, dtype=np.int64).reshape(F)
