@@ -80,3 +80,14 @@ def test_viewer_page_is_served_by_the_app(jobs):
     assert f"/v1/skeletons/{sid}/rigged.glb?motion={mid}" in r.text
     assert client.get("/v1/view/assets/viewer.js").status_code == 200
     assert "/v1/skeletons/{job_id}/rigged.glb" in client.get("/openapi.json").json()["paths"]
+
+
+def test_retarget_as_glb(jobs):
+    client, sid, mid, _ = jobs
+    r = client.get("/v1/retarget", params={"skeleton": sid, "motion": mid, "format": "glb"})
+    assert r.status_code == 200, r.text
+    assert r.headers["content-type"] == "model/gltf-binary"
+    same = client.get(f"/v1/skeletons/{sid}/rigged.glb", params={"motion": mid})
+    assert same.content == r.content and same.headers["etag"] == r.headers["etag"]
+    bvh = client.get("/v1/retarget", params={"skeleton": sid, "motion": mid})
+    assert bvh.status_code == 200 and bvh.content.startswith(b"HIERARCHY")

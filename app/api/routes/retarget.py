@@ -88,7 +88,8 @@ def _finished(session: Session, kind: JobKind, job_id: str, artifact: str) -> di
 @router.get("/retarget", summary="The motion retargeted onto the skeleton (BVH)",
             response_class=Response,
             responses={200: {"content": {"application/octet-stream": {
-                "schema": {"type": "string", "format": "binary"}}},
+                "schema": {"type": "string", "format": "binary"}},
+                "model/gltf-binary": {"schema": {"type": "string", "format": "binary"}}},
                 "description": "the retargeted BVH", "headers": {"ETag": {
                     "schema": {"type": "string"}, "description": "strong, the content sha256"}}},
                 304: {"description": "Not Modified (If-None-Match matched)"},
@@ -99,9 +100,16 @@ def get_retarget(
     motion: Annotated[str, Query(max_length=36, description="a succeeded motion job id")],
     in_place: Annotated[bool, Query(description="remove horizontal root travel")] = False,
     feet: Annotated[Literal["lock", "none"], Query(description="'lock' pins feet in contact")] = "none",
+    format: Annotated[Literal["bvh", "glb"], Query(
+        description="bvh, or glb: the skeleton's mesh skinned and playing the motion")] = "bvh",
     session: Session = Depends(session_dep), settings=Depends(settings_dep),
     storage=Depends(storage_dep),
 ):
+    if format == "glb":  # issue 8: rigged GLB, computed and cached by the viewer module
+        from app.api.routes.view import rigged_response
+
+        return rigged_response(request, session, settings, storage, skeleton, motion,
+                               in_place=in_place, feet=feet)
     owner = current_owner.get()
     hot_key = (skeleton, motion, in_place, feet, owner)
     hit = _hot.get(hot_key)
