@@ -67,6 +67,8 @@ def to_out(job: Job, base: str = "/v1") -> JobOut:
                              size=a["size"], sha256=a["sha256"]))
     links = {"self": route}
     links.update({a.name: a.href for a in arts})
+    if job.kind == "skeleton" and "skeleton.bvh" in (job.artifacts or {}):  # issue 8: rig + viewer
+        links.update({"rigged.glb": f"{route}/rigged.glb", "viewer": f"{base}/view?skeleton={job.id}"})
     return JobOut(
         id=job.id, kind=job.kind, status=job.status, progress=job.progress or 0.0,
         stage=job.stage, created_at=aware(job.created_at), started_at=aware(job.started_at),

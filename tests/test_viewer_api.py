@@ -75,6 +75,9 @@ def test_rigged_glb_problems(jobs):
 
 def test_viewer_page_is_served_by_the_app(jobs):
     client, sid, mid, _ = jobs
+    links = client.get(f"/v1/skeletons/{sid}").json()["links"]
+    assert links["viewer"] == f"/v1/view?skeleton={sid}"
+    assert client.get(links["rigged.glb"]).status_code == 200
     r = client.get("/v1/view", params={"skeleton": sid, "motion": mid})
     assert r.status_code == 200, r.text
     assert f"/v1/skeletons/{sid}/rigged.glb?motion={mid}" in r.text
