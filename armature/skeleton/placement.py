@@ -314,11 +314,13 @@ def place_joints(tree: Tree, body: Body, points: np.ndarray, faces: np.ndarray,
             c0 = rings.mean(0)
             axis = np.linalg.svd(rings - c0)[2][0]
             shoulder = c0 + axis * float((shoulder - c0) @ axis)
-        # ... and about one upper-arm radius below the top of the shoulder's surface: a
-        # curve skeleton whose arm leaves the chest low (arms hanging down) would put it
-        # on the upper arm otherwise, so raise it (never lower it) to that level
+        # ... and, for an arm hanging more than 30° below level, about one upper-arm radius
+        # below the top of the shoulder's surface: a curve skeleton whose arm leaves the
+        # chest low would put it on the upper arm otherwise, so raise it (never lower it)
+        # to that level (a level arm's centre line already runs through the joint)
         prox = V[(s_all > s_sh) & (s_all < s_sh + 0.3 * (s_w - s_sh))]
-        if len(prox) >= 6 and len(rings) >= 3:
+        hanging = len(rings) >= 3 and abs(float(axis @ up)) > 0.5  # > 30° below level
+        if len(prox) >= 6 and hanging:
             rel = prox - c0
             arm_r = float(np.median(np.linalg.norm(rel - np.outer(rel @ axis, axis), axis=1)))
             sc = frame(shoulder)
