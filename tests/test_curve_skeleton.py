@@ -213,3 +213,31 @@ def test_fertility_keeps_four_loops(shared_data):
     m = load_mesh(shared_data / "meshes" / "libigl_fertility.off")
     s = compute_curve_skeleton(m)
     assert s.n_cycles() == 4 and s.stats["components"] == 1
+
+
+@pytest.mark.parametrize("seed, pose", [(3, "a"), (7, "down")])
+def test_jittered_mannequins(seed, pose):
+    """Other proportions and arm angles: still one tree, five leaves, on the axes."""
+    mq = make_mannequin(pose, seed=seed, target_vertices=3000)
+    s = compute_curve_skeleton(mesh_from_arrays(mq.vertices, mq.faces), target_vertices=3000)
+    check_tree_with_five_leaves(s, len(mq.vertices))
+    assert axis_distance(s.nodes, mq.segment_endpoints()).mean() < 0.02 * mq.height
+
+
+def test_open_multi_piece_input_gives_one_tree():
+    """The mannequin as an open soup of three pieces with holes: one tree, five leaves."""
+    mq = make_mannequin("a", target_vertices=3000)
+    v, f = mq.vertices, mq.faces
+    keep = f[np.random.default_rng(0).random(len(f)) > 0.05]
+    piece = np.argmax(np.abs(v[keep].mean(axis=1)), axis=1)
+    vs, fs, off = [], [], 0
+    for k in range(3):
+        used, inv = np.unique(keep[piece == k], return_inverse=True)
+        vs.append(v[used])
+        fs.append(inv.reshape(-1, 3) + off)
+        off += len(used)
+    soup = mesh_from_arrays(np.concatenate(vs), np.concatenate(fs))
+    s = compute_curve_skeleton(soup, target_vertices=3000)
+    assert s.stats["enveloped"]
+    check_tree_with_five_leaves(s, soup.n_vertices)
+    assert axis_distance(s.nodes, mq.segment_endpoints()).mean() < 0.02 * mq.height
