@@ -1,0 +1,127 @@
+"""Every bad input on the command line: non-zero exit, one line on stderr that names the
+file and says what is wrong, no traceback, no output file (issue 9, item 1)."""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from armature.cli import main
+from tests.test_bad_input_corpus import BVH_OK, BVHS, MESHES, RECORDINGS, TRI_OBJ, Bad, ids
+
+
+def run_cli(argv: list[str]) -> tuple[int, str, str]:
+    err, out = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(out):
+        try:
+            rc = main(argv)
+        except SystemExit as e:  # argparse
+            rc = e.code
+    return rc, out.getvalue(), err.getvalue()
+
+
+def check_refused(rc, stderr: str, case: Bad, path: Path, outputs: list[Path]):
+    lines = [ln for ln in stderr.splitlines() if ln.strip() and "Warning" not in ln
+             and not ln.startswith("  ")]
+    assert rc not in (0, None), f"{case.name}: accepted"
+    assert "Traceback" not in stderr, stderr
+    assert len(lines) == 1, f"{case.name}: expected one error line, got {stderr!r}"
+    line = lines[0].lower()
+    assert ": error: " in line
+    assert path.name.lower() in line, f"{case.name}: the error does not name the file: {line}"
+    assert any(w in line for w in case.words), f"{case.name}: imprecise error: {line}"
+    for o in outputs:
+        assert not o.exists(), f"{case.name}: left {o.name} behind"
+    assert not [p for p in path.parent.iterdir() if p.name.startswith((".tmp", "tmp"))]
+
+
+def _write(tmp_path: Path, case: Bad) -> Path:
+    p = tmp_path / case.name
+    p.write_bytes(case.data)
+    return p
+
+
+@pytest.mark.parametrize("case", MESHES, ids=ids(MESHES))
+def test_skeleton_refuses_bad_mesh(tmp_path, case):
+    p = _write(tmp_path, case)
+    out, rep = tmp_path / "out.bvh", tmp_path / "r.json"
+    t0 = time.perf_counter()
+    rc, _, err = run_cli(["skeleton", str(p), "-o", str(out), "--report", str(rep)])
+    check_refused(rc, err, case, p, [out, rep])
+    assert time.perf_counter() - t0 < 30
+
+
+@pytest.mark.parametrize("case", [c for c in MESHES if c.name.startswith(("index", "uri", "archive", "two"))],
+                         ids=lambda c: c.name)
+def test_curve_skeleton_and_rig_refuse_bad_mesh(tmp_path, case):
+    p = _write(tmp_path, case)
+    out, obj = tmp_path / "out.json", tmp_path / "out.obj"
+    rc, _, err = run_cli(["curve-skeleton", str(p), "-o", str(out), "--obj", str(obj)])
+    check_refused(rc, err, case, p, [out, obj])
+    glb = tmp_path / "out.glb"
+    rc, _, err = run_cli(["rig", str(p), "-o", str(glb)])
+    check_refused(rc, err, case, p, [glb])
+
+
+@pytest.mark.parametrize("case", RECORDINGS + BVHS[:1], ids=ids(RECORDINGS + BVHS[:1]))
+def test_motion_refuses_bad_recording(tmp_path, case):
+    p = _write(tmp_path, case)
+    out, rep = tmp_path / "out.bvh", tmp_path / "r.json"
+    rc, _, err = run_cli(["motion", str(p), "-o", str(out), "--report", str(rep)])
+    check_refused(rc, err, case, p, [out, rep])
+
+
+@pytest.mark.parametrize("case", BVHS, ids=ids(BVHS))
+def test_retarget_refuses_bad_bvh_on_either_side(tmp_path, case):
+    p = _write(tmp_path, case)
+    good = tmp_path / "good.bvh"
+    good.write_text(BVH_OK)
+    out = tmp_path / "out.bvh"
+    for argv in (["--skeleton", str(p), "--motion", str(good)],
+                 ["--skeleton", str(good), "--motion", str(p)]):
+        rc, _, err = run_cli(["retarget", *argv, "-o", str(out)])
+        check_refused(rc, err, case, p, [out])
+
+
+def test_missing_file_and_missing_or_wrong_arguments(tmp_path):
+    out = tmp_path / "o.bvh"
+    rc, _, err = run_cli(["skeleton", str(tmp_path / "nope.obj"), "-o", str(out)])
+    assert rc == 2 and "nope.obj" in err and len(err.strip().splitlines()) == 1 and not out.exists()
+    rc, _, err = run_cli(["motion", str(tmp_path / "nope.csv"), "-o", str(out)])
+    assert rc == 2 and "nope.csv" in err and not out.exists()
+    obj = tmp_path / "m.obj"
+    obj.write_text(TRI_OBJ)
+    rc, _, err = run_cli(["skeleton", str(obj)])  # no -o
+    assert rc == 2 and "-o" in err
+    rc, _, err = run_cli(["skeleton", str(obj), "-o", str(out), "--up", "sideways"])
+    assert rc == 2 and "--up" in err and not out.exists()
+    rc, _, err = run_cli(["motion", str(obj), "-o", str(out), "--fps", "nan"])
+    assert rc == 2 and not out.exists()
+    rc, _, err = run_cli(["skeleton", str(tmp_path / "m.docx"), "-o", str(out)])
+    assert rc == 2 and not out.exists()
+
+
+def test_unwritable_output_is_one_line(tmp_path):
+    good = tmp_path / "g.bvh"
+    good.write_text(BVH_OK)
+    rc, _, err = run_cli(["retarget", "--skeleton", str(good), "--motion", str(good),
+                          "-o", str(tmp_path / "no" / "such" / "dir" / "o.bvh")])
+    assert rc != 0 and "Traceback" not in err and len(err.strip().splitlines()) <= 2
+
+
+def test_a_real_process_exits_2_with_one_line(tmp_path):
+    """The same through the installed entry point (no Python-level catching by pytest)."""
+    p = tmp_path / "index_far.obj"
+    p.write_text(TRI_OBJ + "f 1 2 999999999999\n")
+    out = tmp_path / "o.bvh"
+    r = subprocess.run([str(Path(sys.executable).with_name("armature")), "skeleton", str(p), "-o", str(out)],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.strip().count("\n") == 0 and "999999999999" in r.stderr
+    assert not out.exists()

@@ -1,0 +1,181 @@
+"""The bad-input corpus (issue 9): hostile or broken files in every format we accept.
+
+No tests here; ``tests/test_bad_input_cli.py`` and ``tests/test_bad_input_api.py`` feed
+every entry to the command line and to the HTTP API. Each entry is built in memory
+(nothing copied from ``../shared/data``) and names the words its one-line error must hold,
+so a vague "something went wrong" does not pass.
+"""
+
+from __future__ import annotations
+
+import json
+import struct
+from dataclasses import dataclass
+
+import numpy as np
+
+# A 25-joint Kinect v2 CSV row: timestamp, then (x, y, z, state) per joint, in metres.
+_V2_JOINTS = 25
+
+
+def _v2_row(t: int, rng: np.random.Generator, joints: int = _V2_JOINTS, state: int = 2) -> str:
+    base = np.array([[0.0, -0.35, 2.7], [0.0, -0.05, 2.69], [0.0, 0.24, 2.67], [0.0, 0.38, 2.65],
+                     [-0.18, 0.13, 2.66], [-0.24, -0.11, 2.66], [-0.23, -0.32, 2.59],
+                     [-0.22, -0.38, 2.59], [0.16, 0.13, 2.67], [0.23, -0.13, 2.66],
+                     [0.24, -0.33, 2.58], [0.22, -0.36, 2.57], [-0.07, -0.36, 2.66],
+                     [-0.1, -0.66, 2.71], [-0.09, -1.0, 2.78], [-0.1, -1.07, 2.72],
+                     [0.09, -0.36, 2.67], [0.12, -0.67, 2.72], [0.12, -1.01, 2.79],
+                     [0.12, -1.07, 2.73], [0.0, 0.17, 2.67], [-0.22, -0.43, 2.58],
+                     [-0.2, -0.38, 2.56], [0.22, -0.42, 2.56], [0.2, -0.37, 2.55]])
+    p = base[:joints] + rng.normal(0, 0.002, (joints, 3))
+    cells = [str(93798244098 + t * 333333)]
+    for x, y, z in p:
+        cells += [f"{x:.6f}", f"{y:.6f}", f"{z:.6f}", str(state)]
+    return ",".join(cells)
+
+
+def v2_csv(frames: int = 60, joints: int = _V2_JOINTS, state: int = 2) -> str:
+    rng = np.random.default_rng(0)
+    return "".join(_v2_row(t, rng, joints, state) + "\n" for t in range(frames))
+
+
+TRI_OBJ = "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n"
+
+BVH_OK = """HIERARCHY
+ROOT Hips
+{
+  OFFSET 0 0 0
+  CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation
+  JOINT Spine
+  {
+    OFFSET 0 10 0
+    CHANNELS 3 Zrotation Xrotation Yrotation
+    End Site
+    {
+      OFFSET 0 10 0
+    }
+  }
+}
+MOTION
+Frames: 2
+Frame Time: 0.033333
+0 90 0 0 0 0 0 0 0
+1 90 0 5 0 0 10 0 0
+"""
+
+
+def _gltf_with_uri(uri: str) -> str:
+    return json.dumps({
+        "asset": {"version": "2.0"},
+        "buffers": [{"uri": uri, "byteLength": 36}],
+        "bufferViews": [{"buffer": 0, "byteLength": 36}],
+        "accessors": [{"bufferView": 0, "componentType": 5126, "count": 3, "type": "VEC3",
+                       "min": [0, 0, 0], "max": [1, 1, 0]}],
+        "meshes": [{"primitives": [{"attributes": {"POSITION": 0}}]}],
+        "nodes": [{"mesh": 0}], "scenes": [{"nodes": [0]}], "scene": 0})
+
+
+def _zip_bytes() -> bytes:
+    """A real ZIP archive holding an OBJ (trimesh would unpack it)."""
+    import io
+    import zipfile
+
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as z:
+        z.writestr("inner.obj", TRI_OBJ * 100)
+    return buf.getvalue()
+
+
+def _gzip_bytes() -> bytes:
+    import gzip
+
+    return gzip.compress(b"ply\nformat ascii 1.0\n" + b"0 " * 10000)
+
+
+@dataclass(frozen=True)
+class Bad:
+    name: str        # file name (its suffix selects the reader)
+    data: bytes
+    words: tuple[str, ...]  # lower-case words the one-line error must contain (any of them)
+    kind: str        # "mesh" | "recording" | "bvh"
+
+
+def _b(s: str | bytes) -> bytes:
+    return s.encode() if isinstance(s, str) else s
+
+
+_PLY_HEAD = ("ply\nformat ascii 1.0\nelement vertex {n}\nproperty float x\nproperty float y\n"
+             "property float z\nelement face {m}\nproperty list uchar int vertex_indices\nend_header\n")
+
+MESHES = [
+    *(Bad(f"empty.{e}", b"", ("no vertices", "not a", "not valid", "empty"), "mesh")
+      for e in ("obj", "ply", "stl", "off", "glb", "gltf")),
+    Bad("garbage.obj", bytes(np.random.default_rng(1).integers(0, 256, 3000, dtype=np.uint8)),
+        ("no vertices", "bad vertex", "bad face"), "mesh"),
+    Bad("garbage.ply", b"ply\n" + bytes(range(256)) * 4, ("not a ply", "not a readable"), "mesh"),
+    Bad("garbage.stl", bytes(np.random.default_rng(2).integers(0, 256, 700, dtype=np.uint8)),
+        ("stl",), "mesh"),
+    Bad("garbage.off", b"OFF\nhello world\n", ("off",), "mesh"),
+    Bad("garbage.glb", b"glTF" + bytes(range(100)), ("glb", "gltf"), "mesh"),
+    Bad("garbage.gltf", b"{not json", ("json",), "mesh"),
+    Bad("truncated.ply", _b(_PLY_HEAD.format(n=4, m=2) + "0 0 0\n1 0 0\n"), ("truncated", "announces"), "mesh"),
+    Bad("truncated.obj", _b("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2"), ("face",), "mesh"),
+    Bad("truncated.stl", b"\0" * 80 + struct.pack("<I", 1000) + b"\0" * 100, ("size", "triangles"), "mesh"),
+    Bad("truncated.off", b"OFF\n4 2 0\n0 0 0\n1 0 0\n", ("off", "truncated", "announces"), "mesh"),
+    Bad("two_billion.ply", _b(_PLY_HEAD.format(n=2_000_000_000, m=1) + "0 0 0\n"), ("limit",), "mesh"),
+    Bad("index_far.obj", _b(TRI_OBJ + "f 1 2 999999999999\n"), ("999999999999", "vertices"), "mesh"),
+    Bad("index_past.obj", _b(TRI_OBJ + "f 1 2 4\n"), ("vertex 4", "3 vertices"), "mesh"),
+    Bad("index_zero.obj", _b(TRI_OBJ + "f 0 1 2\n"), ("index 0",), "mesh"),
+    Bad("index_past.ply", _b(_PLY_HEAD.format(n=3, m=1) + "0 0 0\n1 0 0\n0 1 0\n3 0 1 7\n"),
+        ("index", "vertex", "face", "refers"), "mesh"),
+    Bad("nan.obj", _b("v nan 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n"), ("non-finite",), "mesh"),
+    Bad("inf.obj", _b("v 1 0 0\nv inf 0 0\nv 0 1 0\nf 1 2 3\n"), ("non-finite",), "mesh"),
+    Bad("nan.ply", _b(_PLY_HEAD.format(n=3, m=1) + "nan 0 0\n1 0 0\n0 1 0\n3 0 1 2\n"),
+        ("non-finite",), "mesh"),
+    Bad("zero_area.obj", _b("v 0 0 0\nv 0 0 0\nv 0 0 0\nf 1 2 3\n"), ("coincide", "zero", "degenerate"), "mesh"),
+    Bad("flat_line.obj", _b("v 0 0 0\nv 1 0 0\nv 2 0 0\nf 1 2 3\n"), ("zero", "degenerate", "area", "human", "flat"), "mesh"),
+    Bad("nonmanifold.obj", _b("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 -1 0\nv 0 0 1\nf 1 2 3\nf 1 2 4\nf 1 2 5\n"),
+        ("human", "manifold", "extremities"), "mesh"),
+    Bad("archive.obj", _zip_bytes(), ("archive",), "mesh"),
+    Bad("archive.ply", _gzip_bytes(), ("archive",), "mesh"),
+    Bad("archive.glb", _zip_bytes(), ("archive",), "mesh"),
+    Bad("uri_parent.gltf", _b(_gltf_with_uri("../secret.bin")), ("external", "uri"), "mesh"),
+    Bad("uri_absolute.gltf", _b(_gltf_with_uri("/etc/passwd")), ("external", "uri"), "mesh"),
+    Bad("uri_file.gltf", _b(_gltf_with_uri("file:///etc/passwd")), ("external", "uri"), "mesh"),
+    Bad("uri_http.gltf", _b(_gltf_with_uri("http://127.0.0.1:9/x.bin")), ("external", "uri"), "mesh"),
+]
+
+RECORDINGS = [
+    *(Bad(f"empty.{e}", b"", ("empty", "not a recognised", "no frames"), "recording")
+      for e in ("csv", "txt", "json", "skeleton")),
+    Bad("garbage.csv", bytes(np.random.default_rng(3).integers(0, 256, 1000, dtype=np.uint8)),
+        ("not a text", "not a recognised"), "recording"),
+    Bad("garbage.json", b'{"frames": [1, 2', ("json",), "recording"),
+    Bad("garbage.txt", bytes(range(256)) * 2, ("not a text", "not a recognised"), "recording"),
+    Bad("garbage.skeleton", b"12\n1\nx y\n", ("line", "frame"), "recording"),
+    Bad("truncated.csv", _b(v2_csv(30) + v2_csv(1)[:50] + "\n"), ("line 31", "expected"), "recording"),
+    Bad("no_body.csv", _b(v2_csv(60, state=0)), ("no tracked body", "not tracked", "body"), "recording"),
+    Bad("no_body.json", _b(json.dumps({"frames": [{"bodies": []}] * 30})),
+        ("body", "not a recognised", "no frames"), "recording"),
+    Bad("wrong_joints.csv", _b(v2_csv(60, joints=10)), ("joint", "not a recognised", "values"), "recording"),
+    Bad("nan.csv", _b(v2_csv(60).replace("0.2", "nan", 50)), ("non-finite", "nan", "not a recognised"),
+        "recording"),
+]
+
+BVHS = [
+    Bad("empty.bvh", b"", ("empty", "hierarchy"), "bvh"),
+    Bad("garbage.bvh", bytes(range(256)) * 3, ("hierarchy", "line"), "bvh"),
+    Bad("unclosed.bvh", _b(BVH_OK.replace("    }\n  }\n}\n", "    }\n  }\n")), ("brace", "unclosed", "'}'", "line"), "bvh"),
+    Bad("extra_brace.bvh", _b(BVH_OK.replace("}\nMOTION", "}\n}\nMOTION")), ("'}'", "line"), "bvh"),
+    Bad("short_row.bvh", _b(BVH_OK.replace("1 90 0 5 0 0 10 0 0", "1 90 0 5 0 0")), ("line", "values", "channels"), "bvh"),
+    Bad("long_row.bvh", _b(BVH_OK.replace("1 90 0 5 0 0 10 0 0", "1 90 0 5 0 0 10 0 0 7 7")), ("line", "values", "channels"), "bvh"),
+    Bad("bad_channels.bvh", _b(BVH_OK.replace("CHANNELS 3 Zrotation Xrotation Yrotation", "CHANNELS 4 Zrotation Xrotation Yrotation")),
+        ("line", "channel"), "bvh"),
+    Bad("nan.bvh", _b(BVH_OK.replace("1 90 0 5", "1 nan 0 5")), ("line", "finite", "nan", "number"), "bvh"),
+    Bad("no_motion.bvh", _b(BVH_OK.split("MOTION")[0]), ("motion",), "bvh"),
+    Bad("truncated.bvh", _b(BVH_OK[: BVH_OK.index("JOINT Spine") + 30]), ("line", "end of file", "unclosed", "truncated"), "bvh"),
+]
+
+
+def ids(cases: list[Bad]) -> list[str]:
+    return [c.name for c in cases]
