@@ -93,6 +93,10 @@ def compute_curve_skeleton(
         if progress is not None:
             progress(stage, float(min(max(fraction, 0.0), 1.0)))
 
+    from armature.mesh.validate import validate_arrays
+
+    # A Mesh built by hand has not been through load_mesh: check it once here (cheap).
+    validate_arrays(mesh.vertices, mesh.faces, mesh.source or "mesh", max_vertices=None, max_faces=None)
     stats: dict = {"input_vertices": mesh.n_vertices, "input_faces": mesh.n_faces}
     timings: dict[str, float] = {}
     t_all = time.perf_counter()
