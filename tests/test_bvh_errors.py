@@ -122,3 +122,19 @@ def test_read_bvh_names_the_file(tmp_path):
     p.write_bytes(CASES["unknown channel"][0].encode())
     with pytest.raises(BVHParseError, match=r"walk\.bvh: line 9: unknown channel"):
         read_bvh(p)
+
+
+def test_frame_limits(monkeypatch):
+    from armature.errors import LimitExceededError
+
+    with pytest.raises(LimitExceededError, match=r"t\.bvh: 3 frames, more than the limit of 2"):
+        parse_bvh(TINY, source="t.bvh", max_frames=2)
+    assert parse_bvh(TINY, max_frames=3).num_frames == 3
+    # a lying Frames count does not size any buffer beyond what the data can hold
+    monkeypatch.setattr(bvh_parse, "_FAST_MIN_BYTES", 0)
+    with pytest.warns(UserWarning, match="Frames: 999999999999 but there are 3"):
+        assert parse_bvh(TINY.replace("Frames: 3", "Frames: 999999999999")).num_frames == 3
+    empty = "HIERARCHY\nROOT a\n{\nOFFSET 0 0 0\nCHANNELS 0\n}\nMOTION\nFrames: 999999999999\nFrame Time: 1\n"
+    with pytest.raises(LimitExceededError, match="without channels"):
+        parse_bvh(empty)
+    assert parse_bvh(empty.replace("999999999999", "4")).num_frames == 4

@@ -63,7 +63,9 @@ def parse_rows(data: bytes, start: int, C: int, rows_hint: int = 0) -> tuple[np.
     on NEEDS_SLOW a number outside the exact fast path was met (values None).
     """
     buf = np.frombuffer(data, dtype=np.uint8, offset=start)
-    cap = rows_hint + 2 if rows_hint > 0 else data.count(b"\n", start) + 1
+    # a row takes at least 2 bytes per value: bounds a lying header's count
+    most = (len(data) - start) // (2 * C) + 1
+    cap = min(rows_hint + 2, most) if rows_hint > 0 else data.count(b"\n", start) + 1
     while True:
         out = np.empty((C, cap), dtype=np.float64)
         rows, status, line = _get_kernel("parse")(buf, C, out, _POW10)

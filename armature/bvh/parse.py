@@ -42,7 +42,7 @@ from armature.bvh.model import (
     Motion,
     Skeleton,
 )
-from armature.errors import InputFormatError
+from armature.errors import InputFormatError, LimitExceededError
 
 __all__ = ["BVHParseError", "BVHWarning", "read_bvh", "parse_bvh"]
 
@@ -59,6 +59,7 @@ class BVHWarning(UserWarning):
 # call cost more than numpy's parse of a smaller block).
 _FAST_MIN_BYTES = 4 << 20
 _FAST_MIN_JOINT_FRAMES = 200_000
+_MAX_EMPTY_FRAMES = 10_000_000  # Frames: N believed for a skeleton without channels
 _ALL_CHANNELS = POSITION_CHANNELS + ROTATION_CHANNELS
 _CHANNEL_BY_LOWER = {c.lower(): c for c in _ALL_CHANNELS}
 _MOTION_RE = re.compile(rb"^[ \t]*MOTION[ \t]*\r?$", re.IGNORECASE | re.MULTILINE)
@@ -66,18 +67,20 @@ _FRAMES_RE = re.compile(r"^frames\s*:?\s*(.*)$", re.IGNORECASE)
 _FRAME_TIME_RE = re.compile(r"^frame\s*time\s*:?\s*(.*)$", re.IGNORECASE)
 
 
-def read_bvh(path: str | os.PathLike) -> Motion:
-    """Read the BVH file at ``path`` (see the module docstring for what is accepted)."""
+def read_bvh(path: str | os.PathLike, max_frames: int | None = None) -> Motion:
+    """Read the BVH file at ``path`` (see the module docstring for what is accepted).
+
+    max_frames: if given, more data rows than this raise LimitExceededError."""
     path = Path(path)
-    return _parse(path.read_bytes(), str(path), stacklevel=4)
+    return _parse(path.read_bytes(), str(path), 4, max_frames)
 
 
-def parse_bvh(text: str | bytes, source: str = "<string>") -> Motion:
+def parse_bvh(text: str | bytes, source: str = "<string>", max_frames: int | None = None) -> Motion:
     """Parse BVH content given as text or bytes; ``source`` names it in error messages."""
-    return _parse(text, source, stacklevel=4)
+    return _parse(text, source, 4, max_frames)
 
 
-def _parse(text: str | bytes, source: str, stacklevel: int) -> Motion:
+def _parse(text: str | bytes, source: str, stacklevel: int, max_frames: int | None = None) -> Motion:
     """``stacklevel`` points warnings at the caller of the public function."""
     data = text.encode("utf-8") if isinstance(text, str) else bytes(text)
     if data.startswith(b"\xef\xbb\xbf"):
@@ -88,7 +91,7 @@ def _parse(text: str | bytes, source: str, stacklevel: int) -> Motion:
     header_bytes = data[: m.start()] if m else data
     motion_line = header_bytes.count(b"\n") + 1
     skeleton = _HierarchyParser(_decode(header_bytes), source).parse(motion_line if m else None)
-    return _parse_motion(data, m.end(), motion_line, skeleton, source, stacklevel)
+    return _parse_motion(data, m.end(), motion_line, skeleton, source, stacklevel, max_frames)
 
 
 def _decode(b: bytes) -> str:
@@ -285,7 +288,13 @@ class _HierarchyParser:
 
 
 def _parse_motion(
-    block: bytes, start: int, motion_line: int, skeleton: Skeleton, source: str, stacklevel: int = 2
+    block: bytes,
+    start: int,
+    motion_line: int,
+    skeleton: Skeleton,
+    source: str,
+    stacklevel: int = 2,
+    max_frames: int | None = None,
 ) -> Motion:
     """Frames / Frame Time and the rows of ``block[start:]`` (not sliced: no copy)."""
 
@@ -326,7 +335,17 @@ def _parse_motion(
         want = "'Frames: N'" if frames_hdr is None else "'Frame Time: seconds'"
         fail(line, f"expected {want} after MOTION, found the end of the file")
     first_data_line = line
-    values = _parse_rows(block, pos, skeleton.num_channels, first_data_line, frames_hdr, source)
+    C = skeleton.num_channels
+    if C == 0 and frames_hdr > (max_frames if max_frames is not None else _MAX_EMPTY_FRAMES):
+        # rows without values cannot be counted: the header is all there is to go by
+        raise LimitExceededError(
+            f"{source}: Frames: {frames_hdr} on a skeleton without channels is too many to believe"
+        )
+    values = _parse_rows(block, pos, C, first_data_line, frames_hdr, source)
+    if max_frames is not None and values.shape[0] > max_frames:
+        raise LimitExceededError(
+            f"{source}: {values.shape[0]} frames, more than the limit of {max_frames}"
+        )
     rows = values.shape[0]
     if rows != frames_hdr:
         warnings.warn(
