@@ -180,23 +180,27 @@ def solver_bench() -> None:
     V = (p.vertices - p.vertices.mean(0)) / np.sqrt(0.5 * np.linalg.norm(
         np.cross(p.vertices[p.faces[:, 1]] - p.vertices[p.faces[:, 0]],
                  p.vertices[p.faces[:, 2]] - p.vertices[p.faces[:, 0]]), axis=1).sum())  # fmt: skip
+    def best(fn, n=5):
+        """Minimum CPU time of n calls, ms (the load-independent figure)."""
+        out = []
+        for _ in range(n):
+            c = time.process_time()
+            fn()
+            out.append(time.process_time() - c)
+        return 1000 * min(out)
+
+    print("  (CPU ms, best of 5)")
     for name, lap in (("cotangent", cotangent_laplacian), ("robust", robust_laplacian)):
-        t = time.perf_counter()
-        for _ in range(5):
-            L = lap(V, p.faces)
-        print(f"  laplacian {name:9s}: {1000 * (time.perf_counter() - t) / 5:6.1f} ms")
+        print(f"  laplacian {name:9s}: {best(lambda lap=lap: lap(V, p.faces)):6.1f} ms")
     wl = 0.25 * np.sqrt(len(p.faces))
     L = robust_laplacian(V, p.faces).tocsc()
     A = (wl * wl * (L.T @ L) + sp.eye(len(V), format="csc")).tocsc()
     for kind in ("qdldl", "superlu", "pcg"):
+        first = best(lambda kind=kind: _SPDSolver(kind).solve(A, V, V), 3 if kind == "pcg" else 5)
         s = _SPDSolver(kind)
-        t = time.perf_counter()
         s.solve(A, V, V)
-        first = time.perf_counter() - t
-        t = time.perf_counter()
-        s.solve(A * 1.01, V, V)
-        again = time.perf_counter() - t
-        print(f"  solve {kind:8s}: first {1000 * first:6.1f} ms, same pattern again {1000 * again:6.1f} ms")
+        again = best(lambda s=s: s.solve(A * 1.01, V, V), 3 if kind == "pcg" else 5)
+        print(f"  solve {kind:8s} (3 right-hand sides): fresh {first:7.1f} ms, same pattern again {again:7.1f} ms")
     for lapname in ("robust", "cotangent"):
         r = contract(p.vertices, p.faces, laplacian=lapname)
         ratios = ", ".join(f"{h['area_ratio']:.2g}" for h in r.history)

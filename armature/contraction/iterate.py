@@ -36,9 +36,11 @@ mannequin and Fertility, on 2 shared, loaded cores):
 * ``solver="qdldl"``: LDLᵀ with AMD ordering. The intrinsic Laplacian's pattern changes
   with its edge flips, so each iteration is usually a fresh factorisation; when the
   pattern is unchanged (identical ``indptr``/``indices``) only the numeric
-  refactorisation (``update``) runs. Per iteration on a 5k proxy: qdldl 30 ms
-  (Laplacian included), SuperLU 33-148 ms, Jacobi-PCG warm-started 600-1000 ms
-  (the system gets ill-conditioned as W_L grows). ``bench/curve_skeleton.py``
+  refactorisation (``update``) runs. CPU time on the 5k MakeHuman proxy, 3 right-hand
+  sides (``bench/curve_skeleton.py --solvers``, best of 5): qdldl 15 ms fresh, 7.8 ms
+  refactorised with the same pattern; SuperLU 52 ms; Jacobi-PCG warm-started ~900 ms
+  (the system gets ill-conditioned as W_L grows). Building the robust Laplacian costs
+  20 ms, the cotangent one 6.7 ms. ``bench/curve_skeleton.py --solvers``
   re-measures this.
 """
 
