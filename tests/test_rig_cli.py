@@ -118,3 +118,44 @@ def test_rig_keeps_obj_uvs_and_texture(files, tmp_path, capsys):
     if validator_available():
         issues = validate_glb(out)["issues"]
         assert issues["numErrors"] == 0 and issues["numWarnings"] == 0, issues["messages"]
+
+
+def test_rig_keeps_gltf_uvs_and_texture(files, tmp_path, capsys):
+    """A textured GLB (our own writer's) rigged again: UVs and image come along."""
+    from PIL import Image
+
+    from armature.rig import build_glb, skin_weights
+    from armature.synthetic.mannequin import make_mannequin
+
+    m = make_mannequin("a", target_vertices=2000, resolution=80)
+    sk = read_bvh(files / "skel.bvh").skeleton
+    idx, w = skin_weights(m.vertices, m.faces, sk)
+    uv = (m.vertices[:, :2] - m.vertices[:, :2].min(0)) / np.ptp(m.vertices[:, :2], axis=0)
+    img = Image.fromarray((np.indices((32, 32)).sum(0) % 2 * 200 + 30).astype(np.uint8)).convert("RGB")
+    (tmp_path / "in.glb").write_bytes(build_glb(m.vertices, m.faces, sk, idx, w, uvs=uv, texture=img))
+    out, rep = tmp_path / "out.glb", tmp_path / "r.json"
+    code = main(["rig", str(tmp_path / "in.glb"), "--skeleton", str(files / "skel.bvh"),
+                 "-o", str(out), "--report", str(rep)])
+    assert code == 0, capsys.readouterr().err
+    report = json.loads(rep.read_text())
+    assert report["uvs"] and report["texture"]
+    g, acc = read_back(out.read_bytes())
+    got = acc(g.meshes[0].primitives[0].attributes.TEXCOORD_0)
+    np.testing.assert_allclose(got[:, 1], 1 - uv[:, 1], atol=1e-6)  # glTF top-left origin
+    assert len(g.images) == 1
+
+
+@pytest.mark.shared
+def test_multi_material_gltf_gets_vertex_colours(shared_data, tmp_path, capsys):
+    """Quaternius Adventurer: 4 skinned meshes, 70 open pieces, flat-colour materials."""
+    out, rep = tmp_path / "q.glb", tmp_path / "q.json"
+    code = main(["rig", str(shared_data / "meshes" / "Quaternius_Adventurer.gltf"),
+                 "-o", str(out), "--report", str(rep)])
+    assert code == 0, capsys.readouterr().err
+    assert json.loads(rep.read_text())["colors"]
+    g, acc = read_back(out.read_bytes())
+    col = acc(g.meshes[0].primitives[0].attributes.COLOR_0)
+    assert len(np.unique(col.round(3), axis=0)) >= 5
+    if validator_available():
+        issues = validate_glb(out)["issues"]
+        assert issues["numErrors"] == 0 and issues["numWarnings"] == 0, issues["messages"]

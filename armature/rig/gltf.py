@@ -150,7 +150,7 @@ def _rest_positions(skeleton):
 
 
 def build_glb(vertices, faces, skeleton, indices, weights, *, normals=None, uvs=None,
-              texture=None, motion=None, name="armature"):
+              texture=None, colors=None, motion=None, name="armature"):
     """The GLB file as bytes; see :func:`export_glb`."""
     import pygltflib as g
 
@@ -192,6 +192,12 @@ def build_glb(vertices, faces, skeleton, indices, weights, *, normals=None, uvs=
             raise ArmatureError(f"glTF export: uvs must be (V, 2), got {uv.shape}")
         uv = np.column_stack([uv[:, 0], 1.0 - uv[:, 1]]).astype(np.float32)
         attrs.TEXCOORD_0 = buf.accessor(uv, "VEC2", target=ARRAY_BUFFER)
+    if colors is not None:
+        col = np.asarray(colors, dtype=np.float64)
+        if col.ndim != 2 or col.shape[0] != len(V) or col.shape[1] not in (3, 4):
+            raise ArmatureError(f"glTF export: colors must be (V, 3) or (V, 4), got {col.shape}")
+        attrs.COLOR_0 = buf.accessor(np.clip(col, 0.0, 1.0).astype(np.float32),
+                                     "VEC3" if col.shape[1] == 3 else "VEC4", target=ARRAY_BUFFER)
     jtype = np.uint8 if J <= 256 else np.uint16
     attrs.JOINTS_0 = buf.accessor(idx.astype(jtype), "VEC4", target=ARRAY_BUFFER)
     attrs.WEIGHTS_0 = buf.accessor(w32, "VEC4", target=ARRAY_BUFFER)
@@ -206,6 +212,8 @@ def build_glb(vertices, faces, skeleton, indices, weights, *, normals=None, uvs=
         gltf.samplers.append(g.Sampler(magFilter=9729, minFilter=9987, wrapS=10497, wrapT=10497))
         gltf.textures.append(g.Texture(source=0, sampler=0))
         pbr.baseColorTexture = g.TextureInfo(index=0)
+    elif colors is not None:
+        pbr.baseColorFactor = [1.0, 1.0, 1.0, 1.0]  # COLOR_0 carries the colours
     else:
         pbr.baseColorFactor = [0.8, 0.78, 0.75, 1.0]
     gltf.materials.append(g.Material(name="skin", pbrMetallicRoughness=pbr, doubleSided=True))
@@ -284,7 +292,7 @@ def build_glb(vertices, faces, skeleton, indices, weights, *, normals=None, uvs=
 
 
 def export_glb(path, vertices, faces, skeleton, indices, weights, *, normals=None, uvs=None,
-               texture=None, motion=None) -> None:
+               texture=None, colors=None, motion=None) -> None:
     """Write a skinned (and, with ``motion``, animated) mesh as a GLB file, atomically.
 
     vertices (V, 3), faces (F, 3): the mesh, in the skeleton's space and units.
@@ -293,12 +301,14 @@ def export_glb(path, vertices, faces, skeleton, indices, weights, *, normals=Non
     normals: (V, 3) vertex normals (computed from the faces when None).
     uvs: (V, 2) texture coordinates, origin bottom-left; texture: PNG/JPEG bytes, a path or
         a PIL image, used as base colour when ``uvs`` are given.
+    colors: (V, 3) or (V, 4) linear RGB(A) in [0, 1] as COLOR_0 (e.g. per-piece material
+        colours of a multi-material input).
     motion: an :class:`armature.bvh.Motion` on the same skeleton (same joint names), written
         as one LINEAR animation.
     """
     from armature.fileio import atomic_output
 
     data = build_glb(vertices, faces, skeleton, indices, weights, normals=normals, uvs=uvs,
-                     texture=texture, motion=motion, name=os.path.splitext(os.path.basename(str(path)))[0] or "armature")
+                     texture=texture, colors=colors, motion=motion, name=os.path.splitext(os.path.basename(str(path)))[0] or "armature")
     with atomic_output(path, "wb") as f:
         f.write(data)

@@ -42,6 +42,7 @@ class RiggedMesh:
     weights: np.ndarray
     uvs: np.ndarray | None = None
     texture: object = None
+    colors: np.ndarray | None = None
     motion: object = None
     report: dict = field(default_factory=dict)
 
@@ -49,7 +50,8 @@ class RiggedMesh:
         from armature.rig.gltf import build_glb
 
         return build_glb(self.vertices, self.faces, self.skeleton, self.indices, self.weights,
-                         uvs=self.uvs, texture=self.texture, motion=self.motion)
+                         uvs=self.uvs, texture=self.texture, colors=self.colors,
+                         motion=self.motion)
 
     def write_glb(self, path: str | os.PathLike) -> None:
         from armature.fileio import atomic_output
@@ -121,8 +123,65 @@ def _textured_load(path: Path, vertices: np.ndarray):
             np.asarray(uv, dtype=np.float64), image)
 
 
+def _gltf_visuals(path: Path, num_vertices: int):
+    """(uvs, texture bytes, colors) of a .gltf/.glb in the vertex order of
+    :func:`armature.mesh.load_mesh` (primitives of the scene's mesh instances, in turn).
+
+    UVs and the base-colour image are kept when every primitive has TEXCOORD_0 and they
+    all use one image; otherwise per-vertex colours come from each primitive's material
+    ``baseColorFactor`` when those differ. Returns (None, None, None) when the file does not
+    line up with the loaded vertices (any doubt: geometry only).
+    """
+    import base64
+
+    from armature.mesh import gltf as G  # the mesh reader's own traversal, same order
+
+    try:
+        data = path.read_bytes()
+        doc, bin_chunk = G._split_container(str(path), data)
+        buffers = G._load_buffers(str(path), doc, bin_chunk)
+        reader = G._AccessorReader(str(path), doc, buffers)
+        meshes = doc.get("meshes", []) or []
+        prims = [p for mi, _, _, _ in G._mesh_instances(str(path), doc, {})
+                 for p in G._primitives(str(path), meshes, mi)]
+        counts = [reader.count(p["attributes"]["POSITION"]) for p in prims]
+        if sum(counts) != num_vertices or not prims:
+            return None, None, None
+        materials = doc.get("materials", []) or []
+
+        def pbr(p):
+            m = p.get("material")
+            return (materials[m].get("pbrMetallicRoughness", {}) or {}) if m is not None else {}
+
+        images = set()
+        for p in prims:
+            tex = pbr(p).get("baseColorTexture")
+            images.add(None if tex is None else doc["textures"][tex["index"]].get("source"))
+        if all("TEXCOORD_0" in p["attributes"] for p in prims) and len(images) == 1 \
+                and None not in images:
+            uv = np.concatenate([reader.read(p["attributes"]["TEXCOORD_0"]).astype(np.float64)
+                                 for p in prims])
+            img = doc["images"][images.pop()]
+            if "bufferView" in img:
+                bv = doc["bufferViews"][img["bufferView"]]
+                raw = buffers[bv.get("buffer", 0)]
+                blob = bytes(raw[bv.get("byteOffset", 0): bv.get("byteOffset", 0) + bv["byteLength"]])
+            elif str(img.get("uri", "")).startswith("data:"):
+                blob = base64.b64decode(img["uri"].split(",", 1)[1])
+            else:
+                return None, None, None
+            # glTF UVs have a top-left origin; RiggedMesh keeps OBJ's bottom-left one.
+            return np.column_stack([uv[:, 0], 1.0 - uv[:, 1]]), blob, None
+        factors = [tuple(pbr(p).get("baseColorFactor", (1.0, 1.0, 1.0, 1.0))) for p in prims]
+        if len(set(factors)) > 1:
+            return None, None, np.repeat(np.array(factors, dtype=np.float64)[:, :3], counts, axis=0)
+    except Exception:  # noqa: BLE001 - optional extras; the geometry was read already
+        return None, None, None
+    return None, None, None
+
+
 def rig_arrays(vertices, faces, skeleton, *, motion=None, proxy=None, uvs=None, texture=None,
-               in_place: bool = False, feet: str | None = None):
+               colors=None, in_place: bool = False, feet: str | None = None):
     """Skin weights for (vertices, faces) on ``skeleton`` and, with ``motion``, the motion
     fitted to the skeleton (:func:`fit_motion`). Returns a :class:`RiggedMesh`."""
     import time
@@ -137,7 +196,8 @@ def rig_arrays(vertices, faces, skeleton, *, motion=None, proxy=None, uvs=None, 
         motion, mreport = fit_motion(skeleton, motion, in_place=in_place, feet=feet)
         report["motion"] = {"frames": int(motion.num_frames), "fps": float(motion.fps), **mreport}
     return RiggedMesh(np.asarray(vertices, dtype=np.float64), np.asarray(faces, dtype=np.int64),
-                      skeleton, idx, w, uvs=uvs, texture=texture, motion=motion, report=report)
+                      skeleton, idx, w, uvs=uvs, texture=texture, colors=colors, motion=motion,
+                      report=report)
 
 
 def rig_file(mesh_path, *, skeleton=None, motion=None, part=None, up="auto", forward="auto",
@@ -168,7 +228,9 @@ def rig_file(mesh_path, *, skeleton=None, motion=None, part=None, up="auto", for
     if isinstance(motion, (str, os.PathLike)):
         motion, report["motion_source"] = load_motion(motion)
 
-    vertices, faces, uvs, texture = mesh.vertices, mesh.faces, None, None
+    vertices, faces, uvs, texture, colors = mesh.vertices, mesh.faces, None, None, None
+    if part is None and path.suffix.lower() in (".glb", ".gltf"):
+        uvs, texture, colors = _gltf_visuals(path, len(mesh.vertices))
     textured = _textured_load(path, mesh.vertices) if part is None else None
     if textured is not None:
         vertices, faces, uvs, texture = textured
@@ -178,8 +240,9 @@ def rig_file(mesh_path, *, skeleton=None, motion=None, part=None, up="auto", for
         raise InputFormatError(f"{path}: the mesh has no vertices")
     try:
         rig = rig_arrays(vertices, faces, skeleton, motion=motion, uvs=uvs, texture=texture,
-                         in_place=in_place, feet=feet)
+                         colors=colors, in_place=in_place, feet=feet)
     except ArmatureError as e:
         raise type(e)(f"{path}: {e}") from None
-    rig.report = {**report, **rig.report, "uvs": uvs is not None, "texture": texture is not None}
+    rig.report = {**report, **rig.report, "uvs": uvs is not None, "texture": texture is not None,
+                  "colors": colors is not None}
     return rig
