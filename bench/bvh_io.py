@@ -4,6 +4,11 @@ Prints joint-frames per second for reading, FK, and both, on the largest shared 
 on a generated 100,000-frame, 60-joint motion (written to a temporary file with
 ``write_bvh`` first). Target: read + FK of the generated motion in under 3 s.
 
+Each figure is the best of ``--repeat`` runs, as wall-clock and as CPU time of this
+process (the machine is shared; CPU time is the steadier one). The load average is
+printed first. Reading 100k x 60 allocates ~0.7 GB and FK ~0.35 GB of fresh arrays, so a
+busy machine's page-fault cost shows in the "read+FK" line more than in the other two.
+
     .venv/bin/python bench/bvh_io.py [--frames 100000] [--joints 60] [--repeat 3]
 """
 
@@ -29,8 +34,8 @@ from armature.shared_data import shared_data_dir
 
 
 def generated_motion(frames: int, joints: int, seed: int = 0):
-    """A random tree of ``joints`` joints (mixed rotation orders are not needed: ZXY), with
-    smooth sinusoidal angles and a walking root, at 120 fps."""
+    """A random tree of ``joints`` joints (all ZXY), with smooth sinusoidal angles and a
+    walking root, at 120 fps."""
     rng = np.random.default_rng(seed)
     parents = [-1] + [int(rng.integers(max(0, j - 4), j)) for j in range(1, joints)]
     pos = np.zeros((joints, 3))
