@@ -36,6 +36,9 @@ from scipy.sparse import csgraph
 from armature.skeleton.graph import Tree
 from armature.skeleton.recognize import Body
 
+# the torso's half-width is read as this quantile of the lateral offsets of its surface
+# (a high one, but not the maximum: shoulder pads, collars and straps stick out)
+_HALF_W_Q = 0.9
 JOINTS = ["Hips", "Spine", "Chest", "Neck", "Head",
           "LeftShoulder", "LeftElbow", "LeftWrist",
           "RightShoulder", "RightElbow", "RightWrist",
@@ -264,7 +267,7 @@ def place_joints(tree: Tree, body: Body, points: np.ndarray, faces: np.ndarray,
         start_h = float(line.at(0.15 * line.length) @ up)
         band = T[np.abs(ty - start_h) < 0.04 * H]
         centre_lat = float(np.median(band @ lf)) if len(band) >= 5 else float(cl[0] @ lf)
-        half_w = (float(np.quantile(sign * (band @ lf - centre_lat), 0.99))
+        half_w = (float(np.quantile(sign * (band @ lf - centre_lat), _HALF_W_Q))
                   if len(band) >= 5 else 0.08 * H)
         lat_along = np.array([sign * (line.at(s) @ lf - centre_lat) for s in grid])
         k = np.flatnonzero(lat_along >= half_w)
