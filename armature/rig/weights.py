@@ -89,7 +89,8 @@ def closest_points_on_segments(points, a, b):
     t = np.einsum("nsk,sk->ns", points[:, None, :] - a[None], ab) / denom
     t = np.clip(t, 0.0, 1.0)
     q = a[None] + t[..., None] * ab[None]
-    d = np.linalg.norm(points[:, None, :] - q, axis=2)
+    diff = points[:, None, :] - q
+    d = np.sqrt(np.einsum("nsk,nsk->ns", diff, diff))
     return q, d
 
 
@@ -146,8 +147,9 @@ def nearest_visible_bone(vertices, faces, a, b, *, candidates=3, mesh=None):
     the first of the ``candidates`` best whose closest point to the vertex is visible
     (the straight segment vertex → closest point crosses no triangle) is taken.
 
-    Returns ``(seg, dist)``: (V,) segment index (-1 when none of the candidates is
-    visible) and (V,) distance from the vertex to that segment (inf when none).
+    Returns ``(seg, dist, nearest)``: (V,) segment index (-1 when none of the candidates
+    is visible), (V,) distance from the vertex to that segment (inf when none) and (V,) the
+    nearest segment regardless of visibility.
     """
     import trimesh
 
@@ -169,7 +171,7 @@ def nearest_visible_bone(vertices, faces, a, b, *, candidates=3, mesh=None):
     dist = np.full(len(vertices), np.inf)
     found = seg >= 0
     dist[found] = dist_all[found, seg[found]]
-    return seg, dist
+    return seg, dist, np.argmin(dist_all, axis=1)
 
 
 # -- the diffusion ----------------------------------------------------------------------
@@ -242,9 +244,8 @@ def limit_influences(W, max_influences=MAX_INFLUENCES, fallback=None, min_weight
 def bone_heat_dense(vertices, faces, a, b, owner, num_joints, *, heat=1.0, candidates=3):
     """Dense (V, J) bone-heat weights (not truncated) and the (V,) nearest-bone joint,
     for a closed mesh. See the module docstring."""
-    _, dist_all = closest_points_on_segments(vertices, a, b)
-    nearest_joint = owner[np.argmin(dist_all, axis=1)]
-    seg, dist = nearest_visible_bone(vertices, faces, a, b, candidates=candidates)
+    seg, dist, nearest = nearest_visible_bone(vertices, faces, a, b, candidates=candidates)
+    nearest_joint = owner[nearest]
     W = _solve_heat(vertices, faces, seg, dist, owner, num_joints, heat=heat)
     return W, nearest_joint
 
