@@ -1,7 +1,17 @@
 """Mesh -> curve skeleton: proxy, contraction, surgery, refinement, clean-up.
 
 The public entry point is :func:`compute_curve_skeleton`; the CLI, the HTTP service and
-the skeleton builder (issue 5) call it.
+the skeleton builder (issue 5) call it. Stages:
+
+1. proxy (:func:`armature.mesh.prepare_proxy`): one closed manifold surface, ~5k vertices;
+2. contraction (:func:`armature.contraction.contract`);
+3. surgery (:func:`armature.curve_skeleton.surgery.collapse_to_graph`): a graph homotopic
+   to the proxy, spurious short cycles beyond the proxy's genus collapsed;
+4. refinement: each node to the area-weighted centre of the ORIGINAL surface region
+   mapped to it (input vertices map to their nearest proxy vertex);
+5. clean-up: merge near-duplicate nodes, prune spurious leaf branches (short relative
+   to the local radius, or carrying < 2 % of the surface), radius per node, and make
+   sure every node lies inside the proxy.
 """
 
 from __future__ import annotations
@@ -88,12 +98,11 @@ def compute_curve_skeleton(
     )
     from armature.curve_skeleton.surgery import collapse_to_graph
     from armature.mesh.proxy import prepare_proxy
+    from armature.mesh.validate import validate_arrays
 
     def report(stage: str, fraction: float) -> None:
         if progress is not None:
             progress(stage, float(min(max(fraction, 0.0), 1.0)))
-
-    from armature.mesh.validate import validate_arrays
 
     # A Mesh built by hand has not been through load_mesh: check it once here (cheap).
     validate_arrays(mesh.vertices, mesh.faces, mesh.source or "mesh", max_vertices=None, max_faces=None)
