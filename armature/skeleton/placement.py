@@ -17,7 +17,7 @@ body frame (``up``, ``forward``, ``left``):
 - shoulders: where the arm's centre line leaves the torso's outline (the torso's half
   width at that height), moved onto the upper arm's own axis (ring centres);
 - Hips (root): between the thigh joints, 1.5 % of the height above them, centred in the
-  torso's section; Chest 4 % of the height below the shoulders and level with them
+  torso's section; Chest 3 % of the height below the shoulders and level with them
   front-to-back; Spine 30 % of the way from Hips to Chest;
 - Neck and Head: 2.5 % of the height below and above the neck's narrowest horizontal
   section, on the neck's axis;
@@ -382,7 +382,7 @@ def place_joints(tree: Tree, body: Body, points: np.ndarray, faces: np.ndarray,
     joints["Head"] = from_frame(np.array([neck_axis[0], neck_axis[1], head_h]))
     ends["Head"] = head_top
 
-    chest_h = sh_h - 0.04 * H
+    chest_h = sh_h - 0.03 * H
     joints["Hips"] = torso_centre(hips_h)
     chest_h = min(chest_h, neck_h - 0.02 * H)
     joints["Chest"] = torso_centre(chest_h)
