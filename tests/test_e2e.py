@@ -239,3 +239,37 @@ def test_soft_time_limit_fails_the_job(tmp_path, shared_data):
         assert done["error"]["type"].endswith("time-limit"), done["error"]
     finally:
         svc.close()
+
+
+def test_api_and_worker_share_only_s3_database_and_broker(tmp_path, shared_data, monkeypatch):
+    """Storage on an S3-compatible server (moto): the worker process and the API share no
+    artifact directory, only the bucket (plus the database and the broker)."""
+    if not _core_ready():
+        pytest.skip("the core's skeleton/motion/retarget entry points are not all present yet")
+    from tests.test_service_support import start_moto
+
+    moto, endpoint = start_moto()
+    creds = {"AWS_ACCESS_KEY_ID": "testing", "AWS_SECRET_ACCESS_KEY": "testing"}
+    for k, v in creds.items():
+        monkeypatch.setenv(k, v)
+    svc = Service(tmp_path, "s3", storage="s3", s3_endpoint_url=endpoint,
+                  s3_bucket="armature-e2e")
+    svc.env.update(creds)
+    svc.start()
+    try:
+        rec = _post(svc, "motions", "recording", shared_data / "kinect/v2_csv/Ges03_drawlines.csv")
+        mesh = _post(svc, "skeletons", "mesh", shared_data / "cases/cesiumman/mesh.ply")
+        rec, mesh = _wait(svc, rec), _wait(svc, mesh, timeout=150)
+        assert rec["status"] == "succeeded" and mesh["status"] == "succeeded", (rec, mesh)
+        r = svc.client.get(f"/v1/retarget?skeleton={mesh['id']}&motion={rec['id']}")
+        assert r.status_code == 200 and r.content.startswith(b"HIERARCHY")
+        bvh = svc.client.get(mesh["links"]["skeleton.bvh"])
+        import hashlib
+
+        sha = {a["name"]: a["sha256"] for a in mesh["artifacts"]}["skeleton.bvh"]
+        assert hashlib.sha256(bvh.content).hexdigest() == sha
+        assert not (tmp_path / "var" / "artifacts").exists()
+    finally:
+        svc.close()
+        moto.terminate()
+        moto.wait(10)
