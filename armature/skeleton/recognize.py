@@ -12,8 +12,9 @@ the point where the paths to ``y`` and ``z`` part):
 
 A human naming has symmetric arms and legs, a head branch clearly shorter than the legs,
 a torso shorter than about 1.5 legs, and legs that continue the torso (they leave the
-pelvis away from the head, not sideways as a quadruped's do). The naming with the least
-cost wins; if even that one breaks a hard limit the input is refused with
+pelvis away from the head, not sideways as a quadruped's do). With six or seven
+extremities (a weapon, a tail, a ponytail) every choice of five is tried, and the ones
+left out must be minor next to the legs. The naming with the least cost wins; if even that one breaks a hard limit the input is refused with
 :class:`~armature.errors.NotHumanError`.
 
 Up axis: from the ankles (80 % of the way down the legs' paths) to the head tip, snapped
@@ -176,7 +177,7 @@ def recognize(tree: Tree, points: np.ndarray, vertex_node: np.ndarray, *,
     """
     leaves = [int(x) for x in tree.leaves]
     k = len(leaves)
-    if k < 5 or k > 8:
+    if k < 5 or k > 7:  # up to two extra branches (a weapon, a tail, a ponytail)
         raise NotHumanError(f"not a recognizable human: found {k} extremities, expected 5 "
                             "(head, two hands, two feet)")
     dist, pred = tree.distances(leaves)
