@@ -57,7 +57,8 @@ def skeleton_from_curve(mesh, curve, *, up="auto", forward="auto", naming="biovi
                         _timings: dict | None = None) -> SkeletonResult:
     """The 17-joint skeleton of ``mesh`` (``.vertices`` (V, 3), ``.faces`` (F, 3)) from its
     curve skeleton ``curve`` (``.nodes`` (N, 3), ``.edges`` (E, 2), ``.vertex_node`` (V,)
-    per mesh vertex, optional ``.radius``, ``.stats``), both in the mesh's coordinates.
+    per mesh vertex, optional ``.stats``), both in the mesh's coordinates. A ``.radius``
+    is not needed: each node's radius is measured here as its distance to the surface.
 
     up / forward: ``"auto"`` or an axis ``"+x" … "-z"`` to force it. naming:
     ``"biovision"`` or ``"mixamo"``. Raises NotHumanError when the curve skeleton is not a
