@@ -69,7 +69,7 @@ def load_mesh(
         got = read_gltf(where, data, **lim)
         if not got:
             raise InputFormatError(f"{where}: the scene holds no triangle mesh")
-        v, f, parts = _concat([(g.name, g.vertices, g.faces) for g in got])
+        v, f, parts = _concat(where, [(g.name, g.vertices, g.faces) for g in got])
         pieces = len(got)
     else:
         v, f = _read_with_trimesh(where, data, ext, **lim)
@@ -101,12 +101,15 @@ def select_part(mesh: Mesh, name: str) -> Mesh:
     )
 
 
-def _concat(pieces: list[tuple[str, np.ndarray, np.ndarray]]):
+def _concat(where: str, pieces: list[tuple[str, np.ndarray, np.ndarray]]):
     vs, fs, parts = [], [], {}
     nv = nf = 0
     for name, v, f in pieces:
         if len(f) and (f.min() < 0 or f.max() >= len(v)):
-            raise InputFormatError(f"mesh piece {name!r} has face indices out of range")
+            bad = int(f.max()) if f.max() >= len(v) else int(f.min())
+            raise InputFormatError(
+                f"{where}: mesh {name!r} has a face index {bad} but only {len(v)} vertices"
+            )
         vs.append(v)
         fs.append(f + nv)
         key = name
