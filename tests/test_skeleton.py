@@ -353,3 +353,21 @@ def test_unusual_proportions(mannequins, props):
     # (artist rigs: 0-6 %), so the chest is left out of the worst-joint bound
     assert max(v for j, v in e.items() if j != "Chest") <= 6.0, e
     assert np.mean(list(e.values())) <= 3.0, e
+
+
+def test_too_many_extremities_refused():
+    """A star of eight long arms is no human, whatever five of them are picked."""
+    nodes = [np.zeros(3)]
+    edges = []
+    for k in range(8):
+        d = np.array([np.cos(k * np.pi / 4), np.sin(k * np.pi / 4), 0.1 * (k % 2)])
+        prev = 0
+        for t in np.linspace(0.1, 1.0, 8):
+            nodes.append(t * d)
+            edges.append((prev, len(nodes) - 1))
+            prev = len(nodes) - 1
+    nodes = np.array(nodes)
+    mesh, vnode = tube_surface(nodes, np.array(edges), 0.05)
+    curve = SimpleNamespace(nodes=nodes, edges=np.array(edges), vertex_node=vnode, stats={})
+    with pytest.raises(NotHumanError, match="found 8 extremities, expected 5"):
+        skeleton_from_curve(mesh, curve)
