@@ -160,8 +160,8 @@ def _naming_cost(f: dict[str, float]) -> tuple[float, str | None]:
         cost += _range_cost(f[k], lo, hi, _WIDTH[k])
         hlo, hhi = _HARD[k]
         if not (hlo <= f[k] <= hhi) and reason is None:
-            what = {"head": "head branch", "torso": "torso", "arm": "arms"}[k]
-            reason = f"its {what} is {f[k]:.2f}× the leg length"
+            what = {"head": "head branch is", "torso": "torso is", "arm": "arms are"}[k]
+            reason = f"its {what} {f[k]:.2f}× the leg length"
     if f["arm_asym"] > 0.7 or f["leg_asym"] > 0.7:
         reason = reason or "its limbs are not in symmetric pairs"
     return float(cost), reason
@@ -287,11 +287,18 @@ def recognize(tree: Tree, points: np.ndarray, vertex_node: np.ndarray, *,
     left_v = _unit(np.cross(up_v, fw))
 
     # --- left / right --------------------------------------------------------------------
-    centre = nodes[neck]
-    if np.dot(nodes[L[a]] - centre, left_v) < np.dot(nodes[L[b]] - centre, left_v):
+    # decided near the shoulders and hips (a quarter of the way along each limb), so that
+    # crossed arms or legs do not swap sides
+    def side_point(x, start):
+        pts = nodes[path_between(x, start)]
+        seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+        s = np.r_[0.0, np.cumsum(seg)]
+        return np.array([np.interp(0.25 * s[-1], s, pts[:, i]) for i in range(3)])
+
+    if np.dot(side_point(a, shoulder_a) - side_point(b, shoulder_b), left_v) < 0:
         a, b = b, a
         shoulder_a, shoulder_b = shoulder_b, shoulder_a
-    if np.dot(nodes[L[c]] - nodes[pelvis], left_v) < np.dot(nodes[L[d]] - nodes[pelvis], left_v):
+    if np.dot(side_point(c, pelvis) - side_point(d, pelvis), left_v) < 0:
         c, d = d, c
     paths = {
         "torso": tree.path(csg_pred(tree, pelvis), neck),
