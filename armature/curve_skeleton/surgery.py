@@ -92,10 +92,11 @@ def collapse_to_graph(
         pa, pb = P[a], P[b]
         return ((pa[0] - pb[0]) ** 2 + (pa[1] - pb[1]) ** 2 + (pa[2] - pb[2]) ** 2) ** 0.5
 
-    heap = []
-    for a, b, c in face_list:
+    queued: dict[tuple[int, int], float] = {}
+    for a, b, c in face_list:  # sorted triples: (a, b), (b, c), (a, c) have i < j
         for u, v in ((a, b), (b, c), (a, c)):
-            heap.append((length(u, v), u, v))
+            queued[(u, v)] = length(u, v)
+    heap = [(d, u, v) for (u, v), d in queued.items()]
     heapq.heapify(heap)
 
     while n_faces > 0 and heap:
@@ -106,6 +107,7 @@ def collapse_to_graph(
             continue  # a skeleton edge now: keep it
         cur = length(u, v)
         if cur > d * (1 + 1e-9) + 1e-300:
+            queued[(u, v)] = cur
             heapq.heappush(heap, (cur, u, v))
             continue
         # collapse v into u
@@ -142,9 +144,15 @@ def collapse_to_graph(
                 nbrs[w].add(u)
                 nbrs[u].add(w)
         nbrs[v] = set()
+        # An edge needs a new heap entry only when it got shorter than its queued one (a
+        # longer one is re-queued lazily when popped): pushing every edge of u after each
+        # collapse made hubs quadratic.
         for w in nbrs[u]:
-            if node_faces[u] & node_faces[w]:
-                heapq.heappush(heap, (length(u, w), u, w) if u < w else (length(u, w), w, u))
+            key = (u, w) if u < w else (w, u)
+            ln = length(u, w)
+            if ln < queued.get(key, np.inf) and node_faces[u] & node_faces[w]:
+                queued[key] = ln
+                heapq.heappush(heap, (ln, key[0], key[1]))
 
     # resolve the vertex -> node map through the collapse chains
     root = parent.copy()
