@@ -35,6 +35,18 @@ CASES = {
     "nan value": (
         TINY.replace("1 2 3 0 0 0 0 90 0", "1 2 3 0 0 0 nan 90 0"),
         20, r"expected a number, found 'nan' \(value 7 of frame 2\)"),
+    "underscore in a number": (
+        TINY.replace("1 2 3 0 0 0 0 90 0", "1 2 3 0 0 0 0 9_0 0"),
+        20, r"expected a number, found '9_0' \(value 8 of frame 2\)"),
+    "infinity": (
+        TINY.replace("1 2 3 0 0 0 0 90 0", "1 2 3 0 0 0 0 infinity 0"),
+        20, r"expected a number, found 'infinity' \(value 8 of frame 2\)"),
+    "underscore in an offset": (
+        TINY.replace("OFFSET 0 1 0", "OFFSET 0 1_0 0"),
+        8, r"expected a number after OFFSET, found '1_0'"),
+    "underscore in frames": (
+        TINY.replace("Frames: 3", "Frames: 1_0"),
+        17, r"expected a frame count after 'Frames:', found '1_0'"),
     "glued numbers": (
         TINY.replace("1 2 3 0 0 0 0 90 0", "1 2 3 0 0 0 0 90-1"),
         20, r"expected a number, found '90-1'"),

@@ -60,6 +60,8 @@ class BVHWarning(UserWarning):
 _FAST_MIN_BYTES = 4 << 20
 _FAST_MIN_JOINT_FRAMES = 200_000
 _MAX_EMPTY_FRAMES = 10_000_000  # Frames: N believed for a skeleton without channels
+_NUMBER_RE = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?\Z", re.ASCII)
+_COUNT_RE = re.compile(r"\d+\Z", re.ASCII)
 _ALL_CHANNELS = POSITION_CHANNELS + ROTATION_CHANNELS
 _CHANNEL_BY_LOWER = {c.lower(): c for c in _ALL_CHANNELS}
 _MOTION_RE = re.compile(rb"^[ \t]*MOTION[ \t]*\r?$", re.IGNORECASE | re.MULTILINE)
@@ -228,10 +230,7 @@ class _HierarchyParser:
                     self.fail(line, "expected a channel count after CHANNELS")
                 tok, tline, _ = toks[i]
                 i += 1
-                try:
-                    count = int(tok)
-                except ValueError:
-                    count = -1
+                count = int(tok) if _COUNT_RE.match(tok) else -1
                 if not 0 <= count <= 6:
                     self.fail(tline, f"expected a channel count from 0 to 6 after CHANNELS, found {tok!r}")
                 chans = []
@@ -278,11 +277,8 @@ class _HierarchyParser:
         return f"the End Site of {names[entry[0]]}" if entry[1] else entry[4]
 
     def _number(self, tok: str, line: int, after: str) -> float:
-        try:
-            v = float(tok)
-        except ValueError:
-            v = None
-        if v is None or not np.isfinite(v):
+        v = _number(tok)
+        if v is None:
             self.fail(line, f"expected a number after {after}, found {tok!r}")
         return v
 
@@ -314,17 +310,11 @@ def _parse_motion(
         if text:
             mf, mt = _FRAMES_RE.match(text), _FRAME_TIME_RE.match(text)
             if mt and frame_time is None:
-                try:
-                    frame_time = float(mt.group(1))
-                except ValueError:
-                    frame_time = float("nan")
-                if not (np.isfinite(frame_time) and frame_time > 0):
+                frame_time = _number(mt.group(1))
+                if frame_time is None or not frame_time > 0:
                     fail(line, f"expected a positive number of seconds after 'Frame Time:', found {mt.group(1)!r}")
             elif mf and frames_hdr is None:
-                try:
-                    frames_hdr = int(mf.group(1))
-                except ValueError:
-                    frames_hdr = -1
+                frames_hdr = int(mf.group(1)) if _COUNT_RE.match(mf.group(1)) else -1
                 if frames_hdr < 0:
                     fail(line, f"expected a frame count after 'Frames:', found {mf.group(1)!r}")
             else:
@@ -354,6 +344,17 @@ def _parse_motion(
             stacklevel=stacklevel,
         )
     return _motion_from_channels(skeleton, frame_time, values)
+
+
+def _number(tok: str | bytes) -> float | None:
+    """A finite decimal number as BVH writers print it, else None (Python's float() would
+    also take "1_000", "infinity" or "nan")."""
+    if isinstance(tok, bytes):
+        tok = tok.decode("latin-1")
+    if not _NUMBER_RE.match(tok):
+        return None
+    v = float(tok)
+    return v if np.isfinite(v) else None
 
 
 def _parse_rows(
@@ -435,11 +436,7 @@ def _diagnose(data: bytes, start: int, C: int, first_line: int, source: str) -> 
         frame += 1
         where = f"{source}: line {first_line + k}"
         for v, w in enumerate(words, start=1):
-            try:
-                x = float(w)
-            except ValueError:
-                x = None
-            if x is None or not np.isfinite(x):
+            if _number(w) is None:
                 raise BVHParseError(
                     f"{where}: expected a number, found {_decode(w)[:30]!r} (value {v} of frame {frame})"
                 )
