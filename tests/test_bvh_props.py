@@ -166,3 +166,60 @@ def test_compiled_kernels_agree_with_numpy(m):
     np.testing.assert_allclose(pos_c, pos, rtol=0, atol=1e-12 * _scale(m))
     assert same_rotation(rot_c, rot, atol=1e-12)
     assert fresh_c == format_bvh(uncached)
+
+
+_FUZZ_BASE = None
+
+
+def _fuzz_base() -> bytes:
+    global _FUZZ_BASE
+    if _FUZZ_BASE is None:
+        rng = np.random.default_rng(0)
+        skel = Skeleton(["a", "b", "c"], [-1, 0, 1], [[0, 0, 0], [0, 1, 0], [0, 2, 0]],
+                        [POS + ("Zrotation", "Xrotation", "Yrotation"), ("Yrotation", "Xrotation"), POS],
+                        {2: np.array([0, 3.0, 0])})
+        tr = np.broadcast_to(skel.offsets, (8, 3, 3)).copy()
+        tr[:, [0, 2]] = rng.normal(size=(8, 2, 3))  # the joints with position channels
+        m = motion_from_euler(skel, 0.1, rng.uniform(-200, 200, (8, 3, 3)), translations=tr)
+        _FUZZ_BASE = format_bvh(m).encode()
+    return _FUZZ_BASE
+
+
+@SETTINGS
+@given(st.lists(st.tuples(st.floats(0, 1), st.sampled_from(["set", "del", "ins"]),
+                          st.sampled_from(list(b"0123456789.-+eE \t\n\rxn_{}") + [0xFF])),
+                min_size=1, max_size=4))
+def test_both_parsers_agree_on_mutated_input(edits):
+    """Whatever the bytes, the numpy and the compiled MOTION parser give the same motion or
+    the same one-line error."""
+    import warnings
+
+    from armature.errors import ArmatureError
+
+    d = bytearray(_fuzz_base())
+    for where, op, byte in edits:
+        i = min(int(where * len(d)), len(d) - 1)
+        if op == "set":
+            d[i] = byte
+        elif op == "del":
+            del d[i : i + 3]
+        else:
+            d[i:i] = bytes([byte])
+
+    def run():
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            try:
+                return parse_bvh(bytes(d), "f.bvh")
+            except ArmatureError as e:
+                assert "\n" not in str(e)
+                return str(e)
+
+    slow = run()
+    with _all_compiled():
+        fast = run()
+    if isinstance(slow, str) or isinstance(fast, str):
+        assert slow == fast
+    else:
+        np.testing.assert_array_equal(fast.translations, slow.translations)
+        assert same_rotation(fast.rotations, slow.rotations, atol=1e-15)
