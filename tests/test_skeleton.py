@@ -277,7 +277,7 @@ def test_tree_joins_pieces_breaks_loops_prunes_spurs():
     edges = [(i, i + 1) for i in range(5)] + [(5, 6)] + [(i, i + 1) for i in range(6, 10)] + \
             [(5, 11)] + [(i, i + 1) for i in range(11, 15)] + \
             [(i, i + 1) for i in range(16, 20)] + [(2, 21), (6, 4)]
-    tree = build_tree(nodes, np.array(edges), np.full(len(nodes), 0.05), max_leaves=4)
+    tree = build_tree(nodes, np.array(edges), np.full(len(nodes), 0.05))
     assert tree.components == 2
     assert tree.loops == 1
     assert tree.pruned == 1 and not tree.alive[21] and tree.owner[21] == 2
@@ -370,4 +370,36 @@ def test_too_many_extremities_refused():
     mesh, vnode = tube_surface(nodes, np.array(edges), 0.05)
     curve = SimpleNamespace(nodes=nodes, edges=np.array(edges), vertex_node=vnode, stats={})
     with pytest.raises(NotHumanError, match="found 8 extremities, expected 5"):
+        skeleton_from_curve(mesh, curve)
+
+
+@pytest.mark.parametrize("pose", ["a", "down"])
+def test_lost_head_branch_is_grafted(mannequins, pose):
+    """A curve skeleton with four extremities, the head merged into the shoulders (its
+    surface mapped to the chest node): the head is found on the surface above the arms."""
+    from armature.synthetic.mannequin import SEGMENTS
+
+    m = mannequins(pose)
+    curve = bone_curve(m.joints, m.vertices, m.height, headless=True)
+    head = [i for i, (_, b) in enumerate(SEGMENTS) if b in ("Neck", "Head", "HeadTop")]
+    chest = int(np.argmin(np.linalg.norm(curve.nodes - m.joints["Chest"], axis=1)))
+    curve.vertex_node[np.isin(m.vertex_bone, head)] = chest
+    res = skeleton_from_curve(m, curve)
+    rec = res.report["recognition"]
+    assert rec["extremities_found"] == 4 and rec["head_grafted"]
+    assert res.report["up"]["axis"] == "+y"
+    e = errors(res, m.joints, m.height)
+    assert np.mean([e[j] for j in LIMBS]) <= 2.5, e
+    assert e["Neck"] <= 3.0 and e["Head"] <= 3.0, e
+    assert np.linalg.norm(res.end_sites["HeadTop"] - m.joints["HeadTop"]) < 0.02 * m.height
+
+
+def test_four_limbs_without_a_head_are_refused():
+    """Four extremities and nothing above either pair: still not a human."""
+    nodes = np.array([[0, 0, 0], [0, 1, 0], [-1, 1.5, 0], [1, 1.5, 0], [-1, -0.5, 0],
+                      [1, -0.5, 0]], float)
+    edges = np.array([[0, 1], [1, 2], [1, 3], [0, 4], [0, 5]])
+    mesh, vnode = tube_surface(nodes, edges, 0.05)
+    curve = SimpleNamespace(nodes=nodes, edges=edges, vertex_node=vnode, stats={})
+    with pytest.raises(NotHumanError, match="found 4 extremities, expected 5"):
         skeleton_from_curve(mesh, curve)

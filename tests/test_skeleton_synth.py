@@ -26,8 +26,12 @@ TIP_SHORTEN = {"HeadTop": 0.06, "LeftHandTip": 0.02, "RightHandTip": 0.02,
 
 
 def bone_curve(joints: dict, vertices: np.ndarray, height: float, *, rng=None,
-               noise: float = 0.003, spurs: int = 3, spacing: float = 0.015):
-    """A CurveSkeleton-like namespace (nodes, edges, radius, vertex_node, stats)."""
+               noise: float = 0.003, spurs: int = 3, spacing: float = 0.015,
+               headless: bool = False):
+    """A CurveSkeleton-like namespace (nodes, edges, radius, vertex_node, stats).
+
+    headless: stop the torso chain at the chest (a curve skeleton that lost the head
+    branch: four extremities)."""
     rng = rng or np.random.default_rng(0)
     nodes: list[np.ndarray] = []
     edges: list[tuple[int, int]] = []
@@ -37,7 +41,8 @@ def bone_curve(joints: dict, vertices: np.ndarray, height: float, *, rng=None,
         nodes.append(np.asarray(p, float))
         return len(nodes) - 1
 
-    for chain in CHAINS:
+    chains = [CHAINS[0][:3]] + CHAINS[1:] if headless else CHAINS
+    for chain in chains:
         if chain[0] not in index:
             index[chain[0]] = node(joints[chain[0]])
         prev = index[chain[0]]

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from armature.errors import ArmatureError, NotHumanError
-from armature.skeleton.graph import build_tree, surface_radius
+from armature.skeleton.graph import build_tree, graft_missing_head, surface_radius
 from armature.skeleton.naming import joint_name
 from armature.skeleton.placement import END_SITES, JOINTS, PARENTS, place_joints
 from armature.skeleton.recognize import parse_axis, recognize
@@ -60,6 +60,11 @@ def skeleton_from_curve(mesh, curve, *, up="auto", forward="auto", naming="biovi
     per mesh vertex, optional ``.stats``), both in the mesh's coordinates. A ``.radius``
     is not needed: each node's radius is measured here as its distance to the surface.
 
+    The curve skeleton is made a tree and its spurs pruned (armature.skeleton.graph); a
+    tree left with four extremities whose surface rises clearly above the thinner pair's
+    junction gets its lost head branch grafted back; then the body is recognized
+    (armature.skeleton.recognize) and the joints placed (armature.skeleton.placement).
+
     up / forward: ``"auto"`` or an axis ``"+x" … "-z"`` to force it. naming:
     ``"biovision"`` or ``"mixamo"``. Raises NotHumanError when the curve skeleton is not a
     recognizable human (the message says what was found).
@@ -98,6 +103,8 @@ def skeleton_from_curve(mesh, curve, *, up="auto", forward="auto", naming="biovi
                                             min(20000, 4 * len(V)), seed=0)[0]
     radius = surface_radius(nodes, np.vstack([V, samples]))
     tree = build_tree(nodes, edges, radius, points=V, vertex_node=vnode)
+    found = len(tree.leaves)
+    tree = graft_missing_head(tree, V, vnode)
     body = recognize(tree, V, vnode, up=up_v, forward=fw_v)
     t1 = time.perf_counter()
     timings["recognize_s"] = round(t1 - t0, 4)
@@ -133,7 +140,8 @@ def skeleton_from_curve(mesh, curve, *, up="auto", forward="auto", naming="biovi
                     "source": body.forward_source},
         "left": [float(x) for x in body.left],
         "recognition": {
-            "extremities_found": int(body.extremities),
+            "extremities_found": int(found),
+            "head_grafted": bool(len(tree.leaves) > found),
             "spurs_pruned": int(tree.pruned),
             "curve_pieces": int(tree.components),
             "loops_opened": int(tree.loops),

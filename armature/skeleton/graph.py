@@ -97,7 +97,7 @@ def _join_components(nodes: np.ndarray, edges: np.ndarray) -> tuple[np.ndarray, 
 
 
 def build_tree(nodes, edges, radius, *, points=None, vertex_node=None,
-               max_leaves: int = 5) -> Tree:
+               min_leaves: int = 4) -> Tree:
     """Make the curve skeleton a tree and prune short spurs down to its extremities.
 
     nodes (N, 3), edges (E, 2) int, radius (N,) in mesh units. Pieces are joined by their
@@ -108,8 +108,9 @@ def build_tree(nodes, edges, radius, *, points=None, vertex_node=None,
     mapped to the branch by ``vertex_node`` (V,), or, without a surface, the branch length
     plus its tip radius. A branch is a spur when its protrusion is under ``max(1.5 ×
     junction radius, 6 % of the tree's longest path)`` (fingers, toes, ears, crotch spurs).
-    Pruning stops when ``max_leaves`` extremities remain or no spur is left, so a sixth
-    long branch (a tail, a trunk) survives and can be reported.
+    Every spur goes, however many extremities that leaves (a spur kept to make up a count
+    would be read as a limb), down to ``min_leaves``; a long sixth branch (a tail, a
+    trunk) is no spur and survives to be reported.
     """
     nodes = np.asarray(nodes, dtype=np.float64)
     edges = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
@@ -175,7 +176,7 @@ def build_tree(nodes, edges, radius, *, points=None, vertex_node=None,
     pruned = 0
     while True:
         leaves = [i for i in range(n) if alive[i] and len(nbrs[i]) == 1]
-        if len(leaves) <= max_leaves:
+        if len(leaves) <= min_leaves:
             break
         best, best_score = None, np.inf
         for lf in leaves:
@@ -230,3 +231,55 @@ def surface_radius(nodes: np.ndarray, surface_points: np.ndarray) -> np.ndarray:
     """
     d, _ = cKDTree(surface_points).query(nodes)
     return d
+
+
+def graft_missing_head(tree: Tree, points: np.ndarray, vertex_node: np.ndarray) -> Tree:
+    """A four-extremity tree whose head branch the curve skeleton lost (a short neck
+    merged into the shoulders): graft a head tip at the surface point that rises farthest
+    beyond the arms' junction along the torso. Returns ``tree`` unchanged when it does not
+    look like that (not four leaves, or no clear head above the arms).
+
+    The two pairs of limbs are the tree's two cherries (the pairing with the shortest
+    within-pair paths); the arms are the thinner pair (mean node radius along their
+    paths). The head tip is the surface point within 40 % of the torso's length of the
+    torso's axis that rises farthest beyond the arms' junction; it must rise by at least
+    30 % of the torso's length. ``vertex_node`` is accepted for symmetry with the other
+    steps; the head's surface may be mapped to any node.
+    """
+    leaves = [int(x) for x in tree.leaves]
+    if len(leaves) != 4:
+        return tree
+    d, pred = tree.distances(leaves)
+    M = d[:, leaves]
+    pairings = [((0, 1), (2, 3)), ((0, 2), (1, 3)), ((0, 3), (1, 2))]
+    p, q = min(pairings, key=lambda pr: M[pr[0]] + M[pr[1]])
+
+    def mean_radius(pair):
+        path = tree.path(pred[pair[0]], leaves[pair[1]])
+        return float(np.mean(tree.radius[path]))
+
+    arms, legs = (p, q) if mean_radius(p) < mean_radius(q) else (q, p)
+    top = int(np.argmin(d[arms[0]] + d[arms[1]] + d[legs[0]]))
+    bottom = int(np.argmin(d[legs[0]] + d[legs[1]] + d[arms[0]]))
+    axis = tree.nodes[top] - tree.nodes[bottom]
+    torso = float(np.linalg.norm(axis))
+    if torso <= 0:
+        return tree
+    axis /= torso
+    rel = np.asarray(points, dtype=np.float64) - tree.nodes[top]
+    rise = rel @ axis
+    off = np.linalg.norm(rel - np.outer(rise, axis), axis=1)
+    rise = np.where(off < 0.4 * torso, rise, -np.inf)
+    i = int(np.argmax(rise))
+    if not rise[i] > 0.3 * torso:
+        return tree
+    tip = points[i]
+    n = len(tree.nodes)
+    nodes = np.vstack([tree.nodes, tip])
+    radius = np.r_[tree.radius, tree.radius[top]]
+    adj = sp.lil_matrix((n + 1, n + 1))
+    adj[:n, :n] = tree.adj
+    adj[top, n] = adj[n, top] = float(np.linalg.norm(tip - tree.nodes[top]))
+    return Tree(nodes=nodes, radius=radius, adj=adj.tocsr(), alive=np.r_[tree.alive, True],
+                owner=np.r_[tree.owner, n], leaves=np.sort(np.r_[tree.leaves, n]),
+                pruned=tree.pruned, components=tree.components, loops=tree.loops)
