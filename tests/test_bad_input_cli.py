@@ -125,3 +125,64 @@ def test_a_real_process_exits_2_with_one_line(tmp_path):
     assert r.returncode == 2, r.stderr
     assert r.stderr.strip().count("\n") == 0 and "999999999999" in r.stderr
     assert not out.exists()
+
+
+def _seed(tmp_path: Path, fmt: str) -> str:
+    from armature.kinect import read_recording
+    from armature.kinect.writers import format_recording
+    from tests.test_bad_input_corpus import v2_csv
+
+    src = tmp_path / "seed.csv"
+    src.write_text(v2_csv(40))
+    return format_recording(read_recording(src), fmt)
+
+
+def test_found_by_fuzzing_recordings(tmp_path):
+    """Regressions found by tests/test_fuzz_parsers.py (each used to escape as a raw
+    ValueError/OverflowError traceback)."""
+    import json
+
+    from tests.test_bad_input_corpus import v2_csv
+
+    gcsv = _seed(tmp_path, "generic-csv")
+    gjson = json.loads(_seed(tmp_path, "generic-json"))
+    ntu = _seed(tmp_path, "ntu-skeleton").splitlines()
+    ntu[2] = "x" + ntu[2][1:]  # the first body's id
+    rows = v2_csv(40).splitlines()
+    cases = {
+        "fps_blank.csv": (gcsv.replace("# fps: 30", "# fps:"), "fps"),
+        "fps_words.csv": (gcsv.replace("# fps: 30", "# fps: fast"), "fps"),
+        "up_null.csv": (gcsv.replace("# up: +y", "# up: \0+y"), "up axis"),
+        "frame_inf.csv": (gcsv.replace("\n0,", "\n1e999,", 1), "line"),
+        "fps_list.json": (json.dumps({**gjson, "fps": [30]}), "fps"),
+        "time_text.json": (json.dumps({**gjson, "fps": None, "frames": [
+            {**fr, "time": "soon"} for fr in gjson["frames"]]}), "time"),
+        "conf_short.json": (json.dumps({**gjson, "frames": [
+            {**fr, "bodies": [{**b, "confidence": [1.0]} for b in fr["bodies"]]}
+            for fr in gjson["frames"]]}), "confidence"),
+        "body_id.json": (json.dumps({**gjson, "frames": [
+            {**fr, "bodies": [{**b, "id": 1.5} for b in fr["bodies"]]}
+            for fr in gjson["frames"]]}), "id"),
+        "body_id.skeleton": ("\n".join(ntu) + "\n", "body id"),
+        "stamp_inf.csv": ("\n".join([rows[0], "inf" + rows[1][rows[1].index(","):], *rows[2:]]) + "\n",
+                          "timestamp"),
+        "stamp_jump.csv": ("\n".join([*rows[:20], *("9" * 15 + r[r.index(","):] for r in rows[20:])]) + "\n",
+                           "limit"),
+    }
+    for name, (text, word) in cases.items():
+        p = tmp_path / name
+        p.write_text(text)
+        out = tmp_path / "o.bvh"
+        rc, _, err = run_cli(["motion", str(p), "-o", str(out)])
+        check_refused(rc, err, Bad(name, b"", (word,), "recording"), p, [out])
+
+
+@pytest.mark.xfail(strict=True, reason="armature/mesh/io.py _read_obj: a face index beyond int64 "
+                   "escapes as OverflowError (mesh area)")
+def test_obj_index_beyond_int64(tmp_path):
+    case = Bad("huge_index.obj", (TRI_OBJ + "f 1 2 99999999999999999999\n").encode(),
+               ("99999999999999999999", "vertices", "index"), "mesh")
+    p = _write(tmp_path, case)
+    out = tmp_path / "o.bvh"
+    rc, _, err = run_cli(["skeleton", str(p), "-o", str(out)])
+    check_refused(rc, err, case, p, [out])

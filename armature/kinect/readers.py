@@ -249,10 +249,19 @@ def _body_rows(path: Path, frames: list, body_key: str, pos_key: str, conf_key: 
                 raise InputFormatError(f"{path}: frame {f}: body {b}: {pos_key} must be "
                                        f"{J} × 3, got {'×'.join(map(str, p.shape))}")
             c = body.get(conf_key) if conf_key else None
+            try:
+                c = np.full(J, np.inf) if c is None else np.asarray(c, dtype=float).reshape(J)
+                bid = body.get(id_key, b)
+                if isinstance(bid, float) and not bid.is_integer():
+                    raise ValueError(bid)
+                bid = int(bid)
+            except (TypeError, ValueError, OverflowError):
+                raise InputFormatError(f"{path}: frame {f}: body {b}: bad {conf_key!r} or "
+                                       f"{id_key!r} (need {J} numbers and an integer id)") from None
             pos_rows.append(p)
-            conf_rows.append(np.full(J, np.inf) if c is None else np.asarray(c, dtype=float))
+            conf_rows.append(c)
             times.append(t)
-            bodies.append(int(body.get(id_key, b)))
+            bodies.append(bid)
             fidx.append(f)
     return (np.array(pos_rows).reshape(-1, J, 3), np.array(conf_rows).reshape(-1, J),
             np.array(times, dtype=float), np.array(bodies), np.array(fidx))
@@ -350,7 +359,11 @@ def read_ntu_skeleton(path: Path, text: str) -> Recording:
             p += nj
             pos_rows.append(vals[None, :, :3])
             state_rows.append(vals[None, :, 11])
-            bodies.append(int(info[0]))
+            try:
+                bodies.append(int(info[0]))
+            except (ValueError, IndexError):
+                raise InputFormatError(f"{path}: line {line_no()}: frame {f}: the body id "
+                                       f"{(info or [''])[0][:30]!r} is not an integer") from None
             fidx.append(f)
     if not pos_rows:
         raise InputFormatError(f"{path}: no frames")
@@ -399,7 +412,33 @@ def _apply_frame(pos: np.ndarray, units: str, up: str, handedness: str, path: Pa
     pos = pos * scale
     if str(handedness).lower().startswith("l"):
         pos = pos * np.array([1.0, 1.0, -1.0])  # left-handed tracker: flip Z to right-handed
-    return pos @ _up_rotation(str(up)).T
+    try:
+        rot = _up_rotation(str(up))
+    except InputFormatError as e:  # name the file: the reader's message has no path
+        raise InputFormatError(f"{path}: {e}") from None
+    return pos @ rot.T
+
+
+def _meta_fps(path: Path, value) -> float | None:
+    """The ``fps`` a generic file declares, checked (a positive finite number) or None."""
+    if value is None:
+        return None
+    try:
+        fps = float(value)
+    except (TypeError, ValueError):
+        fps = float("nan")
+    if not (np.isfinite(fps) and 0 < fps <= 1000):
+        raise InputFormatError(f"{path}: fps must be a number in (0, 1000], got {value!r}")
+    return fps
+
+
+def _int_cell(cell: str) -> int:
+    """A frame or body number written as an integer or a float (``12``, ``12.0``);
+    ValueError for non-finite or absurd values (beyond 2**53), so the caller names the line."""
+    v = float(cell)
+    if not np.isfinite(v) or abs(v) > 2.0**53:
+        raise ValueError(cell)
+    return int(v)
 
 
 def read_generic_csv(path: Path, text: str) -> Recording:
@@ -448,11 +487,11 @@ def read_generic_csv(path: Path, text: str) -> Recording:
                 parent_of[name] = None
             if "parent" in col and row[col["parent"]].strip():
                 parent_of[name] = row[col["parent"]].strip()
-            rec_f.append(int(float(row[col["frame"]])))
+            rec_f.append(_int_cell(row[col["frame"]]))
             t = row[col["time"]].strip() if "time" in col else ""
             rec_t.append(float(t) if t else np.nan)
             rec_j.append(jindex[name])
-            rec_b.append(int(float(row[col["body"]])) if "body" in col and row[col["body"]].strip() else 0)
+            rec_b.append(_int_cell(row[col["body"]]) if "body" in col and row[col["body"]].strip() else 0)
             xyz = [row[col[a]].strip() for a in "xyz"]
             rec_xyz.append([float(v) if v and v.lower() != "nan" else np.nan for v in xyz])
             cs = row[col["confidence"]].strip().lower() if "confidence" in col else ""
@@ -473,7 +512,7 @@ def read_generic_csv(path: Path, text: str) -> Recording:
     conf_v[row_of, ji] = np.array(rec_c)
     times = np.full(len(uniq), np.nan)
     times[row_of] = np.array(rec_t)
-    fps = float(meta["fps"]) if "fps" in meta else None
+    fps = _meta_fps(path, meta.get("fps"))
     frames = uniq[:, 0]
     if np.isnan(times).any():
         if fps is None:
@@ -507,8 +546,7 @@ def read_generic_json(path: Path, doc: dict) -> Recording:
     frames = doc.get("frames")
     if not isinstance(frames, list):
         raise InputFormatError(f"{path}: 'frames' must be a list")
-    fps = doc.get("fps")
-    fps = float(fps) if fps else None
+    fps = _meta_fps(path, doc.get("fps") or None)
 
     def time_of(frame, f):
         t = frame.get("time")
@@ -516,7 +554,10 @@ def read_generic_json(path: Path, doc: dict) -> Recording:
             if fps is None:
                 raise InputFormatError(f"{path}: frame {f}: no 'time' and no 'fps'")
             return f / fps
-        return float(t)
+        try:
+            return float(t)
+        except (TypeError, ValueError):
+            raise InputFormatError(f"{path}: frame {f}: 'time' must be a number, got {t!r:.40}") from None
 
     wrapped = [fr if "bodies" in fr else {**fr, "bodies": [fr]} if fr.get("positions") is not None
                else {**fr, "bodies": []} for fr in frames if isinstance(fr, dict)]

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from armature.bvh.model import Motion, Skeleton
-from armature.errors import ArmatureError
+from armature.errors import ArmatureError, LimitExceededError
 from armature.kinect import MISSING, TRACKED, Recording, read_recording
 
 from .filters import OneEuroParams, one_euro
@@ -31,19 +31,24 @@ UNITS = {"cm": 100.0, "m": 1.0, "mm": 1000.0}
 ROOT_CHANNELS = ("Xposition", "Yposition", "Zposition", "Zrotation", "Xrotation", "Yrotation")
 JOINT_CHANNELS = ("Zrotation", "Xrotation", "Yrotation")
 DEFAULT_MAX_GAP = 0.5  # seconds
+#: Longest motion written (frames on the output grid); 500k frames = 4.6 h at 30 fps.
+#: Above it LimitExceededError, before any per-frame work (issue 9: bounded work per job).
+MAX_FRAMES = 500_000
 
 
 def convert_recording(recording: Recording, *, body: int | None = None,
                       filter: str = "one-euro", fps: float | None = None, units: str = "cm",
                       max_gap: float = DEFAULT_MAX_GAP, symmetric: bool = False,
                       one_euro_params: OneEuroParams | None = None,
-                      source: str | None = None) -> tuple[Motion, dict]:
+                      source: str | None = None,
+                      max_frames: int | None = MAX_FRAMES) -> tuple[Motion, dict]:
     """Convert an in-memory recording; returns (motion, report dict).
 
     filter: ``"one-euro"`` or ``"none"``; fps: output rate (default: the recording's
     nominal rate); units: ``"cm"``, ``"m"`` or ``"mm"``; max_gap: longest gap (s)
     interpolated, longer ones are held; symmetric: average left/right bone lengths.
-    Raises ArmatureError ``no tracked body in <source>`` when no body is usable.
+    Raises ArmatureError ``no tracked body in <source>`` when no body is usable, and
+    LimitExceededError when the output would exceed ``max_frames`` frames.
     """
     src = source or recording.source or "<recording>"
     if filter not in ("one-euro", "none"):
@@ -63,11 +68,20 @@ def convert_recording(recording: Recording, *, body: int | None = None,
         raise ArmatureError(f"no tracked body in {src}")
 
     t = rec.timestamps
+    if not np.isfinite(t).all():
+        bad = int(np.flatnonzero(~np.isfinite(t))[0])
+        raise ArmatureError(f"{src}: frame {bad + cut_start}: timestamp is not a finite number")
+    if max_frames is not None and rec.num_rows > max_frames:
+        raise LimitExceededError(f"{src}: {rec.num_rows:,} frames exceed the limit of {max_frames:,}")
     if np.any(np.diff(t) <= 0):
         bad = int(np.flatnonzero(np.diff(t) <= 0)[0]) + 1
         raise ArmatureError(f"{src}: frame {bad + cut_start}: timestamps do not increase")
     filled_pos, filled = fill_gaps(rec.positions, known, t, max_gap)
     rate = nominal_fps(rec, fps)
+    span = (t[-1] - t[0]) * rate + 1 if len(t) else 0
+    if max_frames is not None and span > max_frames:
+        raise LimitExceededError(f"{src}: {t[-1] - t[0]:.6g} s at {rate:g} fps is {span:,.0f} frames, "
+                                 f"above the limit of {max_frames:,}")
     weight = sample_weights(rec.confidence, filled)
     track, weight, resampled = to_grid(filled_pos, weight, t, rate)
     if filter == "one-euro":
