@@ -187,7 +187,9 @@ def build_tree(nodes, edges, radius, *, points=None, vertex_node=None,
                 continue  # the tree is a single path: nothing to prune
             threshold = max(1.5 * rad[junction], min_len)
             if points is not None and vertex_node is not None:
-                carried = np.isin(owner[vertex_node], path)
+                in_path = np.zeros(n, dtype=bool)
+                in_path[path] = True
+                carried = in_path[owner[vertex_node]]
                 if carried.any():
                     reach = np.linalg.norm(points[carried] - nodes[junction], axis=1).max()
                 else:
