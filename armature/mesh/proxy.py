@@ -92,16 +92,17 @@ def surface_samples(vertices: np.ndarray, faces: np.ndarray, spacing: float) -> 
 
 
 def voxel_envelope(
-    vertices: np.ndarray, faces: np.ndarray, cell: float, offset_cells: float = 1.5
+    vertices: np.ndarray, faces: np.ndarray, cell: float, offset_cells: float = 1.0
 ) -> tuple[np.ndarray, np.ndarray]:
     """One closed, manifold surface around any triangle soup (open, multi-piece, ...).
 
     The surface is rasterised into voxels of ``cell`` (input units), dilated by
-    ``offset_cells`` voxels to seal cracks and open seams, its cavities are filled, and a
-    smoothed signed distance of that solid is triangulated by marching cubes; the
-    largest shell is kept. Why not pymeshlab's ``generate_resampled_uniform_mesh``: on
-    the 70-piece Quaternius character it took 1.0-2.6 s here (cells of 0.8-0.5 % of the
-    diagonal) against ~0.05 s for this scipy.ndimage version, for the same envelope.
+    ``offset_cells`` voxels to seal cracks and open seams, its cavities are filled, and
+    the solid's indicator, blurred (Gaussian, 0.8 cell), is triangulated by marching
+    cubes at 1/2; the largest shell is kept. The envelope lies about one cell outside
+    the input. Why not pymeshlab's ``generate_resampled_uniform_mesh``: on the 70-piece
+    Quaternius character it took 1.0-2.6 s here (cells of 0.8-0.5 % of the diagonal),
+    this scipy.ndimage version 0.1-0.2 s for the same kind of envelope.
     """
     from scipy import ndimage
     from skimage.measure import marching_cubes
