@@ -41,9 +41,23 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     app.state.storage = get_storage(settings)
     app.state.celery = make_celery(settings)
     problems.install(app)
+    from app.api.deps import RateLimiter
+
+    app.state.rate_limiter = (RateLimiter(settings.rate_limit, settings.rate_burst)
+                              if settings.rate_limit > 0 else None)
     app.add_middleware(UploadLimitMiddleware, limit=settings.max_upload_bytes)
     app.add_middleware(HeadAsGetMiddleware)
     app.add_middleware(ServerTimingMiddleware)
+    if settings.cors_origins:  # off by default: browsers keep their same-origin rule
+        from starlette.middleware.cors import CORSMiddleware
+
+        app.add_middleware(  # outermost, so errors (401, 413, 429) carry the headers too
+            CORSMiddleware, allow_origins=settings.cors_origins,
+            allow_methods=["GET", "HEAD", "POST", "DELETE"],
+            allow_headers=["X-API-Key", "Authorization", "If-None-Match", "Content-Type"],
+            expose_headers=["Location", "Content-Location", "Retry-After", "ETag",
+                            "Content-Disposition", "Server-Timing"],
+            allow_credentials=False, max_age=600)
     for module in (skeletons, motions, retarget, jobs, health):
         app.include_router(module.router)
     app.include_router(__import__("app.api.routes.view", fromlist=["router"]).router)  # viewer + rigged.glb (issue 8)

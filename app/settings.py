@@ -48,7 +48,15 @@ class Settings(BaseSettings):
     # issue 9 hooks: empty = open service
     api_keys: Annotated[list[str], NoDecode] = Field(default_factory=list, description="comma-separated keys or sha256:<hex> digests of keys (X-API-Key or Bearer); each key sees only its own jobs; empty = open service")
 
-    @field_validator("api_keys", mode="before")
+    rate_limit: float = Field(0.0, ge=0, description="sustained requests per second allowed to each API key (each client address when the service is open) on /v1; 0 = no limit; above it 429 with Retry-After")
+    rate_burst: int = Field(30, ge=1, description="requests a key may make at once above the sustained rate (token-bucket size)")
+    cors_origins: Annotated[list[str], NoDecode] = Field(default_factory=list, description="comma-separated browser origins allowed to call the API cross-site (e.g. https://app.example.com, or * for any); empty = CORS off")
+    max_mesh_faces: int = Field(2_000_000, ge=1, description="a mesh with more faces (as counted or announced by its header) is refused with 413 before any heavy work")
+    max_mesh_vertices: int = Field(2_000_000, ge=1, description="a mesh with more vertices is refused with 413")
+    max_motion_frames: int = Field(500_000, ge=1, description="a recording converting to more frames is refused with 413")
+    memory_limit_mb: int = Field(0, ge=0, description="address-space limit (RLIMIT_AS, MiB) of each worker pool process; a job exceeding it fails with 'out of memory'; 0 = unlimited")
+
+    @field_validator("api_keys", "cors_origins", mode="before")
     @classmethod
     def _split_keys(cls, v):
         if isinstance(v, str):

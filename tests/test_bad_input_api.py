@@ -62,6 +62,7 @@ def submit_and_run(client, settings, route: str, field: str, case: Bad) -> dict:
     assert 400 <= err["status"] < 500, f"{case.name}: {err}"
     assert err["type"].startswith("tag:armature") and err["title"] and err["detail"]
     assert "\n" not in err["detail"] and "Traceback" not in err["detail"]
+    assert settings.data_dir.resolve().as_posix() not in err["detail"], err["detail"]
     return err
 
 
@@ -82,8 +83,6 @@ def test_bad_recording_or_bvh_is_a_4xx_problem(client, settings, case):
     _precise(case, submit_and_run(client, settings, "motions", "recording", case))
 
 
-@pytest.mark.xfail(strict=True, reason="workers/tasks.py puts the worker's temp path in the "
-                   "job error (to fix in the service area: name the client's file)")
 def test_job_errors_name_the_clients_file_not_the_server_path(client, settings):
     case = next(c for c in MESHES if c.name == "garbage.obj")
     err = submit_and_run(client, settings, "skeletons", "mesh", case)
@@ -125,8 +124,6 @@ def test_huge_multipart_fields_and_bodies(client):
                                headers={"content-type": "multipart/form-data; boundary=zz"}))
 
 
-@pytest.mark.xfail(strict=True, reason="app/api/uploads.display_name cuts a long name to 200 "
-                   "characters including its suffix, so a 300-character .bvh name is a 415")
 def test_a_long_file_name_is_cut_but_keeps_its_type(client):
     r = client.post("/v1/motions?force=true", files={"recording": ("a" * 300 + ".bvh", BVH_OK.encode())})
     assert r.status_code == 202, r.text

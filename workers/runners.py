@@ -36,7 +36,8 @@ def run_skeleton(path: Path, params: dict, workdir: Path, progress: Progress):
     res = build_skeleton(path, up=params.get("up", "auto"), forward=params.get("forward", "auto"),
                          part=params.get("part"),
                          target_vertices=int(params.get("target_vertices", 5000)),
-                         naming=params.get("naming", "biovision"), progress=progress)
+                         naming=params.get("naming", "biovision"), progress=progress,
+                         **params.get("_limits", {}))
     t_build = time.perf_counter() - t0
     progress("writing", 0.97)
     arts: dict[str, Path] = {}
@@ -74,7 +75,7 @@ def run_motion(path: Path, params: dict, workdir: Path, progress: Progress):
     if path.suffix.lower() == ".bvh":
         # a finished BVH (e.g. CMU mocap): validated by parsing, stored byte for byte
         progress("validating", 0.1)
-        motion = read_bvh(path)
+        motion = read_bvh(path, max_frames=params.get("_limits", {}).get("max_frames"))
         arts["motion.bvh"] = path
         report = {"format": "bvh", "stored_as_is": True}
     else:
@@ -84,7 +85,8 @@ def run_motion(path: Path, params: dict, workdir: Path, progress: Progress):
         motion, report = convert_file(path, format=params.get("format", "auto"),
                                       body=params.get("body"),
                                       filter=params.get("filter", "one-euro"),
-                                      fps=params.get("fps"))
+                                      fps=params.get("fps"),
+                                      **params.get("_limits", {}))
         progress("writing", 0.9)
         arts["motion.bvh"] = workdir / "motion.bvh"
         write_bvh(motion, arts["motion.bvh"])

@@ -91,6 +91,28 @@ class ProgressWriter:
                 raise JobCanceled()
 
 
+def limits_for(kind: str, settings) -> dict:
+    """The core's size limits for a job of ``kind`` (keyword arguments of its runner)."""
+    if kind == "skeleton":
+        return {"max_vertices": settings.max_mesh_vertices, "max_faces": settings.max_mesh_faces}
+    return {"max_frames": settings.max_motion_frames}
+
+
+def apply_memory_limit(megabytes: int) -> None:
+    """Cap this process's address space (RLIMIT_AS): an allocation beyond it raises
+    MemoryError in Python (the job fails "out of memory") instead of the kernel's OOM
+    killer taking the worker, or the machine, down. Never raises the hard limit."""
+    if megabytes <= 0:
+        return
+    import resource
+
+    soft, hard = resource.getrlimit(resource.RLIMIT_AS)
+    want = megabytes * 1024 * 1024
+    if hard != resource.RLIM_INFINITY:
+        want = min(want, hard)
+    resource.setrlimit(resource.RLIMIT_AS, (want, hard))
+
+
 def _ext(job: Job) -> str:
     return job.input_ext if job.input_ext else ".bin"
 
@@ -109,7 +131,8 @@ def execute(job_id: str, settings=None) -> str:
         if verdict != "run":
             return job.status if job is not None else "missing"
         kind, params, input_key, ext = job.kind, dict(job.params), job.input_key, _ext(job)
-        attempt = job.attempts
+        attempt, client_name = job.attempts, job.input_filename or f"input{ext}"
+    params["_limits"] = limits_for(kind, settings)
     # each attempt writes under its own prefix: a runner presumed dead that wakes up late
     # can only ever remove its own files, never those of the attempt that replaced it
     prefix = f"jobs/{job_id}/a{attempt}"
@@ -148,7 +171,11 @@ def execute(job_id: str, settings=None) -> str:
         shutil.rmtree(work, ignore_errors=True)
         return JobStatus.canceled
     except ArmatureError as e:
-        error = problem_from_core(e).body()
+        problem = problem_from_core(e)
+        if problem.detail:  # the client knows its file by its name, not by our scratch path
+            problem.detail = problem.detail.replace(str(input_path), client_name).replace(
+                str(work) + os.sep, "")
+        error = problem.body()
     except SoftTimeLimitExceeded:
         error = ProblemError(500, f"the job ran longer than {settings.soft_time_limit:g} s",
                              title="Time limit exceeded", type=TYPE_BASE + "time-limit").body()
@@ -189,6 +216,8 @@ def motion_task(job_id: str) -> str:
 @signals.worker_process_init.connect
 def _child_init(**_):
     reset_engines()  # never share the parent's database sockets
+    # only pool children: the main process (broker, sweep) keeps no limit
+    apply_memory_limit(celery_app.armature_settings.memory_limit_mb)
 
 
 @signals.task_failure.connect

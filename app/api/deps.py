@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import hashlib
 import hmac
+import math
+import threading
+import time
 from collections.abc import Iterator
 from contextvars import ContextVar
 
@@ -56,9 +59,11 @@ async def api_key_dep(request: Request) -> str | None:
 
     Async on purpose: the context variable it sets must be visible to the (threadpool)
     route that follows, which runs in a copy of this task's context."""
-    keys = request.app.state.settings.api_keys
+    settings = request.app.state.settings
+    keys = settings.api_keys
     if not keys:
         current_owner.set(None)
+        _rate_check(request, "addr:" + (request.client.host if request.client else "?"))
         return None
     given = request.headers.get("x-api-key")
     auth = request.headers.get("authorization", "")
@@ -73,6 +78,51 @@ async def api_key_dep(request: Request) -> str | None:
                 owner = digest[:32]
                 current_owner.set(owner)
                 request.state.owner = owner
+                _rate_check(request, "key:" + owner)
                 return owner
     raise ProblemError(401, "a valid API key is required (X-API-Key or Authorization: Bearer)",
                        headers={"WWW-Authenticate": "Bearer"})
+
+
+class RateLimiter:
+    """Token buckets, one per caller (API key digest, or client address when the service is
+    open): ``rate`` requests per second sustained, ``burst`` at once. In memory, per API
+    process: behind N API processes a caller gets up to N times the rate (documented)."""
+
+    def __init__(self, rate: float, burst: int, max_callers: int = 100_000):
+        self.rate, self.burst, self.max_callers = float(rate), float(burst), max_callers
+        self.buckets: dict[str, tuple[float, float]] = {}  # caller -> (tokens, monotonic t)
+        self.lock = threading.Lock()
+
+    def take(self, caller: str, now: float | None = None) -> float:
+        """0.0 when the request may go ahead, else the seconds until it may."""
+        now = time.monotonic() if now is None else now
+        with self.lock:
+            tokens, t = self.buckets.get(caller, (self.burst, now))
+            tokens = min(self.burst, tokens + (now - t) * self.rate)
+            if tokens >= 1.0:
+                self.buckets[caller] = (tokens - 1.0, now)
+                wait = 0.0
+            else:
+                self.buckets[caller] = (tokens, now)
+                wait = (1.0 - tokens) / self.rate
+            if len(self.buckets) > self.max_callers:
+                # a full bucket is the same as none: forget those (or the oldest caller)
+                idle = [k for k, (tk, tt) in self.buckets.items()
+                        if tk + (now - tt) * self.rate >= self.burst]
+                for k in idle or [next(iter(self.buckets))]:
+                    del self.buckets[k]
+            return wait
+
+
+def _rate_check(request: Request, caller: str) -> None:
+    limiter: RateLimiter | None = getattr(request.app.state, "rate_limiter", None)
+    if limiter is None:
+        return
+    wait = limiter.take(caller)
+    if wait > 0:
+        s = request.app.state.settings
+        raise ProblemError(429, f"rate limit of {s.rate_limit:g} requests/s (burst {s.rate_burst}) "
+                                f"exceeded; retry in {wait:.1f} s", title="Too Many Requests",
+                           type="tag:armature,2026:problem:rate-limit",
+                           headers={"Retry-After": str(max(1, math.ceil(wait)))})

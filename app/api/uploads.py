@@ -68,7 +68,11 @@ def display_name(raw: str | None, fallback: str) -> str:
     name = PureWindowsPath(PurePosixPath(raw).name).name
     name = unicodedata.normalize("NFKC", name)
     name = "".join(ch for ch in name if ch.isprintable() and ch not in "\"\\/\r\n")
-    name = name.strip(" .")[:200]
+    name = name.strip(" .")
+    if len(name) > 200:  # cut the stem, keep the type: "<190 chars>….bvh"
+        suffix = PurePosixPath(name).suffix
+        suffix = suffix if 1 < len(suffix) <= 16 else ""
+        name = name[: 200 - len(suffix)].rstrip(" .") + suffix
     return name or fallback
 
 

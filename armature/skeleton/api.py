@@ -177,11 +177,14 @@ def _plain(d: dict) -> dict:
 
 
 def build_skeleton(path, *, up="auto", forward="auto", part=None, target_vertices=5000,
-                   naming="biovision", progress: Progress | None = None) -> SkeletonResult:
+                   naming="biovision", progress: Progress | None = None,
+                   **limits) -> SkeletonResult:
     """Load the mesh at ``path`` (optionally one ``part``), compute its curve skeleton
     (``target_vertices`` for the contraction proxy) and build the 17-joint skeleton.
 
     ``progress(stage, fraction)`` is called as the stages advance (fraction in [0, 1]).
+    ``limits``: ``max_vertices`` / ``max_faces`` / ``max_bytes`` for
+    :func:`armature.mesh.load_mesh` (LimitExceededError above them, before any heavy work).
     Raises armature.errors.* for unreadable or non-human input (one-line messages).
     """
     from armature.curve_skeleton import STAGES, compute_curve_skeleton
@@ -191,7 +194,7 @@ def build_skeleton(path, *, up="auto", forward="auto", part=None, target_vertice
     t0 = time.perf_counter()
     if progress:
         progress("loading mesh", 0.02)
-    mesh = load_mesh(path, part=part)
+    mesh = load_mesh(path, part=part, **limits)
     t1 = time.perf_counter()
     timings["load_s"] = round(t1 - t0, 4)
 
