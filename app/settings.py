@@ -54,7 +54,9 @@ class Settings(BaseSettings):
     max_mesh_faces: int = Field(2_000_000, ge=1, description="a mesh with more faces (as counted or announced by its header) is refused with 413 before any heavy work")
     max_mesh_vertices: int = Field(2_000_000, ge=1, description="a mesh with more vertices is refused with 413")
     max_motion_frames: int = Field(500_000, ge=1, description="a recording converting to more frames is refused with 413")
-    memory_limit_mb: int = Field(0, ge=0, description="address-space limit (RLIMIT_AS, MiB) of each worker pool process; a job exceeding it fails with 'out of memory'; 0 = unlimited")
+    # a MakeHuman skeleton job peaks at ~0.95 GB of address space (1 BLAS thread): 4 GiB
+    # leaves room for 2M-face meshes yet stops a runaway job before the kernel's OOM killer
+    memory_limit_mb: int = Field(4096, ge=0, description="address-space limit (RLIMIT_AS, MiB) of each worker pool process; a job exceeding it fails with 'out of memory'; 0 = unlimited")
 
     @field_validator("api_keys", "cors_origins", mode="before")
     @classmethod

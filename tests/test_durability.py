@@ -139,3 +139,4 @@ def test_sigkill_api_and_worker_with_20_jobs_in_flight(stack):
             assert time.monotonic() < deadline, stack.logs()
             time.sleep(0.2)
     assert os.path.exists(stack.tmp / "var")
+

@@ -141,7 +141,10 @@ def test_memory_limit_turns_a_huge_allocation_into_memory_error():
     """RLIMIT_AS as the worker's pool children get it: numpy raises MemoryError."""
     code = ("import numpy as np\n"
             "from workers.tasks import apply_memory_limit\n"
-            "apply_memory_limit(1024)\n"
+            "apply_memory_limit(1)\n"  # raised to the process size + 512 MiB\n
+            "import resource\n"
+            "assert resource.getrlimit(resource.RLIMIT_AS)[0] < 4 * 1024**3\n"
+            "np.ones(64 * 1024**2 // 8)  # well under the headroom: fine\n"
             "try:\n    np.ones(4 * 1024**3 // 8)\nexcept MemoryError:\n    print('MemoryError')\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
                        env={**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"})

@@ -98,6 +98,22 @@ def limits_for(kind: str, settings) -> dict:
     return {"max_frames": settings.max_motion_frames}
 
 
+_NATIVE_MODULES = ("numpy", "scipy.sparse.linalg", "scipy.spatial", "scipy.ndimage", "trimesh",
+                   "rtree", "qdldl", "fast_simplification", "pygltflib")
+
+
+def _address_space_bytes() -> int:
+    """This process's current virtual size (VmSize), 0 when /proc cannot tell."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmSize:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return 0
+
+
 def apply_memory_limit(megabytes: int) -> None:
     """Cap this process's address space (RLIMIT_AS): an allocation beyond it raises
     MemoryError in Python (the job fails "out of memory") instead of the kernel's OOM
@@ -108,6 +124,14 @@ def apply_memory_limit(megabytes: int) -> None:
 
     soft, hard = resource.getrlimit(resource.RLIMIT_AS)
     want = megabytes * 1024 * 1024
+    # A cap at or below what the process already maps would break everything it does
+    # next (SQLite cannot map its WAL index: "disk I/O error" on every job); keep at least
+    # 512 MiB above the current size and say so.
+    floor = _address_space_bytes() + 512 * 1024 * 1024
+    if want < floor:
+        log.warning("ARMATURE_MEMORY_LIMIT_MB=%s is below this process's size + 512 MiB; "
+                    "using %d MiB", megabytes, floor >> 20)
+        want = floor
     if hard != resource.RLIM_INFINITY:
         want = min(want, hard)
     resource.setrlimit(resource.RLIMIT_AS, (want, hard))
@@ -216,8 +240,18 @@ def motion_task(job_id: str) -> str:
 @signals.worker_process_init.connect
 def _child_init(**_):
     reset_engines()  # never share the parent's database sockets
+    limit = celery_app.armature_settings.memory_limit_mb
+    if limit:
+        # Load the native libraries the core uses lazily *before* capping the address
+        # space: under the cap a late dlopen fails and trimesh, for one, then reports a
+        # missing module ("No module named 'rtree'") instead of running out of memory.
+        import importlib
+
+        for name in _NATIVE_MODULES:
+            with contextlib.suppress(ImportError):
+                importlib.import_module(name)
     # only pool children: the main process (broker, sweep) keeps no limit
-    apply_memory_limit(celery_app.armature_settings.memory_limit_mb)
+    apply_memory_limit(limit)
 
 
 @signals.task_failure.connect
