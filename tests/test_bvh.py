@@ -509,21 +509,34 @@ def test_component_major_euler_helper_accepts_rows():
     assert same_rotation(out.T, Rotation.from_euler("XYZ", a.T, degrees=True).as_quat())
 
 
-@pytest.mark.parametrize("decimals", [0, 3, 6])
-def test_compiled_row_formatter_matches_python(decimals, monkeypatch):
+@pytest.mark.parametrize("decimals", [0, 1, 3, 6, 9])
+def test_vectorized_row_formatter_matches_python(decimals):
     from armature.bvh import write
 
     rng = np.random.default_rng(4)
-    v = rng.normal(0, 100, (300, 7))
-    v[0] = [-1e-9, 5e-7, -5e-7, 0.1234565, -0.0, 0.9999995, -2.5e-7]
-    fast = _compiled.format_rows(v, decimals)
-    monkeypatch.setattr(write, "_COMPILED_MIN_VALUES", 1 << 62)
-    assert fast == write._format_rows(v, decimals)
+    v = rng.normal(0, 1, (300, 7)) * 10.0 ** rng.integers(-8, 5, (300, 7))
+    v[0] = [-1e-12, 5e-7, -5e-7, 0.1234565, -0.0, 0.9999995, -2.5e-7]
+    v[1] = [9.5, -9.5, 99.99999999, -1e-300, 123456.0, -0.5, 0.5]
+    fast = write._fixed_rows(v, decimals)
+    assert fast == write._percent_rows(v, decimals)
     zero = "0" + ("." + "0" * decimals if decimals else "")
-    assert fast.split(b"\n")[0].split()[0].decode() == zero  # -1e-9 prints without a sign
-    assert _compiled.format_rows(np.array([[1e12]]), 6) is None  # too big for exact digits
-    monkeypatch.setattr(write, "_COMPILED_MIN_VALUES", 0)
-    assert write._format_rows(np.array([[1e12, -0.5]]), 6) == b"1000000000000.000000 -0.500000\n"
+    assert fast.split(b"\n")[0].split()[0].decode() == zero  # -1e-12 prints without a sign
+    assert write._fixed_rows(np.array([[1e12]]), 6) is None  # too big for exact digits
+    assert write._fixed_rows(np.array([[np.nan]]), 6) is None
+
+
+def test_rows_are_written_in_blocks_with_fallback(monkeypatch):
+    from armature.bvh import write
+
+    monkeypatch.setattr(write, "_BLOCK_VALUES", 4)  # 2 rows of 2 values per block
+    v = np.array([[1.0, -2.0], [3.25, 4.0], [1e12, -0.5], [np.inf, 0.0], [-0.0, 7.0]])
+    blocks = list(write._row_blocks(v, 6))
+    assert len(blocks) == 3
+    assert b"".join(blocks) == (b"1.000000 -2.000000\n3.250000 4.000000\n"
+                                b"1000000000000.000000 -0.500000\ninf 0.000000\n"
+                                b"0.000000 7.000000\n")
+    assert list(write._row_blocks(np.zeros((3, 0)), 6)) == [b"\n\n\n"]
+    assert list(write._row_blocks(np.zeros((0, 4)), 6)) == []
 
 
 def test_short_orders_refuse_rotations_they_cannot_hold():
