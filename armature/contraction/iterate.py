@@ -174,10 +174,10 @@ def contract(
     target_log = -math.log(area_ratio)
     for it in range(1, max_iterations + 1):
         ti = time.perf_counter()
-        L = lap(V, faces).tocsc()
-        A = (wl * wl) * (L.T @ L) + sp.diags(WH * WH, format="csc")
+        L = lap(V, faces).tocsc()  # symmetric: LᵀL = L L (no transpose copy)
+        A = ((wl * wl) * (L @ L) + sp.diags(WH * WH, format="csc")).tocsc()
         B = (WH * WH)[:, None] * V
-        Vn = solver_.solve(A.tocsc(), B, V)
+        Vn = solver_.solve(A, B, V)
         areas = vertex_areas(Vn, faces)
         area = float(areas.sum() / 3.0)
         diag = float(np.linalg.norm(Vn.max(0) - Vn.min(0))) if np.isfinite(Vn).all() else math.inf
