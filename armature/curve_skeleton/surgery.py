@@ -19,6 +19,7 @@ nodes after surgery, the same leaves after pruning; 0.35 is the default).
 from __future__ import annotations
 
 import heapq
+from math import inf
 
 import numpy as np
 
@@ -63,12 +64,16 @@ def collapse_to_graph(
 
     tri = labels[faces]
     ok = (tri[:, 0] != tri[:, 1]) & (tri[:, 1] != tri[:, 2]) & (tri[:, 0] != tri[:, 2])
-    tri = np.unique(np.sort(tri[ok], axis=1), axis=0)
+    tri = np.sort(tri[ok], axis=1)
+    # unique rows through one int64 key per row (np.unique(axis=0) is ~10x slower); the
+    # keys sort the rows lexicographically, as np.unique(axis=0) does
+    tri = tri[np.unique((tri[:, 0] * n + tri[:, 1]) * n + tri[:, 2], return_index=True)[1]]
     # Edges of the merged complex: those of its faces plus mesh edges whose triangles
     # degenerated in the merge (they are already 1D).
     all_e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
     all_e = np.sort(labels[all_e], axis=1)
-    all_e = np.unique(all_e[all_e[:, 0] != all_e[:, 1]], axis=0)
+    all_e = all_e[all_e[:, 0] != all_e[:, 1]]
+    all_e = all_e[np.unique(all_e[:, 0] * n + all_e[:, 1], return_index=True)[1]]
 
     nbrs: list[set[int]] = [set() for _ in range(n)]
     for a, b in all_e.tolist():
@@ -83,8 +88,8 @@ def collapse_to_graph(
         node_faces[c].add(fid)
         face_of_key[(a, b, c)] = fid  # tri rows are sorted
     n_faces = len(face_list)
-    parent = np.arange(n)
-    alive = np.ones(n, dtype=bool)
+    parent = list(range(n))
+    alive = [True] * n  # Python lists: numpy scalar indexing in the loop cost ~15 %
     P = pos.tolist()
     W = weight.tolist()
 
@@ -103,7 +108,7 @@ def collapse_to_graph(
         d, u, v = heapq.heappop(heap)
         if not (alive[u] and alive[v]) or v not in nbrs[u]:
             continue
-        if not (node_faces[u] & node_faces[v]):
+        if node_faces[u].isdisjoint(node_faces[v]):
             continue  # a skeleton edge now: keep it
         cur = length(u, v)
         if cur > d * (1 + 1e-9) + 1e-300:
@@ -147,21 +152,24 @@ def collapse_to_graph(
         # An edge needs a new heap entry only when it got shorter than its queued one (a
         # longer one is re-queued lazily when popped): pushing every edge of u after each
         # collapse made hubs quadratic.
+        fu = node_faces[u]
+        x0, y0, z0 = P[u]
         for w in nbrs[u]:
             key = (u, w) if u < w else (w, u)
-            ln = length(u, w)
-            if ln < queued.get(key, np.inf) and node_faces[u] & node_faces[w]:
+            pw = P[w]  # length(u, w), inlined (the hottest line)
+            ln = ((x0 - pw[0]) ** 2 + (y0 - pw[1]) ** 2 + (z0 - pw[2]) ** 2) ** 0.5
+            if ln < queued.get(key, inf) and not fu.isdisjoint(node_faces[w]):
                 queued[key] = ln
                 heapq.heappush(heap, (ln, key[0], key[1]))
 
     # resolve the vertex -> node map through the collapse chains
-    root = parent.copy()
+    root = np.asarray(parent, dtype=np.int64)
     for _ in range(64):
         nxt = root[root]
         if np.array_equal(nxt, root):
             break
         root = nxt
-    keep = np.flatnonzero(alive)
+    keep = np.flatnonzero(np.asarray(alive, dtype=bool))
     new_index = np.full(n, -1, dtype=np.int64)
     new_index[keep] = np.arange(len(keep))
     nodes = np.asarray(P, dtype=np.float64)[keep]
