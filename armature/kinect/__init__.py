@@ -13,10 +13,24 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from armature.errors import InputFormatError, UnsupportedFormatError
 
-from .recording import INFERRED, MISSING, TRACKED, Recording
+if TYPE_CHECKING:
+    from .recording import Recording
+
+# The Recording class and flags load with numpy on first use (PEP 562), so ``armature
+# --help`` and the CLI parser, which only need FORMATS, do not import numpy.
+_LAZY = ("INFERRED", "MISSING", "TRACKED", "Recording")
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        from . import recording
+
+        return getattr(recording, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 __all__ = ["FORMATS", "INFERRED", "MISSING", "TRACKED", "Recording", "detect_format",
            "read_recording"]
