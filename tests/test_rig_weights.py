@@ -15,6 +15,7 @@ from armature.rig.weights import (
     bone_segments,
     closest_points_on_segments,
     limit_influences,
+    rank_bones,
     rest_joint_positions,
     skin_weights,
 )
@@ -162,6 +163,20 @@ def test_open_mesh_goes_through_a_proxy():
     assert (idx[used][interior, 0] == truth[interior]).mean() > 0.95
 
 
+def test_ties_at_a_shared_joint_go_to_the_bone_the_point_faces():
+    """Two bones meeting at a right angle at (1, 0, 0): points past the end of the first
+    and before the start of the second are equally near both; the angle bisector decides
+    (the heel behind an ankle belongs to the foot), whatever the order of the segments."""
+    a = np.array([[0.0, 0, 0], [1.0, 0, 0]])
+    b = np.array([[1.0, 0, 0], [1.0, 1, 0]])
+    pts = np.array([[1.3, -0.1, 0], [1.1, -0.3, 0], [0.5, 0.2, 0], [1.2, 0.5, 0]])
+    for perm in ([0, 1], [1, 0]):
+        order, _, d = rank_bones(pts, a[perm], b[perm])
+        first = np.array(perm)[order[:, 0]]
+        assert list(first) == [1, 0, 0, 1]
+        assert np.isclose(d[0, 0], d[0, 1]) and np.isclose(d[1, 0], d[1, 1])
+
+
 def test_limit_influences_truncates_and_renormalizes():
     W = np.array([[0.5, 0.2, 0.1, 0.1, 0.1], [0, 0, 0, 0, 0], [0.0, 3.0, 0.0, 0.0, 1.0]])
     idx, w = limit_influences(W, 4, fallback=np.array([0, 4, 0]))
@@ -191,7 +206,7 @@ def test_bad_input_raises_one_line_error(bad):
 # -- the mannequin --------------------------------------------------------------------
 
 
-@pytest.fixture(scope="module", params=["t", "a"])
+@pytest.fixture(scope="module", params=["t", "a", "down"])
 def rigged_mannequin(request):
     from armature.synthetic.mannequin import make_mannequin
 
@@ -204,28 +219,26 @@ def rigged_mannequin(request):
 def test_mannequin_weights_are_valid_and_dominated_by_the_true_bone(rigged_mannequin):
     m, sk, idx, w = rigged_mannequin
     check_rows(idx, w, sk.num_joints)
+    # The joint a vertex belongs to in skin terms: the owner (parent joint) of its bone.
     owner = np.array([sk.index(m.segments[b][0]) for b in m.vertex_bone])
     dominated = idx[:, 0] == owner
-    # Measured on the mannequin as of ef958ce (t, a, down): 0.86-0.89 of all vertices (0.89-0.90
-    # area-weighted; 0.89 on the undecimated marching-cubes surface); 0.94-0.955 of the
-    # vertices whose projection falls within their labelled bone's span; 1.00 of limb
-    # vertices in the middle 60 % of their bone. Two thirds of the misses lie *beyond the
-    # ends* of the bone the mannequin labels them with (its capsules overlap past the
-    # joints: the fat spine capsule's cap above the Chest joint, the head sphere below the
-    # Head joint, the thigh capsule's cap above the hip joint, the heel behind the ankle),
-    # where the BVH hierarchy gives them to the neighbouring joint. Below the issue's 95 %
-    # over all vertices; see the report of issue 8.
-    assert dominated.mean() >= 0.85
+    # Issue 8: >= 95 % of the mannequin's vertices dominated by the bone they belong to.
+    # Measured (4k vertices): t 0.964, a 0.970, down 0.967 (seeds 1, 2: 0.957-0.977; the
+    # undecimated 16k-vertex surface 0.966-0.967). The misses are the joint blends: the
+    # short Spine and Neck bones between the big Hips/Chest/Head regions, the flesh around
+    # the hip joints. (Before the nearest-bone labels and B&P's vertex-distance ranking:
+    # 0.86-0.89.)
+    assert dominated.mean() >= 0.95
     ends = m.segment_endpoints()[m.vertex_bone]
     ab = ends[:, 1] - ends[:, 0]
     t = np.einsum("vk,vk->v", m.vertices - ends[:, 0], ab) / np.einsum("vk,vk->v", ab, ab)
     within = (t >= 0) & (t <= 1)
-    assert dominated[within].mean() >= 0.93
+    assert dominated[within].mean() >= 0.96  # measured 0.972-0.975
     limb = np.array([tuple(m.segments[b]) in LIMB_SEGMENTS for b in m.vertex_bone])
-    assert dominated[limb].mean() >= 0.87
+    assert dominated[limb].mean() >= 0.98  # measured 0.994-0.998
     mid = (t > 0.2) & (t < 0.8)
-    assert dominated[mid].mean() >= 0.94
-    assert dominated[mid & limb].mean() >= 0.99
+    assert dominated[mid].mean() >= 0.96  # measured 0.977-0.982
+    assert dominated[mid & limb].mean() >= 0.99  # measured 0.99 (down) - 1.00
 
 
 def test_posed_limb_vertices_stay_within_a_bone_length_of_their_bone(rigged_mannequin):

@@ -42,19 +42,50 @@ def test_axes_units_and_joints(mannequin):
     assert inside.all()
 
 
-def test_vertex_bone_follows_nearest_axis(mannequin):
+def test_vertex_bone_is_the_nearest_reachable_bone_in_skin_terms(mannequin):
+    """vertex_bone names the bone whose joint should dominate the vertex in a skin (a joint
+    owns the segments to its children): the owner of the nearest bone axis over all
+    segments, unless that axis lies behind another part of the surface."""
     m = mannequin
-    assert m.vertex_bone.shape == (len(m.vertices),)
+    assert m.vertex_bone.shape == (len(m.vertices),) and m.vertex_bone.dtype == np.int64
     assert set(np.unique(m.vertex_bone)) == set(range(len(SEGMENTS)))
-    # a vertex's bone axis is (nearly always) among its two closest axes
     ends = m.segment_endpoints()
     a, b = ends[:, 0], ends[:, 1]
     p = m.vertices[:, None, :]
     ab = b - a
     t = np.clip(((p - a) * ab).sum(-1) / (ab * ab).sum(-1), 0, 1)
-    d = np.linalg.norm(p - (a + t[..., None] * ab), axis=-1)
-    rank = (d < d[np.arange(len(d)), m.vertex_bone][:, None]).sum(1)
-    assert np.mean(rank <= 1) > 0.9
+    q = a + t[..., None] * ab
+    d = np.linalg.norm(p - q, axis=-1)
+    owner = np.array([s for s, _ in SEGMENTS])
+    label_owner = owner[m.vertex_bone]
+    nearest = d <= d.min(axis=1, keepdims=True) * (1 + 1e-9)  # ties: a shared joint
+    agrees = (nearest & (owner[None] == label_owner[:, None])).any(axis=1)
+    assert agrees.mean() >= 0.99
+    # Where the label is not the nearest axis's joint, that axis is behind the surface
+    # (checked on the triangles, independently of the analytic body the labels use).
+    idx = np.flatnonzero(~agrees)
+    if len(idx):
+        v = m.vertices[idx]
+        target = q[idx, np.argmin(d[idx], axis=1)]
+        length = np.linalg.norm(target - v, axis=1)
+        direc = (target - v) / length[:, None]
+        loc, ray, _ = m.to_trimesh().ray.intersects_location(v + 1e-4 * direc, direc)
+        before = np.linalg.norm(loc - v[ray], axis=1) < length[ray] - 1e-4
+        blocked = np.zeros(len(idx), dtype=bool)
+        blocked[ray[before]] = True
+        assert (~blocked).sum() <= 0.001 * len(m.vertices)
+    # Past the joints the neighbouring joint owns the flesh: the heel (behind and below the
+    # ankle) is the foot's, the flesh between the Neck and Head joints the neck's.
+    J = m.joints
+    for side in ("Left", "Right"):
+        ank = J[f"{side}Ankle"]
+        heel = ((m.vertices[:, 2] < ank[2] - 0.03) & (m.vertices[:, 1] < ank[1] - 0.03)
+                & (np.abs(m.vertices[:, 0] - ank[0]) < 0.06))
+        assert heel.sum() > 20
+        assert np.all(m.vertex_bone[heel] == SEGMENTS.index((f"{side}Ankle", f"{side}ToeTip")))
+    neck = ((m.vertices[:, 1] > J["Neck"][1]) & (m.vertices[:, 1] < J["Head"][1] - 0.01)
+            & (np.abs(m.vertices[:, 0]) < 0.1))
+    assert (label_owner[neck] == "Neck").mean() > 0.9
 
 
 def test_arm_pose_angles():

@@ -18,6 +18,11 @@ Bones: a joint "owns" the segments from its rest position to each child, to its 
 or — for a leaf without End Site — the point where it sits; it is the joint whose rotation
 moves that part of the body, which is also what a glTF skin binds to.
 
+Nearest: bones are ranked by the distance from the vertex to the segment, as in the paper;
+where the closest point of several bones is the joint they share (the outside of an elbow,
+the heel, the flesh beside a hip joint) the tie goes to the bone whose direction from the
+joint is closest to the vertex's (:func:`rank_bones`), not to whichever is listed first.
+
 Visibility: a bone is visible from a vertex when the straight segment from the vertex to
 the closest point of the bone does not cross the surface (tested with Embree rays through
 trimesh, all vertices at once).  Only the few nearest bones of each vertex are tested, in
@@ -83,6 +88,15 @@ def bone_segments(skeleton=None, *, positions=None, parents=None, end_sites=None
 
 def closest_points_on_segments(points, a, b):
     """Closest points of every segment to every point: (N, S, 3) points and (N, S) distances."""
+    q, d, _ = _closest_with_angle(points, a, b)
+    return q, d
+
+
+def _closest_with_angle(points, a, b):
+    """As :func:`closest_points_on_segments`, plus (N, S) the cosine of the angle between
+    ``point - closest`` and the bone's direction from the closest point to the bone's far
+    end: 0 when the closest point is inside the segment, negative when the point lies past
+    an end (-1 straight along the bone's continuation)."""
     ab = b - a  # (S, 3)
     denom = np.einsum("sk,sk->s", ab, ab)
     denom = np.where(denom > 0, denom, 1.0)
@@ -91,7 +105,29 @@ def closest_points_on_segments(points, a, b):
     q = a[None] + t[..., None] * ab[None]
     diff = points[:, None, :] - q
     d = np.sqrt(np.einsum("nsk,nsk->ns", diff, diff))
-    return q, d
+    # Past the start (t = 0) the bone runs along +ab from q, past the end along -ab.
+    sign = np.where(t <= 0.0, 1.0, np.where(t >= 1.0, -1.0, 0.0))
+    length = np.sqrt(denom)
+    cos = sign * np.einsum("nsk,sk->ns", diff, ab) / (np.maximum(d, 1e-300) * length[None])
+    return q, d, np.minimum(cos, 0.0)
+
+
+def rank_bones(points, a, b):
+    """``(order, closest, dist)``: (N, S) segment indices of each point, nearest first;
+    (N, S, 3) closest points and (N, S) distances as :func:`closest_points_on_segments`.
+
+    A point whose closest point on several bones is the joint they share (it lies past
+    the end of one and before the start of the next: around an elbow's or a heel's
+    outside, the flesh beside a hip joint) is equally near all of them; ranking them by
+    index order would hand that whole region to whichever bone is listed first (the
+    parent). The tie is broken by angle instead: the bone whose direction from the joint
+    is closest to the point's direction wins — the bisector of the joint's angle, the
+    boundary of each bone's region when the bones are taken as rays from the joint.
+    """
+    q, d, cos = _closest_with_angle(points, a, b)
+    # Relative 1e-9: far below any real difference in distance, far above rounding.
+    key = d * (1.0 - 1e-9 * cos)
+    return np.argsort(key, axis=1, kind="stable"), q, d
 
 
 # -- visibility -------------------------------------------------------------------------
@@ -120,32 +156,15 @@ def _segments_clear(mesh, origins, targets, scale):
     return clear
 
 
-def medial_points(mesh) -> np.ndarray:
-    """(V, 3) a point half-way through the body behind each vertex: ``v - n·t/2`` where
-    ``t`` is the distance along the inward normal to the opposite side (the shape-diameter
-    ray; ``v`` itself when the ray escapes).
-
-    Ranking bones by their distance to this point instead of to the vertex itself makes
-    the choice aware of the body's thickness: a vertex on the flank of a thick torso is
-    attributed to the torso's axis rather than to a thin bone (a clavicle or arm segment)
-    that happens to pass closer to the surface.
-    """
-    v = np.asarray(mesh.vertices, dtype=np.float64)
-    n = np.asarray(mesh.vertex_normals, dtype=np.float64)
-    eps = 1e-4 * float(mesh.scale or 1.0)
-    locs, ray_idx, _ = mesh.ray.intersects_location(v - n * eps, -n, multiple_hits=False)
-    depth = np.zeros(len(v))
-    if len(ray_idx):
-        depth[ray_idx] = np.linalg.norm(locs - v[ray_idx], axis=1)
-    return v - n * (0.5 * depth)[:, None]
-
-
 def nearest_visible_bone(vertices, faces, a, b, *, candidates=3, mesh=None):
     """For each vertex, the nearest segment that is visible from it.
 
-    Segments are ranked by their distance to the vertex's :func:`medial_points` point;
-    the first of the ``candidates`` best whose closest point to the vertex is visible
-    (the straight segment vertex → closest point crosses no triangle) is taken.
+    As in Baran & Popović, segments are ranked by their distance to the vertex itself
+    (ties at a shared joint broken by angle, :func:`rank_bones`); the first of the
+    ``candidates`` nearest whose closest point is visible (the straight segment
+    vertex → closest point crosses no triangle) is taken.  (An earlier version ranked by
+    the distance to a point half-way through the body behind the vertex; on the mannequin
+    that handed most of the neck to the head and chest, whose fillets tilt the normals.)
 
     Returns ``(seg, dist, nearest)``: (V,) segment index (-1 when none of the candidates
     is visible), (V,) distance from the vertex to that segment (inf when none) and (V,) the
@@ -155,9 +174,7 @@ def nearest_visible_bone(vertices, faces, a, b, *, candidates=3, mesh=None):
 
     if mesh is None:
         mesh = trimesh.Trimesh(vertices, faces, process=False)
-    q_all, dist_all = closest_points_on_segments(vertices, a, b)
-    _, rank_dist = closest_points_on_segments(medial_points(mesh), a, b)
-    order = np.argsort(rank_dist, axis=1)
+    order, q_all, dist_all = rank_bones(vertices, a, b)
     scale = float(np.linalg.norm(np.ptp(vertices, axis=0))) or 1.0
     seg = np.full(len(vertices), -1, dtype=np.int64)
     todo = np.arange(len(vertices))
@@ -171,7 +188,7 @@ def nearest_visible_bone(vertices, faces, a, b, *, candidates=3, mesh=None):
     dist = np.full(len(vertices), np.inf)
     found = seg >= 0
     dist[found] = dist_all[found, seg[found]]
-    return seg, dist, np.argmin(dist_all, axis=1)
+    return seg, dist, order[:, 0]
 
 
 # -- the diffusion ----------------------------------------------------------------------
@@ -405,6 +422,5 @@ def skin_weights(
     pf = np.asarray(proxy[1], dtype=np.int64)
     Wp, _ = bone_heat_dense(pv, pf, a, b, owner, num_joints, heat=heat, candidates=candidates)
     W = transfer_weights(Wp, pv, pf, vertices)
-    _, dist_all = closest_points_on_segments(vertices, a, b)
-    nearest = owner[np.argmin(dist_all, axis=1)]
+    nearest = owner[rank_bones(vertices, a, b)[0][:, 0]]
     return limit_influences(W, max_influences, fallback=nearest)

@@ -17,8 +17,22 @@ Ground truth carried by a :class:`Mannequin`:
   ``RightHandTip``, ``LeftToeTip``, ``RightToeTip`` (the extremities of the surface along
   each end bone).
 * ``segments`` — the bone axes as ``(joint_a, joint_b)`` name pairs (parent first).
-* ``vertex_bone`` — for each vertex, the index into ``segments`` of the body part whose
-  primitive is nearest to that vertex (the bone that should drive it when skinning).
+* ``vertex_bone`` — for each vertex, the index into ``segments`` of the bone that should
+  drive it when skinning. In a skin (BVH, glTF) a joint owns the segments to its
+  children, so the joint that should dominate vertex ``i`` is
+  ``segments[vertex_bone[i]][0]``. That joint is the owner of the nearest bone axis
+  *reachable* from the vertex (the rigging convention: Baran & Popović attach a vertex to
+  its nearest visible bone), over all segments, not only the capsule that generated the
+  vertex: the capsules overlap past the joints (the spine's cap above the Chest joint, the
+  head sphere below the Head joint, the thigh's cap above the hip, the heel behind the
+  ankle), and that flesh is moved by the joint on whose side it lies. Reachable: the
+  straight line to the bone does not leave the body and enter it again (the torso's flank
+  is not the arm's that hangs beside it). A vertex whose nearest point is a joint shared by
+  several bones (past the end of one, before the start of the next) takes the bone whose
+  direction from that joint is closest to its own (the bisector of the joint's angle: the
+  heel goes to the foot, not the shin). When the generating capsule is another bone of the
+  same joint (Chest→Neck vs Chest→LeftShoulder), the capsule's bone is kept, so the label
+  still names the body part where the skin does not distinguish.
 
 Everything is deterministic for a given set of arguments (``seed=None`` means the
 nominal proportions; an integer seed jitters proportions and arm angle reproducibly).
@@ -283,10 +297,11 @@ def make_mannequin(
             raise ValueError(f"unknown proportion {k!r}; known: {sorted(props)} and arm_angle")
 
     joints, prims, head_top = _layout(pose, props, arm_angle)
-    verts, faces = _polygonize(prims, cell=head_top / resolution, blend=0.02)
+    cell, blend = head_top / resolution, 0.02
+    verts, faces = _polygonize(prims, cell=cell, blend=blend)
     if target_vertices is not None and len(verts) > target_vertices * 1.2:
         verts, faces = _decimate(verts, faces, target_vertices)
-    vertex_bone = _nearest_part(verts, prims)
+    vertex_bone = _vertex_bone(verts, joints, prims, blend=blend, tol=cell)
 
     s = height / head_top
     return Mannequin(
@@ -342,11 +357,92 @@ def _decimate(verts: np.ndarray, faces: np.ndarray, target_vertices: int):
     return v, f
 
 
-def _nearest_part(verts: np.ndarray, prims: list[_Primitive]) -> np.ndarray:
-    """Segment index of the primitive with the smallest distance at each vertex."""
+def _vertex_bone(verts, joints, prims, *, blend: float, tol: float) -> np.ndarray:
+    """``vertex_bone`` (see the module docstring): the nearest reachable bone decides the
+    joint (:func:`_nearest_bone`); when the capsule that generated the vertex is another
+    bone of that same joint (the Chest's three, the Hips' three), the capsule's bone is
+    kept, so that the label still names the body part (upper torso, pelvis) where the
+    skin's ownership does not call for a change."""
+    bone = _nearest_bone(verts, joints, prims, blend=blend, tol=tol)
+    part = _generating_part(verts, prims)
+    owner = np.array([CANONICAL_JOINTS.index(a) for a, _ in SEGMENTS])  # skin owner
+    return np.where(owner[part] == owner[bone], part, bone).astype(np.int64)
+
+
+def _generating_part(verts: np.ndarray, prims: list[_Primitive]) -> np.ndarray:
+    """Segment index of the primitive (capsule) with the smallest distance at each vertex."""
     d = np.stack([p.distance(verts[:, 0], verts[:, 1], verts[:, 2]) for p in prims], axis=1)
     seg = np.array([p.segment for p in prims], dtype=np.int64)
     return seg[np.argmin(d, axis=1)]
+
+
+def _body_field(prims: list[_Primitive], pts: np.ndarray, blend: float) -> np.ndarray:
+    """The body's signed distance (metres, < 0 inside) at (N, 3) points: the same smooth
+    union of the primitives that :func:`_polygonize` samples."""
+    f = np.full(len(pts), 1.0)
+    for p in prims:
+        f = _smooth_min(f, p.distance(pts[:, 0], pts[:, 1], pts[:, 2]), blend)
+    return f
+
+
+def _nearest_bone(
+    verts: np.ndarray,
+    joints: dict[str, np.ndarray],
+    prims: list[_Primitive],
+    *,
+    blend: float,
+    tol: float,
+    candidates: int = 4,
+    samples: int = 12,
+) -> np.ndarray:
+    """(V,) index into :data:`SEGMENTS` of the nearest bone axis reachable from each vertex
+    through the body.
+
+    Bones are ranked by the distance from the vertex to the axis segment; ties (the
+    closest point of several bones is the joint they share) go to the bone whose direction
+    from that joint makes the smallest angle with the vertex's direction from it. A bone
+    is reachable unless the straight line from the vertex to its closest point leaves the
+    analytic body and enters it again (sampled at ``samples`` points, inside meaning field
+    ≤ ``tol``, which absorbs the surface's polygonization error): flesh on the flank of the
+    torso is not the arm's that hangs a few centimetres away. The first reachable of the ``candidates`` nearest wins,
+    else the nearest. Written out here rather than taken from armature.rig so that the
+    ground truth does not depend on the code it checks (which works on the triangles).
+    """
+    a = np.array([joints[s[0]] for s in SEGMENTS])
+    b = np.array([joints[s[1]] for s in SEGMENTS])
+    ab = b - a
+    length2 = np.einsum("sk,sk->s", ab, ab)
+    rel = verts[:, None, :] - a[None]
+    t = np.clip(np.einsum("vsk,sk->vs", rel, ab) / length2, 0.0, 1.0)
+    q = a[None] + t[..., None] * ab[None]
+    diff = verts[:, None, :] - q
+    d = np.sqrt(np.einsum("vsk,vsk->vs", diff, diff))
+    # cos of the angle between (vertex - closest point) and the bone's direction from the
+    # closest point onwards: 0 inside the span, < 0 past an end.
+    sign = np.where(t <= 0.0, 1.0, np.where(t >= 1.0, -1.0, 0.0))
+    cos = sign * np.einsum("vsk,sk->vs", diff, ab) / (np.maximum(d, 1e-300) * np.sqrt(length2))
+    # Relative 1e-9: far below any real difference in distance, far above rounding.
+    order = np.argsort(d * (1.0 - 1e-9 * cos), axis=1, kind="stable")
+    rows = np.arange(len(verts))
+    bone = order[:, 0].copy()
+    todo = rows
+    frac = np.linspace(0.0, 1.0, samples + 1)[1:]
+    for r in range(min(candidates, len(SEGMENTS))):
+        if not len(todo):
+            break
+        s = order[todo, r]
+        v, target = verts[todo], q[todo, s]
+        pts = v[:, None, :] + frac[None, :, None] * (target - v)[:, None, :]
+        field = _body_field(prims, pts.reshape(-1, 3), blend).reshape(len(todo), samples)
+        inside = field <= tol
+        # Blocked when the line leaves the body and enters it again (another part lies
+        # in between). A line that leaves and stays out is fine: some bones run a little
+        # outside the flesh (the foot's axis over the instep next to the ankle).
+        left = np.logical_or.accumulate(~inside, axis=1)
+        ok = ~(inside[:, 1:] & left[:, :-1]).any(axis=1)
+        bone[todo[ok]] = s[ok]
+        todo = todo[~ok]
+    return bone.astype(np.int64)
 
 
 def transform(
