@@ -232,8 +232,8 @@ def test_soft_time_limit_fails_the_job(tmp_path, shared_data):
     svc = Service(tmp_path, "filesystem+sqlite", soft_time_limit="0.5", hard_time_limit="30")
     svc.start()
     try:
-        job = _post(svc, "motions", "recording",
-                    shared_data / "kinect/azure_json/azure_dychair1.json")
+        # a mesh job (seconds): the motion converter got fast enough to beat 0.5 s
+        job = _long_job(svc, shared_data, force=True)
         done = _wait(svc, job, timeout=60)
         assert done["status"] == "failed", done
         assert done["error"]["type"].endswith("time-limit"), done["error"]

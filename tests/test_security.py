@@ -187,3 +187,26 @@ def test_limits_reach_the_core(tmp_path):
         assert execute(job["id"], s) == "failed"
         err = c.get(job["links"]["self"]).json()["error"]
         assert err["status"] == 413 and "w.bvh" in err["detail"], err
+
+
+def test_soft_time_limit_is_exact(tmp_path, monkeypatch):
+    """The job's own timer: a 0.3 s limit stops a job at once (Celery checks its soft
+    limit only about once a second)."""
+    import time
+
+    from workers import runners
+    from workers.tasks import execute
+
+    s = _settings(tmp_path, soft_time_limit=0.3)
+
+    def slow(path, params, workdir, progress):
+        time.sleep(5)
+
+    monkeypatch.setitem(runners.RUNNERS, "motion", slow)
+    with TestClient(create_app(s)) as c:
+        job = _post(c, {})
+        t0 = time.monotonic()
+        assert execute(job["id"], s) == "failed"
+        assert time.monotonic() - t0 < 3
+        err = c.get(job["links"]["self"]).json()["error"]
+        assert err["type"].endswith("time-limit") and "0.3 s" in err["detail"]

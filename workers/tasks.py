@@ -91,6 +91,32 @@ class ProgressWriter:
                 raise JobCanceled()
 
 
+@contextlib.contextmanager
+def soft_deadline(seconds: float):
+    """Raise SoftTimeLimitExceeded in this (main) thread after ``seconds``.
+
+    Celery's own soft limit is checked by the pool's timeout thread about once a second,
+    so a short limit could pass unnoticed; a real-time timer here is exact. Does nothing
+    off the main thread (signals are delivered there only), e.g. under the threads pool."""
+    import signal
+
+    if (seconds <= 0 or not hasattr(signal, "setitimer")
+            or threading.current_thread() is not threading.main_thread()):
+        yield
+        return
+
+    def _expired(signum, frame):
+        raise SoftTimeLimitExceeded()
+
+    previous = signal.signal(signal.SIGALRM, _expired)
+    signal.setitimer(signal.ITIMER_REAL, seconds)
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)
+
+
 def limits_for(kind: str, settings) -> dict:
     """The core's size limits for a job of ``kind`` (keyword arguments of its runner)."""
     if kind == "skeleton":
@@ -173,7 +199,8 @@ def execute(job_id: str, settings=None) -> str:
             storage.fetch(input_key, input_path)
             progress = ProgressWriter(settings, job_id, pid)
             progress("loading", 0.02)
-            result, files = RUNNERS[kind](input_path, params, work, progress)
+            with soft_deadline(settings.soft_time_limit):
+                result, files = RUNNERS[kind](input_path, params, work, progress)
             progress("storing", 0.99)
             for name, path in files.items():
                 stored = storage.put_file(f"{prefix}/{name}", path)
