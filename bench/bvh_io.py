@@ -1,8 +1,12 @@
-"""BVH read / forward-kinematics throughput (issue 2).
+"""BVH read / forward-kinematics / write throughput (issue 2).
 
 Prints joint-frames per second for reading, FK, and both, on the largest shared BVH and
 on a generated 100,000-frame, 60-joint motion (written to a temporary file with
-``write_bvh`` first). Target: read + FK of the generated motion in under 3 s.
+``write_bvh`` first), then the write throughput (joint-frames and MB per second) of the
+generated motion twice: with the Euler angles it was built from (written back as they
+are, after the check that they still give the rotations) and as quaternions only (the
+angles extracted and made continuous first, as for a converted or retargeted motion).
+Target: read + FK of the generated motion in under 3 s.
 
 Each figure is the best of ``--repeat`` runs, as wall-clock and as CPU time of this
 process (the machine is shared; CPU time is the steadier one). The load average is
@@ -82,6 +86,19 @@ def measure(path: Path, repeat: int) -> None:
         )
 
 
+def measure_write(motion, path: Path, repeat: int) -> None:
+    from armature.bvh import Motion
+
+    fresh = Motion(motion.skeleton, motion.frame_time, motion.rotations, motion.translations)
+    jf = motion.num_frames * motion.skeleton.num_joints
+    print(f"write {motion.num_frames} frames x {motion.skeleton.num_joints} joints:")
+    for label, m in (("angles kept", motion), ("from quats", fresh)):
+        (wall, cpu), _ = best_of(lambda m=m: write_bvh(m, path), repeat)
+        mb = path.stat().st_size / 1e6
+        print(f"  {label:11s} wall {wall:6.3f} s   cpu {cpu:6.3f} s ({jf / cpu / 1e6:6.2f} M "
+              f"joint-frames/s, {mb / cpu:5.0f} MB/s of {mb:.0f} MB)")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=100_000)
@@ -103,6 +120,7 @@ def main() -> None:
         write_bvh(motion, path)
         print(f"(generated motion written in {time.perf_counter() - t0:.2f} s)")
         measure(path, args.repeat)
+        measure_write(motion, path, args.repeat)
     print("target: read+FK of 100,000 frames x 60 joints under 3 s")
 
 

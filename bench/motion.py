@@ -1,15 +1,21 @@
 """Bench: Kinect v2 recording -> BVH motion, 10 minutes and 1 hour at 30 fps, 25 joints.
 
-    OMP_NUM_THREADS=1 .venv/bin/python bench/motion.py [--minutes 10 60] [--no-files]
+    OMP_NUM_THREADS=1 .venv/bin/python bench/motion.py [--minutes 10 60] [--repeat 3] [--no-stages]
 
 Generates a synthetic take (a 25-joint Kinect v2 skeleton driven by smooth random joint
-rotations, plus 5 mm sensor noise and a few tracking drop-outs), then times, per length:
-reading the CSV file, ``convert_recording`` (the vectorized core: gap filling, One Euro,
-bone lengths, rest pose, rotation solve), ``write_bvh``, and reports the peak resident
-memory of the process. Target (issue 3): 10 minutes (18,000 frames) converts in ≤ 2 s on
-one core; 1 hour without running out of memory. The machine is shared: the CPU time
-(``time.process_time``, single-threaded BLAS) is the figure to compare with the target,
-the wall time depends on the load printed first.
+rotations, plus 5 mm sensor noise and a few tracking drop-outs) and writes it as a Kinect
+v2 CSV. Then, per length:
+
+* end to end, as a user runs it: ``armature motion take.csv -o take.bvh`` in a fresh
+  process (read + convert + write, process start and imports included), with the default
+  One Euro filter and with ``--filter none``: wall time, CPU time (user + system) and
+  peak resident memory of that process (``os.wait4``), best of ``--repeat`` runs;
+* the stages in this process (read CSV, ``convert_recording``, ``write_bvh``), CPU time.
+
+Target (issue 3): 10 minutes (18,000 frames) converts in ≤ 2 s on one core; 1 hour
+without running out of memory. The machine is shared: CPU time (single-threaded BLAS) is
+the figure to compare with the target; the load average printed first says how noisy it
+is (CPU time also grows on a loaded machine: shared caches, page zeroing).
 """
 
 from __future__ import annotations
@@ -21,6 +27,8 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
 import resource  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -79,43 +87,63 @@ def peak_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def run(minutes: float, files: bool) -> None:
+_CLI = "import sys; from armature.cli import main; sys.exit(main())"  # = the console script
+
+
+def cli_run(args: list[str]) -> tuple[float, float, float]:
+    """(wall s, CPU s, peak resident MB) of ``armature <args>`` in a fresh process."""
+    t0 = time.perf_counter()
+    proc = subprocess.Popen([sys.executable, "-c", _CLI, *args], stdout=subprocess.DEVNULL)
+    _, status, ru = os.wait4(proc.pid, 0)
+    wall = time.perf_counter() - t0
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    if proc.returncode != 0:
+        raise SystemExit(f"armature {' '.join(args)} failed with status {proc.returncode}")
+    return wall, ru.ru_utime + ru.ru_stime, ru.ru_maxrss / 1024.0
+
+
+def run(minutes: float, repeat: int, stages: bool) -> None:
     frames = int(round(minutes * 60 * 30))
     rec = synthetic_v2(frames)
     print(f"\n{minutes:g} min: {frames} frames × {rec.num_joints} joints")
     with tempfile.TemporaryDirectory() as d:
-        if files:
-            csv = Path(d) / "take.csv"
-            write_recording(rec, csv, "kinect-v2-csv")
-            t0 = time.perf_counter()
-            rec = read_recording(csv)
-            print(f"  read CSV ({csv.stat().st_size / 1e6:.0f} MB)      {time.perf_counter() - t0:6.2f} s")
-        for filt in ("none", "one-euro"):
-            t0, c0 = time.perf_counter(), time.process_time()
-            motion, report = convert_recording(rec, filter=filt)
-            dt, dc = time.perf_counter() - t0, time.process_time() - c0
-            print(f"  convert_recording filter={filt:8s} {dt:6.2f} s wall, {dc:5.2f} s CPU "
-                  f"({frames / dc / 1000:.0f}k frames per CPU-s, {motion.num_frames} frames "
-                  f"out, {len(motion.skeleton.names)} joints)")
-        if files:
+        csv = Path(d) / "take.csv"
+        out = Path(d) / "take.bvh"
+        write_recording(rec, csv, "kinect-v2-csv")
+        del rec
+        for filt in ("one-euro", "none"):
+            runs = [cli_run(["motion", str(csv), "-o", str(out), "--filter", filt])
+                    for _ in range(repeat)]
+            wall, cpu, rss = (min(r[i] for r in runs) for i in range(3))
+            print(f"  armature motion --filter {filt:8s} {wall:6.2f} s wall  {cpu:5.2f} s CPU  "
+                  f"peak {rss:5.0f} MB   ({csv.stat().st_size / 1e6:.0f} MB CSV -> "
+                  f"{out.stat().st_size / 1e6:.0f} MB BVH, best of {repeat})")
+        if stages:
             from armature.bvh import write_bvh
 
-            out = Path(d) / "take.bvh"
-            t0 = time.perf_counter()
+            c0 = time.process_time()
+            rec = read_recording(csv)
+            c1 = time.process_time()
+            motion, _ = convert_recording(rec)
+            c2 = time.process_time()
+            del rec
             write_bvh(motion, out)
-            print(f"  write_bvh ({out.stat().st_size / 1e6:.0f} MB)       {time.perf_counter() - t0:6.2f} s")
-    print(f"  peak resident memory so far      {peak_mb():6.0f} MB")
+            c3 = time.process_time()
+            print(f"  stages (CPU, in this process): read {c1 - c0:.2f} s, convert {c2 - c1:.2f} s, "
+                  f"write {c3 - c2:.2f} s ({motion.num_frames} frames, "
+                  f"{motion.skeleton.num_joints} joints); peak so far {peak_mb():.0f} MB")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--minutes", type=float, nargs="+", default=[10, 60])
-    ap.add_argument("--no-files", action="store_true", help="time the core only")
+    ap.add_argument("--repeat", type=int, default=3, help="end-to-end runs per setting (best kept)")
+    ap.add_argument("--no-stages", action="store_true", help="end to end only")
     a = ap.parse_args()
     print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores; "
           f"OMP_NUM_THREADS={os.environ['OMP_NUM_THREADS']}")
     for m in a.minutes:
-        run(m, not a.no_files)
+        run(m, a.repeat, not a.no_stages)
 
 
 if __name__ == "__main__":

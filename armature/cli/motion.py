@@ -37,7 +37,33 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+def _keep_freed_memory() -> None:
+    """Let glibc's malloc reuse freed blocks instead of handing them back to the kernel.
+
+    The conversion makes many short-lived (frames × joints) temporaries of 1-30 MB. By
+    default glibc maps each one with ``mmap`` (or trims the heap after it) and the next
+    one is faulted in page by page again: for an 18,000-frame take that was ~1 s of
+    system time out of ~2.7 s. Keeping arrays up to 32 MB in the heap and trimming it
+    only above 512 MB of free space takes it to ~0.2 s; the peak resident size does not
+    grow (freed blocks are reused, not added). Process-wide, so done here in the command
+    (a short-lived process) and not in the library. No-op where mallopt does not exist.
+    """
+    import ctypes
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        mallopt = ctypes.CDLL("libc.so.6").mallopt
+    except (OSError, AttributeError):
+        return
+    m_trim_threshold, m_mmap_threshold = -1, -3  # <malloc.h>
+    mallopt(m_mmap_threshold, 32 << 20)  # glibc's largest allowed value
+    mallopt(m_trim_threshold, 512 << 20)
+
+
 def run(args: argparse.Namespace) -> int:
+    _keep_freed_memory()
     from armature.bvh import write_bvh
     from armature.fileio import atomic_output
     from armature.motion import OneEuroParams, convert_file
