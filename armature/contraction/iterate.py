@@ -86,11 +86,16 @@ class _SPDSolver:
         self.refactorizations = 0
         self.factorizations = 0
 
-    def solve(self, A: sp.csc_matrix, B: np.ndarray, x0: np.ndarray) -> np.ndarray:
+    def solve(self, A: sp.csc_matrix, B: np.ndarray, x0: np.ndarray, *,
+              upper: bool = False) -> np.ndarray:
+        """A (CSC, sorted indices): the full matrix, or with ``upper=True`` its upper
+        triangle only (enough for qdldl; the other solvers need the full matrix)."""
+        if upper and self.kind != "qdldl":
+            A = (A + sp.triu(A, k=1, format="csc").T).tocsc()
         if self.kind == "qdldl":
             import qdldl
 
-            U = sp.triu(A, format="csc")
+            U = A if upper else sp.triu(A, format="csc")
             U.sort_indices()
             same = (
                 self._pattern is not None
@@ -120,6 +125,21 @@ class _SPDSolver:
             out[:, k], _ = cg(A, B[:, k], x0=x0[:, k], M=M, rtol=1e-9, maxiter=2000)
         self.factorizations += 1
         return out
+
+
+def _upper(M: sp.spmatrix) -> sp.csc_matrix:
+    """Upper triangle (diagonal included) of a square sparse matrix, CSC with sorted indices.
+
+    Masks the CSC arrays directly (scipy's ``triu`` goes through COO: ~2 ms of each
+    iteration at 5k vertices).
+    """
+    M = M.tocsc()
+    M.sort_indices()
+    n = M.shape[0]
+    col = np.repeat(np.arange(n), np.diff(M.indptr))
+    keep = M.indices <= col
+    indptr = np.concatenate([[0], np.cumsum(np.bincount(col[keep], minlength=n))])
+    return sp.csc_matrix((M.data[keep], M.indices[keep], indptr), shape=M.shape)
 
 
 def contract(
@@ -175,9 +195,11 @@ def contract(
     for it in range(1, max_iterations + 1):
         ti = time.perf_counter()
         L = lap(V, faces).tocsc()  # symmetric: LᵀL = L L (no transpose copy)
-        A = ((wl * wl) * (L @ L) + sp.diags(WH * WH, format="csc")).tocsc()
+        U = _upper(L @ L)
+        U.data *= wl * wl
+        U.data[U.indptr[1:] - 1] += WH * WH  # the diagonal closes each column of U
         B = (WH * WH)[:, None] * V
-        Vn = solver_.solve(A, B, V)
+        Vn = solver_.solve(U, B, V, upper=True)
         areas = vertex_areas(Vn, faces)
         area = float(areas.sum() / 3.0)
         diag = float(np.linalg.norm(Vn.max(0) - Vn.min(0))) if np.isfinite(Vn).all() else math.inf
