@@ -177,8 +177,6 @@ def test_found_by_fuzzing_recordings(tmp_path):
         check_refused(rc, err, Bad(name, b"", (word,), "recording"), p, [out])
 
 
-@pytest.mark.xfail(strict=True, reason="armature/mesh/io.py _read_obj: a face index beyond int64 "
-                   "escapes as OverflowError (mesh area)")
 def test_obj_index_beyond_int64(tmp_path):
     case = Bad("huge_index.obj", (TRI_OBJ + "f 1 2 99999999999999999999\n").encode(),
                ("99999999999999999999", "vertices", "index"), "mesh")

@@ -163,6 +163,9 @@ def _read_obj(where: str, data: bytes, *, max_vertices, max_faces):
             for k, i in enumerate(idx):
                 if i == 0:
                     raise InputFormatError(f"{where}: line {lineno}: vertex index 0 (OBJ counts from 1)")
+                if abs(i) > max(n, max_vertices or 0, 2**31):  # beyond any vertex (and int64)
+                    raise InputFormatError(f"{where}: line {lineno}: face refers to vertex {i}, "
+                                           "beyond any vertex the file can have")
                 idx[k] = i - 1 if i > 0 else n + i
             for k in range(1, len(idx) - 1):
                 tris.append((idx[0], idx[k], idx[k + 1]))
