@@ -287,3 +287,17 @@ def test_upload_names_are_harmless(raw):
     assert name not in (".", "..") and not name.startswith(".")
     assert all(ch.isprintable() for ch in name)
     assert re.fullmatch(r"[A-Za-z0-9._ ()+\-]+", ascii_name(name))
+
+
+def test_gltf_scene_index_out_of_range(tmp_path):
+    """Found by fuzz/fuzz_parsers.py mesh-gltf (an IndexError escaped)."""
+    from armature.mesh import load_mesh
+
+    doc = json.loads(_mesh_seeds()["gltf"])
+    for bad in (5, -1, True, "0"):
+        p = tmp_path / "bad_scene.gltf"
+        p.write_text(json.dumps({**doc, "scene": bad}))
+        with pytest.raises(ArmatureError, match="bad_scene.gltf: 'scene'"):
+            load_mesh(p)
+    p.write_text(json.dumps({**doc, "scene": None}))
+    assert len(load_mesh(p).faces) == 80

@@ -320,7 +320,11 @@ def _mesh_instances(path: str, doc: dict, worlds: dict | None = None):
     meshes = doc.get("meshes", []) or []
     scenes = doc.get("scenes", []) or []
     if scenes:
-        roots = scenes[doc.get("scene", 0) if isinstance(doc.get("scene", 0), int) else 0]
+        k = doc.get("scene")
+        k = 0 if k is None else k
+        if not isinstance(k, int) or isinstance(k, bool) or not 0 <= k < len(scenes):
+            raise InputFormatError(f"{path}: 'scene' {k!r} is not one of the {len(scenes)} scenes")
+        roots = scenes[k]
         roots = roots.get("nodes", []) if isinstance(roots, dict) else []
     else:
         children = {c for n in nodes for c in n.get("children", [])}
