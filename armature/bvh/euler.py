@@ -193,6 +193,9 @@ def _fix_gimbal(e: np.ndarray, q: np.ndarray, order: str) -> None:
         ef[f, m, 2] = c
 
 
+# Joint-frames converted quaternion → continuous Euler per pass in motion_euler.
+_JOINT_FRAMES_PER_PASS = 1 << 20
+
 # From this many joint-frames on, Euler → quaternion runs in the compiled kernel.
 _COMPILED_MIN_JOINT_FRAMES = 200_000
 
@@ -258,20 +261,26 @@ def motion_euler(motion: Motion) -> np.ndarray:
     for j in range(J):
         if orders[j] and not valid[j]:
             groups.setdefault(orders[j], []).append(j)
-    for order, joints in groups.items():
-        q = motion.rotations[:, joints]
-        e = quat_to_euler_continuous(q, order)
-        if len(order) < 3:  # fewer channels than a general rotation needs: check they suffice
-            back = euler_to_quat(e, order)
-            err = np.minimum(np.abs(back - q).max(axis=-1), np.abs(back + q).max(axis=-1))
-            bad = np.flatnonzero((err > 1e-9).any(axis=0))
-            if len(bad):
-                j = joints[int(bad[0])]
-                raise ValueError(
-                    f"joint {skel.names[j]!r} rotates about more axes than its channels "
-                    f"({order}) hold; give it three with set_rotation_order"
-                )
-        out[:, joints, : len(order)] = e
+    # Joints are independent (continuity runs along frames): a few at a time bounds the
+    # ~15 (F, joints, 3) temporaries of the conversion (an hour at 30 fps: 80 MB each
+    # for 30 joints at once), with the same values.
+    step = max(1, _JOINT_FRAMES_PER_PASS // max(F, 1))
+    for order, group in groups.items():
+        for s in range(0, len(group), step):
+            joints = group[s : s + step]
+            q = motion.rotations[:, joints]
+            e = quat_to_euler_continuous(q, order)
+            if len(order) < 3:  # fewer channels than a general rotation needs: check they suffice
+                back = euler_to_quat(e, order)
+                err = np.minimum(np.abs(back - q).max(axis=-1), np.abs(back + q).max(axis=-1))
+                bad = np.flatnonzero((err > 1e-9).any(axis=0))
+                if len(bad):
+                    j = joints[int(bad[0])]
+                    raise ValueError(
+                        f"joint {skel.names[j]!r} rotates about more axes than its channels "
+                        f"({order}) hold; give it three with set_rotation_order"
+                    )
+            out[:, joints, : len(order)] = e
     return out
 
 

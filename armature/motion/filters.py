@@ -70,11 +70,32 @@ def affine_scan(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return B
 
 
+# Joint-frames filtered per pass: the scans need ~6 temporaries of the block's size, so
+# an hour at 30 fps (25 joints, 65 MB per array) is filtered a few joints at a time.
+_JOINT_FRAMES_PER_PASS = 1 << 19
+
+
 def one_euro(x: np.ndarray, fps: float, params: OneEuroParams = OneEuroParams()) -> np.ndarray:
-    """Filter positions ``x`` (F, J, 3) sampled at ``fps``; returns a new (F, J, 3) array."""
+    """Filter positions ``x`` (F, J, 3) sampled at ``fps``; returns a new (F, J, 3) array.
+
+    Joints are filtered independently (each by its own speed), a block of joints per pass
+    to bound the memory of the scans; the values do not depend on the block size.
+    """
     x = np.asarray(x, dtype=float)
     if x.shape[0] < 2:
         return x.copy()
+    if x.ndim < 3:
+        return _one_euro_block(x, fps, params)
+    step = max(1, _JOINT_FRAMES_PER_PASS // x.shape[0])
+    if step >= x.shape[1]:
+        return _one_euro_block(x, fps, params)
+    out = np.empty_like(x)
+    for s in range(0, x.shape[1], step):
+        out[:, s : s + step] = _one_euro_block(x[:, s : s + step], fps, params)
+    return out
+
+
+def _one_euro_block(x: np.ndarray, fps: float, params: OneEuroParams) -> np.ndarray:
     ad = float(_alpha(params.d_cutoff, fps))
     vel = np.zeros_like(x)
     vel[1:] = np.diff(x, axis=0) * fps
