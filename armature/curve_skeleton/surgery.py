@@ -19,7 +19,7 @@ nodes after surgery, the same leaves after pruning; 0.35 is the default).
 from __future__ import annotations
 
 import heapq
-from math import inf
+from math import inf, sqrt
 
 import numpy as np
 
@@ -95,13 +95,18 @@ def collapse_to_graph(
 
     def length(a: int, b: int) -> float:
         pa, pb = P[a], P[b]
-        return ((pa[0] - pb[0]) ** 2 + (pa[1] - pb[1]) ** 2 + (pa[2] - pb[2]) ** 2) ** 0.5
+        dx, dy, dz = pa[0] - pb[0], pa[1] - pb[1], pa[2] - pb[2]
+        return sqrt(dx * dx + dy * dy + dz * dz)
 
-    queued: dict[tuple[int, int], float] = {}
-    for a, b, c in face_list:  # sorted triples: (a, b), (b, c), (a, c) have i < j
-        for u, v in ((a, b), (b, c), (a, c)):
-            queued[(u, v)] = length(u, v)
-    heap = [(d, u, v) for (u, v), d in queued.items()]
+    # the triangles' edges (sorted triples: (a, b), (b, c), (a, c) have i < j) and their
+    # lengths, vectorised: the same IEEE operations in the same order as length()
+    te = np.concatenate([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [0, 2]]])
+    te = te[np.unique(te[:, 0] * n + te[:, 1], return_index=True)[1]]
+    dv = pos[te[:, 0]] - pos[te[:, 1]]
+    tlen = np.sqrt(dv[:, 0] * dv[:, 0] + dv[:, 1] * dv[:, 1] + dv[:, 2] * dv[:, 2])
+    tu, tv, td = te[:, 0].tolist(), te[:, 1].tolist(), tlen.tolist()
+    queued: dict[tuple[int, int], float] = dict(zip(zip(tu, tv, strict=True), td, strict=True))
+    heap = list(zip(td, tu, tv, strict=True))
     heapq.heapify(heap)
 
     while n_faces > 0 and heap:
@@ -157,7 +162,8 @@ def collapse_to_graph(
         for w in nbrs[u]:
             key = (u, w) if u < w else (w, u)
             pw = P[w]  # length(u, w), inlined (the hottest line)
-            ln = ((x0 - pw[0]) ** 2 + (y0 - pw[1]) ** 2 + (z0 - pw[2]) ** 2) ** 0.5
+            dx, dy, dz = x0 - pw[0], y0 - pw[1], z0 - pw[2]
+            ln = sqrt(dx * dx + dy * dy + dz * dz)
             if ln < queued.get(key, inf) and not fu.isdisjoint(node_faces[w]):
                 queued[key] = ln
                 heapq.heappush(heap, (ln, key[0], key[1]))

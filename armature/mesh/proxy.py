@@ -145,8 +145,10 @@ def signed_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
 
 def _edge_keys(f: np.ndarray) -> np.ndarray:
     """One int64 per undirected edge of the faces (1D keys: np.unique(axis=0) is ~10x slower)."""
-    e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
-    return e[:, 0] * (int(f.max()) + 1) + e[:, 1]
+    a = np.concatenate([f[:, 0], f[:, 1], f[:, 2]])
+    b = np.concatenate([f[:, 1], f[:, 2], f[:, 0]])
+    # min/max instead of np.sort(axis=1): the same keys, ~5x faster on (3F, 2)
+    return np.minimum(a, b) * (int(f.max()) + 1) + np.maximum(a, b)
 
 
 def _euler(v: np.ndarray, f: np.ndarray) -> int:
@@ -210,9 +212,9 @@ def _decimate(v: np.ndarray, f: np.ndarray, target_vertices: int, *, keep_genus:
         if (
             len(f2)
             and _closed_manifold(f2)
-            and (not keep_genus or _euler(v2, f2) == _euler(v, f))
+            and (not keep_genus or (chi2 := _euler(v2, f2)) == _euler(v, f))
             and _face_components(f2) == 1
-            and _euler(v2, f2) % 2 == 0
+            and (chi2 if keep_genus else _euler(v2, f2)) % 2 == 0
         ):
             return v2, f2, "fast-simplification"
     except ImportError:
@@ -277,17 +279,20 @@ def topology(f: np.ndarray) -> dict:
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
 
-    e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+    a = np.concatenate([f[:, 0], f[:, 1], f[:, 2]])
+    b = np.concatenate([f[:, 1], f[:, 2], f[:, 0]])
+    lo, hi = np.minimum(a, b), np.maximum(a, b)  # np.sort(axis=1) of the pairs, faster
     n = int(f.max()) + 1 if len(f) else 0
-    _, count = np.unique(e[:, 0] * n + e[:, 1], return_counts=True)
-    g = coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
-    comps = int(connected_components(g, directed=False)[0]) - (n - len(used_vertices(f)))
+    _, count = np.unique(lo * n + hi, return_counts=True)
+    g = coo_matrix((np.ones(len(lo)), (lo, hi)), shape=(n, n))
+    n_used = len(used_vertices(f))
+    comps = int(connected_components(g, directed=False)[0]) - (n - n_used)
     return {
         "boundary_edges": int((count == 1).sum()),
         "non_manifold_edges": int((count > 2).sum()),
         "components": comps,
         "oriented": _closed_manifold(f) if (count == 2).all() else False,
-        "euler": int(len(used_vertices(f)) - len(count) + len(f)),
+        "euler": int(n_used - len(count) + len(f)),
     }
 
 
