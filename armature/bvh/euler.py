@@ -194,7 +194,7 @@ def _fix_gimbal(e: np.ndarray, q: np.ndarray, order: str) -> None:
 
 
 # Joint-frames converted quaternion → continuous Euler per pass in motion_euler.
-_JOINT_FRAMES_PER_PASS = 1 << 20
+_JOINT_FRAMES_PER_PASS = 1 << 17
 
 # From this many joint-frames on, Euler → quaternion runs in the compiled kernel.
 _COMPILED_MIN_JOINT_FRAMES = 200_000

@@ -72,7 +72,7 @@ def affine_scan(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 # Joint-frames filtered per pass: the scans need ~6 temporaries of the block's size, so
 # an hour at 30 fps (25 joints, 65 MB per array) is filtered a few joints at a time.
-_JOINT_FRAMES_PER_PASS = 1 << 19
+_JOINT_FRAMES_PER_PASS = 1 << 17
 
 
 def one_euro(x: np.ndarray, fps: float, params: OneEuroParams = OneEuroParams()) -> np.ndarray:
