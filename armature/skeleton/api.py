@@ -21,6 +21,14 @@ from armature.skeleton.recognize import parse_axis, recognize
 
 Progress = Callable[[str, float], Any]
 
+#: The curve skeleton's own clean-up prunes leaf branches shorter than 2 junction radii;
+#: for a skeleton that is too eager (an elephant's stocky leg is 1.9 radii long), so the
+#: builder asks it to prune lazily (only stubs under 1 radius, and branches carrying
+#: under 2 % of the surface) and leaves the choice of the five extremities among the
+#: survivors to the tree pruning (protrusion beyond the junction) and to the body
+#: recognizer, which tries every choice of five and leaves out ears, horns or a weapon.
+PRUNE_FACTOR = 1.0
+
 
 @dataclass
 class SkeletonResult:
@@ -209,6 +217,7 @@ def build_skeleton(path, *, up="auto", forward="auto", part=None, target_vertice
         progress(f"curve skeleton: {stage}", done[0])
 
     curve = compute_curve_skeleton(mesh, target_vertices=target_vertices,
+                                   prune_factor=PRUNE_FACTOR,
                                    progress=curve_progress if progress else None)
     timings["curve_skeleton_s"] = round(time.perf_counter() - t1, 4)
     try:

@@ -8,7 +8,9 @@ body frame (``up``, ``forward``, ``left``):
   elongated front-to-back like a foot (1.35× the shin's) — on the shin's centre; a raised
   leg (its sole off the floor) is read in its own frame, along the leg;
 - hips (thigh joints): on the thigh's centre just below the crotch (the first surface met
-  by rays cast up between the legs), 4 % of the height above the crotch;
+  by rays cast up between the legs, anywhere between the ankles and the shoulders), at
+  the height of the pelvis' deepest front-to-back section above it (the buttocks are
+  fullest level with the femoral heads), else 4 % of the height above the crotch;
 - knees and elbows: the centre of the limb's surface where it crosses the plane halfway
   between its end joints (thigh ≈ shin, upper arm ≈ forearm); a clearly bent limb
   (> 25°) moves it towards the centre-line point farthest from the chord (the bend);
@@ -200,11 +202,17 @@ def place_joints(tree: Tree, body: Body, points: np.ndarray, faces: np.ndarray,
     mid_lat = 0.5 * (lat_l + lat_r)
     # rays start above the lower ankle: with a raised leg the other one still stands
     ankle_low = min(float(joints["LeftAnkle"] @ up), float(joints["RightAnkle"] @ up))
-    crotch = _crotch_height(verts, faces, vpart, up, fw, lf, mid_lat, ankle_low, floor, H)
+    # the crotch lies between the ankles and the shoulders, wherever the proportions put it
+    # (a stocky or chibi body's crotch is well under 20 % of its height)
+    shoulder_low = min(float(nodes[s] @ up) for s in body.shoulders)
+    crotch = _crotch_height(verts, faces, vpart, up, fw, lf, mid_lat, ankle_low, floor, H,
+                            ceiling=shoulder_low, fallback=float(nodes[body.pelvis] @ up))
     # thighs that touch (a heavy body, a low-poly one) stop the rays at the contact, low
     # down: then the curve skeleton's leg junction, if higher, is the better guess
     if crotch < floor + 0.38 * H:
         crotch = max(crotch, float(nodes[body.pelvis] @ up) - 0.03 * H)
+    hip_h = crotch + _hip_rise(P[np.isin(part, (0, 4, 5))], up, fw, crotch, shoulder_low,
+                               floor, H)
     for side in ("Left", "Right"):
         info = leg_info[side]
         V, vy = info["V"], info["vy"]
@@ -222,7 +230,7 @@ def place_joints(tree: Tree, body: Body, points: np.ndarray, faces: np.ndarray,
             pelvis_sl = P[np.isin(part, (0, 4, 5)) & (np.abs(y - (crotch + 0.04 * H)) < 0.02 * H)]
             if len(pelvis_sl) >= 5:
                 c[1] = float(np.median(pelvis_sl @ fw))
-        hip = from_frame(np.array([c[0], c[1], crotch + 0.04 * H]))
+        hip = from_frame(np.array([c[0], c[1], hip_h]))
         joints[f"{side}Hip"] = hip
         # knee: bend of the leg centre line between hip and ankle, else halfway
         line = _between(hip, info["ankle"], _smooth(nodes[body.paths[f"{side}Leg"]]))
@@ -430,10 +438,12 @@ def _between(p0: np.ndarray, p1: np.ndarray, pts: np.ndarray) -> Polyline:
     return Polyline(np.vstack([p0, inner, p1]))
 
 
-def _crotch_height(P, faces, part, up, fw, lf, mid_lat, ankle_top, floor, H) -> float:
+def _crotch_height(P, faces, part, up, fw, lf, mid_lat, ankle_top, floor, H, *,
+                  ceiling: float, fallback: float) -> float:
     """Height (along up) of the crotch: median first hit of rays cast up from between the
-    ankles (kept between 20 % and 65 % of the height); 47 % of the height when no ray gives
-    one (a robe)."""
+    ankles, kept between the start of the rays (5 % of the height above the lower ankle)
+    and ``ceiling`` (the lower shoulder junction); ``fallback`` (the curve skeleton's leg
+    junction) when fewer than two rays give one (a robe)."""
     import trimesh
 
     body = np.isin(part, (0, 4, 5))
@@ -452,11 +462,49 @@ def _crotch_height(P, faces, part, up, fw, lf, mid_lat, ankle_top, floor, H) -> 
         h = h[h > start]
         if len(h):
             hits.append(h.min())
-    lo, hi = floor + 0.2 * H, floor + 0.65 * H
-    hits = [h for h in hits if lo <= h <= hi]
+    hits = [h for h in hits if h <= ceiling]
     if len(hits) < 2:
-        return floor + 0.47 * H
+        return fallback
     return float(np.median(hits))
+
+
+def _hip_rise(T: np.ndarray, up, fw, crotch: float, ceiling: float, floor: float,
+              H: float) -> float:
+    """How far above the crotch the hip joints sit (mesh units, along up): at the pelvis'
+    deepest front-to-back section — the buttocks are fullest level with the femoral heads
+    (the greater trochanters) — scanning up from the crotch.
+
+    T: (M, 3) torso and leg surface points. The section depth (1st to 99th percentile
+    along ``fw`` of a 1 %-of-height slab) is followed upwards in steps of 0.5 % of the
+    height; its first local maximum that the profile then drops from by 2 % (within 20 %
+    of the height, below ``ceiling``) is the hips' level, and the middle of the heights
+    within 1 % of that maximum is returned, if it lies 1 % of the height to 15 % of the
+    height or 60 % of the crotch's height above the floor, whichever is less, above the
+    crotch. Otherwise (a belly that keeps growing, as on short legs, or a robe) 4 % of the
+    height, the middle of the rigs seen (2-6 %).
+    """
+    ty, tf = T @ up, T @ fw
+    hs = np.arange(crotch, min(crotch + 0.2 * H, ceiling), 0.005 * H)
+    depth = np.full(len(hs), np.nan)
+    for i, h in enumerate(hs):
+        d = tf[np.abs(ty - h) < 0.005 * H]
+        if len(d) >= 8:
+            lo, hi = np.quantile(d, (0.01, 0.99))
+            depth[i] = hi - lo
+    best = -np.inf
+    for i, d in enumerate(depth):
+        if not np.isfinite(d):
+            continue
+        if d > best:
+            best, at = d, i
+        elif d < 0.98 * best:
+            near = np.flatnonzero(depth[: i + 1] >= 0.99 * best)
+            near = near[np.abs(near - at) <= np.abs(i - at)]
+            rise = float(np.mean(hs[near])) - crotch
+            if 0.01 * H <= rise <= min(0.15 * H, 0.6 * (crotch - floor)):
+                return rise
+            break
+    return 0.04 * H
 
 
 def _ring_extent(line: Polyline, V: np.ndarray, s_all: np.ndarray, s: float) -> float:

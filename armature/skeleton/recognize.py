@@ -17,9 +17,11 @@ extremities (a weapon, a tail, a ponytail) every choice of five is tried, and th
 left out must be minor next to the legs. The naming with the least cost wins; if even that one breaks a hard limit the input is refused with
 :class:`~armature.errors.NotHumanError`.
 
-Up axis: from the ankles (80 % of the way down the legs' paths) to the head tip, snapped
+Up axis: from the ankles (80 % of the way down the legs' paths) to the head tip (to the
+neck when the head tip is more than 20° off that line: a trunk, a bent head), snapped
 to ±X/±Y/±Z within 15°.
-Facing: the feet — the surface below the ankles sticks out forward of the shins (toes are
+Facing: a head branch whose tip reaches more than 15 % of the height out in front of the
+neck (a trunk, a snout) points forward; else the feet — the surface below the ankles sticks out forward of the shins (toes are
 longer than heels). Fallback when the feet give no clear direction (both under 1 % of the
 height, or pointing opposite ways): the knees (they bend forward); if neither, the usual
 modelling convention (+Z for a Y-up character, -Y for a Z-up one, else the axis most
@@ -114,16 +116,24 @@ _SOFT = {"head": (0.12, 0.75), "torso": (0.3, 1.5), "arm": (0.5, 1.4)}
 _WIDTH = {"head": 0.25, "torso": 0.5, "arm": 0.25}
 # (the torso limit is loose: curve skeletons of characters whose thighs touch split the
 # legs low, at the knees)
-_HARD = {"head": (0.03, 1.5), "torso": (0.1, 4.0), "arm": (0.3, 2.5)}
+_HARD = {"head": (0.03, 8.0), "torso": (0.1, 4.0), "arm": (0.3, 2.5)}
 
 
-def _range_cost(x: float, lo: float, hi: float, width: float = 0.25) -> float:
+# A head branch longer than the soft range is a cartoon head, a trunk, a hat or a long
+# neck rather than a misnaming (a limb read as the head also breaks the pairs' symmetry),
+# so its cost grows slowly above the range: an elephant's neck-to-trunk-tip branch is 5x
+# its stocky legs.
+_HEAD_LONG_WIDTH = 1.0
+
+
+def _range_cost(x: float, lo: float, hi: float, width: float = 0.25,
+                width_high: float | None = None) -> float:
     if x <= 0:
         return 1e6
     if x < lo:
         return (np.log(lo / x) / width) ** 2
     if x > hi:
-        return (np.log(x / hi) / width) ** 2
+        return (np.log(x / hi) / (width_high or width)) ** 2
     return 0.0
 
 
@@ -157,7 +167,8 @@ def _naming_cost(f: dict[str, float]) -> tuple[float, str | None]:
     cost += (max(0.0, f["shoulder_gap"] - 0.3) / 0.3) ** 2
     reason = None
     for k, (lo, hi) in _SOFT.items():
-        cost += _range_cost(f[k], lo, hi, _WIDTH[k])
+        cost += _range_cost(f[k], lo, hi, _WIDTH[k],
+                            _HEAD_LONG_WIDTH if k == "head" else None)
         hlo, hhi = _HARD[k]
         if not (hlo <= f[k] <= hhi) and reason is None:
             what = {"head": "head branch is", "torso": "torso is", "arm": "arms are"}[k]
@@ -210,14 +221,18 @@ def recognize(tree: Tree, points: np.ndarray, vertex_node: np.ndarray, *,
                 legs = [_unit(tree.nodes[leaves[x]] - tree.nodes[pelvis]) for x in (c, d)]
                 if float(np.dot(*legs)) < np.cos(np.radians(110)):
                     reason = reason or "its legs point apart"
-                # an extremity left out must be minor next to the legs (a spur, a weapon)
+                # an extremity left out must be minor next to the legs (a spur, a weapon),
+                # or belong to the head (ears, horns, a hat, a trunk: it leaves the head
+                # branch beyond the neck) and be minor next to the head branch
                 kept = [x for x in range(k) if x in subset]
                 for x in range(k):
                     if x not in subset:
                         reach = min(0.5 * (M[x, y] + M[x, z] - M[y, z])
                                     for y, z in itertools.combinations(kept, 2))
-                        cost += 4.0 * (reach / f["leg_len"]) ** 2
-                        if reach > 1.5 * f["leg_len"]:
+                        on_head = 0.5 * (M[h, x] + M[h, c] - M[x, c]) < f["head_len"]
+                        scale = max(f["leg_len"], f["head_len"]) if on_head else f["leg_len"]
+                        cost += 4.0 * (reach / scale) ** 2
+                        if reach > 1.5 * scale:
                             reason = reason or "it has more than four limbs"
                 cand = (cost, reason, subset, h, a, b, c, d, f, pelvis, neck)
                 if reason is not None:
@@ -265,8 +280,13 @@ def recognize(tree: Tree, points: np.ndarray, vertex_node: np.ndarray, *,
         up_v, up_name, up_source = _unit(np.asarray(up, float)), axis_name(up), "forced"
     else:
         raw = _unit(head_tip - feet_mid)
-        up_v, up_name = snap_axis(raw)
         up_source = "feet to head"
+        # a head branch that ends far off the body's line (an elephant's trunk, a head
+        # bent forward on a long neck) would tilt that: then up is measured to the neck
+        to_neck = _unit(nodes[neck] - feet_mid)
+        if float(np.dot(raw, to_neck)) < np.cos(np.radians(20.0)):
+            raw, up_source = to_neck, "feet to neck"
+        up_v, up_name = snap_axis(raw)
 
     # --- forward -------------------------------------------------------------------------
     owner_of_vertex = tree.owner[vertex_node]
@@ -277,8 +297,16 @@ def recognize(tree: Tree, points: np.ndarray, vertex_node: np.ndarray, *,
             raise NotHumanError("the forced forward axis is parallel to the up axis")
         fw, fw_source = _unit(fw), "forced"
     else:
-        fw, fw_source = _facing(points, owner_of_vertex, leg_paths, nodes, up_v,
-                                _unit(nodes[L[a]] - nodes[L[b]]))
+        # a head branch reaching far out in front of the neck (a trunk, a snout) faces
+        # the way the character does; a human head tip sits above its neck
+        reach = head_tip - nodes[neck]
+        reach = reach - np.dot(reach, up_v) * up_v
+        body_h = float(np.ptp(points @ up_v))
+        if np.linalg.norm(reach) > 0.15 * body_h:
+            fw, fw_source = _unit(reach), "head branch"
+        else:
+            fw, fw_source = _facing(points, owner_of_vertex, leg_paths, nodes, up_v,
+                                    _unit(nodes[L[a]] - nodes[L[b]]))
     fw_snapped, fw_name = snap_axis(fw) if forward is None else (fw, axis_name(fw))
     if abs(np.dot(fw_snapped, up_v)) < 1e-9:
         fw = fw_snapped
@@ -331,8 +359,11 @@ def _facing(points, owner_of_vertex, leg_paths, nodes, up, hand_line):
         p = points[mask]
         y = p @ up
         sole = y.min()
-        foot = p[y < sole + 0.04 * height]
-        shin = p[(y > sole + 0.08 * height) & (y < sole + 0.16 * height)]
+        # bands relative to the leg's own height (sole to its junction), so that short or
+        # long legs are read alike: 8.5 % of it is 4 % of a textbook body's height
+        leg_h = max(float(nodes[path[0]] @ up) - sole, 0.2 * height)
+        foot = p[y < sole + 0.085 * leg_h]
+        shin = p[(y > sole + 0.17 * leg_h) & (y < sole + 0.34 * leg_h)]
         if len(foot) < 3 or len(shin) < 3:
             continue
         v = foot.mean(0) - shin.mean(0)
