@@ -403,3 +403,80 @@ def test_four_limbs_without_a_head_are_refused():
     curve = SimpleNamespace(nodes=nodes, edges=edges, vertex_node=vnode, stats={})
     with pytest.raises(NotHumanError, match="found 4 extremities, expected 5"):
         skeleton_from_curve(mesh, curve)
+
+
+def chain_tree(parts: dict, attach: dict, k: int = 8):
+    """Nodes and edges of a tree made of straight chains: ``parts`` name → (start, end)
+    points, ``attach`` name → (other part, node index within it) or None for the root."""
+    nodes, edges, first = [], [], {}
+    for name, (a, b) in parts.items():
+        pts = [np.asarray(a, float) + t * (np.asarray(b, float) - np.asarray(a, float))
+               for t in np.linspace(0, 1, k)]
+        if attach[name] is not None:
+            pts = pts[1:]
+        start = len(nodes)
+        first[name] = start
+        nodes.extend(pts)
+        edges.extend((i, i + 1) for i in range(start, len(nodes) - 1))
+        if attach[name] is not None:
+            other, at = attach[name]
+            edges.append((first[other] + at, start))
+    return np.array(nodes), np.array(edges)
+
+
+def cartoon_biped_with_trunk():
+    """An elephant-like biped: short stocky legs, long arms, a head whose branch runs on
+    into a trunk reaching forward (+Z) and down, two ears on the head. Y up."""
+    parts = {
+        "torso": ((0, 0.25, 0), (0, 0.55, 0)),
+        "lleg": ((0, 0.25, 0), (0.15, 0.0, 0)),
+        "rleg": ((0, 0.25, 0), (-0.15, 0.0, 0)),
+        "larm": ((0, 0.55, 0), (0.45, 0.53, 0.03)),
+        "rarm": ((0, 0.55, 0), (-0.45, 0.53, 0.03)),
+        "neck": ((0, 0.55, 0), (0, 0.9, 0)),
+        "trunk": ((0, 0.9, 0), (0, 0.5, 0.45)),
+        "lear": ((0, 0.9, 0), (0.3, 0.85, -0.1)),
+        "rear": ((0, 0.9, 0), (-0.3, 0.85, -0.1)),
+    }
+    attach = {"torso": None, "lleg": ("torso", 0), "rleg": ("torso", 0),
+              "larm": ("torso", 7), "rarm": ("torso", 7), "neck": ("torso", 7),
+              "trunk": ("neck", 6), "lear": ("neck", 6), "rear": ("neck", 6)}
+    return chain_tree(parts, attach)
+
+
+def test_head_with_a_trunk_and_ears_is_recognized():
+    """A head branch 3x the leg length (neck to trunk tip) and two ears on the head:
+    the ears are left out as head features, the trunk is the head branch, up is measured
+    to the neck (the trunk tip is off the body's line) and the trunk gives the facing."""
+    from armature.skeleton.recognize import recognize
+
+    nodes, edges = cartoon_biped_with_trunk()
+    mesh, vnode = tube_surface(nodes, edges, 0.03)
+    tree = build_tree(nodes, edges, np.full(len(nodes), 0.03), points=mesh.vertices,
+                      vertex_node=vnode, min_leaves=7)
+    assert len(tree.leaves) == 7
+    body = recognize(tree, mesh.vertices, vnode)
+    tip = {name: int(np.argmin(np.linalg.norm(nodes - np.asarray(p), axis=1)))
+           for name, p in {"trunk": (0, 0.5, 0.45), "lhand": (0.45, 0.53, 0.03),
+                           "rhand": (-0.45, 0.53, 0.03), "lfoot": (0.15, 0, 0),
+                           "rfoot": (-0.15, 0, 0)}.items()}
+    assert body.head == tip["trunk"]
+    assert body.up_axis == "+y" and body.up_source == "feet to neck"
+    assert body.forward_axis == "+z" and body.forward_source == "head branch"
+    # facing +Z with +Y up: the character's left is +X
+    assert body.hands == (tip["lhand"], tip["rhand"])
+    assert body.feet == (tip["lfoot"], tip["rfoot"])
+    assert body.features["head"] > 2.0  # beyond the old hard limit (1.5x the legs)
+
+
+def test_quadruped_with_a_long_neck_is_still_refused():
+    """Lenient long heads do not let a quadruped through: its legs leave the body
+    sideways whichever branch is read as the head."""
+    nodes, edges = quadruped()
+    nodes = nodes.copy()
+    neck = np.arange(15, 23)  # the neck+head chain, stretched to twice its length
+    nodes[neck] = nodes[14] + 2.0 * (nodes[neck] - nodes[14])
+    mesh, vnode = tube_surface(nodes, edges, 0.08)
+    curve = SimpleNamespace(nodes=nodes, edges=edges, vertex_node=vnode, stats={})
+    with pytest.raises(NotHumanError, match="not a recognizable human"):
+        skeleton_from_curve(mesh, curve)
