@@ -3,8 +3,9 @@
 Runs the installed command as a subprocess (process start, imports, loading, curve
 skeleton, recognition, placement, BVH writing: what a user waits for) on every human case
 in ../shared/data/cases and on a generated ~15k-vertex mannequin, ``--repeat`` times each,
-and prints the best and median wall times with the per-stage timings of the report. The
-machine is shared: the load average (from /proc/loadavg) is printed before and after.
+and prints the best and median wall times, the best CPU time of the child process (user +
+system, from getrusage: the load-independent figure on a shared machine) and the per-stage
+timings of the report. The load average (from /proc/loadavg) is printed before and after.
 
 usage: .venv/bin/python bench/skeleton.py [--repeat 3]
 """
@@ -14,6 +15,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import shutil
 import statistics
 import subprocess
@@ -60,16 +62,20 @@ def main() -> None:
     inputs.append((f"mannequin ({len(m.vertices)} v)", mq))
 
     print(f"load average before: {load()}  (2 shared cores)")
-    print(f"{'input':28s} {'verts':>6s} {'best s':>7s} {'median':>7s}  stages of the best run (s)")
+    print(f"{'input':28s} {'verts':>6s} {'best s':>7s} {'median':>7s} {'cpu s':>6s}  "
+          "stages of the best run (s)")
     for name, path in inputs:
-        walls, best_rep = [], None
+        walls, cpus, best_rep = [], [], None
         for _ in range(a.repeat):
             out, rep = tmp / "out.bvh", tmp / "rep.json"
+            r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
             t0 = time.perf_counter()
             r = subprocess.run(command() + ["skeleton", str(path), "-o", str(out),
                                             "--report", str(rep)],
                                capture_output=True, text=True)
             wall = time.perf_counter() - t0
+            r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+            cpus.append(r1.ru_utime - r0.ru_utime + r1.ru_stime - r0.ru_stime)
             if r.returncode != 0:
                 print(f"{name:28s} FAILED: {r.stderr.strip()[:120]}")
                 break
@@ -82,7 +88,7 @@ def main() -> None:
         t = best_rep["timings"]
         stages = " ".join(f"{k[:-2]}={v:.2f}" for k, v in t.items() if k.endswith("_s"))
         print(f"{name:28s} {best_rep['mesh']['vertices']:6d} {min(walls):7.2f} "
-              f"{statistics.median(walls):7.2f}  {stages}")
+              f"{statistics.median(walls):7.2f} {min(cpus):6.2f}  {stages}")
     print(f"load average after: {load()}")
     shutil.rmtree(tmp, ignore_errors=True)
 

@@ -42,6 +42,23 @@ mannequin and Fertility, on 2 shared, loaded cores):
   (the system gets ill-conditioned as W_L grows). Building the robust Laplacian costs
   20 ms, the cotangent one 6.7 ms. ``bench/curve_skeleton.py --solvers``
   re-measures this.
+
+Speed, measured (5k proxies, 2 shared cores): one iteration is ~20 ms of robust
+Laplacian (the C++ call itself; the proxy is not intrinsically Delaunay, 15-33 % of its
+edges have negative cotangent weights from the first iteration, so the flips cannot be
+skipped), ~12 ms of factorisation, ~5 ms of assembly. Tried and rejected:
+
+* factorising on the union of the patterns seen so far (explicit zeros, numeric
+  ``update`` when the new pattern fits): every iteration's flips add entries, so it
+  never fitted, and the growing union's fill made contraction ~1.7x slower;
+* the quasi-definite augmented system ``[-I, W_L L; W_L L, W_H²]`` (no L² fill): as fast
+  as the normal equations with qdldl, and 10⁴x less accurate at the last W_L;
+* fewer iterations or a coarser proxy (``score_skeleton.py`` mean limb error on the
+  three shared humans, baseline 1.66 %): 7 iterations 1.69 %, 6: 1.77 %, s_L = 3 with 6:
+  1.74 %, rebuilding L only every other iteration: 1.77-2.06 %, 4,000 proxy vertices:
+  1.72 %, 3,500: 1.79 % (CesiumMan is the most sensitive);
+* neither the Laplacian bindings nor qdldl release the GIL, so a second thread gains
+  nothing.
 """
 
 from __future__ import annotations
