@@ -141,3 +141,36 @@ def test_stocky_legs_survive_the_lazy_pruning():
     mesh = Mesh(vertices=m.vertices, faces=m.faces)
     assert compute_curve_skeleton(mesh).stats["leaves"] == 4
     assert compute_curve_skeleton(mesh, prune_factor=PRUNE_FACTOR).stats["leaves"] == 5
+
+
+def test_arms_glued_to_the_body_hang_from_the_shoulders(tmp_path):
+    """Arms hanging 86° down touch the hips and close two loops in the curve skeleton.
+    Opened at the thinnest-for-its-length edge, one arm hung from the hip with its
+    "hand" at the shoulder (wrist 45 % of the height off); the other openings next to a
+    junction are tried and the recognizer's cheapest body has both arms from the
+    shoulders (measured: limb 2.4 %, before 8.4 %)."""
+    m = make_mannequin("down", proportions={"arm_angle": 86})
+    path = tmp_path / "glued.ply"
+    m.to_trimesh().export(path)
+    res = build_skeleton(path)
+    assert res.report["recognition"]["loops_opened"] >= 1
+    e = {j: 100 * float(np.linalg.norm(res.joints[j] - m.joints[j])) / m.height
+         for j in JOINTS}
+    assert max(e[j] for j in ("LeftWrist", "RightWrist")) < 6.0, e
+    assert np.mean([e[j] for j in LIMBS]) <= 3.2, e
+
+
+def test_loop_cut_candidates_touch_junctions():
+    """Each independent loop offers the edges next to its junctions as openings."""
+    from armature.skeleton.graph import build_tree, loop_cut_candidates
+
+    # a ring of 8 nodes with one tail at node 0 and one at node 4 (junctions 0 and 4)
+    ang = np.linspace(0, 2 * np.pi, 8, endpoint=False)
+    ring = np.stack([np.cos(ang), np.sin(ang), np.zeros(8)], 1)
+    nodes = np.vstack([ring, [[2.0, 0, 0], [-2.0, 0, 0]]])
+    edges = np.array([(i, (i + 1) % 8) for i in range(8)] + [(0, 8), (4, 9)])
+    cands = loop_cut_candidates(nodes, edges)
+    assert len(cands) == 1
+    assert set(cands[0]) == {(0, 1), (0, 7), (3, 4), (4, 5)}
+    tree = build_tree(nodes, edges, np.full(10, 0.1), drop_edges=[(3, 4)])
+    assert tree.loops == 1 and tree.adj[3, 4] == 0 and tree.adj[0, 1] > 0

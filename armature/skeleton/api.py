@@ -110,10 +110,7 @@ def skeleton_from_curve(mesh, curve, *, up="auto", forward="auto", naming="biovi
     samples = trimesh.sample.sample_surface(trimesh.Trimesh(V, F, process=False),
                                             min(20000, 4 * len(V)), seed=0)[0]
     radius = surface_radius(nodes, np.vstack([V, samples]))
-    tree = build_tree(nodes, edges, radius, points=V, vertex_node=vnode)
-    found = len(tree.leaves)
-    tree = graft_missing_head(tree, V, vnode)
-    body = recognize(tree, V, vnode, up=up_v, forward=fw_v)
+    tree, body, found = _recognize_tree(nodes, edges, radius, V, vnode, up_v, fw_v)
     t1 = time.perf_counter()
     timings["recognize_s"] = round(t1 - t0, 4)
     if progress:
@@ -165,6 +162,50 @@ def skeleton_from_curve(mesh, curve, *, up="auto", forward="auto", naming="biovi
     joints_out = {j: np.asarray(joints[j], dtype=np.float64) for j in JOINTS}
     return SkeletonResult(skeleton=skel, motion=motion, joints=joints_out, curve=curve,
                           report=report, end_sites=end_points)
+
+
+#: At most this many ways of opening the loops are tried (products of per-loop choices).
+MAX_LOOP_OPENINGS = 64
+
+
+def _recognize_tree(nodes, edges, radius, V, vnode, up_v, fw_v):
+    """Tree, recognized body and extremity count (before a head graft) of a curve
+    skeleton.
+
+    Loops (a hand resting on a hip, arms hanging against the body) are first opened at
+    their thinnest-for-its-length edges (armature.skeleton.graph.build_tree). When there
+    were loops, the other ways of opening them next to a junction
+    (:func:`~armature.skeleton.graph.loop_cut_candidates`: the arm hanging from the
+    shoulder or from the hip) are tried too, up to :data:`MAX_LOOP_OPENINGS`, and the
+    recognizer's cheapest body wins. Only when the first opening gives a human: if it
+    does not, its NotHumanError is raised (trying every opening of a robot made of
+    touching pieces found a "human" with a hand at the shoulder).
+    """
+    import itertools
+
+    from armature.skeleton.graph import loop_cut_candidates
+
+    def attempt(drop):
+        tree = build_tree(nodes, edges, radius, points=V, vertex_node=vnode, drop_edges=drop)
+        found = len(tree.leaves)
+        tree = graft_missing_head(tree, V, vnode)
+        return tree, recognize(tree, V, vnode, up=up_v, forward=fw_v), found
+
+    # not a human with the first opening: refused (trying the others made a "human" out of
+    # a robot whose limbs are several touching pieces)
+    best = attempt(None)
+    if best[0].loops > 0:
+        cands = loop_cut_candidates(nodes, edges)
+        if cands and all(cands):
+            combos = itertools.islice(itertools.product(*cands), MAX_LOOP_OPENINGS)
+            for drop in combos:
+                try:
+                    res = attempt(drop)
+                except NotHumanError:
+                    continue
+                if res[1].cost < best[1].cost:
+                    best = res
+    return best
 
 
 def _plain(d: dict) -> dict:

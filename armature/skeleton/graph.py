@@ -96,8 +96,38 @@ def _join_components(nodes: np.ndarray, edges: np.ndarray) -> tuple[np.ndarray, 
     return np.vstack([edges, np.array(bridges, dtype=np.int64).reshape(-1, 2)]), ncomp
 
 
+def loop_cut_candidates(nodes, edges, *, per_loop: int = 6) -> list[list[tuple[int, int]]]:
+    """For each independent loop of the curve skeleton (after joining its pieces as
+    :func:`build_tree` does), the edges where it could be opened: the loop's edges that
+    touch a junction (a node of degree >= 3), at most ``per_loop`` of them.
+
+    A limb resting on the body closes a loop between the limb's own junction and the
+    contact; opening it next to the right junction decides whether the limb hangs from
+    the shoulder or from the hip, which only the body recognition can tell — the caller
+    tries the combinations (armature.skeleton.api). Edges are (i, j) with i < j.
+    """
+    import networkx as nx
+
+    nodes = np.asarray(nodes, dtype=np.float64)
+    edges = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+    edges = edges[edges[:, 0] != edges[:, 1]]
+    if len(edges):
+        edges = np.unique(np.sort(edges, axis=1), axis=0)
+    edges, _ = _join_components(nodes, edges)
+    g = nx.Graph()
+    g.add_nodes_from(range(len(nodes)))
+    g.add_edges_from(edges.tolist())
+    deg = dict(g.degree())
+    out = []
+    for cycle in nx.cycle_basis(g):
+        ring = list(zip(cycle, cycle[1:] + cycle[:1], strict=True))
+        cand = [tuple(sorted((int(a), int(b)))) for a, b in ring if deg[a] >= 3 or deg[b] >= 3]
+        out.append(list(dict.fromkeys(cand))[:per_loop])
+    return out
+
+
 def build_tree(nodes, edges, radius, *, points=None, vertex_node=None,
-               min_leaves: int = 4) -> Tree:
+               min_leaves: int = 4, drop_edges=None) -> Tree:
     """Make the curve skeleton a tree and prune short spurs down to its extremities.
 
     nodes (N, 3), edges (E, 2) int, radius (N,) in mesh units. Pieces are joined by their
@@ -110,7 +140,9 @@ def build_tree(nodes, edges, radius, *, points=None, vertex_node=None,
     junction radius, 6 % of the tree's longest path)`` (fingers, toes, ears, crotch spurs).
     Every spur goes, however many extremities that leaves (a spur kept to make up a count
     would be read as a limb), down to ``min_leaves``; a long sixth branch (a tail, a
-    trunk) is no spur and survives to be reported.
+    trunk) is no spur and survives to be reported. ``drop_edges``: optional (i, j) pairs
+    removed before the loops are opened (one way of opening them, see
+    :func:`loop_cut_candidates`); a pair whose removal would split the graph is kept.
     """
     nodes = np.asarray(nodes, dtype=np.float64)
     edges = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
@@ -121,6 +153,13 @@ def build_tree(nodes, edges, radius, *, points=None, vertex_node=None,
         edges = np.unique(np.sort(edges, axis=1), axis=0)
     edges, ncomp = _join_components(nodes, edges)
     loops = len(edges) - (n - 1)
+    for a, b in drop_edges or ():
+        hit = ((edges[:, 0] == min(a, b)) & (edges[:, 1] == max(a, b)))
+        if hit.any():
+            rest = edges[~hit]
+            if csgraph.connected_components(_edge_matrix(n, rest, nodes),
+                                            directed=False)[0] == 1:
+                edges = rest
 
     rad = np.where(np.isfinite(radius) & (radius > 0), radius, np.nan)
     if np.isnan(rad).all():

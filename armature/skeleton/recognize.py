@@ -112,10 +112,12 @@ def _unit(v: np.ndarray) -> np.ndarray:
 
 # Soft ranges of a human naming (ratios to the mean leg branch length): (low, high) inside
 # which the cost is zero, and hard limits outside which the naming is not human at all.
-_SOFT = {"head": (0.12, 0.75), "torso": (0.3, 1.5), "arm": (0.5, 1.4)}
+_SOFT = {"head": (0.12, 0.75), "torso": (0.4, 1.5), "arm": (0.5, 1.4)}
 _WIDTH = {"head": 0.25, "torso": 0.5, "arm": 0.25}
-# (the torso limit is loose: curve skeletons of characters whose thighs touch split the
-# legs low, at the knees)
+# (the torso's hard limit is loose: curve skeletons of characters whose thighs touch split
+# the legs low, at the knees; its soft range starts at 0.4 — real rigs measure 0.46-1.1 —
+# so that arms read upside down, hanging from the hips after a loop was opened at the
+# shoulder, cost more than the arms hanging from the shoulders)
 _HARD = {"head": (0.03, 8.0), "torso": (0.1, 4.0), "arm": (0.3, 2.5)}
 
 
