@@ -10,12 +10,15 @@ the point where the paths to ``y`` and ``z`` part):
   ``g(h; a, c)``, ``g(h; b, c)`` (an arm must leave the torso above the pelvis);
 - the branch lengths of the head, both arms and both legs, and the torso length.
 
-A human naming has symmetric arms and legs, a head branch clearly shorter than the legs,
-a torso shorter than about 1.5 legs, and legs that continue the torso (they leave the
-pelvis away from the head, not sideways as a quadruped's do). With six or seven
-extremities (a weapon, a tail, a ponytail) every choice of five is tried, and the ones
-left out must be minor next to the legs. The naming with the least cost wins; if even that one breaks a hard limit the input is refused with
-:class:`~armature.errors.NotHumanError`.
+A human naming has symmetric arms and legs, a head branch usually shorter than the legs
+(a longer one — a cartoon head, an elephant's trunk — costs little more: a limb misread as
+the head breaks the pairs' symmetry anyway), a torso shorter than about 1.5 legs, and
+legs that continue the torso (they leave the pelvis away from the head, not sideways as
+a quadruped's do). With six or seven extremities (a weapon, a tail, a ponytail, ears)
+every choice of five is tried, and the ones left out must be minor next to the legs, or,
+when they leave the head branch beyond the neck (ears, horns, a hat), next to the head
+branch. The naming with the least cost wins; if even that one breaks a hard limit the
+input is refused with :class:`~armature.errors.NotHumanError`.
 
 Up axis: from the ankles (80 % of the way down the legs' paths) to the head tip (to the
 neck when the head tip is more than 20° off that line: a trunk, a bent head), snapped
