@@ -36,3 +36,16 @@ def test_motion_euler_blocks_of_joints_give_the_same_angles(monkeypatch):
     np.testing.assert_array_equal(euler.motion_euler(m), whole)
     monkeypatch.setattr(euler, "_JOINT_FRAMES_PER_PASS", 1)
     np.testing.assert_array_equal(euler.motion_euler(m), whole)
+
+
+def test_make_continuous_in_place_flips_the_same_signs():
+    from armature.motion.rotations import make_continuous
+
+    rng = np.random.default_rng(3)
+    q = Rotation.from_rotvec(np.cumsum(rng.normal(0, 0.3, (200 * 4, 3)), axis=0)).as_quat()
+    q = q.reshape(200, 4, 4) * rng.choice([-1.0, 1.0], (200, 4, 1))  # random hemispheres
+    new = make_continuous(q)
+    assert (np.einsum("fji,fji->fj", new[1:], new[:-1]) >= 0).all()
+    same = q.copy()
+    assert make_continuous(same, inplace=True) is same
+    np.testing.assert_array_equal(same, new)

@@ -92,9 +92,12 @@ def convert_recording(recording: Recording, *, body: int | None = None,
     else:
         filter_report = {"name": "none"}
 
+    del filled_pos
     rig, tr, wt = build_rig(rec.joint_names, rec.parents, rec.positions, rec.confidence,
                             track, weight, symmetric=symmetric)
-    local = make_continuous(solve_rotations(rig, tr, wt, rate))
+    del track, weight  # the rig-ordered copies tr, wt are what is used from here (memory)
+    local = make_continuous(solve_rotations(rig, tr, wt, rate), inplace=True)
+    del wt
 
     scale = UNITS[units]
     J = len(rig.names)

@@ -189,12 +189,19 @@ def matrix_to_quat(R: np.ndarray) -> np.ndarray:
     return q.reshape(shape + (4,))
 
 
-def make_continuous(q: np.ndarray) -> np.ndarray:
-    """Flip quaternion signs (F, …, 4) so consecutive frames are in the same hemisphere."""
+def make_continuous(q: np.ndarray, inplace: bool = False) -> np.ndarray:
+    """Flip quaternion signs (F, …, 4) so consecutive frames are in the same hemisphere.
+
+    inplace: flip ``q`` itself (a float64 array) and return it, instead of a new array
+    (an hour of 30 joints is 100 MB a copy).
+    """
     dots = np.einsum("f...i,f...i->f...", q[1:], q[:-1])
     flips = np.concatenate([np.zeros((1,) + dots.shape[1:], dtype=bool), dots < 0])
-    sign = np.where(np.cumsum(flips, axis=0) % 2 == 1, -1.0, 1.0)
-    return q * sign[..., None]
+    odd = np.cumsum(flips, axis=0) % 2 == 1
+    if not inplace:
+        return q * np.where(odd, -1.0, 1.0)[..., None]
+    np.negative(q, out=q, where=odd[..., None])
+    return q
 
 
 def fit_branch(rest: np.ndarray, obs: np.ndarray, weights: np.ndarray | None = None,
