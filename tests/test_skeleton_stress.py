@@ -126,6 +126,10 @@ def test_elephant_is_a_biped_with_a_trunk(shared_data):
         assert res.joints[f"{side}Ankle"][1] < 0.06 * H
         assert 0.1 * H < res.joints[f"{side}Hip"][1] < 0.3 * H
     assert res.end_sites["HeadTop"][1] > 0.85 * H  # the top of the head, not the trunk
+    # the neck and head joints on the neck's own section, not pulled towards the trunk
+    # hanging in front of it (measured z = -1.3 for an artist's -0.8; 13.5 before)
+    for j in ("Neck", "Head"):
+        assert abs(res.joints[j][2]) < 0.04 * H, (j, res.joints[j])
 
 
 def test_stocky_legs_survive_the_lazy_pruning():

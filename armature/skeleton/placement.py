@@ -382,6 +382,9 @@ def place_joints(tree: Tree, body: Body, points: np.ndarray, faces: np.ndarray,
     sl = HT[column & (np.abs(hty - neck_h) < 0.01 * H)]
     if len(sl) < 4:
         sl = HT[np.argsort(np.abs(hty - neck_h))[:10]]
+    # only the piece of that section around the neck's junction: a trunk, a hand or a
+    # ponytail hanging beside the neck is a separate piece of the slice
+    sl = _blob_near(sl, nodes[body.neck], up, 0.025 * H)
     c = frame(sl)
     # centroid and box centre disagree when a hood, collar or backpack rides on the
     # neck: take the middle
@@ -466,6 +469,26 @@ def _crotch_height(P, faces, part, up, fw, lf, mid_lat, ankle_top, floor, H, *,
     if len(hits) < 2:
         return fallback
     return float(np.median(hits))
+
+
+def _blob_near(pts: np.ndarray, ref: np.ndarray, up: np.ndarray, gap: float) -> np.ndarray:
+    """The points of a horizontal slice ``pts`` (M, 3) that form one piece (neighbours
+    closer than ``gap``) with the point nearest to ``ref`` measured across ``up``; all of
+    them when that piece has fewer than 4 points."""
+    from scipy.sparse import coo_matrix
+    from scipy.spatial import cKDTree
+
+    if len(pts) < 4:
+        return pts
+    flat = pts - np.outer(pts @ up, up)
+    pairs = cKDTree(flat).query_pairs(gap, output_type="ndarray")
+    g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])),
+                   shape=(len(pts), len(pts)))
+    _, label = csgraph.connected_components(g, directed=False)
+    r = ref - (ref @ up) * up
+    seed = int(np.argmin(np.linalg.norm(flat - r, axis=1)))
+    keep = label == label[seed]
+    return pts[keep] if keep.sum() >= 4 else pts
 
 
 def _hip_rise(T: np.ndarray, up, fw, crotch: float, ceiling: float, floor: float,
