@@ -519,10 +519,24 @@ def test_vectorized_row_formatter_matches_python(decimals):
     v[1] = [9.5, -9.5, 99.99999999, -1e-300, 123456.0, -0.5, 0.5]
     fast = write._fixed_rows(v, decimals)
     assert fast == write._percent_rows(v, decimals)
+    assert _compiled.format_rows(v, decimals) == fast  # the kernel used for big motions
     zero = "0" + ("." + "0" * decimals if decimals else "")
     assert fast.split(b"\n")[0].split()[0].decode() == zero  # -1e-12 prints without a sign
     assert write._fixed_rows(np.array([[1e12]]), 6) is None  # too big for exact digits
     assert write._fixed_rows(np.array([[np.nan]]), 6) is None
+    assert _compiled.format_rows(np.array([[1e12]]), 6) is None
+
+
+def test_big_motions_use_the_compiled_formatter_in_blocks(monkeypatch):
+    from armature.bvh import write
+
+    v = np.random.default_rng(5).normal(0, 50, (50, 3))
+    v[7, 1] = np.nan  # its block falls back to %-formatting
+    monkeypatch.setattr(write, "_COMPILED_MIN_VALUES", 0)
+    monkeypatch.setattr(write, "_COMPILED_BLOCK_VALUES", 30)  # 10 rows per block
+    blocks = list(write._row_blocks(v, 6))
+    assert len(blocks) == 5
+    assert b"".join(blocks) == write._percent_rows(v, 6)
 
 
 def test_rows_are_written_in_blocks_with_fallback(monkeypatch):

@@ -14,9 +14,11 @@ temporaries per joint, and at 100k frames their page faults cost more than the
 arithmetic (1.3-1.8 s of CPU against ~0.1 s compiled).
 
 The Euler kernel fuses the per-axis quaternion products of every joint into one pass
-(numpy needs ~20 temporaries per joint). Writing needs none of this: the row formatter in
-:mod:`armature.bvh.write` is vectorized numpy, as fast as the numba one it replaced and
-without its ~0.4 s of import and cache load in a short ``armature motion`` run.
+(numpy needs ~20 temporaries per joint). The formatter prints ``round(v · 10^d)`` as
+digits -- the same characters as ``"%.{d}f" % np.round(v, d)`` -- at ~25 ns a value,
+against ~110 ns for the vectorized numpy formatter of :mod:`armature.bvh.write`; that
+one is used below a few million values, where numba's ~0.4 s of import and cache load
+would cost more than it saves (an 18,000-frame ``armature motion`` run).
 
 numba is imported lazily (it costs ~0.3 s) and only for inputs big enough to pay off; the
 compiled functions are cached on disk (``cache=True``).
@@ -38,6 +40,7 @@ def _get_kernel(name: str = "parse"):
         jit = numba.njit(cache=True, nogil=True)
         _kernels["parse"] = jit(_parse_rows_py)
         _kernels["euler"] = jit(_euler_to_quat_py)
+        _kernels["format"] = jit(_format_rows_py)
         _kernels["match"] = jit(_angles_match_py)
         _kernels["fk"] = jit(_fk_py)
     return _kernels[name]
@@ -211,6 +214,63 @@ def _euler_to_quat_py(cols, rot_cols, axes, out):  # compiled by numba
             out[j, 1, f] = y
             out[j, 2, f] = z
             out[j, 3, f] = w
+
+
+def format_rows(values: np.ndarray, decimals: int) -> bytes | None:
+    """The (F, C) values as text rows: ``decimals`` digits after the point, one space
+    between values, ``\n`` after each row, no ``-0``. None when a value is too large for
+    exact integer digits (|v| · 10^decimals ≥ 2^53) or not finite: use Python then."""
+    F, C = values.shape
+    with np.errstate(invalid="ignore", over="ignore"):
+        k = np.rint(values * 10.0**decimals)
+    if not np.isfinite(k).all() or (k.size and np.abs(k).max() >= 2.0**53):
+        return None
+    k = k.astype(np.int64)
+    width = len(str(int(np.abs(k).max()))) if k.size else 1
+    out = np.empty(F * (C * (max(width, decimals + 1) + 3) + 1), dtype=np.uint8)
+    n = _get_kernel("format")(k, decimals, out)
+    return out[:n].tobytes()
+
+
+def _format_rows_py(k, decimals, out):  # compiled by numba
+    F, C = k.shape
+    scale = 1
+    for _ in range(decimals):
+        scale *= 10
+    digits = np.empty(24, dtype=np.uint8)
+    p = 0
+    for f in range(F):
+        for c in range(C):
+            if c > 0:
+                out[p] = 32
+                p += 1
+            v = k[f, c]
+            if v < 0:
+                out[p] = 45
+                p += 1
+                v = -v
+            ip = v // scale
+            fp = v - ip * scale
+            nd = 0
+            while True:
+                digits[nd] = 48 + ip % 10
+                nd += 1
+                ip //= 10
+                if ip == 0:
+                    break
+            for i in range(nd - 1, -1, -1):
+                out[p] = digits[i]
+                p += 1
+            if decimals > 0:
+                out[p] = 46
+                p += 1
+                for i in range(decimals - 1, -1, -1):
+                    out[p + i] = 48 + fp % 10
+                    fp //= 10
+                p += decimals
+        out[p] = 10
+        p += 1
+    return p
 
 
 def angles_match(angles: np.ndarray, rotations: np.ndarray, axes: np.ndarray, nax: np.ndarray,

@@ -8,9 +8,9 @@ read→write→read round trip moves no channel by more than 5e-7, in degrees or
 Files are written atomically (nothing half-written is left on failure).
 
 Speed: the MOTION rows are printed by a vectorized fixed-point formatter
-(:func:`_fixed_rows`), a block of frames at a time and streamed to the file, so a long
-motion is never held as one giant string (an hour at 30 fps, 78 channels: ~200 ms and
-tens of MB instead of ~2 s and a copy of the whole text).
+(:func:`_fixed_rows`; the compiled one of :mod:`._compiled` from 5M values on), a block
+of frames at a time streamed to the file, so a long motion is never held as one giant
+string.
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ import os
 
 import numpy as np
 
+from armature.bvh import _compiled
 from armature.bvh.euler import motion_euler
 from armature.bvh.model import POSITION_CHANNELS, Motion, Skeleton
 from armature.bvh.ops import set_rotation_order
@@ -28,6 +29,10 @@ __all__ = ["format_bvh", "write_bvh", "channel_values"]
 
 # Values formatted per block: bounds the formatter's scratch memory (~20 bytes a value).
 _BLOCK_VALUES = 1 << 17
+# From this many values on (an hour at 30 fps, 30 joints: 10M), rows are formatted by the
+# compiled kernel (same characters; worth its ~0.4 s of numba import), in larger blocks.
+_COMPILED_MIN_VALUES = 5_000_000
+_COMPILED_BLOCK_VALUES = 1 << 20
 _POW10 = 10 ** np.arange(19, dtype=np.int64)
 
 
@@ -179,10 +184,11 @@ def _row_blocks(values: np.ndarray, decimals: int):
     if C == 0:
         yield b"\n" * F
         return
-    rows = max(1, _BLOCK_VALUES // C)
+    compiled = values.size >= _COMPILED_MIN_VALUES and _compiled.available()
+    rows = max(1, (_COMPILED_BLOCK_VALUES if compiled else _BLOCK_VALUES) // C)
     for s in range(0, F, rows):
         block = values[s : s + rows]
-        text = _fixed_rows(block, decimals)
+        text = _compiled.format_rows(block, decimals) if compiled else _fixed_rows(block, decimals)
         yield _percent_rows(block, decimals) if text is None else text
 
 
