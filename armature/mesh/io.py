@@ -1,10 +1,12 @@
 """Reading meshes from files: OBJ, PLY, STL, OFF, GLB and glTF (embedded buffers only).
 
 The result is one :class:`~armature.mesh.model.Mesh` in the file's own coordinates and
-units, whatever the number of pieces. PLY, STL and OFF go through trimesh (after their
+units, whatever the number of pieces. STL and OFF go through trimesh (after their
 headers' counts are checked against the limits, and with ``process=False`` so the file's
 vertex order is kept: ``vertex_node`` maps every input vertex). OBJ is parsed here, to
 keep groups as selectable parts, keep the file's vertex order and name the bad line.
+PLY has its own numpy reader (:mod:`armature.mesh.ply`): the shared cases are PLY, and
+importing trimesh alone cost ~0.25 s of the 1.5 s ``armature skeleton`` budget.
 glTF has its own reader (:mod:`armature.mesh.gltf`) for the skinning rule.
 Archives are never unpacked (trimesh would: NOTES.md).
 """
@@ -71,6 +73,11 @@ def load_mesh(
             raise InputFormatError(f"{where}: the scene holds no triangle mesh")
         v, f, parts = _concat(where, [(g.name, g.vertices, g.faces) for g in got])
         pieces = len(got)
+    elif ext == "ply":
+        from armature.mesh.ply import read_ply
+
+        v, f = read_ply(where, data, **lim)
+        parts, pieces = {}, 1
     else:
         v, f = _read_with_trimesh(where, data, ext, **lim)
         parts, pieces = {}, 1
@@ -193,17 +200,8 @@ def _read_obj(where: str, data: bytes, *, max_vertices, max_faces):
     return v, f, parts, len(parts)
 
 
-_PLY_ELEMENT = re.compile(rb"^element\s+(\w+)\s+(\d+)\s*$", re.M)
-
-
 def _header_counts(where: str, data: bytes, ext: str) -> tuple[int, int] | None:
-    """Vertex and face counts announced by a PLY / OFF / binary-STL header, if any."""
-    if ext == "ply":
-        end = data.find(b"end_header")
-        if not data.startswith(b"ply") or end < 0:
-            raise InputFormatError(f"{where}: not a PLY file (no 'ply' ... 'end_header' header)")
-        counts = {m.group(1): int(m.group(2)) for m in _PLY_ELEMENT.finditer(data[:end])}
-        return counts.get(b"vertex", 0), counts.get(b"face", 0)
+    """Vertex and face counts announced by an OFF / binary-STL header, if any."""
     if ext == "off":
         tokens = []
         for line in data[:65536].splitlines():
@@ -243,7 +241,7 @@ def _read_with_trimesh(where: str, data: bytes, ext: str, *, max_vertices, max_f
         raise InputFormatError(f"{where}: not a readable {ext.upper()} file ({msg})") from None
     v = np.asarray(getattr(loaded, "vertices", np.zeros((0, 3))))
     f = np.asarray(getattr(loaded, "faces", np.zeros((0, 3), dtype=np.int64)))
-    if counts is not None and ext in ("ply", "off"):
+    if counts is not None and ext == "off":
         if len(v) != counts[0] or (counts[1] and len(f) > counts[1] * 8):
             raise InputFormatError(
                 f"{where}: header announces {counts[0]} vertices but {len(v)} were read (truncated?)"
