@@ -16,7 +16,7 @@ import numpy as np
 from armature.errors import ArmatureError, NotHumanError
 from armature.skeleton.graph import build_tree, graft_missing_head, surface_radius
 from armature.skeleton.naming import joint_name
-from armature.skeleton.placement import END_SITES, JOINTS, PARENTS, place_joints
+from armature.skeleton.placement import END_SITES, JOINTS, PARENTS, place_joints, sample_surface
 from armature.skeleton.recognize import parse_axis, recognize
 
 Progress = Callable[[str, float], Any]
@@ -105,10 +105,7 @@ def skeleton_from_curve(mesh, curve, *, up="auto", forward="auto", naming="biovi
     t0 = time.perf_counter()
     if progress:
         progress("recognizing the body", 0.85)
-    import trimesh
-
-    samples = trimesh.sample.sample_surface(trimesh.Trimesh(V, F, process=False),
-                                            min(20000, 4 * len(V)), seed=0)[0]
+    samples = sample_surface(V, F, min(20000, 4 * len(V)), seed=0)
     radius = surface_radius(nodes, np.vstack([V, samples]))
     tree, body, found = _recognize_tree(nodes, edges, radius, V, vnode, up_v, fw_v)
     t1 = time.perf_counter()
