@@ -349,7 +349,11 @@ class _AsciiBody:
                     raise InputFormatError(f"{self.where}: line {self._line(start, k)}: bad "
                                            f"{el.name} row {r.strip()[:60]!r}") from None
             raise
-        return np.ascontiguousarray(vals[:, columns])
+        out = np.ascontiguousarray(vals[:, columns])
+        for k, c in enumerate(columns):  # a 'float' property holds a float32 (as binary does)
+            if el.props[c].code == "f4":
+                out[:, k] = out[:, k].astype(np.float32)
+        return out
 
     def skip(self, el: _Element) -> None:
         self._rows(el)
