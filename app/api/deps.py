@@ -19,12 +19,25 @@ from app.settings import Settings
 from app.storage import Storage
 
 
-def settings_dep(request: Request) -> Settings:
+# settings_dep and storage_dep are async on purpose: FastAPI runs a plain ``def``
+# dependency in the threadpool, and each such hop (two thread wake-ups) costs more than
+# these attribute reads; on a loaded machine every hop is another chance to wait for a CPU.
+async def settings_dep(request: Request) -> Settings:
     return request.app.state.settings
 
 
+def database_url(request: Request) -> str:
+    """The resolved database URL, computed once per app (``resolved_database_url`` calls
+    ``Path.resolve()``, a few syscalls, on every access)."""
+    state = request.app.state
+    url = getattr(state, "database_url", None)
+    if url is None:
+        url = state.database_url = state.settings.resolved_database_url
+    return url
+
+
 def session_dep(request: Request) -> Iterator[Session]:
-    session = get_sessionmaker(request.app.state.settings.resolved_database_url)()
+    session = get_sessionmaker(database_url(request))()
     try:
         yield session
         session.commit()
@@ -35,7 +48,7 @@ def session_dep(request: Request) -> Iterator[Session]:
         session.close()
 
 
-def storage_dep(request: Request) -> Storage:
+async def storage_dep(request: Request) -> Storage:
     return request.app.state.storage
 
 

@@ -4,21 +4,26 @@ cached by its inputs (content hashes of both BVHs + options) with a strong ETag.
 from __future__ import annotations
 
 import hashlib
+import math
+import sqlite3
 import tempfile
 import threading
 from collections import OrderedDict
+from dataclasses import dataclass
 from pathlib import Path as FsPath
 from typing import Annotated, Literal
 
 from fastapi import APIRouter, Depends, Query, Request, Response
-from sqlalchemy import select
+from sqlalchemy import make_url, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
+from starlette.concurrency import run_in_threadpool
 
 from api_schemas.jobs import JobKind, JobStatus
 from app.api import jobviews
-from app.api.deps import api_key_dep, current_owner, session_dep, settings_dep, storage_dep
+from app.api.deps import api_key_dep, current_owner, database_url, settings_dep, storage_dep
 from app.db.models import Job, RetargetEntry
+from app.db.session import get_engine, session_scope
 from app.jsonutil import to_plain
 from app.problems import ProblemError, problem_responses
 
@@ -28,15 +33,13 @@ _locks: dict[str, threading.Lock] = {}
 _locks_guard = threading.Lock()
 
 
-class _Hot:
-    """Process-local LRU: (skeleton id, motion id, options) -> (storage key, sha256).
+class _LRU:
+    """A small thread-safe LRU (``get``/``put``), bounded by entry count and, when given
+    ``weight``, by the summed weight of its values (bytes of cached bodies)."""
 
-    Succeeded jobs never change their artifacts, so an entry stays right as long as both
-    jobs still exist and are succeeded; that is checked on every hit with one narrow
-    query (no JSON columns), which keeps the cached path to about a millisecond."""
-
-    def __init__(self, size: int = 512):
-        self.size, self.d, self.lock = size, OrderedDict(), threading.Lock()
+    def __init__(self, size: int, max_weight: float = math.inf, weight=None):
+        self.size, self.max_weight, self.weight = size, max_weight, weight
+        self.d, self.total, self.lock = OrderedDict(), 0, threading.Lock()
 
     def get(self, key):
         with self.lock:
@@ -46,21 +49,104 @@ class _Hot:
             return v
 
     def put(self, key, value) -> None:
+        w = self.weight(value) if self.weight else 0
+        if w > self.max_weight:
+            return
         with self.lock:
+            old = self.d.pop(key, None)
+            if old is not None and self.weight:
+                self.total -= self.weight(old)
             self.d[key] = value
-            while len(self.d) > self.size:
-                self.d.popitem(last=False)
+            self.total += w
+            while len(self.d) > self.size or self.total > self.max_weight:
+                _, old = self.d.popitem(last=False)
+                if self.weight:
+                    self.total -= self.weight(old)
 
 
-_hot = _Hot()
+@dataclass(frozen=True)
+class _Hit:
+    """What a cached retarget answer needs: where its bytes are and its headers."""
+
+    storage_key: str
+    sha256: str
+    size: int
+    headers: tuple[tuple[str, str], ...]  # ETag, Content-Disposition, Cache-Control
 
 
-def _still_valid(session: Session, skeleton: str, motion: str, owner: str | None) -> bool:
-    rows = session.execute(select(Job.id, Job.kind, Job.status, Job.owner).where(
-        Job.id.in_((skeleton, motion)))).all()
-    got = {r.id: (r.kind, r.status) for r in rows if owner is None or r.owner == owner}
-    return (got.get(skeleton) == (JobKind.skeleton, JobStatus.succeeded)
-            and got.get(motion) == (JobKind.motion, JobStatus.succeeded))
+# Process-local: (database, skeleton id, motion id, options, owner) -> _Hit. Succeeded jobs
+# never change their artifacts, so an entry stays right as long as both jobs still exist,
+# are succeeded and (with API keys) belong to the caller; that is checked on every hit with
+# one primary-key query (see _JobProbe), so a DELETE in any API process takes effect at once.
+_hot = _LRU(512)
+# storage key -> (sha256, bytes) of small results (BVH of a few hundred kB), 64 MiB in all:
+# a hit then costs no file read and no thread hop. Retarget results are content-addressed
+# by their inputs, so the bytes of a key never change while its entry is valid.
+_bodies = _LRU(4096, 64 * 1024 * 1024, weight=lambda v: len(v[1]))
+BODY_CACHE_MAX = 4 * 1024 * 1024  # larger results are streamed from storage each time
+
+
+class _JobProbe:
+    """``{id: (kind, status, owner)}`` of a few jobs, as cheaply as the database allows.
+
+    SQLite: one read-only connection per database file, outside the SQLAlchemy pool, used
+    on the event loop itself: the primary-key lookup takes ~7 us, against ~220 us for a
+    pooled ORM session (checkout, BEGIN, ROLLBACK on return) plus the two thread hops of a
+    threadpool call. WAL readers never wait for the writer; the short busy timeout bounds
+    the rare wait (WAL recovery), and then the caller takes the ordinary threadpool path.
+    Other databases: a SQLAlchemy Core query in the threadpool (a network round trip must
+    not block the loop)."""
+
+    def __init__(self, max_databases: int = 8):
+        self.conns: OrderedDict[str, sqlite3.Connection] = OrderedDict()
+        self.max_databases, self.lock = max_databases, threading.Lock()
+
+    def inline(self, url: str) -> bool:
+        return url.startswith("sqlite") and ":memory:" not in url
+
+    def _conn(self, url: str) -> sqlite3.Connection:
+        conn = self.conns.get(url)
+        if conn is None:
+            conn = sqlite3.connect(make_url(url).database, timeout=0.2,
+                                   check_same_thread=False, isolation_level=None)
+            conn.execute("PRAGMA query_only=1")  # this connection only ever reads
+            self.conns[url] = conn
+            while len(self.conns) > self.max_databases:
+                self.conns.popitem(last=False)[1].close()
+        return conn
+
+    def sqlite_states(self, url: str, ids: tuple[str, str]) -> dict[str, tuple]:
+        with self.lock:  # autocommit: each SELECT reads the newest committed state
+            rows = self._conn(url).execute(
+                "SELECT id, kind, status, owner FROM jobs WHERE id IN (?, ?)", ids).fetchall()
+        return {r[0]: r[1:] for r in rows}
+
+    def core_states(self, url: str, ids: tuple[str, str]) -> dict[str, tuple]:
+        with get_engine(url).connect() as conn:
+            rows = conn.execute(select(Job.id, Job.kind, Job.status, Job.owner).where(
+                Job.id.in_(ids))).all()
+        return {r[0]: tuple(r[1:]) for r in rows}
+
+    async def still_valid(self, url: str, skeleton: str, motion: str, owner: str | None) -> bool:
+        ids = (skeleton, motion)
+        got = None
+        if self.inline(url):
+            try:
+                got = self.sqlite_states(url, ids)
+            except sqlite3.Error:
+                got = None
+        if got is None:
+            got = await run_in_threadpool(self.core_states, url, ids)
+        return (_succeeded(got.get(skeleton), JobKind.skeleton, owner)
+                and _succeeded(got.get(motion), JobKind.motion, owner))
+
+
+def _succeeded(state: tuple | None, kind: JobKind, owner: str | None) -> bool:
+    return (state is not None and state[0] == kind and state[1] == JobStatus.succeeded
+            and (owner is None or state[2] == owner))
+
+
+_probe = _JobProbe()
 
 
 def _etag_matches(header: str | None, sha: str) -> bool:
@@ -94,7 +180,7 @@ def _finished(session: Session, kind: JobKind, job_id: str, artifact: str) -> di
                     "schema": {"type": "string"}, "description": "strong, the content sha256"}}},
                 304: {"description": "Not Modified (If-None-Match matched)"},
                 **problem_responses(404, 409, 422)})
-def get_retarget(
+async def get_retarget(
     request: Request,
     skeleton: Annotated[str, Query(max_length=36, description="a succeeded skeleton job id")],
     motion: Annotated[str, Query(max_length=36, description="a succeeded motion job id")],
@@ -102,18 +188,60 @@ def get_retarget(
     feet: Annotated[Literal["lock", "none"], Query(description="'lock' pins feet in contact")] = "none",
     format: Annotated[Literal["bvh", "glb"], Query(
         description="bvh, or glb: the skeleton's mesh skinned and playing the motion")] = "bvh",
-    session: Session = Depends(session_dep), settings=Depends(settings_dep),
-    storage=Depends(storage_dep),
+    settings=Depends(settings_dep), storage=Depends(storage_dep),
 ):
+    """Async: a cached answer (the usual case) is served on the event loop with no thread
+    hop (hot index + one ~7 us SQLite lookup + bytes from memory); anything that needs the
+    ORM, storage reads or the computation itself runs in the threadpool."""
     if format == "glb":  # issue 8: rigged GLB, computed and cached by the viewer module
-        from app.api.routes.view import rigged_response
+        return await run_in_threadpool(_glb, request, settings, storage, skeleton, motion,
+                                       in_place, feet)
+    url = database_url(request)
+    owner = current_owner.get()
+    hot_key = (url, skeleton, motion, in_place, feet, owner)
+    hit = _hot.get(hot_key)
+    if hit is not None and not await _probe.still_valid(url, skeleton, motion, owner):
+        hit = None
+    if hit is None:
+        hit = await run_in_threadpool(_resolve, url, settings, storage, skeleton, motion,
+                                      in_place, feet)
+        _hot.put(hot_key, hit)
+    if _etag_matches(request.headers.get("if-none-match"), hit.sha256):
+        return Response(status_code=304, headers=dict(hit.headers[:1] + hit.headers[2:]))
+    body_key = (str(getattr(storage, "root", id(storage))), hit.storage_key)
+    cached = _bodies.get(body_key)
+    if cached is not None and cached[0] == hit.sha256:
+        return Response(cached[1], media_type="application/octet-stream",
+                        headers=dict(hit.headers))
+    if hit.size <= BODY_CACHE_MAX:
+        body = await run_in_threadpool(_read_small, storage, hit.storage_key)
+        _bodies.put(body_key, (hit.sha256, body))
+        return Response(body, media_type="application/octet-stream", headers=dict(hit.headers))
+    return await run_in_threadpool(
+        jobviews.serve_blob, storage, hit.storage_key, hit.sha256, "application/octet-stream",
+        f"retarget-{skeleton[:8]}-{motion[:8]}.bvh")
 
+
+def _read_small(storage, key: str) -> bytes:
+    try:
+        with storage.open(key) as f:
+            return f.read()
+    except FileNotFoundError:
+        raise ProblemError(404, "the artifact is missing from storage") from None
+
+
+def _glb(request, settings, storage, skeleton, motion, in_place, feet):
+    from app.api.routes.view import rigged_response
+
+    with session_scope(database_url(request)) as session:
         return rigged_response(request, session, settings, storage, skeleton, motion,
                                in_place=in_place, feet=feet)
-    owner = current_owner.get()
-    hot_key = (skeleton, motion, in_place, feet, owner)
-    hit = _hot.get(hot_key)
-    if hit is None or not _still_valid(session, skeleton, motion, owner):
+
+
+def _resolve(url, settings, storage, skeleton, motion, in_place, feet) -> _Hit:
+    """The slow path (threadpool): 404/409 checks through the ORM, then the cached entry,
+    or the retargeting computed and stored."""
+    with session_scope(url) as session:
         skel_art = _finished(session, JobKind.skeleton, skeleton, "skeleton.bvh")
         mot_art = _finished(session, JobKind.motion, motion, "motion.bvh")
         key = hashlib.sha256(f"{RETARGET_VERSION}\n{skel_art['sha256']}\n{mot_art['sha256']}\n"
@@ -122,13 +250,11 @@ def get_retarget(
         if entry is None:
             entry = _compute(session, storage, settings, key, skeleton, motion, skel_art,
                              mot_art, in_place, feet)
-        hit = (entry.storage_key, entry.sha256)
-        _hot.put(hot_key, hit)
-    storage_key, sha = hit
-    if _etag_matches(request.headers.get("if-none-match"), sha):
-        return Response(status_code=304, headers={"ETag": f'"{sha}"'})
-    return jobviews.serve_blob(storage, storage_key, sha, "application/octet-stream",
-                               f"retarget-{skeleton[:8]}-{motion[:8]}.bvh")
+        headers = (("ETag", f'"{entry.sha256}"'),
+                   ("Content-Disposition", jobviews.content_disposition(
+                       f"retarget-{skeleton[:8]}-{motion[:8]}.bvh")),
+                   ("Cache-Control", "private, max-age=0, must-revalidate"))
+        return _Hit(entry.storage_key, entry.sha256, entry.size, headers)
 
 
 def _compute(session, storage, settings, key, skeleton_id, motion_id, skel_art, mot_art,
