@@ -208,7 +208,8 @@ class _BinaryBody:
         if rec is None:
             raise _truncated(self.where, el, (len(self.data) - self.pos) // max(dt.itemsize, 1))
         self.pos += dt.itemsize * el.count
-        return np.stack([rec[f"p{c}"].astype(np.float64) for c in columns], axis=1)
+        with np.errstate(invalid="ignore"):  # NaN/inf are refused by validate_arrays
+            return np.stack([rec[f"p{c}"].astype(np.float64) for c in columns], axis=1)
 
     def skip(self, el: _Element) -> None:
         if el.scalar_only:
