@@ -93,6 +93,8 @@ _CLI = "import sys; from armature.cli import main; sys.exit(main())"  # = the co
 def cli_run(args: list[str]) -> tuple[float, float, float]:
     """(wall s, CPU s, peak resident MB) of ``armature <args>`` in a fresh process."""
     t0 = time.perf_counter()
+    # Linux counts the parent's resident size at fork into the child's ru_maxrss: this
+    # process stays small (the take is generated in a child, the stages run last).
     proc = subprocess.Popen([sys.executable, "-c", _CLI, *args], stdout=subprocess.DEVNULL)
     _, status, ru = os.wait4(proc.pid, 0)
     wall = time.perf_counter() - t0
@@ -102,23 +104,25 @@ def cli_run(args: list[str]) -> tuple[float, float, float]:
     return wall, ru.ru_utime + ru.ru_stime, ru.ru_maxrss / 1024.0
 
 
+def write_take(minutes: float, path: Path) -> None:
+    write_recording(synthetic_v2(int(round(minutes * 60 * 30))), path, "kinect-v2-csv")
+
+
 def run(minutes: float, repeat: int, stages: bool) -> None:
     frames = int(round(minutes * 60 * 30))
-    rec = synthetic_v2(frames)
-    print(f"\n{minutes:g} min: {frames} frames × {rec.num_joints} joints")
+    print(f"\n{minutes:g} min: {frames} frames × {len(KINECT_V2)} joints")
     with tempfile.TemporaryDirectory() as d:
         csv = Path(d) / "take.csv"
         out = Path(d) / "take.bvh"
-        write_recording(rec, csv, "kinect-v2-csv")
-        del rec
-        for filt in ("one-euro", "none"):
+        subprocess.run([sys.executable, __file__, "--write-take", str(minutes), str(csv)], check=True)
+        for filt in ("one-euro", "none") if repeat else ():
             runs = [cli_run(["motion", str(csv), "-o", str(out), "--filter", filt])
                     for _ in range(repeat)]
             wall, cpu, rss = (min(r[i] for r in runs) for i in range(3))
             print(f"  armature motion --filter {filt:8s} {wall:6.2f} s wall  {cpu:5.2f} s CPU  "
                   f"peak {rss:5.0f} MB   ({csv.stat().st_size / 1e6:.0f} MB CSV -> "
                   f"{out.stat().st_size / 1e6:.0f} MB BVH, best of {repeat})")
-        if stages:
+        if stages:  # in this process, last: it grows to the conversion's size
             from armature.bvh import write_bvh
 
             c0 = time.process_time()
@@ -139,11 +143,19 @@ def main() -> None:
     ap.add_argument("--minutes", type=float, nargs="+", default=[10, 60])
     ap.add_argument("--repeat", type=int, default=3, help="end-to-end runs per setting (best kept)")
     ap.add_argument("--no-stages", action="store_true", help="end to end only")
+    ap.add_argument("--write-take", nargs=2, metavar=("MINUTES", "PATH"), help=argparse.SUPPRESS)
     a = ap.parse_args()
+    if a.write_take:
+        write_take(float(a.write_take[0]), Path(a.write_take[1]))
+        return
     print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores; "
           f"OMP_NUM_THREADS={os.environ['OMP_NUM_THREADS']}")
     for m in a.minutes:
-        run(m, a.repeat, not a.no_stages)
+        run(m, a.repeat, False)
+    if not a.no_stages:
+        print("\nstages, longest first (this process keeps its peak):")
+        for m in sorted(a.minutes, reverse=True):
+            run(m, 0, True)
 
 
 if __name__ == "__main__":
