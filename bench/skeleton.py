@@ -6,8 +6,12 @@ in ../shared/data/cases and on a generated ~15k-vertex mannequin, ``--repeat`` t
 and prints the best and median wall times, the best CPU time of the child process (user +
 system, from getrusage: the load-independent figure on a shared machine) and the per-stage
 timings of the report. The load average (from /proc/loadavg) is printed before and after.
+``--imports`` also runs the command once under ``python -X importtime`` on the first input
+and prints the import time of each top-level package (what process start costs before any
+work: numpy, scipy, ...; trimesh and embree should not appear since the numpy PLY reader,
+sampling and ray cast replaced them on this path).
 
-usage: .venv/bin/python bench/skeleton.py [--repeat 3]
+usage: .venv/bin/python bench/skeleton.py [--repeat 3] [--imports]
 """
 
 from __future__ import annotations
@@ -46,6 +50,8 @@ def command() -> list[str]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--imports", action="store_true",
+                    help="also print the import time per top-level package (one run)")
     a = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="bench_skeleton_"))
     inputs = []
@@ -89,8 +95,29 @@ def main() -> None:
         stages = " ".join(f"{k[:-2]}={v:.2f}" for k, v in t.items() if k.endswith("_s"))
         print(f"{name:28s} {best_rep['mesh']['vertices']:6d} {min(walls):7.2f} "
               f"{statistics.median(walls):7.2f} {min(cpus):6.2f}  {stages}")
+    if a.imports:
+        print_imports(*inputs[0], tmp)
     print(f"load average after: {load()}")
     shutil.rmtree(tmp, ignore_errors=True)
+
+
+def print_imports(name: str, path: Path, tmp: Path) -> None:
+    """Import time (s) per top-level package of one ``armature skeleton`` run, largest first
+    (``-X importtime`` self times summed per package; they add up to the import total)."""
+    exe = command()[0]
+    r = subprocess.run([sys.executable, "-X", "importtime", exe, "skeleton", str(path),
+                        "-o", str(tmp / "imports.bvh")], capture_output=True, text=True)
+    per: dict[str, float] = {}
+    for line in r.stderr.splitlines():
+        if not line.startswith("import time:") or "self [us]" in line:
+            continue
+        self_us, _, module = (x.strip() for x in line[len("import time:"):].split("|"))
+        top = module.split(".")[0]
+        per[top] = per.get(top, 0.0) + int(self_us) / 1e6
+    total = sum(per.values())
+    shown = sorted(per.items(), key=lambda kv: -kv[1])[:12]
+    print(f"imports of one run on {name}: {total:.2f} s in all; " +
+          ", ".join(f"{k} {v:.3f}" for k, v in shown))
 
 
 if __name__ == "__main__":
