@@ -223,3 +223,70 @@ def test_ray_hits_match_trimesh(sphere):
     # from the centre: only the hit in front; from above: none; a ray beside: none
     h = ray_hits(V, F, [[0.01, 0.02, 0.0], [0.0, 0.0, 2.0], [3.0, 0.0, -2.0]], up)
     assert len(h[0]) == 1 and h[0][0, 2] > 0.9 and len(h[1]) == 0 and len(h[2]) == 0
+
+
+# -- OFF and STL (also read without trimesh) ---------------------------------------------------
+
+def test_off_and_stl_same_as_trimesh(sphere):
+    import trimesh
+
+    from armature.mesh.io import _read_off, _read_stl
+
+    lim = {"max_vertices": None, "max_faces": None}
+    off = sphere.export(file_type="off")
+    off = off.encode() if isinstance(off, str) else off
+    v, f = _read_off("t.off", off, **lim)
+    np.testing.assert_allclose(v, sphere.vertices, atol=1e-9)  # the text has 10 digits
+    np.testing.assert_array_equal(f, sphere.faces)
+    for data in (sphere.export(file_type="stl"),
+                 trimesh.exchange.stl.export_stl_ascii(sphere).encode()):
+        v, f = _read_stl("t.stl", data, **lim)
+        assert len(v) == len(sphere.vertices)  # corners welded back into shared vertices
+        np.testing.assert_allclose(np.sort(v[f].reshape(-1, 9), axis=0),
+                                   np.sort(sphere.triangles.reshape(-1, 9), axis=0), atol=1e-6)
+
+
+def test_off_variants_and_errors():
+    from armature.mesh.io import _read_off
+
+    lim = {"max_vertices": 100, "max_faces": 100}
+    quads = (b"COFF\n# comment\n5 2 0\n0 0 0 9 9 9 1\n1 0 0 9 9 9 1\n1 1 0 9 9 9 1\n"
+             b"0 1 0 9 9 9 1\n2 2 2 9 9 9 1\n4 0 1 2 3\n3 1 2 4 255 0 0\n")
+    v, f = _read_off("q.off", quads, **lim)
+    assert v.shape == (5, 3) and v[4].tolist() == [2, 2, 2]
+    assert f.tolist() == [[0, 1, 2], [0, 2, 3], [1, 2, 4]]
+    tri = b"0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n"
+    for data in (b"OFF 3 1 0\n" + tri, b"3 1 0\n" + tri, b"OFF\r\n3 1 0\r\n" + tri):
+        assert _read_off("t.off", data, **lim)[1].tolist() == [[0, 1, 2]]
+    for data, match in (
+        (b"OFF\n3 1 0\n0 0 0\n1 x 0\n0 1 0\n3 0 1 2\n", r"t\.off: line 4: bad vertex"),
+        (b"OFF\n3 1 0\n" + tri.replace(b"3 0 1 2", b"3 0 1 5"), r"line 6: face refers to vertex 5"),
+        (b"OFF\n3 1 0\n" + tri.replace(b"3 0 1 2", b"2 0 1"), r"line 6: face has 2 corners"),
+        (b"OFF\n3 1 0\n" + tri.replace(b"3 0 1 2", b"3 0 1"), r"line 6: bad face"),
+        (b"OFF\n4 2 0\n0 0 0\n1 0 0\n", "announces 4 vertices.*truncated"),
+        (b"4OFF\n3 1 0\n" + tri, "not read"),
+        (b"OFF\nhello world\n", "no vertex/face counts"),
+    ):
+        with pytest.raises(InputFormatError, match=match):
+            _read_off("t.off", data, **lim)
+    with pytest.raises(LimitExceededError, match="2,000,000,000 vertices"):
+        _read_off("t.off", b"OFF\n2000000000 1 0\n0 0 0\n", **lim)
+
+
+def test_stl_binary_named_solid_and_errors():
+    import struct
+
+    from armature.mesh.io import _read_stl
+
+    lim = {"max_vertices": 100, "max_faces": 100}
+    tri = np.array([[0, 0, 1], [0, 0, 0], [1, 0, 0], [0, 1, 0]], dtype="<f4").tobytes()
+    data = b"solid but binary".ljust(80, b" ") + struct.pack("<I", 2) + (tri + b"\0\0") * 2
+    v, f = _read_stl("t.stl", data, **lim)
+    assert v.shape == (3, 3) and f.tolist() == [[0, 2, 1], [0, 2, 1]]
+    with pytest.raises(InputFormatError, match="1000 triangles"):
+        _read_stl("t.stl", b"\0" * 80 + struct.pack("<I", 1000) + b"\0" * 50, **lim)
+    with pytest.raises(InputFormatError, match="multiple of 3"):
+        _read_stl("t.stl", b"solid x\nfacet normal 0 0 1\nouter loop\nvertex 0 0 0\n"
+                  b"vertex 1 0 0\nendloop\nendfacet\nendsolid\n", **lim)
+    with pytest.raises(InputFormatError, match="not an STL file"):
+        _read_stl("t.stl", b"", **lim)

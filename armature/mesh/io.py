@@ -1,12 +1,13 @@
 """Reading meshes from files: OBJ, PLY, STL, OFF, GLB and glTF (embedded buffers only).
 
 The result is one :class:`~armature.mesh.model.Mesh` in the file's own coordinates and
-units, whatever the number of pieces. STL and OFF go through trimesh (after their
-headers' counts are checked against the limits, and with ``process=False`` so the file's
-vertex order is kept: ``vertex_node`` maps every input vertex). OBJ is parsed here, to
-keep groups as selectable parts, keep the file's vertex order and name the bad line.
-PLY has its own numpy reader (:mod:`armature.mesh.ply`): the shared cases are PLY, and
-importing trimesh alone cost ~0.25 s of the 1.5 s ``armature skeleton`` budget.
+units, whatever the number of pieces, in the file's vertex order (``vertex_node`` maps
+every input vertex). Every format is parsed here in numpy, not by trimesh: importing
+trimesh alone cost ~0.25 s of the 1.5 s ``armature skeleton`` budget (issue 5), and these
+readers check the headers' counts against the limits and the bytes present before
+allocating. OBJ keeps groups as selectable parts and names the bad line; PLY has its
+own module (:mod:`armature.mesh.ply`); OFF and STL are small (below; STL corners are
+welded into shared vertices).
 glTF has its own reader (:mod:`armature.mesh.gltf`) for the skinning rule.
 Archives are never unpacked (trimesh would: NOTES.md).
 """
@@ -78,8 +79,11 @@ def load_mesh(
 
         v, f = read_ply(where, data, **lim)
         parts, pieces = {}, 1
+    elif ext == "off":
+        v, f = _read_off(where, data, **lim)
+        parts, pieces = {}, 1
     else:
-        v, f = _read_with_trimesh(where, data, ext, **lim)
+        v, f = _read_stl(where, data, **lim)
         parts, pieces = {}, 1
     v, f = validate_arrays(v, f, where, **lim)
     mesh = Mesh(vertices=v, faces=f, parts=parts, source=where, pieces=pieces)
@@ -200,54 +204,129 @@ def _read_obj(where: str, data: bytes, *, max_vertices, max_faces):
     return v, f, parts, len(parts)
 
 
-def _header_counts(where: str, data: bytes, ext: str) -> tuple[int, int] | None:
-    """Vertex and face counts announced by an OFF / binary-STL header, if any."""
-    if ext == "off":
-        tokens = []
-        for line in data[:65536].splitlines():
-            line = line.split(b"#", 1)[0].strip()
-            if line:
-                tokens.extend(line.split())
-            if len(tokens) >= 4:
-                break
-        if tokens and tokens[0].endswith(b"OFF"):
-            tokens = tokens[1:]
-        try:
-            return int(tokens[0]), int(tokens[1])
-        except (IndexError, ValueError):
-            raise InputFormatError(f"{where}: not an OFF file (no vertex/face counts)") from None
-    if ext == "stl" and not data[:5].lower() == b"solid" and len(data) >= 84:
-        n = int(np.frombuffer(data, dtype="<u4", count=1, offset=80)[0])
-        if 84 + 50 * n != len(data):
-            raise InputFormatError(
-                f"{where}: binary STL header says {n} triangles but the file size does not match"
-            )
-        return 3 * n, n
-    return None
+def _read_off(where: str, data: bytes, *, max_vertices, max_faces):
+    """OFF (text): optional ``OFF``/``COFF``/``NOFF``/``STOFF`` keyword, counts, vertex rows
+    (the first three values are x y z; colours, normals or texture coordinates after them
+    are skipped), face rows ``n i0 ... i(n-1) [colour]`` fan-triangulated; ``#`` comments."""
+    from armature.mesh.ply import _triangulate
 
-
-def _read_with_trimesh(where: str, data: bytes, ext: str, *, max_vertices, max_faces):
-    counts = _header_counts(where, data, ext)
-    if counts is not None:
-        check_limits(*counts, where, max_vertices=max_vertices, max_faces=max_faces)
-    import io
-
-    import trimesh
-
+    lines = data.split(b"\n")
+    rows: list[bytes] = []
+    lineno: list[int] = []
+    for i, raw in enumerate(lines, 1):
+        line = raw.split(b"#", 1)[0].strip()
+        if line:
+            rows.append(line)
+            lineno.append(i)
+    if not rows:
+        raise InputFormatError(f"{where}: not an OFF file (empty)")
+    head = rows[0].split()
+    k = 0
+    if head[0].upper().endswith(b"OFF"):
+        # "4OFF" (4D) and "nOFF" (n-D, lower-case n; "NOFF" means normals) are not meshes
+        if head[0].startswith((b"4", b"n")) or b"BINARY" in rows[0].upper():
+            raise InputFormatError(f"{where}: line {lineno[0]}: OFF variant "
+                                   f"{rows[0][:30].decode('ascii', 'replace')!r} is not read "
+                                   "(3D text OFF only)")
+        head = head[1:]
+        if not head:
+            k = 1
+            head = rows[1].split() if len(rows) > 1 else []
     try:
-        loaded = trimesh.load(io.BytesIO(data), file_type=ext, process=False, force="mesh")
-    except Exception as e:  # trimesh raises many types for malformed files
-        msg = str(e).splitlines()[0][:120] if str(e) else type(e).__name__
-        raise InputFormatError(f"{where}: not a readable {ext.upper()} file ({msg})") from None
-    v = np.asarray(getattr(loaded, "vertices", np.zeros((0, 3))))
-    f = np.asarray(getattr(loaded, "faces", np.zeros((0, 3), dtype=np.int64)))
-    if counts is not None and ext == "off":
-        if len(v) != counts[0] or (counts[1] and len(f) > counts[1] * 8):
-            raise InputFormatError(
-                f"{where}: header announces {counts[0]} vertices but {len(v)} were read (truncated?)"
-            )
-    if ext == "stl" and len(v):
-        # STL is a triangle soup: weld exactly equal corners (lossless) into shared vertices.
-        v, inv = np.unique(v, axis=0, return_inverse=True)
-        f = inv.reshape(-1)[f]
-    return v, f
+        nv, nf = int(head[0]), int(head[1])
+        if nv < 0 or nf < 0:
+            raise ValueError
+    except (IndexError, ValueError):
+        raise InputFormatError(f"{where}: not an OFF file (no vertex/face counts)") from None
+    check_limits(nv, nf, where, max_vertices=max_vertices, max_faces=max_faces)
+    k += 1
+    vrows, frows = rows[k:k + nv], rows[k + nv:k + nv + nf]
+    if len(vrows) < nv or len(frows) < nf:
+        got = len(vrows) if len(vrows) < nv else len(frows)
+        what = "vertices" if len(vrows) < nv else "faces"
+        raise InputFormatError(f"{where}: header announces {nv} vertices and {nf} faces but "
+                               f"the file holds only {got} {what} rows (truncated?)")
+    try:
+        v = np.array([r.split()[:3] for r in vrows]).astype(np.float64).reshape(nv, 3)
+    except ValueError:
+        bad = next((j for j, r in enumerate(vrows) if not _floats3(r)), 0)
+        raise InputFormatError(f"{where}: line {lineno[k + bad]}: bad vertex "
+                               f"{vrows[bad][:60].decode('ascii', 'replace')!r}") from None
+    split = [r.split() for r in frows]
+    first = {t[0] for t in split}
+    if len(first) == 1 and first.pop().isdigit():  # one polygon size (all triangles): at once
+        n = int(split[0][0])
+        if all(len(t) > n for t in split):
+            try:
+                flat = np.array([t[1:n + 1] for t in split]).astype(np.int64).reshape(-1)
+                return v, _triangulate(where, np.full(nf, n, dtype=np.int64), flat,
+                                       lineno[k + nv:k + nv + nf], nv, max_faces=max_faces)
+            except (ValueError, OverflowError):
+                pass  # the row-by-row pass below names the bad line
+    counts = np.zeros(nf, dtype=np.int64)
+    items: list[np.ndarray] = []
+    for j, r in enumerate(frows):
+        t = r.split()
+        try:
+            n = int(t[0])
+            if n < 0 or len(t) < n + 1:
+                raise ValueError
+            counts[j] = n
+            items.append(np.array(t[1:n + 1]).astype(np.int64))
+        except (ValueError, OverflowError):
+            raise InputFormatError(f"{where}: line {lineno[k + nv + j]}: bad face "
+                                   f"{r[:60].decode('ascii', 'replace')!r}") from None
+    flat = np.concatenate(items) if items else np.zeros(0, np.int64)
+    if nf == 0:
+        return v, np.zeros((0, 3), dtype=np.int64)
+    return v, _triangulate(where, counts, flat, lineno[k + nv:k + nv + nf], nv,
+                           max_faces=max_faces)
+
+
+def _floats3(row: bytes) -> bool:
+    t = row.split()
+    try:
+        [float(x) for x in t[:3]]
+    except ValueError:
+        return False
+    return len(t) >= 3
+
+
+_STL_VERTEX = re.compile(rb"vertex\s+(\S+)\s+(\S+)\s+(\S+)")
+
+
+def _read_stl(where: str, data: bytes, *, max_vertices, max_faces):
+    """STL, binary (80-byte header, uint32 count, 50-byte records) or ASCII (``solid`` ...
+    ``vertex x y z`` ...); a triangle soup welded (exactly equal corners) into shared
+    vertices. A binary file whose header happens to start with ``solid`` is read as
+    binary when its size matches the count."""
+    n = int(np.frombuffer(data, dtype="<u4", count=1, offset=80)[0]) if len(data) >= 84 else -1
+    if n >= 0 and 84 + 50 * n == len(data):
+        check_limits(3 * n, n, where, max_vertices=max_vertices, max_faces=max_faces)
+        rec = np.frombuffer(data, dtype=np.dtype([("n", "<f4", (3,)), ("v", "<f4", (3, 3)),
+                                                  ("a", "<u2")]), count=n, offset=84)
+        v = rec["v"].reshape(-1, 3).astype(np.float64)
+    elif data[:5].lower() == b"solid":
+        m = data.count(b"vertex")
+        check_limits(m, m // 3, where, max_vertices=max_vertices, max_faces=max_faces)
+        found = _STL_VERTEX.findall(data)
+        if not found or len(found) % 3 or len(found) != m:
+            raise InputFormatError(f"{where}: not a readable ASCII STL file ({len(found)} "
+                                   "'vertex x y z' records, expected a multiple of 3)")
+        try:
+            v = np.array(found).astype(np.float64)
+        except ValueError:
+            raise InputFormatError(f"{where}: not a readable ASCII STL file (a vertex "
+                                   "coordinate is not a number)") from None
+    elif n >= 0:
+        raise InputFormatError(
+            f"{where}: binary STL header says {n} triangles but the file size does not match"
+        )
+    else:
+        raise InputFormatError(f"{where}: not an STL file ({len(data)} bytes: neither "
+                               "'solid' text nor a binary header)")
+    if not len(v):
+        return v.reshape(0, 3), np.zeros((0, 3), dtype=np.int64)
+    # a triangle soup: weld exactly equal corners (lossless) into shared vertices
+    v, inv = np.unique(v, axis=0, return_inverse=True)
+    return v, inv.reshape(-1, 3).astype(np.int64)
