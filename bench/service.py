@@ -1,5 +1,6 @@
 """Load test of `armature serve`: N concurrent clients submit and poll motion jobs for a
-fixed time; then the cached `GET /v1/retarget` latency.
+fixed time, while one more client (a separate process) fetches a cached
+`GET /v1/retarget` every 50 ms; then the cached retarget latency on the idle service.
 
     .venv/bin/python bench/service.py [--clients 50] [--duration 60] [--workers 1] [--url URL]
 
@@ -7,7 +8,7 @@ Starts `armature serve` on a free port with a fresh data directory (embedded def
 SQLite WAL + filesystem broker + local storage) unless --url is given. Every submission
 uses ?force=true so each one is a new job (no deduplication shortcut). Prints submission
 p50/p99 latency, completed jobs/s, errors, and retarget p50/p99 (cached, with and
-without If-None-Match). Needs ../shared/data (Kinect CSVs, a case mesh).
+without If-None-Match), under the load and after it, with the machine's load average. Needs ../shared/data (Kinect CSVs, a case mesh).
 """
 
 from __future__ import annotations
@@ -137,7 +138,8 @@ def wait(c: httpx.Client, href: str, timeout=300) -> dict:
     raise SystemExit(f"{href} did not finish")
 
 
-def retarget_latency(url: str, shared: Path, n: int) -> dict:
+def setup_retarget(url: str, shared: Path) -> tuple[str, float]:
+    """A finished skeleton + motion and their retarget computed once: (query, seconds)."""
     with httpx.Client(base_url=url, timeout=300) as c:
         mesh = shared / "cases/cesiumman/mesh.ply"
         rec = shared / "kinect/v2_csv/Ges01_wavehand.csv"
@@ -149,11 +151,23 @@ def retarget_latency(url: str, shared: Path, n: int) -> dict:
         q = f"/v1/retarget?skeleton={s['id']}&motion={m['id']}"
         t0 = time.perf_counter()
         first = c.get(q)
-        compute = time.perf_counter() - t0
         assert first.status_code == 200, first.text
+        return q, time.perf_counter() - t0
+
+
+def retarget_latency(url: str, q: str, n: int, period: float = 0.0,
+                     until: float | None = None) -> dict:
+    """n cached GETs (or, with ``until``, one every ``period`` s until that monotonic
+    time), each followed by the same GET with If-None-Match."""
+    with httpx.Client(base_url=url, timeout=300) as c:
+        first = c.get(q)
         etag = first.headers["etag"]
         full, cond, server, errors = [], [], [], 0
-        for _ in range(n):
+        i = 0
+        while (i < n) if until is None else (time.monotonic() < until):
+            i += 1
+            if period:
+                time.sleep(period)
             t0 = time.perf_counter()
             r = c.get(q)
             full.append(time.perf_counter() - t0)
@@ -163,8 +177,27 @@ def retarget_latency(url: str, shared: Path, n: int) -> dict:
             r = c.get(q, headers={"If-None-Match": etag})
             cond.append(time.perf_counter() - t0)
             errors += r.status_code != 304
-        return {"compute": compute, "full": full, "cond": cond, "server": server, "errors": errors,
-                "bytes": len(first.content)}
+        return {"full": full, "cond": cond, "server": server, "errors": errors,
+                "bytes": len(first.content), "n": i}
+
+
+def probe_main(url: str, q: str, seconds: float) -> int:
+    """The under-load retarget client, run as its own process (so the 50 asyncio clients'
+    event loop does not delay its requests): prints its samples as JSON."""
+    import json
+
+    rt = retarget_latency(url, q, 0, period=0.05, until=time.monotonic() + seconds)
+    print(json.dumps(rt))
+    return 0
+
+
+def print_retarget(title: str, rt: dict) -> None:
+    print(f"\n== GET /v1/retarget, cached: {title} ({rt['n']} x (200 + 304), {rt['bytes']} bytes)")
+    print(f"200 full body    p50 {pct(rt['full'], 50):.1f} ms   p99 {pct(rt['full'], 99):.1f} ms")
+    print(f"304 If-None-Match p50 {pct(rt['cond'], 50):.1f} ms   p99 {pct(rt['cond'], 99):.1f} ms")
+    print(f"200, server side p50 {pct(rt['server'], 50):.1f} ms   p99 {pct(rt['server'], 99):.1f} ms"
+          "   (Server-Timing: the API's own time, without client and scheduling delay)")
+    print(f"errors           {rt['errors']}")
 
 
 def main() -> int:
@@ -174,7 +207,11 @@ def main() -> int:
     ap.add_argument("--workers", type=int, default=1, help="worker processes for `serve`")
     ap.add_argument("--retarget-requests", type=int, default=500)
     ap.add_argument("--url", help="an already running service")
+    ap.add_argument("--probe", nargs=3, metavar=("URL", "QUERY", "SECONDS"),
+                    help=argparse.SUPPRESS)  # internal: the under-load retarget client
     args = ap.parse_args()
+    if args.probe:
+        return probe_main(args.probe[0], args.probe[1], float(args.probe[2]))
     shared = shared_data_dir()
     if shared is None:
         raise SystemExit("needs ../shared/data")
@@ -187,10 +224,19 @@ def main() -> int:
         proc, url, data = start_serve(args.workers)
         print(f"armature serve on {url}, data in {data}, {args.workers} worker process(es)")
     try:
+        import json
+
+        q, compute = setup_retarget(url, shared)
+        print(f"retarget computed once in {compute * 1000:.0f} ms: {q}")
         load_avg = os.getloadavg()
+        probe = subprocess.Popen([sys.executable, __file__, "--probe", url, q,
+                                  str(args.duration)], stdout=subprocess.PIPE)
         st = asyncio.run(load(url, args.clients, args.duration, files))
+        under = json.loads(probe.communicate(timeout=300)[0])
+        load_after = os.getloadavg()
         print(f"\n== {args.clients} clients, {args.duration:.0f} s of submit+poll of motion jobs "
-              f"(load average before: {load_avg[0]:.2f}, {os.cpu_count()} cores)")
+              f"(load average before: {load_avg[0]:.2f}, after: {load_after[0]:.2f}, "
+              f"{os.cpu_count()} cores)")
         print(f"submissions      {len(st['submit'])}  ({len(st['submit']) / st['elapsed']:.1f}/s)")
         print(f"submit latency   p50 {pct(st['submit'], 50):.1f} ms   p99 {pct(st['submit'], 99):.1f} ms"
               f"   max {pct(st['submit'], 100):.1f} ms")
@@ -203,15 +249,10 @@ def main() -> int:
         print(f"errors           {len(st['errors'])}")
         for e in sorted(set(st["errors"]))[:10]:
             print(f"   {e}")
-        rt = retarget_latency(url, shared, args.retarget_requests)
-        print(f"\n== GET /v1/retarget, cached ({args.retarget_requests} sequential requests, "
-              f"{rt['bytes']} bytes; first, computing: {rt['compute'] * 1000:.0f} ms)")
-        print(f"200 full body    p50 {pct(rt['full'], 50):.1f} ms   p99 {pct(rt['full'], 99):.1f} ms")
-        print(f"304 If-None-Match p50 {pct(rt['cond'], 50):.1f} ms   p99 {pct(rt['cond'], 99):.1f} ms")
-        print(f"200, server side p50 {pct(rt['server'], 50):.1f} ms   p99 {pct(rt['server'], 99):.1f} ms"
-              "   (Server-Timing: the API's own time, without client and scheduling delay)")
-        print(f"errors           {rt['errors']}")
-        bad = len(st["errors"]) + rt["errors"]
+        print_retarget("under the load, one every 50 ms from a separate process", under)
+        rt = retarget_latency(url, q, args.retarget_requests)
+        print_retarget(f"after the load, sequential (load average {os.getloadavg()[0]:.2f})", rt)
+        bad = len(st["errors"]) + rt["errors"] + under["errors"]
     finally:
         if proc is not None:
             proc.send_signal(signal.SIGTERM)

@@ -190,9 +190,10 @@ async def get_retarget(
         description="bvh, or glb: the skeleton's mesh skinned and playing the motion")] = "bvh",
     settings=Depends(settings_dep), storage=Depends(storage_dep),
 ):
-    """Async: a cached answer (the usual case) is served on the event loop with no thread
-    hop (hot index + one ~7 us SQLite lookup + bytes from memory); anything that needs the
-    ORM, storage reads or the computation itself runs in the threadpool."""
+    # async (not a docstring: that would become the OpenAPI description): a cached answer,
+    # the usual case, is served on the event loop with no thread hop (hot index + one ~7 us
+    # SQLite lookup + bytes from memory); whatever needs the ORM, a storage read or the
+    # computation itself runs in the threadpool.
     if format == "glb":  # issue 8: rigged GLB, computed and cached by the viewer module
         return await run_in_threadpool(_glb, request, settings, storage, skeleton, motion,
                                        in_place, feet)
