@@ -1,6 +1,7 @@
-"""Meshes: loading (trimesh and our own OBJ/glTF readers), validation, proxy preparation.
+"""Meshes: loading (our own numpy readers for OBJ, PLY, STL, OFF, glTF/GLB), validation,
+proxy preparation.
 
-Heavy libraries (trimesh, pymeshlab) are imported inside the functions that need them.
+pymeshlab (the decimation fallback) is imported only inside the function that needs it.
 """
 
 from armature.mesh.io import FORMATS, load_mesh, select_part
