@@ -52,7 +52,7 @@ async def storage_dep(request: Request) -> Storage:
     return request.app.state.storage
 
 
-def celery_dep(request: Request):
+async def celery_dep(request: Request):  # async: see settings_dep
     return request.app.state.celery
 
 
