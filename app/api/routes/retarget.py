@@ -225,10 +225,13 @@ async def get_retarget(
 
 def _read_small(storage, key: str) -> bytes:
     try:
-        with storage.open(key) as f:
-            return f.read()
+        f = storage.open(key)  # a file, or botocore's StreamingBody (S3)
     except FileNotFoundError:
         raise ProblemError(404, "the artifact is missing from storage") from None
+    try:
+        return f.read()
+    finally:
+        f.close()
 
 
 def _glb(request, settings, storage, skeleton, motion, in_place, feet):
