@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import re
 import warnings
+from itertools import repeat
 from pathlib import Path
 
 import numpy as np
@@ -420,7 +421,8 @@ def _apply_frame(pos: np.ndarray, units: str, up: str, handedness: str, path: Pa
         rot = _up_rotation(str(up))
     except InputFormatError as e:  # name the file: the reader's message has no path
         raise InputFormatError(f"{path}: {e}") from None
-    return pos @ rot.T
+    # one (N, 3) @ (3, 3) product, not one per frame (a stacked matmul of (J, 3) blocks)
+    return (pos.reshape(-1, 3) @ rot.T).reshape(pos.shape)
 
 
 def _meta_fps(path: Path, value) -> float | None:
@@ -445,33 +447,14 @@ def _int_cell(cell: str) -> int:
     return int(v)
 
 
-def read_generic_csv(path: Path, text: str) -> Recording:
-    """Armature generic CSV (docs/recording-formats.md): one row per joint per frame.
-
-    Header ``frame,time,joint,x,y,z,confidence`` (any order; optional ``body`` and
-    ``parent`` columns); ``# key: value`` lines before it set ``units`` (default m),
-    ``up`` (default +y), ``fps`` and ``handedness`` (default right).
-    """
+def _generic_rows_slow(path: Path, lines: list[str], start: int, header: list[str],
+                       col: dict[str, int]):
+    """Rows of a generic CSV parsed one by one with :mod:`csv` (quotes, comments, ragged
+    rows, words, odd numbers): the reference the fast path must equal, and the one that
+    names the file and line of a bad row. Same tuple as :func:`_generic_rows_fast`."""
     import csv
 
-    meta: dict[str, str] = {}
-    lines = text.splitlines()
-    start = 0
-    while start < len(lines) and (not lines[start].strip() or lines[start].lstrip().startswith("#")):
-        m = re.match(r"\s*#\s*([A-Za-z_]+)\s*[:=]\s*(.*?)\s*$", lines[start])
-        if m:
-            meta[m.group(1).lower()] = m.group(2)
-        start += 1
-    reader = csv.reader(lines[start:])
-    try:
-        header = [h.strip().lower() for h in next(reader)]
-    except StopIteration:
-        raise InputFormatError(f"{path}: no header line") from None
-    need = ["frame", "joint", "x", "y", "z"]
-    missing = [c for c in need if c not in header]
-    if missing:
-        raise InputFormatError(f"{path}: line {start + 1}: header lacks {', '.join(missing)}")
-    col = {h: i for i, h in enumerate(header)}
+    reader = csv.reader(lines[start + 1:])
     names: list[str] = []
     jindex: dict[str, int] = {}
     parent_of: dict[str, str | None] = {}
@@ -502,20 +485,210 @@ def read_generic_csv(path: Path, text: str) -> Recording:
             rec_c.append(_CONF_WORDS[cs] if cs in _CONF_WORDS else float(cs))
         except (ValueError, KeyError):
             raise InputFormatError(f"{path}: line {ln}: malformed row {','.join(row)[:60]!r}") from None
-    if not rec_f:
+    return (names, parent_of, np.array(rec_f, dtype=np.int64), np.array(rec_t, dtype=float),
+            np.array(rec_j, dtype=np.int64), np.array(rec_b, dtype=np.int64),
+            np.array(rec_xyz, dtype=float).reshape(-1, 3), np.array(rec_c, dtype=float))
+
+
+# widths of the text cells the fast path reads (longer ones go to the slow path): joint and
+# parent names, confidence
+_FAST_STR = {"joint": 32, "parent": 32, "confidence": 16}
+_FAST_NUM = ("frame", "time", "body", "x", "y", "z")
+
+
+def _few_unique(raw: np.ndarray):
+    """``np.unique(raw, return_index=True, return_inverse=True)`` for a column with few
+    distinct values (joint names): the values of a sample, every row located among them by
+    ``searchsorted`` and checked, the rows not found added. Exact, and several times faster
+    than sorting 450k strings."""
+    uniq, first = np.unique(raw[:4096], return_index=True)
+    at = np.minimum(np.searchsorted(uniq, raw), len(uniq) - 1)
+    miss = np.flatnonzero(uniq[at] != raw)
+    if len(miss):  # values first seen after the sample (none of them is in uniq)
+        u1, f1 = np.unique(raw[miss], return_index=True)
+        uniq, first = np.concatenate([uniq, u1]), np.concatenate([first, miss[f1]])
+        order = np.argsort(uniq, kind="stable")
+        uniq, first = uniq[order], first[order]
+        at = np.searchsorted(uniq, raw)
+    return uniq, first, at
+
+
+def _generic_rows_fast(text: str, lines: list[str], start: int, header: list[str],
+                       col: dict[str, int]):
+    """Rows of a generic CSV through numpy's C ``loadtxt`` (structured dtype), grouped with
+    vectorized numpy; ``None`` when the file needs :func:`_generic_rows_slow` (quotes,
+    ``#`` after the header, NUL, ragged rows, non-numeric or odd cells, long names, an
+    empty first or last cell), which then names the bad line. Returns exactly what the
+    slow path returns (``tests/test_kinect_generic_fast.py`` compares them).
+
+    Empty inner cells: loadtxt has no "empty float", so the lines holding ``,,`` get them
+    written ``nan`` and those rows read ``nan`` back as "empty" (time/x/y/z NaN, body 0,
+    confidence tracked, joint/parent ''); such a line that already says ``nan`` somewhere
+    sends the file to the slow path.
+    """
+    data_lines = lines[start + 1:]
+    if any(ch in text for ch in ('"', "\0")) or text.count("#") != sum(
+            ln.count("#") for ln in lines[:start + 1]):
+        return None
+    if "" in data_lines:
+        data_lines = [ln for ln in data_lines if ln]  # loadtxt skips them: rows = lines
+    if not data_lines:
+        return None
+    fmask = None  # rows whose 'nan' cells were empty: None none, True all, else a mask
+    if ",," in text and "nan" not in text.lower():
+        data_lines = list(map(str.replace, data_lines, repeat(",,"), repeat(",nan,")))
+        if ",,," in text:
+            data_lines = list(map(str.replace, data_lines, repeat(",,"), repeat(",nan,")))
+        fmask = True
+    elif ",," in text:  # the file says 'nan' somewhere: note which lines were filled
+        fmask = np.fromiter(map(str.__contains__, data_lines, repeat(",,")), dtype=bool,
+                            count=len(data_lines))
+        data_lines = list(data_lines)
+        for i in np.flatnonzero(fmask).tolist():
+            ln = data_lines[i]
+            if "nan" in ln.lower():
+                return None
+            data_lines[i] = ln.replace(",,", ",nan,").replace(",,", ",nan,")
+    used = sorted({col[c] for c in (*_FAST_NUM, *_FAST_STR) if c in col} | {len(header) - 1})
+    # the last header column is always read so that a short row fails, as in the slow path
+    name_of = {i: h for h, i in col.items()}
+    kind = "S" if text.isascii() else "U"  # 1 byte per character when it can
+    fields = [(f"c{i}", f"{kind}{_FAST_STR[name_of[i]]}" if name_of.get(i) in _FAST_STR
+               else "f8" if name_of.get(i) in _FAST_NUM else "S1") for i in used]
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # e.g. "input contained no data"
+            tab = np.loadtxt(data_lines, dtype=np.dtype(fields), delimiter=",",
+                             comments=None, usecols=used, ndmin=1)
+    except (ValueError, UserWarning):
+        return None
+    n = len(tab)
+    if n != len(data_lines):
+        return None
+
+    def column(name):
+        return tab[f"c{col[name]}"]
+
+    def strings(name):
+        """(unique values, first row of each, per-row index) of a text column, unstripped;
+        None if a cell may have been cut at the field width."""
+        raw = column(name)
+        if fmask is not None and fmask is not True:  # an inner empty cell written 'nan'
+            empty = b"" if kind == "S" else ""
+            raw = np.where(fmask & (raw == (b"nan" if kind == "S" else "nan")), empty, raw)
+        uniq, first, inv = _few_unique(raw)
+        vals = [u.decode("ascii") if kind == "S" else str(u) for u in uniq.tolist()]
+        if any(len(u) >= _FAST_STR[name] for u in vals):
+            return None
+        if fmask is True:  # every 'nan' was an empty cell
+            vals = ["" if u == "nan" else u for u in vals]
+        return vals, first, inv
+
+    def integers(name):
+        v = column(name)
+        if fmask is not None and name == "body":
+            v = np.where(fmask & np.isnan(v), 0.0, v)  # an empty body cell means 0
+        if not (np.isfinite(v).all() and (np.abs(v) <= 2.0**53).all()):
+            return None
+        return v.astype(np.int64)  # truncates toward zero, as int(float(cell))
+
+    joints = strings("joint")
+    fr = integers("frame")
+    bd = integers("body") if "body" in col else np.zeros(n, dtype=np.int64)
+    if joints is None or fr is None or bd is None:
+        return None
+    # joint names in order of first appearance of the stripped name
+    uj, first, inv = joints
+    stripped = [u.strip() for u in uj]
+    first_of: dict[str, int] = {}
+    for s, f in zip(stripped, first.tolist(), strict=True):
+        first_of[s] = min(f, first_of.get(s, f))
+    names = sorted(first_of, key=first_of.__getitem__)
+    rank = {nm: i for i, nm in enumerate(names)}
+    ji = np.array([rank[s] for s in stripped], dtype=np.int64)[inv]
+    parent_of: dict[str, str | None] = dict.fromkeys(names)
+    if "parent" in col:
+        par = strings("parent")
+        if par is None:
+            return None
+        up, _, pinv = par
+        pnames = np.array([u.strip() for u in up], dtype=object)
+        given = np.flatnonzero(pnames[pinv] != "")[::-1]
+        # the last non-empty parent of each joint wins (first in the reversed rows)
+        js, at = np.unique(ji[given], return_index=True)
+        for j, p in zip(js.tolist(), pinv[given[at]].tolist(), strict=True):
+            parent_of[names[j]] = pnames[p]
+    rec_t = column("time").copy() if "time" in col else np.full(n, np.nan)
+    xyz = np.stack([column(a) for a in "xyz"], axis=1)
+    if "confidence" in col:
+        conf = strings("confidence")
+        if conf is None:
+            return None
+        uc, _, cinv = conf
+        cvals = []
+        for u in uc:
+            cs = u.strip().lower()
+            try:
+                cvals.append(_CONF_WORDS[cs] if cs in _CONF_WORDS else float(cs))
+            except ValueError:
+                return None
+        rec_c = np.array(cvals, dtype=float)[cinv]
+    else:
+        rec_c = np.full(n, 1.0)
+    return names, parent_of, fr, rec_t, ji, bd, xyz, rec_c
+
+
+def read_generic_csv(path: Path, text: str) -> Recording:
+    """Armature generic CSV (docs/recording-formats.md): one row per joint per frame.
+
+    Header ``frame,time,joint,x,y,z,confidence`` (any order; optional ``body`` and
+    ``parent`` columns); ``# key: value`` lines before it set ``units`` (default m),
+    ``up`` (default +y), ``fps`` and ``handedness`` (default right).
+    """
+    import csv
+
+    meta: dict[str, str] = {}
+    lines = text.splitlines()
+    start = 0
+    while start < len(lines) and (not lines[start].strip() or lines[start].lstrip().startswith("#")):
+        m = re.match(r"\s*#\s*([A-Za-z_]+)\s*[:=]\s*(.*?)\s*$", lines[start])
+        if m:
+            meta[m.group(1).lower()] = m.group(2)
+        start += 1
+    reader = csv.reader(lines[start:])
+    try:
+        header = [h.strip().lower() for h in next(reader)]
+    except StopIteration:
+        raise InputFormatError(f"{path}: no header line") from None
+    need = ["frame", "joint", "x", "y", "z"]
+    missing = [c for c in need if c not in header]
+    if missing:
+        raise InputFormatError(f"{path}: line {start + 1}: header lacks {', '.join(missing)}")
+    col = {h: i for i, h in enumerate(header)}
+    rows = _generic_rows_fast(text, lines, start, header, col)
+    if rows is None:
+        rows = _generic_rows_slow(path, lines, start, header, col)
+    names, parent_of, fr, rec_t, ji, bd, rec_xyz, rec_c = rows
+    if not len(fr):
         raise InputFormatError(f"{path}: no data rows")
-    fr, bd = np.array(rec_f), np.array(rec_b)
-    keys = np.stack([fr, bd], axis=1)
-    uniq, row_of = np.unique(keys, axis=0, return_inverse=True)
-    row_of = row_of.reshape(-1)
+    # rows grouped by (frame, body) in lexicographic order, as np.unique(axis=0) of the
+    # pairs would (without its slow sort of row records); fidx: rank of each row's frame
+    uf, finv = np.unique(fr, return_inverse=True)
+    ub, binv = np.unique(bd, return_inverse=True)
+    finv, binv = finv.reshape(-1), binv.reshape(-1)
+    if len(ub) == 1:
+        row_of, fidx, bsel = finv, np.arange(len(uf)), np.zeros(len(uf), dtype=np.int64)
+    else:
+        code, row_of = np.unique(finv * len(ub) + binv, return_inverse=True)
+        row_of, fidx, bsel = row_of.reshape(-1), code // len(ub), code % len(ub)
+    uniq = np.stack([uf[fidx], ub[bsel]], axis=1)
     J = len(names)
     pos = np.full((len(uniq), J, 3), np.nan)
     conf_v = np.zeros((len(uniq), J))
-    ji = np.array(rec_j)
-    pos[row_of, ji] = np.array(rec_xyz)
-    conf_v[row_of, ji] = np.array(rec_c)
+    pos[row_of, ji] = rec_xyz
+    conf_v[row_of, ji] = rec_c
     times = np.full(len(uniq), np.nan)
-    times[row_of] = np.array(rec_t)
+    times[row_of] = rec_t
     fps = _meta_fps(path, meta.get("fps"))
     frames = uniq[:, 0]
     if np.isnan(times).any():
@@ -525,9 +698,8 @@ def read_generic_csv(path: Path, text: str) -> Recording:
     pos = _apply_frame(pos, meta.get("units", "m"), meta.get("up", "+y"),
                        meta.get("handedness", "right"), path)
     conf = _generic_confidence(conf_v)
-    _, fidx = np.unique(frames, return_inverse=True)
     return Recording(pos, conf, times - times.min(), _renamed(names),
-                     _generic_parents(path, names, parent_of), uniq[:, 1], fidx.reshape(-1),
+                     _generic_parents(path, names, parent_of), uniq[:, 1], fidx,
                      "generic-csv", str(path), fps, names)
 
 
