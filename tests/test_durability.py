@@ -92,7 +92,8 @@ def stack(request, tmp_path):
 def test_sigkill_api_and_worker_with_20_jobs_in_flight(stack):
     stack.start_api()
     stack.start_worker()
-    take = v2_csv(900).encode()  # 30 s of 25 joints: long enough to be caught running
+    # 2 min of 25 joints: long enough to be caught running (a 30 s take converts in ~50 ms)
+    take = v2_csv(3600).encode()
     with httpx.Client(base_url=stack.url, timeout=30) as c:
         jobs = []
         for i in range(N_JOBS):
@@ -111,6 +112,10 @@ def test_sigkill_api_and_worker_with_20_jobs_in_flight(stack):
     stack.kill_all()  # mid-flight: no goodbye to the broker, no job record updated
     assert unfinished >= 5, f"only {unfinished} jobs were still in flight"
     stack.start_api()
+    with httpx.Client(base_url=stack.url, timeout=30) as c:
+        # what the records say with no worker alive: the job(s) killed mid-run. The kill can
+        # also land between two jobs, when none was running.
+        killed = [h for h in jobs if c.get(h).json()["status"] == "running"]
     stack.start_worker()
     with httpx.Client(base_url=stack.url, timeout=30) as c:
         deadline = time.monotonic() + 240
@@ -123,7 +128,8 @@ def test_sigkill_api_and_worker_with_20_jobs_in_flight(stack):
             time.sleep(0.5)
         assert all(r["status"] == "succeeded" for r in recs), [
             (r["status"], r["error"]) for r in recs if r["status"] != "succeeded"]
-        assert any(r["attempts"] >= 2 for r in recs)  # the killed one(s) ran again
+        by_href = dict(zip(jobs, recs, strict=True))
+        assert all(by_href[h]["attempts"] >= 2 for h in killed), killed  # they ran again
         for r in recs:
             assert r["artifacts"], r
             for art in r["artifacts"]:
