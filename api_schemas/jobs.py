@@ -57,7 +57,7 @@ class SkeletonParams(BaseModel):
     part: str | None = Field(None, max_length=200, description="mesh part/group to use")
     target_vertices: int = Field(5000, ge=500, le=200_000,
                                  description="vertex budget of the contraction proxy")
-    naming: Literal["biovision"] = "biovision"
+    naming: Literal["biovision", "mixamo"] = "biovision"
 
 
 class MotionParams(BaseModel):
@@ -66,7 +66,7 @@ class MotionParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     format: str = Field("auto", max_length=40, description="recording format or 'auto'")
-    body: int | None = Field(None, ge=0, le=1_000_000, description="body id to extract")
+    body: int | None = Field(None, ge=0, le=2**63 - 1, description="body id to extract (NTU ids are 64-bit)")
     filter: Literal["one-euro", "none"] = "one-euro"
     fps: float | None = Field(None, gt=0, le=1000, description="output frame rate (Hz)")
 

@@ -123,6 +123,20 @@ def test_invalid_parameters_are_422_problem(client):
     assert_problem(client.post("/v1/motions"), 422)  # no file
     assert_problem(client.get("/v1/jobs?limit=0"), 422)
     assert_problem(post_bvh(client, text=""), 422)  # empty upload
+    assert_problem(client.post("/v1/skeletons", data={"naming": "unreal"},
+                               files={"mesh": ("m.obj", b"v 0 0 0\n")}), 422)
+
+
+def test_mixamo_naming_and_64_bit_body_ids_are_accepted(client):
+    # `armature skeleton --naming mixamo` and NTU's 64-bit body ids must reach the API too
+    r = client.post("/v1/skeletons", data={"naming": "mixamo"},
+                    files={"mesh": ("m.obj", b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")})
+    assert r.status_code == 202, r.text
+    assert r.json()["parameters"]["naming"] == "mixamo"
+    body = 72057594037965211  # an NTU RGB+D body id
+    r = post_bvh(client, body=str(body))
+    assert r.status_code == 202, r.text
+    assert r.json()["parameters"]["body"] == body
 
 
 def test_unknown_ids_404_and_405_keeps_allow(client):

@@ -38,7 +38,7 @@ def create_motion(
     request: Request,
     recording: Annotated[UploadFile, File(description="the recording: " + ", ".join(RECORDING_TYPES))],
     format: Annotated[str, Form(max_length=40, description="reader name or 'auto'")] = "auto",
-    body: Annotated[int | None, Form(ge=0, le=1_000_000)] = None,
+    body: Annotated[int | None, Form(ge=0, le=2**63 - 1)] = None,
     filter: Annotated[Literal["one-euro", "none"], Form()] = "one-euro",
     fps: Annotated[float | None, Form(gt=0, le=1000)] = None,
     force: Annotated[bool, Query(description="queue a new job even if an identical one exists")] = False,

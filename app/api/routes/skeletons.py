@@ -33,7 +33,7 @@ def create_skeleton(
     forward: Annotated[Axis, Form()] = "auto",
     part: Annotated[str | None, Form(max_length=200)] = None,
     target_vertices: Annotated[int, Form(ge=500, le=200_000)] = 5000,
-    naming: Annotated[Literal["biovision"], Form()] = "biovision",
+    naming: Annotated[Literal["biovision", "mixamo"], Form()] = "biovision",
     force: Annotated[bool, Query(description="queue a new job even if an identical one exists")] = False,
     session: Session = Depends(session_dep), settings=Depends(settings_dep),
     storage=Depends(storage_dep), celery=Depends(celery_dep),
