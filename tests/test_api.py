@@ -381,3 +381,13 @@ def test_a_runner_presumed_dead_cannot_touch_its_successor(client, settings):
         assert not J.heartbeat(s, job_id, 999_999)
     assert client.get(f"/v1/motions/{job_id}").json()["status"] == "succeeded"
     assert client.get(done["links"]["motion.bvh"]).content == TINY_BVH.encode()
+
+
+def test_malformed_multipart_is_a_documented_400_problem(client):
+    # found by schemathesis: a broken multipart body is refused by the form parser with 400
+    for path in ("/v1/skeletons", "/v1/motions"):
+        r = client.post(path, content=b"--b0\r\nTrue--b0--\r\n",
+                        headers={"content-type": "multipart/form-data; boundary=b0"})
+        assert_problem(r, 400)
+        spec = client.get("/openapi.json").json()
+        assert "400" in spec["paths"][path]["post"]["responses"]

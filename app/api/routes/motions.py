@@ -33,7 +33,7 @@ def known_formats() -> list[str]:
              summary="Upload a recording and queue a motion job",
              responses={200: {"model": JobOut, "description": "the same input and parameters "
                                                              "were already submitted"},
-                        **problem_responses(413, 415, 422)})
+                        **problem_responses(400, 413, 415, 422)})
 def create_motion(
     request: Request,
     recording: Annotated[UploadFile, File(description="the recording: " + ", ".join(RECORDING_TYPES))],

@@ -25,7 +25,7 @@ JobId = Annotated[str, Path(max_length=36, description="job id")]
              summary="Upload a mesh and queue a skeleton job",
              responses={200: {"model": JobOut, "description": "the same input and parameters "
                                                              "were already submitted"},
-                        **problem_responses(413, 415, 422)})
+                        **problem_responses(400, 413, 415, 422)})
 def create_skeleton(
     request: Request,
     mesh: Annotated[UploadFile, File(description="the mesh: " + ", ".join(MESH_TYPES))],
