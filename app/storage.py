@@ -13,11 +13,12 @@ import hashlib
 import os
 import re
 import shutil
-import tempfile
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import BinaryIO, Protocol
+
+from armature.fileio import atomic_output
 
 CHUNK = 1024 * 1024
 _KEY = re.compile(r"^[A-Za-z0-9_.\-]+(/[A-Za-z0-9_.\-]+)*$")
@@ -68,39 +69,17 @@ class LocalStorage:
         return self.root / check_key(key)
 
     def put_file(self, key: str, path: Path) -> Stored:
-        dest = self._path(key)
-        dest.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{dest.name}.", suffix=".part", dir=dest.parent)
-        try:
-            h, n = hashlib.sha256(), 0
-            with os.fdopen(fd, "wb") as out, open(path, "rb") as src:
-                while chunk := src.read(CHUNK):
-                    h.update(chunk)
-                    n += len(chunk)
-                    out.write(chunk)
-                out.flush()
-                os.fsync(out.fileno())
-            os.replace(tmp, dest)
-        except BaseException:
-            with contextlib.suppress(FileNotFoundError):
-                os.unlink(tmp)
-            raise
+        h, n = hashlib.sha256(), 0
+        with atomic_output(self._path(key), "wb") as out, open(path, "rb") as src:
+            while chunk := src.read(CHUNK):
+                h.update(chunk)
+                n += len(chunk)
+                out.write(chunk)
         return Stored(key, h.hexdigest(), n)
 
     def put_bytes(self, key: str, data: bytes) -> Stored:
-        dest = self._path(key)
-        dest.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{dest.name}.", suffix=".part", dir=dest.parent)
-        try:
-            with os.fdopen(fd, "wb") as out:
-                out.write(data)
-                out.flush()
-                os.fsync(out.fileno())
-            os.replace(tmp, dest)
-        except BaseException:
-            with contextlib.suppress(FileNotFoundError):
-                os.unlink(tmp)
-            raise
+        with atomic_output(self._path(key), "wb") as out:
+            out.write(data)
         return Stored(key, hashlib.sha256(data).hexdigest(), len(data))
 
     def exists(self, key: str) -> bool:
