@@ -324,8 +324,8 @@ def test_dancer_with_a_raised_leg(mannequins, angle):
 
 
 def test_facing_fallback_without_feet(mannequins):
-    """Feet that stick out neither way (toes cut back to the ankle) leave the facing to the
-    documented fallback: the knees when bent, else the modelling convention (+Z, Y-up)."""
+    """Feet that stick out little (toes cut back to the ankle): the facing still comes out
+    right from the combined cues (surface and curve skeleton), each listed in the report."""
     m = mannequins("a")
     V = m.vertices.copy()
     for side in ("Left", "Right"):
@@ -335,8 +335,9 @@ def test_facing_fallback_without_feet(mannequins):
         V[near, 2] = ankle[2] + np.clip(V[near, 2] - ankle[2], -0.015, 0.015) * m.height / 1.75
     flat = SimpleNamespace(vertices=V, faces=m.faces)
     res = skeleton_from_curve(flat, bone_curve(m.joints, V, m.height))
-    assert res.report["forward"]["source"] in ("knees", "convention")
     assert res.report["forward"]["axis"] == "+z"
+    names = {c["cue"] for c in res.report["forward"]["cues"]}
+    assert {"toes", "heels", "face", "convention"} <= names
 
 
 @pytest.mark.parametrize("props", [

@@ -29,6 +29,10 @@ def register(sub) -> None:
                    help="up axis (default: detected, feet to head)")
     p.add_argument("--forward", default="auto", choices=AXIS_CHOICES,
                    help="facing direction (default: detected from the feet)")
+    p.add_argument("--markers", metavar="M.json",
+                   help="optional hints: JSON {name: [x, y, z]} in mesh coordinates for chin, "
+                        "groin, left/right wrist, elbow, knee or any joint name; the marked "
+                        "joints snap to them (README: Markers)")
     p.add_argument("--part", metavar="NAME", help="use only this part (OBJ group, glTF mesh)")
     p.add_argument("--naming", default="biovision", choices=["biovision", "mixamo"],
                    help="joint names: biovision (LeftShoulder …) or mixamo (mixamorig:LeftArm …)")
@@ -47,8 +51,14 @@ def run(args: argparse.Namespace) -> int:
 
     if args.target_vertices < 100:
         raise ArmatureError(f"--target-vertices must be at least 100, got {args.target_vertices}")
+    markers = None
+    if args.markers:
+        from armature.skeleton.markers import load_markers
+
+        markers = load_markers(args.markers)
     res = build_skeleton(args.mesh, up=args.up, forward=args.forward, part=args.part,
-                         target_vertices=args.target_vertices, naming=args.naming)
+                         target_vertices=args.target_vertices, naming=args.naming,
+                         markers=markers)
     write_bvh(res.motion, args.output)
     if args.report:
         with atomic_output(args.report) as f:

@@ -14,7 +14,9 @@ from typing import Any
 import numpy as np
 
 from armature.errors import ArmatureError, NotHumanError
+from armature.skeleton.frame import ALIGNED_ASYMMETRY, decide_facing, surface_frame
 from armature.skeleton.graph import build_tree, graft_missing_head, surface_radius
+from armature.skeleton.markers import apply_markers, sides_flipped
 from armature.skeleton.naming import joint_name
 from armature.skeleton.placement import END_SITES, JOINTS, PARENTS, place_joints, sample_surface
 from armature.skeleton.recognize import parse_axis, recognize
@@ -28,6 +30,9 @@ Progress = Callable[[str, float], Any]
 #: survivors to the tree pruning (protrusion beyond the junction) and to the body
 #: recognizer, which tries every choice of five and leaves out ears, horns or a weapon.
 PRUNE_FACTOR = 1.0
+#: Below this cue agreement (armature.skeleton.frame) a direction is reported as uncertain
+#: in the report's ``warnings``.
+LOW_CONFIDENCE = 0.5
 
 
 @dataclass
@@ -61,7 +66,7 @@ def _axis_arg(spec, what: str) -> np.ndarray | None:
 
 
 def skeleton_from_curve(mesh, curve, *, up="auto", forward="auto", naming="biovision",
-                        progress: Progress | None = None,
+                        markers: dict | None = None, progress: Progress | None = None,
                         _timings: dict | None = None) -> SkeletonResult:
     """The 17-joint skeleton of ``mesh`` (``.vertices`` (V, 3), ``.faces`` (F, 3)) from its
     curve skeleton ``curve`` (``.nodes`` (N, 3), ``.edges`` (E, 2), ``.vertex_node`` (V,)
@@ -74,7 +79,9 @@ def skeleton_from_curve(mesh, curve, *, up="auto", forward="auto", naming="biovi
     (armature.skeleton.recognize) and the joints placed (armature.skeleton.placement).
 
     up / forward: ``"auto"`` or an axis ``"+x" … "-z"`` to force it. naming:
-    ``"biovision"`` or ``"mixamo"``. Raises NotHumanError when the curve skeleton is not a
+    ``"biovision"`` or ``"mixamo"``. markers: parsed user markers
+    (:func:`armature.skeleton.markers.parse_markers`): the marked joints snap to them and
+    left/right markers settle the facing. Raises NotHumanError when the curve skeleton is not a
     recognizable human (the message says what was found).
     """
     from armature.bvh import bone_lengths, rest_motion, skeleton_from_positions
@@ -106,13 +113,59 @@ def skeleton_from_curve(mesh, curve, *, up="auto", forward="auto", naming="biovi
     if progress:
         progress("recognizing the body", 0.85)
     samples = sample_surface(V, F, min(20000, 4 * len(V)), seed=0)
-    radius = surface_radius(nodes, np.vstack([V, samples]))
-    tree, body, found = _recognize_tree(nodes, edges, radius, V, vnode, up_v, fw_v)
+    surface = np.vstack([V, samples])
+    radius = surface_radius(nodes, surface)
+    frame = surface_frame(surface, up=up_v, vertices=V, faces=F)
+    aligned = frame.lateral_asymmetry <= ALIGNED_ASYMMETRY
+    if up_v is not None:
+        up_use, up_src = up_v, "forced"
+    elif aligned and not frame.up_contested:
+        up_use, up_src = frame.up, "surface cues"
+    else:  # rotated off the axes, or the cues read the file upside down: up from the
+        # curve skeleton (feet to head), the surface cues read again in its frame
+        up_use, up_src = None, ""
+    tree, body, found = _recognize_tree(nodes, edges, radius, V, vnode, up_use, fw_v,
+                                        up_src)
+    if up_use is None:
+        frame = surface_frame(surface, up=body.up, lateral=body.left, vertices=V, faces=F)
+    warnings: list[str] = []
+    if up_v is None and up_use is None and aligned:
+        warnings.append("the surface cues and the file's convention disagree on up; "
+                        f"the curve skeleton's {body.up_axis or 'reading'} was used: pass "
+                        "--up to force it")
+    elif up_v is None and aligned and frame.up_confidence < LOW_CONFIDENCE:
+        warnings.append(f"up axis {frame.up_axis} is uncertain (cue agreement "
+                        f"{frame.up_confidence:.2f}); pass --up to force it")
+    if fw_v is None:
+        facing = decide_facing(frame, body.forward, body.forward_source)
+        if float(np.dot(facing.forward, body.forward)) < 0.99 or \
+                body.forward_source in ("convention", "knees"):
+            # the surface cues outvote the curve skeleton's facing (a fused or lost leg
+            # turns its feet cue backwards): read left and right again for that facing
+            body = recognize(tree, V, vnode, up=body.up, forward=facing.forward,
+                             up_source=body.up_source,
+                             forward_source=f"cues ({facing.source})")
+        if facing.confidence < LOW_CONFIDENCE:
+            warnings.append(f"facing {facing.axis} is uncertain (cue agreement "
+                            f"{facing.confidence:.2f}): left and right may be swapped; "
+                            "pass --forward to force it")
+        fw_conf, fw_cues = facing.confidence, [c.as_dict() for c in facing.cues]
+        flipped = sides_flipped(markers, V.mean(0), body.left) if markers else None
+        if flipped is not None:
+            fw_cues.append({"cue": "markers", "vote": -1.0 if flipped else 1.0,
+                            "weight": float("inf"), "value": 0.0})
+            if flipped:  # the user's left/right markers overrule every cue
+                body = recognize(tree, V, vnode, up=body.up, forward=-body.forward,
+                                 up_source=body.up_source, forward_source="markers")
+                warnings[:] = [w for w in warnings if not w.startswith("facing")]
+    else:
+        fw_conf, fw_cues = 1.0, [{"cue": "forced", "vote": 1.0, "weight": 1.0, "value": 0.0}]
     t1 = time.perf_counter()
     timings["recognize_s"] = round(t1 - t0, 4)
     if progress:
         progress("placing joints", 0.9)
     joints, ends = place_joints(tree, body, V, F, vnode)
+    marked = apply_markers(joints, markers, body.up) if markers else []
     t2 = time.perf_counter()
     timings["place_joints_s"] = round(t2 - t1, 4)
 
@@ -137,9 +190,17 @@ def skeleton_from_curve(mesh, curve, *, up="auto", forward="auto", naming="biovi
         "bone_lengths": {JOINTS[i]: float(lengths[skel.index(names[i])])
                          for i in range(len(JOINTS)) if parents[i] >= 0},
         "up": {"vector": [float(x) for x in body.up], "axis": body.up_axis,
-               "source": body.up_source},
+               "source": body.up_source,
+               # not aligned with an axis: up read from the curve skeleton alone
+               "confidence": (1.0 if up_v is not None else
+                              round(frame.up_confidence, 3) if up_use is not None else None),
+               "cues": [c.as_dict() for c in frame.cues["up"]]},
         "forward": {"vector": [float(x) for x in body.forward], "axis": body.forward_axis,
-                    "source": body.forward_source},
+                    "source": body.forward_source, "confidence": round(fw_conf, 3),
+                    "cues": fw_cues},
+        "lateral_asymmetry_pct": round(frame.lateral_asymmetry, 3),
+        "warnings": warnings,
+        "markers": marked,
         "left": [float(x) for x in body.left],
         "recognition": {
             "extremities_found": int(found),
@@ -165,7 +226,7 @@ def skeleton_from_curve(mesh, curve, *, up="auto", forward="auto", naming="biovi
 MAX_LOOP_OPENINGS = 64
 
 
-def _recognize_tree(nodes, edges, radius, V, vnode, up_v, fw_v):
+def _recognize_tree(nodes, edges, radius, V, vnode, up_v, fw_v, up_source="forced"):
     """Tree, recognized body and extremity count (before a head graft) of a curve
     skeleton.
 
@@ -186,7 +247,8 @@ def _recognize_tree(nodes, edges, radius, V, vnode, up_v, fw_v):
         tree = build_tree(nodes, edges, radius, points=V, vertex_node=vnode, drop_edges=drop)
         found = len(tree.leaves)
         tree = graft_missing_head(tree, V, vnode)
-        return tree, recognize(tree, V, vnode, up=up_v, forward=fw_v), found
+        return tree, recognize(tree, V, vnode, up=up_v, forward=fw_v,
+                               up_source=up_source), found
 
     # not a human with the first opening: refused (trying the others made a "human" out of
     # a robot whose limbs are several touching pieces)
@@ -223,11 +285,13 @@ def _plain(d: dict) -> dict:
 
 
 def build_skeleton(path, *, up="auto", forward="auto", part=None, target_vertices=5000,
-                   naming="biovision", progress: Progress | None = None,
+                   naming="biovision", markers: dict | None = None,
+                   progress: Progress | None = None,
                    **limits) -> SkeletonResult:
     """Load the mesh at ``path`` (optionally one ``part``), compute its curve skeleton
     (``target_vertices`` for the contraction proxy) and build the 17-joint skeleton.
 
+    ``markers``: parsed user markers (see :func:`skeleton_from_curve`).
     ``progress(stage, fraction)`` is called as the stages advance (fraction in [0, 1]).
     ``limits``: ``max_vertices`` / ``max_faces`` / ``max_bytes`` for
     :func:`armature.mesh.load_mesh` (LimitExceededError above them, before any heavy work).
@@ -260,7 +324,7 @@ def build_skeleton(path, *, up="auto", forward="auto", part=None, target_vertice
     timings["curve_skeleton_s"] = round(time.perf_counter() - t1, 4)
     try:
         res = skeleton_from_curve(mesh, curve, up=up, forward=forward, naming=naming,
-                                  progress=progress, _timings=timings)
+                                  markers=markers, progress=progress, _timings=timings)
     except NotHumanError as e:
         raise NotHumanError(f"{path}: {e}") from None
     res.report["timings"]["total_s"] = round(time.perf_counter() - t0, 4)

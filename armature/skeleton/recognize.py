@@ -46,6 +46,9 @@ AXES = {"+x": (1, 0, 0), "-x": (-1, 0, 0), "+y": (0, 1, 0), "-y": (0, -1, 0),
         "+z": (0, 0, 1), "-z": (0, 0, -1)}
 SNAP_DEGREES = 15.0
 MAX_COST = 12.0  # above this the best naming is too far from human proportions
+#: With a known up, the pelvis→neck line of a standing body is within 60° of it (real
+#: characters: under 15°; relaxed stances lean a little more).
+UPRIGHT_COS = float(np.cos(np.radians(60.0)))
 
 
 @dataclass
@@ -184,12 +187,15 @@ def _naming_cost(f: dict[str, float]) -> tuple[float, str | None]:
 
 
 def recognize(tree: Tree, points: np.ndarray, vertex_node: np.ndarray, *,
-              up: np.ndarray | None = None, forward: np.ndarray | None = None) -> Body:
+              up: np.ndarray | None = None, forward: np.ndarray | None = None,
+              up_source: str = "forced", forward_source: str = "forced") -> Body:
     """Name the extremities of ``tree`` and find up/forward/left.
 
     points (V, 3) are the input mesh vertices and vertex_node (V,) their curve-skeleton
     node (used for the facing). ``up`` / ``forward`` force those directions (unit vectors
-    in mesh coordinates). Raises NotHumanError naming what was found.
+    in mesh coordinates; ``up_source`` / ``forward_source`` say where they came from, for
+    the report); a known up also rules out namings whose torso does not stand along it.
+    Raises NotHumanError naming what was found.
     """
     leaves = [int(x) for x in tree.leaves]
     k = len(leaves)
@@ -221,6 +227,14 @@ def recognize(tree: Tree, points: np.ndarray, vertex_node: np.ndarray, *,
                 if along > -0.5:
                     reason = reason or "its legs do not continue its torso"
                 cost += (max(0.0, along + 0.8) / 0.3) ** 2
+                # with a known up (forced, or read from the surface: armature.skeleton.frame)
+                # the torso must stand: a bunny's ears read as legs put its feet above
+                # its head
+                if up is not None:
+                    rise = float(np.dot(axis, up))
+                    if rise < UPRIGHT_COS:
+                        reason = reason or "its head is not above its feet"
+                    cost += (max(0.0, 0.9 - rise) / 0.2) ** 2
                 # both legs leave the pelvis the same way (a quadruped read with its neck
                 # as a leg fails here)
                 legs = [_unit(tree.nodes[leaves[x]] - tree.nodes[pelvis]) for x in (c, d)]
@@ -282,7 +296,7 @@ def recognize(tree: Tree, points: np.ndarray, vertex_node: np.ndarray, *,
 
     # --- up ------------------------------------------------------------------------------
     if up is not None:
-        up_v, up_name, up_source = _unit(np.asarray(up, float)), axis_name(up), "forced"
+        up_v, up_name, up_source = _unit(np.asarray(up, float)), axis_name(up), up_source
     else:
         raw = _unit(head_tip - feet_mid)
         up_source = "feet to head"
@@ -300,7 +314,7 @@ def recognize(tree: Tree, points: np.ndarray, vertex_node: np.ndarray, *,
         fw = np.asarray(forward, float) - np.dot(forward, up_v) * up_v
         if np.linalg.norm(fw) < 1e-6:
             raise NotHumanError("the forced forward axis is parallel to the up axis")
-        fw, fw_source = _unit(fw), "forced"
+        fw, fw_source = _unit(fw), forward_source
     else:
         # a head branch reaching far out in front of the neck (a trunk, a snout) faces
         # the way the character does; a human head tip sits above its neck
