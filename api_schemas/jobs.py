@@ -58,6 +58,9 @@ class SkeletonParams(BaseModel):
     target_vertices: int = Field(5000, ge=500, le=200_000,
                                  description="vertex budget of the contraction proxy")
     naming: Literal["biovision", "mixamo"] = "biovision"
+    markers: dict[str, list[float]] | None = Field(
+        None, description="marker name (normalized: chin, groin, leftwrist, … or a joint "
+                          "name) → [x, y, z] in mesh coordinates")
 
 
 class MotionParams(BaseModel):

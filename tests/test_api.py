@@ -391,3 +391,14 @@ def test_malformed_multipart_is_a_documented_400_problem(client):
         assert_problem(r, 400)
         spec = client.get("/openapi.json").json()
         assert "400" in spec["paths"][path]["post"]["responses"]
+
+
+def test_skeleton_markers_reach_the_job_and_bad_markers_are_422(client):
+    mesh = {"mesh": ("m.obj", b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")}
+    r = client.post("/v1/skeletons", files=mesh,
+                    data={"markers": '{"chin": [0, 1.5, 0.05], "left_wrist": [0.7, 1.4, 0]}'})
+    assert r.status_code == 202, r.text
+    assert r.json()["parameters"]["markers"] == {"chin": [0, 1.5, 0.05],
+                                                 "leftwrist": [0.7, 1.4, 0]}
+    for bad in ('{"nose": [0, 0, 0]}', '{"chin": [0, 1]}', "[1, 2, 3]", "{not json"):
+        assert_problem(client.post("/v1/skeletons", files=mesh, data={"markers": bad}), 422)

@@ -31,12 +31,15 @@ def _write_json(path: Path, data) -> Path:
 def run_skeleton(path: Path, params: dict, workdir: Path, progress: Progress):
     from armature.bvh import write_bvh
     from armature.skeleton import build_skeleton
+    from armature.skeleton.markers import parse_markers
 
     t0 = time.perf_counter()
+    markers = params.get("markers")
     res = build_skeleton(path, up=params.get("up", "auto"), forward=params.get("forward", "auto"),
                          part=params.get("part"),
                          target_vertices=int(params.get("target_vertices", 5000)),
                          naming=params.get("naming", "biovision"), progress=progress,
+                         markers=parse_markers(markers, "markers") if markers else None,
                          **params.get("_limits", {}))
     t_build = time.perf_counter() - t0
     progress("writing", 0.97)
@@ -61,6 +64,7 @@ def run_skeleton(path: Path, params: dict, workdir: Path, progress: Progress):
     arts["report.json"] = _write_json(workdir / "report.json", report)
     summary = {
         "up": report.get("up"), "forward": report.get("forward"),
+        "warnings": report.get("warnings", []), "markers": report.get("markers", []),
         "joints": len(res.skeleton.names), "joint_names": list(res.skeleton.names),
         "timings": report.get("timings"), "seconds": round(t_build, 3),
     }

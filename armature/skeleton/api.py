@@ -133,9 +133,6 @@ def skeleton_from_curve(mesh, curve, *, up="auto", forward="auto", naming="biovi
         warnings.append("the surface cues and the file's convention disagree on up; "
                         f"the curve skeleton's {body.up_axis or 'reading'} was used: pass "
                         "--up to force it")
-    elif up_v is None and aligned and frame.up_confidence < LOW_CONFIDENCE:
-        warnings.append(f"up axis {frame.up_axis} is uncertain (cue agreement "
-                        f"{frame.up_confidence:.2f}); pass --up to force it")
     if fw_v is None:
         facing = decide_facing(frame, body.forward, body.forward_source)
         if float(np.dot(facing.forward, body.forward)) < 0.99 or \

@@ -23,8 +23,8 @@ Cues, each a :class:`Cue` with a signed vote and a weight:
   surface lies on average ahead of the neck's) and the file **convention** (glTF
   characters face +Z, Blender's Z-up ones -Y).
 
-Votes are combined by weight; ``confidence`` is the weighted agreement (1 = every cue
-agrees, 0 = they cancel out).
+Votes are combined by weight; ``confidence`` is the weighted vote over the total weight
+(1 = every cue agrees at full strength; 0 = they cancel out or read nothing).
 """
 
 from __future__ import annotations
@@ -253,9 +253,11 @@ def _up_sign(up: np.ndarray, cues: list[Cue]) -> tuple[float, bool]:
 
 
 def _combine(cues: list[Cue]) -> tuple[float, float]:
-    """(signed weighted vote, agreement in [0, 1])."""
+    """(signed weighted vote, confidence in [0, 1]): the weighted vote over the weight of
+    every cue, so that cues which disagree or cannot read anything (a vote of 0) both
+    lower it — one weak cue alone is not confidence."""
     s = sum(c.vote * c.weight for c in cues)
-    tot = sum(abs(c.vote) * c.weight for c in cues)
+    tot = sum(c.weight for c in cues)
     return s, (abs(s) / tot if tot > 0 else 0.0)
 
 

@@ -10,7 +10,7 @@ from sqlalchemy.orm import Session
 from api_schemas.jobs import Axis, JobKind, JobOut, SkeletonParams
 from app.api import jobviews
 from app.api.deps import api_key_dep, celery_dep, session_dep, settings_dep, storage_dep
-from app.problems import problem_responses
+from app.problems import ProblemError, problem_responses
 
 router = APIRouter(prefix="/v1/skeletons", tags=["skeletons"], dependencies=[Depends(api_key_dep)])
 
@@ -34,15 +34,41 @@ def create_skeleton(
     part: Annotated[str | None, Form(max_length=200)] = None,
     target_vertices: Annotated[int, Form(ge=500, le=200_000)] = 5000,
     naming: Annotated[Literal["biovision", "mixamo"], Form()] = "biovision",
+    markers: Annotated[str | None, Form(
+        max_length=8192,
+        description="optional hints, JSON {name: [x, y, z]} in mesh coordinates: chin, "
+                    "groin, left_wrist, right_wrist, left_elbow, right_elbow, left_knee, "
+                    "right_knee or any canonical joint name; the marked joints snap to them",
+        examples=['{"chin": [0, 1.52, 0.05], "left_wrist": [0.71, 1.38, 0], '
+                  '"right_wrist": [-0.71, 1.38, 0]}'])] = None,
     force: Annotated[bool, Query(description="queue a new job even if an identical one exists")] = False,
     session: Session = Depends(session_dep), settings=Depends(settings_dep),
     storage=Depends(storage_dep), celery=Depends(celery_dep),
 ):
     params = SkeletonParams(up=up, forward=forward, part=part or None,
-                            target_vertices=target_vertices, naming=naming)
+                            target_vertices=target_vertices, naming=naming,
+                            markers=_markers(markers))
     return jobviews.submit(request, kind=JobKind.skeleton, upload=mesh, field="mesh",
                            allowed=MESH_TYPES, params=params, force=force, session=session,
                            settings=settings, storage=storage, celery=celery)
+
+
+def _markers(text: str | None) -> dict[str, list[float]] | None:
+    """The ``markers`` form field, checked like the CLI's --markers file (422 otherwise)."""
+    if not text or not text.strip():
+        return None
+    import json
+
+    from armature.errors import ArmatureError
+    from armature.skeleton.markers import parse_markers
+
+    try:
+        parsed = parse_markers(json.loads(text), "markers")
+    except (ValueError, RecursionError):  # JSONDecodeError is a ValueError
+        raise ProblemError(422, "markers: not valid JSON", title="Invalid request") from None
+    except ArmatureError as e:
+        raise ProblemError(422, str(e), title="Invalid request") from None
+    return {name: [float(x) for x in p] for name, p in parsed.values()}
 
 
 @router.get("/{job_id}", response_model=JobOut, responses=problem_responses(404))

@@ -1,0 +1,164 @@
+"""Facing/up from surface cues, confidence and warnings, and user markers (issue 12)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from armature.errors import InputFormatError
+from armature.skeleton import JOINTS, skeleton_from_curve
+from armature.skeleton.frame import decide_facing, surface_frame
+from armature.skeleton.markers import parse_markers
+from armature.skeleton.placement import sample_surface
+from armature.synthetic.mannequin import make_mannequin, transform
+from tests.test_skeleton_synth import bone_curve
+
+LIMBS = [j for j in JOINTS if j.startswith(("Left", "Right"))]
+
+
+def swap(name: str) -> str:
+    if name.startswith("Left"):
+        return "Right" + name[4:]
+    if name.startswith("Right"):
+        return "Left" + name[5:]
+    return name
+
+
+@pytest.fixture(scope="module")
+def mannequin():
+    return make_mannequin("a")
+
+
+def frame_of(m):
+    V, F = np.asarray(m.vertices), np.asarray(m.faces)
+    return surface_frame(np.vstack([V, sample_surface(V, F, 20000)]), vertices=V, faces=F)
+
+
+@pytest.mark.parametrize("angles,up,forward", [
+    ((0, 0, 0), "+y", "+z"), ((90, 0, 0), "+z", "-y"), ((0, 180, 0), "+y", "-z"),
+    ((0, 90, 0), "+y", "+x"), ((-90, 0, 0), "-z", "+y"),
+])
+def test_surface_frame_of_an_axis_aligned_character(mannequin, angles, up, forward):
+    """Up and facing from the surface alone, in every axis-aligned orientation; every
+    cue is reported with its vote."""
+    m = transform(mannequin, rotation=Rotation.from_euler("xyz", angles, degrees=True))
+    fr = frame_of(m)
+    assert (fr.up_axis, fr.forward_axis) == (up, forward)
+    assert fr.lateral_asymmetry < 1.5
+    toes = next(c for c in fr.cues["forward"] if c.name == "toes")
+    assert toes.vote > 0.5 and fr.forward_confidence > 0.5
+
+
+def test_curve_skeleton_facing_is_one_vote(mannequin):
+    fr = frame_of(mannequin)
+    agree = decide_facing(fr, np.array([0.0, 0.0, 1.0]), "feet")
+    assert agree.axis == "+z" and agree.confidence > 0.8
+    # a broken curve skeleton whose feet point backwards is outvoted by the surface
+    against = decide_facing(fr, np.array([0.0, 0.0, -1.0]), "feet")
+    assert against.axis == "+z" and against.confidence < agree.confidence
+    assert any(c.name.startswith("curve skeleton") and c.vote < 0 for c in against.cues)
+
+
+def test_mirrored_copy_gives_mirrored_joints(mannequin):
+    """A mirror image of a character (x → -x) is the same body with left and right
+    exchanged: its joints are the mirrored ground truth with Left and Right swapped
+    (the character's own left), never the plain mirror of the original's names."""
+    M = np.diag([-1.0, 1.0, 1.0])
+    V = mannequin.vertices @ M
+    F = mannequin.faces[:, ::-1]
+    J = {swap(k): v @ M for k, v in mannequin.joints.items()}
+    mirrored = SimpleNamespace(vertices=V, faces=F)
+    b = skeleton_from_curve(mirrored, bone_curve(J, V, mannequin.height))
+    assert b.report["forward"]["axis"] == "+z"
+    h = mannequin.height
+    err = {j: np.linalg.norm(b.joints[j] - J[j]) / h for j in JOINTS}
+    assert np.mean([err[j] for j in LIMBS]) < 0.025, err
+    for j in LIMBS:
+        if not j.endswith("Hip"):
+            assert err[j] < np.linalg.norm(b.joints[j] - J[swap(j)]) / h, j
+
+
+def test_ambiguous_facing_has_low_confidence_and_a_warning(mannequin):
+    """No toes, no heels, no face and no file convention (the character faces +X): the
+    facing cannot be read, and the report says so instead of guessing silently."""
+    m = transform(mannequin, rotation=Rotation.from_euler("y", 90, degrees=True))
+    V = m.vertices.copy()
+    # cut the feet back to the shins' depth: no toe sticks out either way
+    for side in ("Left", "Right"):
+        ankle = m.joints[f"{side}Ankle"]
+        low = V[:, 1] < ankle[1] + 0.05 * m.height
+        near = low & (np.abs(V[:, 2] - ankle[2]) < 0.08 * m.height)
+        V[near, 0] = ankle[0] + np.clip(V[near, 0] - ankle[0], -0.01, 0.01) * m.height
+    flat = SimpleNamespace(vertices=V, faces=m.faces)
+    res = skeleton_from_curve(flat, bone_curve(m.joints, V, m.height))
+    fw = res.report["forward"]
+    assert fw["confidence"] < 0.5, fw
+    assert any("facing" in w and "uncertain" in w for w in res.report["warnings"])
+
+
+# --- markers -------------------------------------------------------------------------
+
+def test_parse_markers_names_and_errors():
+    got = parse_markers({"Chin": [0, 1.5, 0], "left-wrist": [0.7, 1.4, 0],
+                         "RightAnkle": [-0.1, 0.05, 0]})
+    assert set(got) == {"Neck", "LeftWrist", "RightAnkle"}
+    for bad, msg in [({"nose": [0, 0, 0]}, "unknown marker"),
+                     ({"chin": [0, 0]}, "three finite numbers"),
+                     ({"chin": [0, float("nan"), 0]}, "three finite numbers"),
+                     ({"chin": [0, True, 0]}, "three finite numbers"),
+                     ({"left_wrist": [0, 0, 0], "LeftWrist": [1, 1, 1]}, "both place"),
+                     ([1, 2, 3], "JSON object")]:
+        with pytest.raises(InputFormatError, match=msg):
+            parse_markers(bad, "m.json")
+
+
+def test_markers_snap_joints_and_settle_the_facing(mannequin):
+    m = mannequin
+    curve = bone_curve(m.joints, m.vertices, m.height)
+    base = skeleton_from_curve(m, curve)
+    target = m.joints["LeftElbow"] + np.array([0.0, 0.03, 0.01])
+    chin_y = float(m.joints["Neck"][1] + 0.02)
+    res = skeleton_from_curve(m, curve, markers=parse_markers(
+        {"left_elbow": target.tolist(), "chin": [5.0, chin_y, 5.0]}))
+    assert np.allclose(res.joints["LeftElbow"], target)
+    # the chin gives the neck its height only
+    assert res.joints["Neck"][1] == pytest.approx(chin_y)
+    assert np.allclose(res.joints["Neck"][[0, 2]], base.joints["Neck"][[0, 2]])
+    assert set(res.report["markers"]) == {"LeftElbow", "Neck"}
+    # markers naming the wrists on the other sides: the user says it faces -Z
+    swapped = parse_markers({"left_wrist": m.joints["RightWrist"].tolist(),
+                             "right_wrist": m.joints["LeftWrist"].tolist()})
+    res = skeleton_from_curve(m, curve, markers=swapped)
+    assert res.report["forward"]["axis"] == "-z"
+    assert res.joints["LeftShoulder"][0] < 0 < res.joints["RightShoulder"][0]
+
+
+def test_cli_markers(tmp_path, mannequin):
+    mesh = tmp_path / "m.ply"
+    import trimesh
+
+    trimesh.Trimesh(mannequin.vertices, mannequin.faces, process=False).export(mesh)
+    target = (mannequin.joints["RightKnee"] + [0.0, 0.02, 0.0]).tolist()
+    mk = tmp_path / "markers.json"
+    mk.write_text(json.dumps({"right_knee": target}))
+    out, rep = tmp_path / "s.bvh", tmp_path / "r.json"
+    cmd = [sys.executable, "-c", "import sys; from armature.cli import main; sys.exit(main())", "skeleton", str(mesh), "-o", str(out),
+           "--report", str(rep), "--markers", str(mk)]
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    r = json.loads(rep.read_text())
+    assert np.allclose(r["joints"]["RightKnee"], target)
+    assert r["markers"] == ["RightKnee"]
+    assert {"confidence", "cues"} <= set(r["forward"]) and "warnings" in r
+    # a bad markers file: one line, exit 2, no output
+    mk.write_text('{"elbow": [0, 0, 0]}')
+    out.unlink()
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert p.returncode == 2 and "unknown marker 'elbow'" in p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1 and not out.exists()
