@@ -19,7 +19,8 @@ from armature.skeleton.graph import build_tree, graft_missing_head, surface_radi
 from armature.skeleton.markers import apply_markers, sides_flipped
 from armature.skeleton.naming import joint_name
 from armature.skeleton.placement import END_SITES, JOINTS, PARENTS, place_joints, sample_surface
-from armature.skeleton.recognize import parse_axis, recognize
+from armature.skeleton.recognize import axis_name, parse_axis, recognize
+from armature.skeleton.slices import read_joints
 
 Progress = Callable[[str, float], Any]
 
@@ -33,6 +34,13 @@ PRUNE_FACTOR = 1.0
 #: Below this cue agreement (armature.skeleton.frame) a direction is reported as uncertain
 #: in the report's ``warnings``.
 LOW_CONFIDENCE = 0.5
+#: When the curve skeleton's limb joints are on average this far (fraction of the height)
+#: from the surface reading's, the curve skeleton was misread (hair buns or boots taken
+#: for limbs): the surface reading is used. Measured on the development set: 1.6-7.4 %
+#: on the characters the curve skeleton reads right, 43 % on one it misreads; the
+#: elephant (trunk and ears, not a human body plan for the surface reading) 20 %.
+DISAGREE = 0.25
+LIMB_JOINTS = [j for j in JOINTS if j.startswith(("Left", "Right"))]
 
 
 @dataclass
@@ -124,19 +132,26 @@ def skeleton_from_curve(mesh, curve, *, up="auto", forward="auto", naming="biovi
     else:  # rotated off the axes, or the cues read the file upside down: up from the
         # curve skeleton (feet to head), the surface cues read again in its frame
         up_use, up_src = None, ""
-    tree, body, found = _recognize_tree(nodes, edges, radius, V, vnode, up_use, fw_v,
-                                        up_src)
-    if up_use is None:
-        frame = surface_frame(surface, up=body.up, lateral=body.left, vertices=V, faces=F)
     warnings: list[str] = []
-    if up_v is None and up_use is None and aligned:
-        warnings.append("the surface cues and the file's convention disagree on up; "
-                        f"the curve skeleton's {body.up_axis or 'reading'} was used: pass "
-                        "--up to force it")
+    curve_error = None
+    try:
+        tree, body, found = _recognize_tree(nodes, edges, radius, V, vnode, up_use, fw_v,
+                                            up_src)
+    except NotHumanError as e:
+        if up_use is None:  # no frame to read the surface in either
+            raise
+        curve_error, tree, body, found = e, None, None, 0
+    if body is not None and up_use is None:
+        frame = surface_frame(surface, up=body.up, lateral=body.left, vertices=V, faces=F)
+        if up_v is None and aligned:
+            warnings.append("the surface cues and the file's convention disagree on up; "
+                            f"the curve skeleton's {body.up_axis or 'reading'} was used: "
+                            "pass --up to force it")
     if fw_v is None:
-        facing = decide_facing(frame, body.forward, body.forward_source)
-        if float(np.dot(facing.forward, body.forward)) < 0.99 or \
-                body.forward_source in ("convention", "knees"):
+        facing = decide_facing(frame, body.forward if body else None,
+                               body.forward_source if body else "")
+        if body is not None and (float(np.dot(facing.forward, body.forward)) < 0.99 or
+                                 body.forward_source in ("convention", "knees")):
             # the surface cues outvote the curve skeleton's facing (a fused or lost leg
             # turns its feet cue backwards): read left and right again for that facing
             body = recognize(tree, V, vnode, up=body.up, forward=facing.forward,
@@ -147,22 +162,63 @@ def skeleton_from_curve(mesh, curve, *, up="auto", forward="auto", naming="biovi
                             f"{facing.confidence:.2f}): left and right may be swapped; "
                             "pass --forward to force it")
         fw_conf, fw_cues = facing.confidence, [c.as_dict() for c in facing.cues]
-        flipped = sides_flipped(markers, V.mean(0), body.left) if markers else None
+        fw_vec = body.forward if body is not None else facing.forward
+        up_vec = body.up if body is not None else up_use
+        flipped = sides_flipped(markers, V.mean(0), np.cross(up_vec, fw_vec)) \
+            if markers else None
         if flipped is not None:
             fw_cues.append({"cue": "markers", "vote": -1.0 if flipped else 1.0,
                             "weight": float("inf"), "value": 0.0})
             if flipped:  # the user's left/right markers overrule every cue
-                body = recognize(tree, V, vnode, up=body.up, forward=-body.forward,
-                                 up_source=body.up_source, forward_source="markers")
+                fw_vec = -fw_vec
+                if body is not None:
+                    body = recognize(tree, V, vnode, up=body.up, forward=fw_vec,
+                                     up_source=body.up_source, forward_source="markers")
                 warnings[:] = [w for w in warnings if not w.startswith("facing")]
+        fw_src = body.forward_source if body is not None else f"cues ({facing.source})"
     else:
         fw_conf, fw_cues = 1.0, [{"cue": "forced", "vote": 1.0, "weight": 1.0, "value": 0.0}]
+        up_vec = body.up if body is not None else up_use
+        fw_vec = body.forward if body is not None else fw_v - np.dot(fw_v, up_vec) * up_vec
+        fw_src = "forced"
     t1 = time.perf_counter()
     timings["recognize_s"] = round(t1 - t0, 4)
     if progress:
         progress("placing joints", 0.9)
-    joints, ends = place_joints(tree, body, V, F, vnode)
-    marked = apply_markers(joints, markers, body.up) if markers else []
+    # the second reading, straight from the surface (armature.skeleton.slices): the
+    # fallback when the curve skeleton is not read as a human, and a cross-check of it
+    reading, slice_error = None, None
+    if up_use is not None:
+        try:
+            reading = read_joints(surface, up_vec, fw_vec)
+        except NotHumanError as e:
+            slice_error = e
+    method = "curve skeleton"
+    disagreement = None
+    if body is not None:
+        joints, ends = place_joints(tree, body, V, F, vnode)
+        if reading is not None:
+            h = float(np.ptp(surface @ up_vec))
+            disagreement = float(np.mean([np.linalg.norm(joints[j] - reading.joints[j])
+                                          for j in LIMB_JOINTS]) / h)
+            if disagreement > DISAGREE:
+                method = "surface slices"
+                warnings.append(f"the curve skeleton's reading is {100 * disagreement:.0f} % "
+                                "of the height away from the surface's: the surface's was "
+                                "used; check the joints or pass --markers")
+    elif reading is not None:
+        method = "surface slices"
+        warnings.append(f"the curve skeleton was not read as a human ({curve_error}); the "
+                        "joints were read from the surface alone (less precise): check them "
+                        "or pass --markers")
+    else:
+        raise curve_error if slice_error is None else NotHumanError(
+            f"{curve_error}; the surface reading found {str(slice_error).split(': ', 1)[-1]}")
+    if method == "surface slices":
+        joints = {j: np.asarray(reading.joints[j], float) for j in JOINTS}
+        ends = {j: np.asarray(reading.end_sites[site], float)
+                for j, site in END_SITES.items()}
+    marked = apply_markers(joints, markers, up_vec) if markers else []
     t2 = time.perf_counter()
     timings["place_joints_s"] = round(t2 - t1, 4)
 
@@ -176,7 +232,7 @@ def skeleton_from_curve(mesh, curve, *, up="auto", forward="auto", naming="biovi
     timings["assemble_s"] = round(time.perf_counter() - t2, 4)
 
     lengths = bone_lengths(skel)
-    height = float(np.ptp(V @ body.up))
+    height = float(np.ptp(V @ up_vec))
     end_points = {END_SITES[j]: ends[j] for j in END_SITES}
     report = {
         "units": "mesh units (the input's own)",
@@ -186,20 +242,21 @@ def skeleton_from_curve(mesh, curve, *, up="auto", forward="auto", naming="biovi
         "end_sites": {k: [float(x) for x in v] for k, v in end_points.items()},
         "bone_lengths": {JOINTS[i]: float(lengths[skel.index(names[i])])
                          for i in range(len(JOINTS)) if parents[i] >= 0},
-        "up": {"vector": [float(x) for x in body.up], "axis": body.up_axis,
-               "source": body.up_source,
+        "method": method,
+        "up": {"vector": [float(x) for x in up_vec], "axis": axis_name(up_vec),
+               "source": body.up_source if body is not None else up_src,
                # not aligned with an axis: up read from the curve skeleton alone
                "confidence": (1.0 if up_v is not None else
                               round(frame.up_confidence, 3) if up_use is not None else None),
                "cues": [c.as_dict() for c in frame.cues["up"]]},
-        "forward": {"vector": [float(x) for x in body.forward], "axis": body.forward_axis,
-                    "source": body.forward_source, "confidence": round(fw_conf, 3),
+        "forward": {"vector": [float(x) for x in fw_vec], "axis": axis_name(fw_vec),
+                    "source": fw_src, "confidence": round(fw_conf, 3),
                     "cues": fw_cues},
         "lateral_asymmetry_pct": round(frame.lateral_asymmetry, 3),
         "warnings": warnings,
         "markers": marked,
-        "left": [float(x) for x in body.left],
-        "recognition": {
+        "left": [float(x) for x in np.cross(up_vec, fw_vec)],
+        "recognition": ({
             "extremities_found": int(found),
             "head_grafted": bool(len(tree.leaves) > found),
             "spurs_pruned": int(tree.pruned),
@@ -208,7 +265,11 @@ def skeleton_from_curve(mesh, curve, *, up="auto", forward="auto", naming="biovi
             "cost": float(body.cost),
             "ratios_to_leg": {k: round(float(body.features[k]), 4)
                               for k in ("head", "torso", "arm", "arm_asym", "leg_asym")},
-        },
+        } if body is not None else {"refused": str(curve_error)}),
+        "surface_reading": ({"disagreement_pct": None if disagreement is None
+                             else round(100 * disagreement, 2),
+                             **{k: round(float(v), 4) for k, v in reading.features.items()}}
+                            if reading is not None else {"refused": str(slice_error)}),
         "curve_skeleton": {"nodes": int(len(nodes)), "edges": int(len(edges)),
                            **_plain(getattr(curve, "stats", {}) or {})},
         "mesh": {"vertices": int(len(V)), "faces": int(len(F))},

@@ -52,9 +52,10 @@ TOES_DEAD, HEELS_DEAD = 0.0075, 0.01
 W_TOES, W_HEELS, W_FACE, W_CONVENTION = 3.0, 1.0, 0.5, 0.5
 #: The curve skeleton's own facing (armature.skeleton.recognize), by what it read: a head
 #: branch reaching far out in front of the neck (a trunk, a snout: more than 15 % of the
-#: height) is decisive; its feet weigh like the surface's heels; its knees and the
-#: convention little.
-W_CURVE = {"head branch": 6.0, "feet": 1.5, "knees": 0.5, "convention": 0.0}
+#: height) weighs as much as the toes (a misnamed chibi's ear or hair bun reaches out
+#: too, so it is not decisive); its feet a little more than the surface's heels; its
+#: knees little; its convention fallback nothing (the surface has its own).
+W_CURVE = {"head branch": 3.0, "feet": 1.5, "knees": 0.5, "convention": 0.0}
 W_ARMS, W_FEET, W_SOLES, W_UP_CONVENTION = 1.0, 1.0, 2.5, 1.5
 #: Slab (fraction of the height) at each end in which flat, level faces are measured for
 #: the soles cue.

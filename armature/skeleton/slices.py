@@ -1,0 +1,349 @@
+"""Joints of a standing character read straight from its surface, in its frame.
+
+The second method beside the curve skeleton (armature.skeleton.placement): it needs no
+connected, clean envelope, so it holds where the curve skeleton breaks — characters made
+of hundreds of rigid pieces, robes and dresses, 100-vertex low-poly bodies, chibis. It
+reads the body in the frame found by armature.skeleton.frame (``h`` height above the
+soles, ``x`` to the character's left of its centre line, ``z`` forward):
+
+- the **front silhouette** (every piece projected onto the frontal plane, so pieces that
+  overlap or float apart are one body): the crotch is where the gap between the legs
+  closes; the armpits are where the torso's silhouette widens suddenly as the arms join;
+  the neck is the narrowest row between the shoulders and the head top;
+- each **arm** from the surface outside the torso: its axis (principal direction), the
+  hand tip (the farthest point from the armpit), the wrist at the thinnest section of
+  the outer arm and the elbow between shoulder and wrist;
+- each **leg** from the surface below the crotch: the ankle at the top of the foot (where
+  the depth of the section drops from the foot's to the shin's), the knee halfway up, the
+  hip joint above the top of the thigh;
+- every joint's depth from the middle of the surface around it.
+
+Ratios below are anatomical proportions (Drillis & Contini segment lengths: upper arm
+0.186, forearm 0.146 of the height) or ranges measured on the 30 real characters of the
+development set; each constant says which.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from armature.errors import NotHumanError
+
+#: Rows of the front silhouette per character height (0.6 % of the height per pixel).
+ROWS = 160
+#: Elbow as a fraction of the shoulder→wrist distance (upper arm 0.186 / (0.186 + 0.146)
+#: of the height, Drillis & Contini).
+ELBOW_FRACTION = 0.56
+#: The wrist is looked for at the thinnest section between these fractions of the
+#: shoulder→hand-tip distance (the hand is 0.108 of the height, 25 % of the arm; cartoon
+#: fists up to 40 %).
+WRIST_SEARCH = (0.55, 0.88)
+#: Knee as a fraction of the ankle→hip height (thigh 0.245, shank 0.246 of the height).
+KNEE_FRACTION = 0.5
+#: Hip joints above the crotch, as a fraction of the crotch height (development set:
+#: 4-12 %; the femoral head sits above the crotch).
+HIP_ABOVE_CROTCH = 0.08
+#: Spine and Chest along Hips→Neck (development-set rigs: Spine 0.15-0.35, Chest 0.55-0.8).
+SPINE_FRACTION, CHEST_FRACTION = 0.25, 0.68
+#: The ankle sits this far down from the top of the foot slab, as a fraction of it.
+ANKLE_IN_FOOT = 0.7
+#: With no gap between the legs (a robe, a long dress), the crotch is taken at this
+#: fraction of the armpit height (development set: 0.55-0.72 on characters with legs).
+ROBE_CROTCH = 0.62
+#: A gap between the legs is a hem when the body just above it is wider than this times
+#: the legs' outer half-width just below (a pelvis is as wide as the legs under it).
+ROBE_FLARE = 1.3
+
+
+@dataclass
+class SliceReading:
+    """Joints (canonical name → (3,) mesh coordinates), end sites (HeadTop, LeftHandTip,
+    RightHandTip, LeftToeTip, RightToeTip) and what was read (heights in fractions of the
+    height, ``legs_apart``: a gap between the legs was seen)."""
+
+    joints: dict[str, np.ndarray]
+    end_sites: dict[str, np.ndarray]
+    features: dict[str, float]
+
+
+def _silhouette(x: np.ndarray, h: np.ndarray, height: float):
+    """Occupancy image of the front view: rows by height, columns by x, both ``px`` wide;
+    gaps of a pixel closed and holes filled. Returns (image, px, x0 column origin)."""
+    from scipy import ndimage
+
+    px = height / ROWS
+    xmin = x.min()
+    cols = int(np.ceil((x.max() - xmin) / px)) + 3
+    r = np.clip((h / px).astype(int), 0, ROWS)
+    c = np.clip(((x - xmin) / px).astype(int) + 1, 0, cols - 1)
+    img = np.zeros((ROWS + 1, cols), dtype=bool)
+    img[r, c] = True
+    img = ndimage.binary_closing(img, structure=np.ones((3, 3)), iterations=1) | img
+    img = ndimage.binary_fill_holes(img)
+    return img, px, xmin - px
+
+
+def _run_at(row: np.ndarray, col: int) -> tuple[int, int] | None:
+    """(first, last) column of the occupied run of ``row`` containing ``col``."""
+    if not row[col]:
+        return None
+    lo = col
+    while lo > 0 and row[lo - 1]:
+        lo -= 1
+    hi = col
+    while hi < len(row) - 1 and row[hi + 1]:
+        hi += 1
+    return lo, hi
+
+
+def _arm_region(img, px, x0, sgn, torso_hw, crotch_r, armpit_r):
+    """Pixels (rows, cols) of one arm in the front silhouette — the region outside the
+    torso's columns on that side, above the crotch, connected to the armpit — and its
+    tip: the pixel farthest from the armpit along the region (geodesic, so a chibi's
+    wide head beside the arm's root does not pass for the hand)."""
+    from scipy import ndimage
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    cols = np.arange(img.shape[1])
+    xcol = x0 + (cols + 0.5) * px
+    mask = img & (sgn * xcol > 1.05 * torso_hw)[None, :]
+    mask[: crotch_r + 1] = False
+    lab, n = ndimage.label(mask, structure=np.ones((3, 3)))
+    if n == 0:
+        return None
+    # the component nearest the armpit, beside the torso
+    seed_c = int(np.clip(round((sgn * 1.1 * torso_hw - x0) / px), 0, img.shape[1] - 1))
+    rr, cc = np.nonzero(lab)
+    k = int(np.argmin((rr - armpit_r) ** 2 + (cc - seed_c) ** 2))
+    comp = lab == lab[rr[k], cc[k]]
+    rr, cc = np.nonzero(comp)
+    idx = -np.ones(img.shape, dtype=np.int64)
+    idx[rr, cc] = np.arange(len(rr))
+    src, dst, w = [], [], []
+    for dr, dc in ((0, 1), (1, 0), (1, 1), (1, -1)):
+        r2, c2 = rr + dr, cc + dc
+        ok = (r2 < img.shape[0]) & (c2 >= 0) & (c2 < img.shape[1])
+        j = np.full(len(rr), -1)
+        j[ok] = idx[r2[ok], c2[ok]]
+        m = j >= 0
+        src.append(np.nonzero(m)[0])
+        dst.append(j[m])
+        w.append(np.full(m.sum(), np.hypot(dr, dc)))
+    g = coo_matrix((np.concatenate(w), (np.concatenate(src), np.concatenate(dst))),
+                   shape=(len(rr), len(rr)))
+    start = int(np.argmin((rr - armpit_r) ** 2 + (cc - seed_c) ** 2))
+    dist = dijkstra(g, directed=False, indices=start)
+    reach = np.isfinite(dist)
+    # the tip: the most lateral pixel reached (a T- or A-posed hand), the farthest along
+    # the region among those (a head wider than the torso rises beside the arm's root,
+    # it does not reach out as far)
+    lateral = np.where(reach, sgn * (cc - (0 - x0) / px), -np.inf)
+    cand = np.nonzero(lateral >= lateral.max() - 1.5)[0]
+    t = int(cand[np.argmax(dist[cand])])
+    return rr, cc, (rr[t], cc[t])
+
+
+def _section_centre(lx, lh, lz, at_h, band):
+    """(median x, middle of the depth range) of a limb's points within ``band`` of the
+    height ``at_h`` (three bands if that holds too few)."""
+    m = np.abs(lh - at_h) < band
+    if m.sum() < 3:
+        m = np.abs(lh - at_h) < 3 * band
+    if m.sum() < 1:
+        m = np.ones(len(lh), dtype=bool)
+    return float(np.median(lx[m])), 0.5 * float(np.percentile(lz[m], 3) +
+                                                  np.percentile(lz[m], 97))
+
+
+def _depth_mid(P3, xs, hs, zs, at_x, at_h, radius):
+    """Middle of the surface's depth around front-view point (at_x, at_h)."""
+    sel = (np.abs(xs - at_x) < radius) & (np.abs(hs - at_h) < radius)
+    if sel.sum() < 3:
+        return float(np.median(zs))
+    z = zs[sel]
+    return 0.5 * float(np.percentile(z, 3) + np.percentile(z, 97))
+
+
+def read_joints(points: np.ndarray, up: np.ndarray, forward: np.ndarray) -> SliceReading:
+    """The 17 joints of the standing character sampled by ``points`` (N, 3), mesh units,
+    whose up and forward are the unit vectors ``up`` / ``forward``. NotHumanError when the
+    silhouette has no torso with two arms."""
+    up = np.asarray(up, float)
+    fw = np.asarray(forward, float)
+    left = np.cross(up, fw)
+    P = np.asarray(points, float)
+    hs = P @ up
+    base = hs.min()
+    hs = hs - base
+    height = float(hs.max())
+    xs_raw = P @ left
+    x_c = 0.5 * float(np.sum(np.percentile(xs_raw, [1, 99])))
+    xs = xs_raw - x_c
+    zs = P @ fw
+    img, px, x0 = _silhouette(xs, hs, height)
+    col_c = int(round((0.0 - x0) / px))
+    col_c = int(np.clip(col_c, 0, img.shape[1] - 1))
+
+    # --- central run width per row, the crotch -----------------------------------------
+    half = np.zeros(ROWS + 1)
+    for r in range(ROWS + 1):
+        run = _run_at(img[r], col_c)
+        half[r] = 0.0 if run is None else 0.5 * (run[1] - run[0] + 1) * px
+    occupied_c = half > 0
+    # crotch: the first row from the bottom whose centre is occupied, after the legs
+    bottom = int(np.argmax(img.any(1)))
+    crotch_r = None
+    if not occupied_c[bottom: bottom + 3].any():
+        crotch_r = bottom + int(np.argmax(occupied_c[bottom:]))
+    # --- armpits: the torso's silhouette widens suddenly as T-posed arms join it, or
+    # arms hanging apart from it (A-pose) merge into it ----------------------------------
+    start = crotch_r if crotch_r is not None else int(0.3 * ROWS)
+    top_r = int(np.nonzero(img.any(1))[0].max())
+    torso_w = np.median(half[start: start + max(3, int(0.08 * ROWS))])
+    armpit_r = None
+    apart = 0
+    for r in range(start + 1, top_r):
+        run = _run_at(img[r], col_c)
+        if run is None:
+            continue
+        sides = img[r, :run[0]].any() and img[r, run[1] + 1:].any()
+        if half[r] > 2.2 * max(torso_w, px) or (apart >= 3 and not sides):
+            armpit_r = r
+            break
+        apart = apart + 1 if sides else 0
+    if armpit_r is None:
+        raise NotHumanError("not a recognizable human: no arms leave its torso in the "
+                            "front view")
+    below = half[max(start, armpit_r - int(0.1 * ROWS)): armpit_r - 1]
+    torso_hw = float(np.median(below)) if len(below) else float(torso_w)
+    if crotch_r is not None:
+        # a hem, not a crotch: the body above the gap is far wider than the two legs
+        # below it (a robe or dress flaring over legs that show under it)
+        legs = img[max(bottom, crotch_r - 3): crotch_r]
+        cols = np.nonzero(legs.any(0))[0]
+        legs_hw = 0.5 * (cols.max() - cols.min() + 1) * px if len(cols) else 0.0
+        above = np.median(half[crotch_r: crotch_r + 3])
+        if above > ROBE_FLARE * legs_hw:
+            crotch_r = None
+    if crotch_r is None:
+        crotch_r = int(ROBE_CROTCH * armpit_r)
+    crotch_h = crotch_r * px
+    armpit_h = armpit_r * px
+
+    J: dict[str, np.ndarray] = {}
+    ends: dict[str, np.ndarray] = {}
+
+    def point(x, h, z):  # frame coordinates -> mesh coordinates
+        return (x_c + x) * left + (h + base) * up + z * fw
+
+    rad = 0.04 * height
+
+    # --- arms ---------------------------------------------------------------------------
+    feats = {"crotch": crotch_h / height, "armpit": armpit_h / height,
+             "torso_halfwidth": torso_hw / height, "legs_apart": float(crotch_r > bottom + 2)}
+    shoulder_h = []
+    for side, sgn in (("Left", 1.0), ("Right", -1.0)):
+        region = _arm_region(img, px, x0, sgn, torso_hw, crotch_r, armpit_r)
+        if region is None:
+            raise NotHumanError(f"not a recognizable human: no {side.lower()} arm found")
+        rr, cc, tip_rc = region
+        pc = np.clip(((xs - x0) / px).astype(int), 0, img.shape[1] - 1)
+        pr = np.clip((hs / px).astype(int), 0, ROWS)
+        mask = np.zeros(img.shape, dtype=bool)
+        mask[rr, cc] = True
+        sel = mask[pr, pc] & (sgn * xs > 1.05 * torso_hw)
+        if sel.sum() < 20:
+            raise NotHumanError(f"not a recognizable human: no {side.lower()} arm found")
+        A = np.c_[xs[sel], hs[sel], zs[sel]]
+        pit = np.array([sgn * torso_hw, armpit_h, np.median(zs)])
+        d = np.linalg.norm(A[:, :2] - pit[:2], axis=1)
+        tip_xy = np.array([x0 + (tip_rc[1] + 0.5) * px, (tip_rc[0] + 0.5) * px])
+        tip = A[int(np.argmin(np.linalg.norm(A[:, :2] - tip_xy, axis=1)))]
+        # the arm's axis: from a shoulder inside the torso edge at the arm's top-to-armpit
+        # middle, towards the hand tip
+        near = A[d < 0.35 * d.max()]
+        top = float(np.percentile(near[:, 1], 95)) if len(near) else armpit_h
+        sh = np.array([sgn * 0.85 * torso_hw, 0.5 * (armpit_h + max(top, armpit_h)), 0.0])
+        sh[2] = _depth_mid(P, xs, hs, zs, sh[0], sh[1], rad)
+        axis = tip - sh
+        L = float(np.linalg.norm(axis[:2]))
+        u2 = axis[:2] / max(L, 1e-12)
+        t = (A[:, :2] - sh[:2]) @ u2 / max(L, 1e-12)
+        perp = np.abs((A[:, :2] - sh[:2]) @ np.array([-u2[1], u2[0]]))
+        # the wrist: thinnest section of the outer arm (the forearm narrows to the
+        # wrist, a hand or fist is wider)
+        bins = np.linspace(*WRIST_SEARCH, 12)
+        thick = []
+        for a, b in zip(bins[:-1], bins[1:], strict=True):
+            m = (t >= a) & (t < b)
+            thick.append(np.percentile(perp[m], 90) if m.sum() > 4 else np.inf)
+        k = int(np.argmin(thick)) if np.isfinite(np.min(thick)) else 7
+        tw = 0.5 * (bins[k] + bins[k + 1])
+        wr2 = sh[:2] + tw * L * u2
+        el2 = sh[:2] + ELBOW_FRACTION * tw * L * u2
+        for name, q in (("Shoulder", sh[:2]), ("Elbow", el2), ("Wrist", wr2)):
+            z = _depth_mid(P, xs, hs, zs, q[0], q[1], rad)
+            J[side + name] = point(q[0], q[1], z)
+        ends[side + "HandTip"] = point(tip[0], tip[1], tip[2])
+        shoulder_h.append(sh[1])
+        feats[f"{side.lower()}_arm"] = L / height
+
+    # --- legs ---------------------------------------------------------------------------
+    hip_h = crotch_h * (1 + HIP_ABOVE_CROTCH)
+    for side, sgn in (("Left", 1.0), ("Right", -1.0)):
+        leg = (sgn * xs > 0) & (hs < crotch_h) & (sgn * xs < 1.2 * torso_hw)
+        if leg.sum() < 20:
+            raise NotHumanError(f"not a recognizable human: no {side.lower()} leg found")
+        lx, lh, lz = xs[leg], hs[leg], zs[leg]
+        nb = 24
+        edges = np.linspace(0, crotch_h, nb + 1)
+        depth = np.full(nb, np.nan)
+        for i in range(nb):
+            m = (lh >= edges[i]) & (lh < edges[i + 1])
+            if m.sum() > 4:
+                depth[i] = np.percentile(lz[m], 97) - np.percentile(lz[m], 3)
+        shin = np.nanmedian(depth[int(0.25 * nb): int(0.6 * nb)])
+        foot_top = edges[1]
+        for i in range(nb // 2):
+            if np.isfinite(depth[i]) and depth[i] <= 1.25 * shin:
+                foot_top = edges[i]
+                break
+        ankle_h = ANKLE_IN_FOOT * foot_top
+        knee_h = ankle_h + KNEE_FRACTION * (hip_h - ankle_h)
+
+        band = 0.03 * height
+        ax, _ = _section_centre(lx, lh, lz, ankle_h, band)
+        # the ankle's depth above the heel, on the shin's line (not the foot's middle)
+        _, az = _section_centre(lx, lh, lz, foot_top + band, band)
+        kx, kz = _section_centre(lx, lh, lz, knee_h, band)
+        tx, tz = _section_centre(lx, lh, lz, crotch_h - 0.04 * height, band)
+        J[side + "Ankle"] = point(ax, ankle_h, az)
+        J[side + "Knee"] = point(kx, knee_h, kz)
+        J[side + "Hip"] = point(tx, hip_h, tz)
+        foot = (lh < foot_top) & np.isfinite(lz)
+        toe = np.argmax(lz[foot]) if foot.any() else 0
+        ends[side + "ToeTip"] = point(lx[foot][toe], lh[foot][toe], lz[foot][toe]) \
+            if foot.any() else point(ax, 0.0, az)
+
+    # --- spine, neck, head --------------------------------------------------------------
+    sh_h = float(np.mean(shoulder_h))
+    hip_mid = 0.5 * (J["LeftHip"] + J["RightHip"])
+    lo_r = int(sh_h / px) + 1
+    hi_r = lo_r + max(2, int(0.6 * (top_r - lo_r)))
+    narrow_r = lo_r + int(np.argmin(np.where(half[lo_r:hi_r] > 0, half[lo_r:hi_r], np.inf)))
+    narrow_h = narrow_r * px
+    neck_h = 0.5 * (sh_h + narrow_h)
+    head_h = narrow_h + 0.25 * (narrow_h - sh_h)
+    for name, hh in (("Neck", neck_h), ("Head", head_h)):
+        J[name] = point(0.0, hh, _depth_mid(P, xs, hs, zs, 0.0, hh, rad))
+    J["Hips"] = hip_mid
+    for name, f in (("Spine", SPINE_FRACTION), ("Chest", CHEST_FRACTION)):
+        q = hip_mid + f * (J["Neck"] - hip_mid)
+        hh = float((q @ up) - base)
+        J[name] = point(0.0, hh, _depth_mid(P, xs, hs, zs, 0.0, hh, rad))
+    ends["HeadTop"] = point(0.0, height, _depth_mid(P, xs, hs, zs, 0.0, height, rad))
+    feats.update({"neck": neck_h / height, "shoulder": sh_h / height})
+    return SliceReading(joints=J, end_sites=ends, features=feats)
