@@ -40,6 +40,8 @@ LOW_CONFIDENCE = 0.5
 #: on the characters the curve skeleton reads right, 43 % on one it misreads; the
 #: elephant (trunk and ears, not a human body plan for the surface reading) 20 %.
 DISAGREE = 0.25
+#: Surface samples for the frame cues and the surface reading (area-uniform).
+SURFACE_SAMPLES = 30000
 LIMB_JOINTS = [j for j in JOINTS if j.startswith(("Left", "Right"))]
 
 
@@ -121,8 +123,10 @@ def skeleton_from_curve(mesh, curve, *, up="auto", forward="auto", naming="biovi
     if progress:
         progress("recognizing the body", 0.85)
     samples = sample_surface(V, F, min(20000, 4 * len(V)), seed=0)
-    surface = np.vstack([V, samples])
-    radius = surface_radius(nodes, surface)
+    radius = surface_radius(nodes, np.vstack([V, samples]))
+    # the surface cues and the surface reading need an even, dense sampling whatever the
+    # vertex count (a 500-vertex low-poly body has few vertices but a whole surface)
+    surface = np.vstack([V, sample_surface(V, F, SURFACE_SAMPLES, seed=1)])
     frame = surface_frame(surface, up=up_v, vertices=V, faces=F)
     aligned = frame.lateral_asymmetry <= ALIGNED_ASYMMETRY
     if up_v is not None:

@@ -49,12 +49,27 @@ HIP_ABOVE_CROTCH = 0.08
 SPINE_FRACTION, CHEST_FRACTION = 0.25, 0.68
 #: The ankle sits this far down from the top of the foot slab, as a fraction of it.
 ANKLE_IN_FOOT = 0.7
+#: Hip-joint height over shoulder height on the development characters: 0.38-0.72, and
+#: 0.55-0.72 on all but four (three chibis, one boxman); the clamp holds for heads under
+#: HIP_CLAMP_HEAD of the height (adult proportions: neck-to-top 0.18-0.38).
+HIP_OF_SHOULDER = (0.55, 0.72)
+HIP_CLAMP_HEAD = 0.4
 #: With no gap between the legs (a robe, a long dress), the crotch is taken at this
 #: fraction of the armpit height (development set: 0.55-0.72 on characters with legs).
 ROBE_CROTCH = 0.62
 #: A gap between the legs is a hem when the body just above it is wider than this times
 #: the legs' outer half-width just below (a pelvis is as wide as the legs under it).
 ROBE_FLARE = 1.3
+
+
+#: Depth (front to back, 1st-99th percentile) of a standing body over its height:
+#: 0.11-0.57 on the development characters (chibis deepest); an animal on all fours is
+#: longer than it is tall.
+MAX_DEPTH = 0.65
+#: Readings outside these ranges (fractions of the height) are no standing human.
+#: Measured on the development characters: shoulders at 0.37-0.84, armpits 0.29-0.83,
+#: shoulder-to-hand-tip 0.29-0.6.
+PLAUSIBLE = {"shoulder": (0.3, 0.92), "armpit": (0.2, 0.9), "arm": (0.15, 0.75)}
 
 
 @dataclass
@@ -183,6 +198,11 @@ def read_joints(points: np.ndarray, up: np.ndarray, forward: np.ndarray) -> Slic
     x_c = 0.5 * float(np.sum(np.percentile(xs_raw, [1, 99])))
     xs = xs_raw - x_c
     zs = P @ fw
+    depth = float(np.ptp(np.percentile(zs, [1, 99])))
+    if depth > MAX_DEPTH * height:
+        raise NotHumanError(f"not a recognizable human: it is {depth / height:.2f} of its "
+                            "height deep, more than a standing body (an animal on all "
+                            "fours, an object)")
     img, px, x0 = _silhouette(xs, hs, height)
     col_c = int(round((0.0 - x0) / px))
     col_c = int(np.clip(col_c, 0, img.shape[1] - 1))
@@ -222,10 +242,10 @@ def read_joints(points: np.ndarray, up: np.ndarray, forward: np.ndarray) -> Slic
     if crotch_r is not None:
         # a hem, not a crotch: the body above the gap is far wider than the two legs
         # below it (a robe or dress flaring over legs that show under it)
-        legs = img[max(bottom, crotch_r - 3): crotch_r]
+        legs = img[max(bottom, crotch_r - 5): crotch_r - 1]
         cols = np.nonzero(legs.any(0))[0]
         legs_hw = 0.5 * (cols.max() - cols.min() + 1) * px if len(cols) else 0.0
-        above = np.median(half[crotch_r: crotch_r + 3])
+        above = np.median(half[crotch_r + 2: crotch_r + 7])
         if above > ROBE_FLARE * legs_hw:
             crotch_r = None
     if crotch_r is None:
@@ -291,8 +311,28 @@ def read_joints(points: np.ndarray, up: np.ndarray, forward: np.ndarray) -> Slic
         shoulder_h.append(sh[1])
         feats[f"{side.lower()}_arm"] = L / height
 
+    # --- neck and head: the narrowest row between the shoulders and the head top -------
+    sh_h = float(np.mean(shoulder_h))
+    lo_r = int(sh_h / px) + 1
+    hi_r = lo_r + max(2, int(0.6 * (top_r - lo_r)))
+    narrow_r = lo_r + int(np.argmin(np.where(half[lo_r:hi_r] > 0, half[lo_r:hi_r], np.inf)))
+    narrow_h = narrow_r * px
+    neck_h = 0.5 * (sh_h + narrow_h)
+    head_h = narrow_h + 0.25 * (narrow_h - sh_h)
+    for name, hh in (("Neck", neck_h), ("Head", head_h)):
+        J[name] = point(0.0, hh, _depth_mid(P, xs, hs, zs, 0.0, hh, rad))
+
     # --- legs ---------------------------------------------------------------------------
     hip_h = crotch_h * (1 + HIP_ABOVE_CROTCH)
+    # a gap that closes low (thighs that touch, a hem or a robe's slit) puts the crotch
+    # below the pelvis: an adult-proportioned body (head under HIP_CLAMP_HEAD of the
+    # height) has its hips at HIP_OF_SHOULDER of the shoulder height; a chibi's short
+    # legs are read as they are
+    head_frac = 1.0 - neck_h / height
+    lo, hi = HIP_OF_SHOULDER
+    if head_frac < HIP_CLAMP_HEAD:
+        hip_h = float(np.clip(hip_h, lo * sh_h, hi * sh_h))
+    feats["head"] = head_frac
     for side, sgn in (("Left", 1.0), ("Right", -1.0)):
         leg = (sgn * xs > 0) & (hs < crotch_h) & (sgn * xs < 1.2 * torso_hw)
         if leg.sum() < 20:
@@ -328,17 +368,8 @@ def read_joints(points: np.ndarray, up: np.ndarray, forward: np.ndarray) -> Slic
         ends[side + "ToeTip"] = point(lx[foot][toe], lh[foot][toe], lz[foot][toe]) \
             if foot.any() else point(ax, 0.0, az)
 
-    # --- spine, neck, head --------------------------------------------------------------
-    sh_h = float(np.mean(shoulder_h))
+    # --- spine ---------------------------------------------------------------------------
     hip_mid = 0.5 * (J["LeftHip"] + J["RightHip"])
-    lo_r = int(sh_h / px) + 1
-    hi_r = lo_r + max(2, int(0.6 * (top_r - lo_r)))
-    narrow_r = lo_r + int(np.argmin(np.where(half[lo_r:hi_r] > 0, half[lo_r:hi_r], np.inf)))
-    narrow_h = narrow_r * px
-    neck_h = 0.5 * (sh_h + narrow_h)
-    head_h = narrow_h + 0.25 * (narrow_h - sh_h)
-    for name, hh in (("Neck", neck_h), ("Head", head_h)):
-        J[name] = point(0.0, hh, _depth_mid(P, xs, hs, zs, 0.0, hh, rad))
     J["Hips"] = hip_mid
     for name, f in (("Spine", SPINE_FRACTION), ("Chest", CHEST_FRACTION)):
         q = hip_mid + f * (J["Neck"] - hip_mid)
@@ -346,4 +377,9 @@ def read_joints(points: np.ndarray, up: np.ndarray, forward: np.ndarray) -> Slic
         J[name] = point(0.0, hh, _depth_mid(P, xs, hs, zs, 0.0, hh, rad))
     ends["HeadTop"] = point(0.0, height, _depth_mid(P, xs, hs, zs, 0.0, height, rad))
     feats.update({"neck": neck_h / height, "shoulder": sh_h / height})
+    for name, (lo, hi) in PLAUSIBLE.items():
+        v = feats["left_arm"] if name == "arm" else feats[name]
+        if not lo <= v <= hi:
+            raise NotHumanError(f"not a recognizable human: its {name} reads at {v:.2f} of "
+                                f"its height (humans: {lo}-{hi})")
     return SliceReading(joints=J, end_sites=ends, features=feats)
