@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -14,15 +15,21 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "bone-heat skin weights (at most 4 joints per vertex) and write the skinned "
                     "mesh as glTF 2.0 binary. With --motion (a BVH, or a Kinect recording that "
                     "`armature motion` reads) the motion is retargeted onto the skeleton and "
-                    "stored as an animation. The mesh keeps its own axes and units.")
+                    "stored as an animation. The GLB follows glTF: Y-up, metres (--height, or the unit "
+                    "inferred from the character's size), feet on the ground, hips above the "
+                    "origin, facing +Z; the report's \"gltf\" entry says what was applied.")
     p.add_argument("mesh", help="input mesh (.obj, .ply, .off, .stl, .glb, .gltf)")
     p.add_argument("-o", "--output", required=True, help="output .glb")
-    p.add_argument("--motion", default=None, help="motion to attach (.bvh or a recording)")
+    p.add_argument("--motion", default=None,
+                   help="motion to attach (.bvh, a recording, or clip:NAME from `armature clips`)")
     p.add_argument("--skeleton", default=None, metavar="SKEL.bvh",
                    help="use this skeleton (its rest pose in the mesh's space) instead of building one")
     p.add_argument("--part", default=None, help="rig only this named part of the file")
     p.add_argument("--up", default="auto", help="up axis for skeleton building (auto, +y, -z, …)")
     p.add_argument("--forward", default="auto", help="facing axis for skeleton building")
+    p.add_argument("--height", type=float, default=None, metavar="METRES",
+                   help="scale the character to this height in the GLB (default: infer the "
+                        "file's unit — m, dm, cm, mm or inch — from its size; reported)")
     p.add_argument("--in-place", action="store_true", help="retarget with no horizontal root travel")
     p.add_argument("--feet", default="none", choices=("lock", "none"),
                    help="lock: pin the feet during foot contacts when retargeting (default none)")
@@ -31,11 +38,15 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from armature.errors import ArmatureError
     from armature.fileio import atomic_output
     from armature.rig.pipeline import rig_file
 
+    if args.height is not None and not (math.isfinite(args.height) and args.height > 0):
+        raise ArmatureError(f"--height must be a positive number of metres, got {args.height}")
     rig = rig_file(args.mesh, skeleton=args.skeleton, motion=args.motion, part=args.part,
-                   up=args.up, forward=args.forward, in_place=args.in_place, feet=args.feet)
+                   up=args.up, forward=args.forward, in_place=args.in_place, feet=args.feet,
+                   height=args.height)
     rig.write_glb(args.output)
     if args.report:
         rig.report["output"] = str(args.output)

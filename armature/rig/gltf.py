@@ -15,9 +15,13 @@ Layout of the file:
   keyed at ``frame * frame_time`` seconds. Quaternions are (x, y, z, w) as in BVH Motion,
   made sign-continuous so that interpolation takes the short way.
 
-Units and axes are the mesh's own (glTF assumes metres and +Y up; we do not rescale or
-rotate silently — CONVENTIONS.md). UVs are taken in the OBJ / trimesh convention (origin
-bottom-left) and flipped to glTF's top-left origin.
+The writer takes the coordinates it is given; with a ``placement``
+(:mod:`armature.rig.placement`) it first moves mesh, skeleton and motion into glTF's frame
+(Y-up, metres, feet on the ground, hips above the origin), which is what
+:class:`armature.rig.RiggedMesh` always does. Names: the scene, the mesh node and the mesh
+are called after the input (``name``), the skin ``<name>_skeleton``, the animation after
+the clip. UVs are taken in the OBJ / trimesh convention (origin bottom-left) and flipped to
+glTF's top-left origin.
 """
 
 from __future__ import annotations
@@ -150,11 +154,22 @@ def _rest_positions(skeleton):
 
 
 def build_glb(vertices, faces, skeleton, indices, weights, *, normals=None, uvs=None,
-              texture=None, colors=None, motion=None, name="armature"):
+              texture=None, colors=None, motion=None, name="armature", clip=None,
+              placement=None):
     """The GLB file as bytes; see :func:`export_glb`."""
     import pygltflib as g
 
     V = np.asarray(vertices, dtype=np.float64)
+    if placement is not None:  # to glTF's frame: Y-up, metres, on the ground
+        from armature.rig.placement import place_motion, place_skeleton
+
+        placed = place_skeleton(skeleton, placement)
+        if motion is not None and list(motion.skeleton.names) == list(skeleton.names):
+            motion = place_motion(motion, placed, placement)
+        skeleton, V = placed, placement.points(V)
+        if normals is not None:
+            normals = np.asarray(normals, dtype=np.float64) @ placement.rotation.T
+    name = str(name or "armature")
     Fc = np.asarray(faces, dtype=np.int64)
     idx = np.asarray(indices, dtype=np.int64)
     w = np.asarray(weights, dtype=np.float64)
@@ -216,7 +231,8 @@ def build_glb(vertices, faces, skeleton, indices, weights, *, normals=None, uvs=
         pbr.baseColorFactor = [1.0, 1.0, 1.0, 1.0]  # COLOR_0 carries the colours
     else:
         pbr.baseColorFactor = [0.8, 0.78, 0.75, 1.0]
-    gltf.materials.append(g.Material(name="skin", pbrMetallicRoughness=pbr, doubleSided=True))
+    gltf.materials.append(g.Material(name=f"{name}_material", pbrMetallicRoughness=pbr,
+                                     doubleSided=True))
     gltf.meshes.append(g.Mesh(name=name, primitives=[
         g.Primitive(attributes=attrs, indices=ind, material=0, mode=4)]))
 
@@ -245,7 +261,7 @@ def build_glb(vertices, faces, skeleton, indices, weights, *, normals=None, uvs=
     ibm[:, :3, 3] = -ibm_pos
     # glTF matrices are column-major: write each matrix transposed.
     ibm_acc = buf.accessor(ibm.transpose(0, 2, 1).reshape(-1, 16).astype(np.float32), "MAT4")
-    gltf.skins.append(g.Skin(name=name, joints=joint_nodes, inverseBindMatrices=ibm_acc,
+    gltf.skins.append(g.Skin(name=f"{name}_skeleton", joints=joint_nodes, inverseBindMatrices=ibm_acc,
                              skeleton=top))
     gltf.scenes.append(g.Scene(name=name, nodes=[0, top]))
 
@@ -265,7 +281,7 @@ def build_glb(vertices, faces, skeleton, indices, weights, *, normals=None, uvs=
             raise ArmatureError("glTF export: the motion has invalid rotations")
         q32 = (q / norms).astype(np.float32)
         q32 /= np.linalg.norm(q32, axis=2, keepdims=True)
-        anim = g.Animation(name=getattr(motion, "name", None) or "motion")
+        anim = g.Animation(name=str(clip or getattr(motion, "name", None) or "motion"))
         for j in range(J):
             if skeleton.rotation_order(j) is None and not np.any(motion.rotations[:, j, 3] < 1 - 1e-9):
                 continue
@@ -292,7 +308,8 @@ def build_glb(vertices, faces, skeleton, indices, weights, *, normals=None, uvs=
 
 
 def export_glb(path, vertices, faces, skeleton, indices, weights, *, normals=None, uvs=None,
-               texture=None, colors=None, motion=None) -> None:
+               texture=None, colors=None, motion=None, name=None, clip=None,
+               placement=None) -> None:
     """Write a skinned (and, with ``motion``, animated) mesh as a GLB file, atomically.
 
     vertices (V, 3), faces (F, 3): the mesh, in the skeleton's space and units.
@@ -305,10 +322,17 @@ def export_glb(path, vertices, faces, skeleton, indices, weights, *, normals=Non
         colours of a multi-material input).
     motion: an :class:`armature.bvh.Motion` on the same skeleton (same joint names), written
         as one LINEAR animation.
+    name: what the scene, mesh node and mesh are called (the skin ``<name>_skeleton``, the
+        material ``<name>_material``); default the output file's stem. clip: the
+        animation's name (default "motion").
+    placement: an :class:`armature.rig.placement.Placement` taking the mesh's space to
+        glTF's (Y-up, metres, on the ground), or None to write the coordinates as given.
     """
     from armature.fileio import atomic_output
 
+    name = name or os.path.splitext(os.path.basename(str(path)))[0] or "armature"
     data = build_glb(vertices, faces, skeleton, indices, weights, normals=normals, uvs=uvs,
-                     texture=texture, colors=colors, motion=motion, name=os.path.splitext(os.path.basename(str(path)))[0] or "armature")
+                     texture=texture, colors=colors, motion=motion, name=name, clip=clip,
+                     placement=placement)
     with atomic_output(path, "wb") as f:
         f.write(data)

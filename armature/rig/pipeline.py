@@ -7,7 +7,9 @@ Typical use::
     rig = rig_file("body.obj", motion="walk.bvh")      # builds the skeleton when none given
     rig.write_glb("body.glb")                           # or rig.glb_bytes()
 
-Everything stays in the mesh's own coordinates and units (CONVENTIONS.md).
+The rig (mesh, skeleton, weights, motion) stays in the mesh's own coordinates and units
+(CONVENTIONS.md); the GLB it writes is in glTF's frame — Y-up, metres, feet on the ground,
+hips above the origin (:mod:`armature.rig.placement`; ``report["gltf"]`` says how).
 """
 
 from __future__ import annotations
@@ -45,13 +47,32 @@ class RiggedMesh:
     colors: np.ndarray | None = None
     motion: object = None
     report: dict = field(default_factory=dict)
+    name: str = "armature"
+    clip: str | None = None
+    up: object = None
+    forward: object = None
+    height: float | None = None
+    axes_source: str = "given"
+
+    def placement(self):
+        """The :class:`armature.rig.placement.Placement` into glTF's frame (Y-up, metres,
+        on the ground): ``up``/``forward`` (mesh coordinates; None: from the skeleton's
+        joints), ``height`` (metres; None: the unit is inferred)."""
+        from armature.rig.placement import gltf_placement
+
+        return gltf_placement(self.vertices, self.skeleton, up=self.up, forward=self.forward,
+                              height=self.height, up_source=self.axes_source)
 
     def glb_bytes(self) -> bytes:
+        """The GLB in glTF's frame; what was chosen goes to ``report["gltf"]``."""
         from armature.rig.gltf import build_glb
 
+        placement = self.placement()
+        self.report["gltf"] = placement.report
         return build_glb(self.vertices, self.faces, self.skeleton, self.indices, self.weights,
                          uvs=self.uvs, texture=self.texture, colors=self.colors,
-                         motion=self.motion)
+                         motion=self.motion, name=self.name, clip=self.clip,
+                         placement=placement)
 
     def write_glb(self, path: str | os.PathLike) -> None:
         from armature.fileio import atomic_output
@@ -200,32 +221,60 @@ def rig_arrays(vertices, faces, skeleton, *, motion=None, proxy=None, uvs=None, 
                       report=report)
 
 
+def _axis_or_none(spec):
+    return None if spec is None or str(spec).lower() == "auto" else spec
+
+
+def safe_name(text: str, default: str = "armature") -> str:
+    """A display name for glTF objects from a file name or clip id: its stem, printable,
+    at most 64 characters."""
+    stem = Path(str(text)).stem if text else ""
+    stem = "".join(c if c.isprintable() and c not in '"\\' else "_" for c in stem).strip()
+    return stem[:64] or default
+
+
 def rig_file(mesh_path, *, skeleton=None, motion=None, part=None, up="auto", forward="auto",
-             in_place: bool = False, feet: str | None = None):
+             in_place: bool = False, feet: str | None = None, height: float | None = None,
+             name: str | None = None, clip: str | None = None):
     """Rig the mesh file at ``mesh_path``.
 
     skeleton: a Skeleton in the mesh's space, a path to such a BVH, or None to build one
         (:func:`armature.skeleton.build_skeleton`; its report is kept).
-    motion: a Motion, a path (BVH or a recording), or None.
+    motion: a Motion, a path (BVH, a recording, or ``clip:NAME`` of the built-in library),
+        or None.
     part: one named part of the file (as for ``armature skeleton --part``).
+    up, forward: the mesh's up and facing axes ("auto", "+z", …, or a 3-vector): for
+        building the skeleton and for turning the GLB upright; with "auto" and a built
+        skeleton the detected axes are used, with a given skeleton its joints tell.
     in_place, feet: retargeting options (no horizontal root travel; "lock" pins the feet).
+    height: the character's height in the GLB, metres (None: the unit is inferred).
+    name, clip: what the GLB's objects and animation are called (default: the mesh file's
+        stem and the motion file's stem or clip name).
     """
     from armature.mesh import load_mesh
 
     path = Path(mesh_path)
     mesh = load_mesh(path, part=part)
     report: dict = {"mesh": str(path)}
+    gl_up, gl_forward = _axis_or_none(up), _axis_or_none(forward)
+    axes_source = "given"
     if skeleton is None:
         from armature.skeleton import build_skeleton
 
         res = build_skeleton(path, up=up, forward=forward, part=part)
         skeleton = res.skeleton
         report["skeleton"] = res.report
+        if gl_up is None:
+            axes_source = "detected"
+        gl_up = gl_up or (res.report.get("up") or {}).get("vector")
+        gl_forward = gl_forward or (res.report.get("forward") or {}).get("vector")
     elif isinstance(skeleton, (str, os.PathLike)):
         from armature.bvh import read_bvh
 
         skeleton = read_bvh(skeleton).skeleton
     if isinstance(motion, (str, os.PathLike)):
+        if clip is None:
+            clip = safe_name(str(motion).removeprefix("clip:"), "motion")
         motion, report["motion_source"] = load_motion(motion)
 
     vertices, faces, uvs, texture, colors = mesh.vertices, mesh.faces, None, None, None
@@ -245,4 +294,11 @@ def rig_file(mesh_path, *, skeleton=None, motion=None, part=None, up="auto", for
         raise type(e)(f"{path}: {e}") from None
     rig.report = {**report, **rig.report, "uvs": uvs is not None, "texture": texture is not None,
                   "colors": colors is not None}
+    rig.name = safe_name(name or path.name)
+    rig.clip = clip
+    rig.up, rig.forward, rig.height, rig.axes_source = gl_up, gl_forward, height, axes_source
+    try:
+        rig.report["gltf"] = rig.placement().report
+    except ArmatureError as e:
+        raise type(e)(f"{path}: {e}") from None
     return rig
