@@ -94,3 +94,61 @@ def test_retarget_as_glb(jobs):
     assert same.content == r.content and same.headers["etag"] == r.headers["etag"]
     bvh = client.get("/v1/retarget", params={"skeleton": sid, "motion": mid})
     assert bvh.status_code == 200 and bvh.content.startswith(b"HIERARCHY")
+
+
+def test_rigged_glb_height_names_and_placement(jobs):
+    """Issue 13: ``height`` on the rigged GLB; names from the uploaded files; Y-up metres."""
+    import numpy as np
+
+    client, sid, mid, _ = jobs
+    r = client.get(f"/v1/skeletons/{sid}/rigged.glb", params={"motion": mid, "height": 1.75})
+    assert r.status_code == 200, r.text
+    g, acc = read_back(r.content)
+    pos = acc(g.meshes[0].primitives[0].attributes.POSITION)
+    np.testing.assert_allclose([pos[:, 1].min(), np.ptp(pos[:, 1])], [0.0, 1.75], atol=1e-5)
+    assert (g.nodes[0].name, g.skins[0].name, g.animations[0].name) == \
+        ("body", "body_skeleton", "wave")
+    plain = client.get(f"/v1/skeletons/{sid}/rigged.glb", params={"motion": mid})
+    assert plain.headers["etag"] != r.headers["etag"]
+    bad = client.get(f"/v1/skeletons/{sid}/rigged.glb", params={"height": 0})
+    assert bad.status_code == 422 and bad.headers["content-type"].startswith("application/problem+json")
+
+
+def test_retarget_map_and_fps_reach_the_core(jobs):
+    """Issue 13: ``map`` (JSON) and ``fps`` on GET /v1/retarget, as on the CLI."""
+    from armature.bvh import parse_bvh
+
+    client, sid, mid, _ = jobs
+    q = {"skeleton": sid, "motion": mid}
+    base = client.get("/v1/retarget", params=q)
+    assert base.status_code == 200, base.text
+    slow = client.get("/v1/retarget", params={**q, "fps": 15})
+    assert slow.status_code == 200, slow.text
+    a, b = parse_bvh(base.text), parse_bvh(slow.text)
+    assert abs(b.fps - 15) < 1e-6 and b.num_frames < a.num_frames
+    unmapped = client.get("/v1/retarget", params={**q, "map": '{"LeftElbow": null}'})
+    assert unmapped.status_code == 200 and unmapped.headers["etag"] != base.headers["etag"]
+    assert unmapped.content != base.content
+    glb = client.get("/v1/retarget", params={**q, "format": "glb", "fps": 15, "height": 1.6})
+    assert glb.status_code == 200, glb.text
+    for params, what in [({"map": "{not json"}, "JSON"), ({"map": '["a"]'}, "object"),
+                         ({"map": '{"Nope": "Hips"}'}, "Nope"), ({"fps": 0}, "fps"),
+                         ({"height": 1.7}, "height")]:
+        r = client.get("/v1/retarget", params={**q, **params})
+        assert r.status_code == 422, (params, r.text)
+        assert r.headers["content-type"].startswith("application/problem+json")
+        assert what in r.text, (params, r.text)
+
+
+def test_openapi_documents_the_new_options_with_examples(jobs):
+    client, *_ = jobs
+    spec = client.get("/openapi.json").json()
+
+    def param(path, name):
+        (p,) = [p for p in spec["paths"][path]["get"]["parameters"] if p["name"] == name]
+        return p
+
+    for path, name in [("/v1/retarget", "map"), ("/v1/retarget", "fps"),
+                       ("/v1/retarget", "height"), ("/v1/skeletons/{job_id}/rigged.glb", "height")]:
+        p = param(path, name)
+        assert p.get("examples") and p.get("description"), (path, name)

@@ -8,7 +8,7 @@ hierarchy), paired by :mod:`armature.retarget.mapping`, bones aimed by
 """
 
 from armature.retarget.core import retarget
-from armature.retarget.mapping import load_map, map_joints
+from armature.retarget.mapping import check_map, load_map, map_joints
 from armature.retarget.names import joint_roles, parse_name
 
-__all__ = ["retarget", "map_joints", "load_map", "joint_roles", "parse_name"]
+__all__ = ["retarget", "map_joints", "load_map", "check_map", "joint_roles", "parse_name"]

@@ -101,10 +101,17 @@ def load_map(path: str | os.PathLike) -> dict[str, str | None]:
             data = json.load(f)
     except json.JSONDecodeError as e:
         raise InputFormatError(f"{path}: line {e.lineno}: not valid JSON ({e.msg})") from None
+    return check_map(data, str(path))
+
+
+def check_map(data, where: str = "map") -> dict[str, str | None]:
+    """``data`` (parsed JSON) as a joint map: an object of target joint name → source joint
+    name or null, or a retarget report whose ``"mapping"`` is one. InputFormatError names
+    ``where`` otherwise."""
     if isinstance(data, dict) and isinstance(data.get("mapping"), dict):
         data = data["mapping"]  # a --report file's "mapping" can be fed back
     if not isinstance(data, dict) or not all(
             isinstance(k, str) and (v is None or isinstance(v, str)) for k, v in data.items()):
         raise InputFormatError(
-            f"{path}: expected a JSON object of target joint name -> source joint name or null")
+            f"{where}: expected a JSON object of target joint name -> source joint name or null")
     return data

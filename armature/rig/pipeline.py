@@ -95,20 +95,24 @@ def load_motion(path: str | os.PathLike):
     return convert_file(p)
 
 
-def fit_motion(skeleton, motion, *, in_place: bool = False, feet: str | None = None):
+def fit_motion(skeleton, motion, *, in_place: bool = False, feet: str | None = None,
+               mapping: dict | None = None, fps: float | None = None):
     """``motion`` on ``skeleton``: as is when it already has the skeleton's joints and
     offsets (and no option asks for a change), else retargeted
-    (:func:`armature.retarget.retarget`, with ``in_place`` and ``feet``). Returns
+    (:func:`armature.retarget.retarget`, with ``in_place``, ``feet``, ``mapping`` — joint
+    pairs overriding the automatic ones — and ``fps``, the output frame rate). Returns
     (motion, report)."""
     same = (list(motion.skeleton.names) == list(skeleton.names)
             and motion.skeleton.offsets.shape == skeleton.offsets.shape
             and np.allclose(motion.skeleton.offsets, skeleton.offsets, atol=1e-6))
-    if same and not in_place and feet in (None, "none"):
+    if same and not in_place and feet in (None, "none") and not mapping and (
+            fps is None or abs(float(fps) - motion.fps) < 1e-9):
         return motion, {"retargeted": False}
     from armature.retarget import retarget
 
     out, report = retarget(skeleton, motion, in_place=in_place,
-                           feet=None if feet in (None, "none") else feet)
+                           feet=None if feet in (None, "none") else feet, mapping=mapping,
+                           fps=fps)
     return out, {"retargeted": True, **report}
 
 
@@ -202,7 +206,8 @@ def _gltf_visuals(path: Path, num_vertices: int):
 
 
 def rig_arrays(vertices, faces, skeleton, *, motion=None, proxy=None, uvs=None, texture=None,
-               colors=None, in_place: bool = False, feet: str | None = None):
+               colors=None, in_place: bool = False, feet: str | None = None,
+               mapping: dict | None = None, fps: float | None = None):
     """Skin weights for (vertices, faces) on ``skeleton`` and, with ``motion``, the motion
     fitted to the skeleton (:func:`fit_motion`). Returns a :class:`RiggedMesh`."""
     import time
@@ -214,7 +219,8 @@ def rig_arrays(vertices, faces, skeleton, *, motion=None, proxy=None, uvs=None, 
     report = {"vertices": int(len(vertices)), "faces": int(len(faces)),
               "joints": int(skeleton.num_joints), "weights_s": round(time.perf_counter() - t0, 4)}
     if motion is not None:
-        motion, mreport = fit_motion(skeleton, motion, in_place=in_place, feet=feet)
+        motion, mreport = fit_motion(skeleton, motion, in_place=in_place, feet=feet,
+                                     mapping=mapping, fps=fps)
         report["motion"] = {"frames": int(motion.num_frames), "fps": float(motion.fps), **mreport}
     return RiggedMesh(np.asarray(vertices, dtype=np.float64), np.asarray(faces, dtype=np.int64),
                       skeleton, idx, w, uvs=uvs, texture=texture, colors=colors, motion=motion,
@@ -235,6 +241,7 @@ def safe_name(text: str, default: str = "armature") -> str:
 
 def rig_file(mesh_path, *, skeleton=None, motion=None, part=None, up="auto", forward="auto",
              in_place: bool = False, feet: str | None = None, height: float | None = None,
+             mapping: dict | None = None, fps: float | None = None,
              name: str | None = None, clip: str | None = None):
     """Rig the mesh file at ``mesh_path``.
 
@@ -246,7 +253,8 @@ def rig_file(mesh_path, *, skeleton=None, motion=None, part=None, up="auto", for
     up, forward: the mesh's up and facing axes ("auto", "+z", …, or a 3-vector): for
         building the skeleton and for turning the GLB upright; with "auto" and a built
         skeleton the detected axes are used, with a given skeleton its joints tell.
-    in_place, feet: retargeting options (no horizontal root travel; "lock" pins the feet).
+    in_place, feet, mapping, fps: retargeting options (no horizontal root travel; "lock"
+        pins the feet; joint pairs overriding the automatic mapping; output frame rate).
     height: the character's height in the GLB, metres (None: the unit is inferred).
     name, clip: what the GLB's objects and animation are called (default: the mesh file's
         stem and the motion file's stem or clip name).
@@ -289,7 +297,8 @@ def rig_file(mesh_path, *, skeleton=None, motion=None, part=None, up="auto", for
         raise InputFormatError(f"{path}: the mesh has no vertices")
     try:
         rig = rig_arrays(vertices, faces, skeleton, motion=motion, uvs=uvs, texture=texture,
-                         colors=colors, in_place=in_place, feet=feet)
+                         colors=colors, in_place=in_place, feet=feet, mapping=mapping,
+                         fps=fps)
     except ArmatureError as e:
         raise type(e)(f"{path}: {e}") from None
     rig.report = {**report, **rig.report, "uvs": uvs is not None, "texture": texture is not None,

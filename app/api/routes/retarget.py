@@ -188,24 +188,44 @@ async def get_retarget(
     feet: Annotated[Literal["lock", "none"], Query(description="'lock' pins feet in contact")] = "none",
     format: Annotated[Literal["bvh", "glb"], Query(
         description="bvh, or glb: the skeleton's mesh skinned and playing the motion")] = "bvh",
+    map: Annotated[str | None, Query(
+        max_length=MAP_MAX_CHARS,
+        description='joint pairs overriding the automatic mapping, as JSON: {"target joint": '
+                    '"source joint" | null} (as `armature retarget --map MAP.json`)',
+        openapi_examples={
+            "cmu": {"summary": "CMU MotionBuilder thighs onto canonical hips",
+                    "value": '{"LeftHip": "LeftUpLeg", "RightHip": "RightUpLeg"}'},
+            "unmap": {"summary": "leave a target joint unmapped", "value": '{"Neck": null}'}})] = None,
+    fps: Annotated[float | None, Query(
+        gt=0, le=1000, description="output frame rate in Hz (default: the motion's own)",
+        openapi_examples={"30": {"summary": "30 frames per second", "value": 30}})] = None,
+    height: Annotated[float | None, Query(
+        ge=0.05, le=100, description="format=glb only: the character's height in metres "
+                                     "(default: the mesh's unit is inferred)",
+        openapi_examples={"1.75": {"summary": "a 1.75 m character", "value": 1.75}})] = None,
     settings=Depends(settings_dep), storage=Depends(storage_dep),
 ):
     # async (not a docstring: that would become the OpenAPI description): a cached answer,
     # the usual case, is served on the event loop with no thread hop (hot index + one ~7 us
     # SQLite lookup + bytes from memory); whatever needs the ORM, a storage read or the
     # computation itself runs in the threadpool.
+    mapping = parse_map_query(map)
     if format == "glb":  # issue 8: rigged GLB, computed and cached by the viewer module
         return await run_in_threadpool(_glb, request, settings, storage, skeleton, motion,
-                                       in_place, feet)
+                                       in_place, feet, mapping, fps, height)
+    if height is not None:
+        raise ProblemError(422, "height applies to format=glb only (a BVH keeps the "
+                                "skeleton's own units)")
     url = database_url(request)
     owner = current_owner.get()
-    hot_key = (url, skeleton, motion, in_place, feet, owner)
+    options = _options_key(mapping, fps)
+    hot_key = (url, skeleton, motion, in_place, feet, options, owner)
     hit = _hot.get(hot_key)
     if hit is not None and not await _probe.still_valid(url, skeleton, motion, owner):
         hit = None
     if hit is None:
         hit = await run_in_threadpool(_resolve, url, settings, storage, skeleton, motion,
-                                      in_place, feet)
+                                      in_place, feet, mapping, fps)
         _hot.put(hot_key, hit)
     if _etag_matches(request.headers.get("if-none-match"), hit.sha256):
         return Response(status_code=304, headers=dict(hit.headers[:1] + hit.headers[2:]))
@@ -234,26 +254,63 @@ def _read_small(storage, key: str) -> bytes:
         f.close()
 
 
-def _glb(request, settings, storage, skeleton, motion, in_place, feet):
+def _glb(request, settings, storage, skeleton, motion, in_place, feet, mapping=None, fps=None,
+         height=None):
     from app.api.routes.view import rigged_response
 
     with session_scope(database_url(request)) as session:
         return rigged_response(request, session, settings, storage, skeleton, motion,
-                               in_place=in_place, feet=feet)
+                               in_place=in_place, feet=feet, mapping=mapping, fps=fps,
+                               height=height)
 
 
-def _resolve(url, settings, storage, skeleton, motion, in_place, feet) -> _Hit:
+MAP_MAX_CHARS = 8192  # a 17-joint map is ~500 characters; 60-joint rigs stay well under
+
+
+def parse_map_query(text: str | None) -> dict | None:
+    """The ``map`` query parameter (JSON text) as a joint map, or None; 422 problems for
+    text that is not JSON or not an object of joint name → joint name | null."""
+    if text is None or not text.strip():
+        return None
+    import json
+
+    from armature.errors import InputFormatError
+    from armature.retarget import check_map
+
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise ProblemError(422, f"map: not valid JSON ({e.msg} at character {e.pos})") from None
+    try:
+        return check_map(data, "map") or None
+    except InputFormatError as e:
+        raise ProblemError(422, str(e)) from None
+
+
+def _options_key(mapping: dict | None, fps: float | None) -> str:
+    """The retarget options beyond in_place/feet as cache-key text ('' for the defaults,
+    so results cached before these options existed keep their keys)."""
+    import json
+
+    if not mapping and fps is None:
+        return ""
+    return "\n" + json.dumps({"map": mapping or {}, "fps": fps}, sort_keys=True)
+
+
+def _resolve(url, settings, storage, skeleton, motion, in_place, feet, mapping=None,
+             fps=None) -> _Hit:
     """The slow path (threadpool): 404/409 checks through the ORM, then the cached entry,
     or the retargeting computed and stored."""
     with session_scope(url) as session:
         skel_art = _finished(session, JobKind.skeleton, skeleton, "skeleton.bvh")
         mot_art = _finished(session, JobKind.motion, motion, "motion.bvh")
         key = hashlib.sha256(f"{RETARGET_VERSION}\n{skel_art['sha256']}\n{mot_art['sha256']}\n"
-                             f"{int(in_place)}\n{feet}".encode()).hexdigest()
+                             f"{int(in_place)}\n{feet}{_options_key(mapping, fps)}"
+                             .encode()).hexdigest()
         entry = session.get(RetargetEntry, key)
         if entry is None:
             entry = _compute(session, storage, settings, key, skeleton, motion, skel_art,
-                             mot_art, in_place, feet)
+                             mot_art, in_place, feet, mapping, fps)
         headers = (("ETag", f'"{entry.sha256}"'),
                    ("Content-Disposition", jobviews.content_disposition(
                        f"retarget-{skeleton[:8]}-{motion[:8]}.bvh")),
@@ -262,7 +319,7 @@ def _resolve(url, settings, storage, skeleton, motion, in_place, feet) -> _Hit:
 
 
 def _compute(session, storage, settings, key, skeleton_id, motion_id, skel_art, mot_art,
-             in_place, feet) -> RetargetEntry:
+             in_place, feet, mapping=None, fps=None) -> RetargetEntry:
     with _locks_guard:
         lock = _locks.setdefault(key, threading.Lock())
     with lock:  # one computation per input set in this process
@@ -280,7 +337,8 @@ def _compute(session, storage, settings, key, skeleton_id, motion_id, skel_art, 
             target = read_bvh(d / "skeleton.bvh").skeleton
             source = read_bvh(d / "motion.bvh")
             out, report = retarget(target, source, in_place=in_place,
-                                   feet="lock" if feet == "lock" else None)
+                                   feet="lock" if feet == "lock" else None, mapping=mapping,
+                                   fps=fps)
             write_bvh(out, d / "out.bvh")
             stored = storage.put_file(f"retarget/{key[:2]}/{key}.bvh", d / "out.bvh")
         entry = RetargetEntry(key=key, skeleton_job=skeleton_id, motion_job=motion_id,

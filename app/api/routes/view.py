@@ -119,7 +119,8 @@ def view(
                                description="motion job id, retargeted onto the skeleton"),
     src: str | None = Query(None, pattern=SRC_PATTERN,
                             description="instead of ids: a GLB path on this server"),
-    up: Literal["y", "z"] = Query("y", description="the mesh's up axis (z: shown rotated upright)"),
+    up: Literal["y", "z"] = Query("y", description="a src GLB's up axis (z: shown rotated "
+                                                   "upright); Armature's own GLBs are Y-up"),
     autoplay: bool = Query(True, description="start playing the animation"),
 ) -> HTMLResponse:
     url = glb_url(skeleton, motion, src)
@@ -157,7 +158,7 @@ def three(path: str):
 
 # -- the rigged GLB -------------------------------------------------------------------
 
-RIG_VERSION = "1"  # bump when armature.rig changes its output
+RIG_VERSION = "2"  # bump when armature.rig changes its output (2: glTF frame, names)
 _rig_locks: dict[str, threading.Lock] = {}
 _rig_guard = threading.Lock()
 
@@ -189,19 +190,27 @@ def rigged_glb(
                                         description="a succeeded motion job id to animate with")] = None,
     in_place: Annotated[bool, Query(description="retarget with no horizontal root travel")] = False,
     feet: Annotated[Literal["lock", "none"], Query(description="'lock' pins feet in contact")] = "none",
+    height: Annotated[float | None, Query(
+        ge=0.05, le=100,
+        description="the character's height in metres (as `armature rig --height`); default: "
+                    "the mesh's unit (m, dm, cm, mm, inch) is inferred from its size",
+        openapi_examples={"1.75": {"summary": "a 1.75 m character", "value": 1.75}})] = None,
     session: Session = Depends(session_dep), settings=Depends(settings_dep),
     storage=Depends(storage_dep),
 ):
     """Computed on first request (bone-heat weights on the uploaded mesh, the motion
     retargeted onto the skeleton), then served from storage; the ETag is derived from the
-    inputs' content hashes."""
+    inputs' content hashes. The file follows glTF: Y-up, metres, feet on the ground, hips
+    above the origin, facing +Z; scene, mesh and skin are named after the uploaded file,
+    the animation after the motion's."""
     return rigged_response(request, session, settings, storage, job_id, motion,
-                           in_place=in_place, feet=feet)
+                           in_place=in_place, feet=feet, height=height)
 
 
 def rigged_response(request: Request, session: Session, settings, storage, skeleton_id: str,
                     motion_id: str | None = None, *, in_place: bool = False,
-                    feet: str = "none") -> Response:
+                    feet: str = "none", mapping: dict | None = None, fps: float | None = None,
+                    height: float | None = None) -> Response:
     """The rigged GLB of skeleton job ``skeleton_id`` (animated with motion job
     ``motion_id``) as a response: 404/409 problems for unknown or unfinished jobs, 304 on
     a matching If-None-Match. Shared by ``/v1/skeletons/{id}/rigged.glb`` and (for the
@@ -212,9 +221,16 @@ def rigged_response(request: Request, session: Session, settings, storage, skele
     job, skel_art = _succeeded(session, JobKind.skeleton, skeleton_id, "skeleton.bvh")
     mot_art = _succeeded(session, JobKind.motion, motion_id, "motion.bvh")[1] if motion_id else None
     part = (job.params or {}).get("part")
+    mot_job = None
+    if motion_id:
+        mot_job = _succeeded(session, JobKind.motion, motion_id, "motion.bvh")[0]
+    opts = {"name": job.input_filename, "clip": mot_job.input_filename if mot_job else None,
+            "map": mapping or None, "fps": fps, "height": height,
+            "up": ((job.result or {}).get("up") or {}).get("vector"),
+            "forward": ((job.result or {}).get("forward") or {}).get("vector")}
     key = hashlib.sha256(f"{RIG_VERSION}\n{job.input_sha256}\n{skel_art['sha256']}\n"
                          f"{mot_art['sha256'] if mot_art else ''}\n{part or ''}\n{int(in_place)}\n{feet}"
-                         .encode()).hexdigest()
+                         f"\n{json.dumps(opts, sort_keys=True)}".encode()).hexdigest()
     storage_key = f"rigged/{key[:2]}/{key}.glb"
     if request.headers.get("if-none-match", "").strip().strip('"') == key and storage.exists(storage_key):
         return Response(status_code=304, headers={"ETag": f'"{key}"'})
@@ -224,17 +240,18 @@ def rigged_response(request: Request, session: Session, settings, storage, skele
         with lock:  # one computation per input set in this process
             if not storage.exists(storage_key):
                 _compute_rig(storage, settings, storage_key, job, skel_art, mot_art, part,
-                             in_place, feet)
+                             in_place, feet, opts)
     name = f"rigged-{skeleton_id[:8]}" + (f"-{motion_id[:8]}" if motion_id else "") + ".glb"
     return jobviews.serve_blob(storage, storage_key, key, "model/gltf-binary", name)
 
 
 def _compute_rig(storage, settings, storage_key, job, skel_art, mot_art, part, in_place=False,
-                 feet="none") -> None:
+                 feet="none", opts: dict | None = None) -> None:
     from pathlib import Path as FsPath
 
     from armature.errors import ArmatureError
     from armature.rig import rig_file
+    from armature.rig.pipeline import safe_name
 
     settings.tmp_dir.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=settings.tmp_dir) as d:
@@ -247,8 +264,13 @@ def _compute_rig(storage, settings, storage_key, job, skel_art, mot_art, part, i
             motion_path = d / "motion.bvh"
             storage.fetch(mot_art["key"], motion_path)
         try:
+            opts = opts or {}
             rig = rig_file(mesh, skeleton=d / "skeleton.bvh", motion=motion_path, part=part,
-                           in_place=in_place, feet=feet)
+                           in_place=in_place, feet=feet, mapping=opts.get("map"),
+                           fps=opts.get("fps"), height=opts.get("height"),
+                           up=opts.get("up") or "auto", forward=opts.get("forward") or "auto",
+                           name=opts.get("name"), clip=safe_name(opts["clip"], "motion")
+                           if opts.get("clip") else None)
         except ArmatureError as e:
             raise ProblemError(422, f"could not rig this mesh: {e}") from None
         out = d / "rigged.glb"
