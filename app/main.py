@@ -61,6 +61,7 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     for module in (skeletons, motions, retarget, jobs, health):
         app.include_router(module.router)
     app.include_router(__import__("app.api.routes.view", fromlist=["router"]).router)  # viewer + rigged.glb (issue 8)
+    app.include_router(__import__("app.api.routes.clips", fromlist=["router"]).router)  # built-in clips (issue 13)
     _install_openapi(app)
     return app
 

@@ -23,6 +23,7 @@ COMMANDS = [
     "armature.cli.motion",
     "armature.cli.retarget",
     "armature.cli.rig",
+    "armature.cli.clips",
     "armature.cli.bvh",
     "armature.cli.serve",
 ]

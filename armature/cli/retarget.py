@@ -17,7 +17,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "the root path is scaled by the ratio of leg lengths. The output keeps "
                     "the target's hierarchy, names, offsets and axes.")
     p.add_argument("--skeleton", required=True, help="target skeleton (.bvh; its rest pose is used)")
-    p.add_argument("--motion", required=True, help="source motion (.bvh)")
+    p.add_argument("--motion", required=True,
+                   help="source motion (.bvh, or clip:NAME of the built-in library: `armature clips`)")
     p.add_argument("-o", "--output", required=True, help="output .bvh")
     p.add_argument("--map", default=None, metavar="MAP.json",
                    help='joint pairs overriding the automatic mapping: {"target": "source" | null}')
@@ -33,6 +34,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from armature.bvh import read_bvh, write_bvh
+    from armature.clips import read_motion_source
     from armature.errors import ArmatureError
     from armature.fileio import atomic_output
     from armature.retarget import load_map, retarget
@@ -40,7 +42,7 @@ def run(args: argparse.Namespace) -> int:
     if args.fps is not None and not (math.isfinite(args.fps) and args.fps > 0):
         raise ArmatureError(f"--fps must be a positive number, got {args.fps}")
     target = read_bvh(args.skeleton).skeleton
-    source = read_bvh(args.motion)
+    source = read_motion_source(args.motion)
     overrides = load_map(args.map) if args.map else None
     try:
         motion, report = retarget(target, source, mapping=overrides, in_place=args.in_place,

@@ -84,7 +84,14 @@ class RiggedMesh:
 
 def load_motion(path: str | os.PathLike):
     """A Motion from a BVH file, or from any recording :mod:`armature.motion` reads
-    (Kinect CSV/TXT/JSON, …). Returns ``(motion, report)``."""
+    (Kinect CSV/TXT/JSON, …), or ``clip:NAME`` of the built-in library
+    (:mod:`armature.clips`). Returns ``(motion, report)``."""
+    from armature.clips import find_clip, is_clip_ref, load_clip
+
+    if is_clip_ref(str(path)):
+        clip = find_clip(str(path))
+        return load_clip(str(path)), {"source": f"clip:{clip.name}", "format": "bvh",
+                                      "clip": clip.info()}
     p = Path(path)
     if p.suffix.lower() == ".bvh":
         from armature.bvh import read_bvh

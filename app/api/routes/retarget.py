@@ -128,7 +128,8 @@ class _JobProbe:
         return {r[0]: tuple(r[1:]) for r in rows}
 
     async def still_valid(self, url: str, skeleton: str, motion: str, owner: str | None) -> bool:
-        ids = (skeleton, motion)
+        clip = motion.startswith("clip:")  # a built-in clip: only the skeleton job to check
+        ids = (skeleton, skeleton if clip else motion)
         got = None
         if self.inline(url):
             try:
@@ -138,7 +139,7 @@ class _JobProbe:
         if got is None:
             got = await run_in_threadpool(self.core_states, url, ids)
         return (_succeeded(got.get(skeleton), JobKind.skeleton, owner)
-                and _succeeded(got.get(motion), JobKind.motion, owner))
+                and (clip or _succeeded(got.get(motion), JobKind.motion, owner)))
 
 
 def _succeeded(state: tuple | None, kind: JobKind, owner: str | None) -> bool:
@@ -164,6 +165,8 @@ def _etag_matches(header: str | None, sha: str) -> bool:
 
 
 def _finished(session: Session, kind: JobKind, job_id: str, artifact: str) -> dict:
+    if kind == JobKind.motion and job_id.startswith("clip:"):
+        return clip_artifact(job_id)
     job = jobviews.job_or_404(session, kind, job_id)
     if job.status != JobStatus.succeeded:
         raise ProblemError(409, f"{kind} job {job_id} is {job.status}; retargeting needs it "
@@ -183,7 +186,10 @@ def _finished(session: Session, kind: JobKind, job_id: str, artifact: str) -> di
 async def get_retarget(
     request: Request,
     skeleton: Annotated[str, Query(max_length=36, description="a succeeded skeleton job id")],
-    motion: Annotated[str, Query(max_length=36, description="a succeeded motion job id")],
+    motion: Annotated[str, Query(max_length=36, description="a succeeded motion job id, or "
+                                 "clip:NAME of the built-in clips (GET /v1/clips)",
+                                 openapi_examples={"clip": {"summary": "a built-in clip",
+                                                            "value": "clip:walk"}})],
     in_place: Annotated[bool, Query(description="remove horizontal root travel")] = False,
     feet: Annotated[Literal["lock", "none"], Query(description="'lock' pins feet in contact")] = "none",
     format: Annotated[Literal["bvh", "glb"], Query(
@@ -264,6 +270,27 @@ def _glb(request, settings, storage, skeleton, motion, in_place, feet, mapping=N
                                height=height)
 
 
+def clip_artifact(ref: str) -> dict:
+    """A built-in clip (``clip:NAME``) in the shape of a job artifact: ``sha256`` and
+    ``path`` (a local file, read in place of a storage key); 404 for an unknown name."""
+    from app.api.routes.clips import clip_or_404
+
+    clip = clip_or_404(ref.removeprefix("clip:"))
+    from armature.clips import sha256
+
+    return {"sha256": sha256(clip.path), "path": str(clip.path), "clip": clip.name}
+
+
+def fetch_artifact(storage, art: dict, dest) -> None:
+    """Copy a job artifact (from storage) or a clip (from its file) to ``dest``."""
+    if "path" in art:
+        import shutil
+
+        shutil.copyfile(art["path"], dest)
+    else:
+        storage.fetch(art["key"], dest)
+
+
 MAP_MAX_CHARS = 8192  # a 17-joint map is ~500 characters; 60-joint rigs stay well under
 
 
@@ -333,7 +360,7 @@ def _compute(session, storage, settings, key, skeleton_id, motion_id, skel_art, 
         with tempfile.TemporaryDirectory(dir=settings.tmp_dir) as d:
             d = FsPath(d)
             storage.fetch(skel_art["key"], d / "skeleton.bvh")
-            storage.fetch(mot_art["key"], d / "motion.bvh")
+            fetch_artifact(storage, mot_art, d / "motion.bvh")
             target = read_bvh(d / "skeleton.bvh").skeleton
             source = read_bvh(d / "motion.bvh")
             out, report = retarget(target, source, in_place=in_place,

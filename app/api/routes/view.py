@@ -53,6 +53,9 @@ def three_dir() -> Path | None:
 
 
 ID_PATTERN = r"^[A-Za-z0-9_-]{1,64}$"
+#: A motion: a job id or a built-in clip (``clip:walk``).
+MOTION_PATTERN = r"^(?:clip:[a-z0-9_-]{1,31}|[A-Za-z0-9_-]{1,64})$"
+_MOTION = re.compile(MOTION_PATTERN)
 #: A path on this server: one leading slash, no backslash (no "//host" or "http://").
 SRC_PATTERN = r"^/(?:[^/\\][^\\]*)?$"
 
@@ -65,9 +68,10 @@ def glb_url(skeleton: str | None, motion: str | None, src: str | None) -> str | 
         if not re.match(SRC_PATTERN, src):
             raise ProblemError(422, "src must be a path on this server, starting with a single /")
         return src
-    for name, value in (("skeleton", skeleton), ("motion", motion)):
-        if value is not None and not _ID.match(value):
-            raise ProblemError(422, f"{name} must be a job id (letters, digits, - and _)")
+    if skeleton is not None and not _ID.match(skeleton):
+        raise ProblemError(422, "skeleton must be a job id (letters, digits, - and _)")
+    if motion is not None and not _MOTION.match(motion):
+        raise ProblemError(422, "motion must be a job id (letters, digits, - and _) or clip:NAME")
     if skeleton is None:
         return None
     url = f"/v1/skeletons/{skeleton}/rigged.glb"
@@ -115,8 +119,9 @@ def _json_for_html(obj) -> str:
 def view(
     skeleton: str | None = Query(None, pattern=ID_PATTERN,
                                  description="skeleton job id (its mesh is rigged)"),
-    motion: str | None = Query(None, pattern=ID_PATTERN,
-                               description="motion job id, retargeted onto the skeleton"),
+    motion: str | None = Query(None, pattern=MOTION_PATTERN,
+                               description="motion job id or clip:NAME, retargeted onto the "
+                                           "skeleton"),
     src: str | None = Query(None, pattern=SRC_PATTERN,
                             description="instead of ids: a GLB path on this server"),
     up: Literal["y", "z"] = Query("y", description="a src GLB's up axis (z: shown rotated "
@@ -186,8 +191,9 @@ def _succeeded(session: Session, kind, job_id: str, artifact: str):
 def rigged_glb(
     request: Request,
     job_id: Annotated[str, PathParam(max_length=36, description="a succeeded skeleton job id")],
-    motion: Annotated[str | None, Query(max_length=36,
-                                        description="a succeeded motion job id to animate with")] = None,
+    motion: Annotated[str | None, Query(
+        max_length=36, description="a succeeded motion job id, or clip:NAME of the built-in "
+                                   "clips (GET /v1/clips), to animate with")] = None,
     in_place: Annotated[bool, Query(description="retarget with no horizontal root travel")] = False,
     feet: Annotated[Literal["lock", "none"], Query(description="'lock' pins feet in contact")] = "none",
     height: Annotated[float | None, Query(
@@ -219,12 +225,17 @@ def rigged_response(request: Request, session: Session, settings, storage, skele
     from app.api import jobviews
 
     job, skel_art = _succeeded(session, JobKind.skeleton, skeleton_id, "skeleton.bvh")
-    mot_art = _succeeded(session, JobKind.motion, motion_id, "motion.bvh")[1] if motion_id else None
+    mot_art, clip_name = None, None
+    if motion_id and motion_id.startswith("clip:"):  # a built-in clip (GET /v1/clips)
+        from app.api.routes.retarget import clip_artifact
+
+        mot_art = clip_artifact(motion_id)
+        clip_name = mot_art["clip"]
+    elif motion_id:
+        mot_job, mot_art = _succeeded(session, JobKind.motion, motion_id, "motion.bvh")
+        clip_name = mot_job.input_filename
     part = (job.params or {}).get("part")
-    mot_job = None
-    if motion_id:
-        mot_job = _succeeded(session, JobKind.motion, motion_id, "motion.bvh")[0]
-    opts = {"name": job.input_filename, "clip": mot_job.input_filename if mot_job else None,
+    opts = {"name": job.input_filename, "clip": clip_name,
             "map": mapping or None, "fps": fps, "height": height,
             "up": ((job.result or {}).get("up") or {}).get("vector"),
             "forward": ((job.result or {}).get("forward") or {}).get("vector")}
@@ -262,7 +273,9 @@ def _compute_rig(storage, settings, storage_key, job, skel_art, mot_art, part, i
         motion_path = None
         if mot_art is not None:
             motion_path = d / "motion.bvh"
-            storage.fetch(mot_art["key"], motion_path)
+            from app.api.routes.retarget import fetch_artifact
+
+            fetch_artifact(storage, mot_art, motion_path)
         try:
             opts = opts or {}
             rig = rig_file(mesh, skeleton=d / "skeleton.bvh", motion=motion_path, part=part,
