@@ -146,16 +146,23 @@ def test_rig_keeps_gltf_uvs_and_texture(files, tmp_path, capsys):
 
 
 @pytest.mark.shared
-def test_multi_material_gltf_gets_vertex_colours(shared_data, tmp_path, capsys):
-    """Quaternius Adventurer: 4 skinned meshes, 70 open pieces, flat-colour materials."""
+def test_multi_material_gltf_keeps_one_primitive_per_material(shared_data, tmp_path, capsys):
+    """Quaternius Adventurer: 4 skinned meshes, 70 open pieces, flat-colour materials: each
+    material stays a material (issue 13; they used to be flattened to vertex colours)."""
     out, rep = tmp_path / "q.glb", tmp_path / "q.json"
     code = main(["rig", str(shared_data / "meshes" / "Quaternius_Adventurer.gltf"),
                  "-o", str(out), "--report", str(rep)])
     assert code == 0, capsys.readouterr().err
-    assert json.loads(rep.read_text())["colors"]
+    report = json.loads(rep.read_text())
+    assert not report["colors"] and report["materials"] >= 5
     g, acc = read_back(out.read_bytes())
-    col = acc(g.meshes[0].primitives[0].attributes.COLOR_0)
-    assert len(np.unique(col.round(3), axis=0)) >= 5
+    prims = g.meshes[0].primitives
+    assert len(prims) == report["materials"] and prims[0].attributes.COLOR_0 is None
+    colours = {tuple(np.round(g.materials[p.material].pbrMetallicRoughness.baseColorFactor, 3))
+               for p in prims}
+    assert len(colours) >= 5
+    faces = sum(g.accessors[p.indices].count for p in prims) // 3
+    assert faces == report["faces"]
     if validator_available():
         issues = validate_glb(out)["issues"]
         assert issues["numErrors"] == 0 and issues["numWarnings"] == 0, issues["messages"]

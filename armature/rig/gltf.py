@@ -155,7 +155,7 @@ def _rest_positions(skeleton):
 
 def build_glb(vertices, faces, skeleton, indices, weights, *, normals=None, uvs=None,
               texture=None, colors=None, motion=None, name="armature", clip=None,
-              placement=None):
+              placement=None, surface=None):
     """The GLB file as bytes; see :func:`export_glb`."""
     import pygltflib as g
 
@@ -196,45 +196,83 @@ def build_glb(vertices, faces, skeleton, indices, weights, *, normals=None, uvs=
     buf = _Bin(gltf)
 
     # -- mesh ---------------------------------------------------------------------------
-    attrs = g.Attributes()
-    attrs.POSITION = buf.accessor(V.astype(np.float32), "VEC3", target=ARRAY_BUFFER, minmax=True)
     if normals is None:
         normals = _vertex_normals(V, Fc)
-    attrs.NORMAL = buf.accessor(_unit_rows(normals, (0.0, 1.0, 0.0)), "VEC3", target=ARRAY_BUFFER)
+    arrays: dict[str, tuple[np.ndarray, str]] = {
+        "POSITION": (V.astype(np.float32), "VEC3"),
+        "NORMAL": (_unit_rows(normals, (0.0, 1.0, 0.0)), "VEC3")}
+    if surface is not None:
+        fm = np.asarray(surface.face_material, dtype=np.int64)
+        if fm.shape != (len(Fc),) or not surface.materials or fm.min() < 0 \
+                or fm.max() >= len(surface.materials):
+            raise ArmatureError("glTF export: the surface's face materials do not match the faces")
+        uvs = surface.uvs
     if uvs is not None:
         uv = np.asarray(uvs, dtype=np.float64)
         if uv.shape != (len(V), 2):
             raise ArmatureError(f"glTF export: uvs must be (V, 2), got {uv.shape}")
-        uv = np.column_stack([uv[:, 0], 1.0 - uv[:, 1]]).astype(np.float32)
-        attrs.TEXCOORD_0 = buf.accessor(uv, "VEC2", target=ARRAY_BUFFER)
+        arrays["TEXCOORD_0"] = (np.column_stack([uv[:, 0], 1.0 - uv[:, 1]]).astype(np.float32),
+                                "VEC2")
     if colors is not None:
         col = np.asarray(colors, dtype=np.float64)
         if col.ndim != 2 or col.shape[0] != len(V) or col.shape[1] not in (3, 4):
             raise ArmatureError(f"glTF export: colors must be (V, 3) or (V, 4), got {col.shape}")
-        attrs.COLOR_0 = buf.accessor(np.clip(col, 0.0, 1.0).astype(np.float32),
-                                     "VEC3" if col.shape[1] == 3 else "VEC4", target=ARRAY_BUFFER)
-    jtype = np.uint8 if J <= 256 else np.uint16
-    attrs.JOINTS_0 = buf.accessor(idx.astype(jtype), "VEC4", target=ARRAY_BUFFER)
-    attrs.WEIGHTS_0 = buf.accessor(w32, "VEC4", target=ARRAY_BUFFER)
-    itype = np.uint16 if len(V) < 65535 else np.uint32
-    ind = buf.accessor(Fc.reshape(-1).astype(itype), "SCALAR", target=ELEMENT_ARRAY_BUFFER)
+        arrays["COLOR_0"] = (np.clip(col, 0.0, 1.0).astype(np.float32),
+                             "VEC3" if col.shape[1] == 3 else "VEC4")
+    arrays["JOINTS_0"] = (idx.astype(np.uint8 if J <= 256 else np.uint16), "VEC4")
+    arrays["WEIGHTS_0"] = (w32, "VEC4")
 
-    pbr = g.PbrMetallicRoughness(metallicFactor=0.0, roughnessFactor=0.9)
-    image = _texture_image(texture)
-    if image is not None and uvs is not None:
-        data, mime = image
-        gltf.images.append(g.Image(bufferView=buf.view(np.frombuffer(data, np.uint8)), mimeType=mime))
-        gltf.samplers.append(g.Sampler(magFilter=9729, minFilter=9987, wrapS=10497, wrapT=10497))
-        gltf.textures.append(g.Texture(source=0, sampler=0))
-        pbr.baseColorTexture = g.TextureInfo(index=0)
-    elif colors is not None:
-        pbr.baseColorFactor = [1.0, 1.0, 1.0, 1.0]  # COLOR_0 carries the colours
-    else:
-        pbr.baseColorFactor = [0.8, 0.78, 0.75, 1.0]
-    gltf.materials.append(g.Material(name=f"{name}_material", pbrMetallicRoughness=pbr,
-                                     doubleSided=True))
-    gltf.meshes.append(g.Mesh(name=name, primitives=[
-        g.Primitive(attributes=attrs, indices=ind, material=0, mode=4)]))
+    if surface is None:  # one material: the texture, the vertex colours or a neutral grey
+        from armature.mesh.materials import Material, Surface
+
+        image = _texture_image(texture) if uvs is not None else None
+        base = (1.0, 1.0, 1.0, 1.0) if image is not None or colors is not None \
+            else (0.8, 0.78, 0.75, 1.0)
+        surface = Surface(uvs, [Material(name=f"{name}_material", base_color=base,
+                                         image=None if image is None else image[0])],
+                          np.zeros(len(Fc), np.int64))
+    # One primitive per material, each with the vertices its faces use (so every reader,
+    # ours and trimesh included, reads each vertex once); they share the skin.
+    image_index: dict[bytes, int] = {}
+    primitives = []
+    fm = np.asarray(surface.face_material, dtype=np.int64)
+    for mi, mat in enumerate(surface.materials):
+        faces_m = Fc[fm == mi]
+        if not len(faces_m):
+            continue
+        if len(surface.materials) == 1:
+            used, local = None, faces_m
+        else:
+            used, inverse = np.unique(faces_m.reshape(-1), return_inverse=True)
+            local = inverse.reshape(-1, 3)
+        attrs = g.Attributes()
+        for key, (arr, type_) in arrays.items():
+            sub = arr if used is None else arr[used]
+            setattr(attrs, key, buf.accessor(np.ascontiguousarray(sub), type_,
+                                             target=ARRAY_BUFFER, minmax=key == "POSITION"))
+        pbr = g.PbrMetallicRoughness(metallicFactor=0.0, roughnessFactor=0.9,
+                                     baseColorFactor=[float(c) for c in mat.base_color])
+        if mat.image is not None and uvs is not None:
+            if mat.image not in image_index:
+                data, mime = _texture_image(mat.image)
+                if not gltf.samplers:
+                    gltf.samplers.append(g.Sampler(magFilter=9729, minFilter=9987, wrapS=10497,
+                                                   wrapT=10497))
+                gltf.images.append(g.Image(bufferView=buf.view(np.frombuffer(data, np.uint8)),
+                                           mimeType=mime, name=f"{name}_texture_{len(gltf.images)}"))
+                gltf.textures.append(g.Texture(source=len(gltf.images) - 1, sampler=0))
+                image_index[mat.image] = len(gltf.textures) - 1
+            pbr.baseColorTexture = g.TextureInfo(index=image_index[mat.image])
+        gltf.materials.append(g.Material(
+            name=mat.name or f"{name}_material_{mi}", pbrMetallicRoughness=pbr,
+            doubleSided=mat.double_sided, alphaMode=mat.alpha_mode,
+            alphaCutoff=mat.alpha_cutoff if mat.alpha_mode == "MASK" else None))
+        count = len(V) if used is None else len(used)
+        itype = np.uint16 if count < 65535 else np.uint32
+        ind = buf.accessor(local.reshape(-1).astype(itype), "SCALAR", target=ELEMENT_ARRAY_BUFFER)
+        primitives.append(g.Primitive(attributes=attrs, indices=ind,
+                                      material=len(gltf.materials) - 1, mode=4))
+    gltf.meshes.append(g.Mesh(name=name, primitives=primitives))
 
     # -- skeleton -----------------------------------------------------------------------
     rest = _rest_positions(skeleton)
@@ -309,7 +347,7 @@ def build_glb(vertices, faces, skeleton, indices, weights, *, normals=None, uvs=
 
 def export_glb(path, vertices, faces, skeleton, indices, weights, *, normals=None, uvs=None,
                texture=None, colors=None, motion=None, name=None, clip=None,
-               placement=None) -> None:
+               placement=None, surface=None) -> None:
     """Write a skinned (and, with ``motion``, animated) mesh as a GLB file, atomically.
 
     vertices (V, 3), faces (F, 3): the mesh, in the skeleton's space and units.
@@ -327,12 +365,15 @@ def export_glb(path, vertices, faces, skeleton, indices, weights, *, normals=Non
         animation's name (default "motion").
     placement: an :class:`armature.rig.placement.Placement` taking the mesh's space to
         glTF's (Y-up, metres, on the ground), or None to write the coordinates as given.
+    surface: an :class:`armature.mesh.materials.Surface` (UVs + per-face materials with
+        their base colours and textures): one primitive per material, sharing the
+        vertices and the skin; it replaces ``uvs`` and ``texture``.
     """
     from armature.fileio import atomic_output
 
     name = name or os.path.splitext(os.path.basename(str(path)))[0] or "armature"
     data = build_glb(vertices, faces, skeleton, indices, weights, normals=normals, uvs=uvs,
                      texture=texture, colors=colors, motion=motion, name=name, clip=clip,
-                     placement=placement)
+                     placement=placement, surface=surface)
     with atomic_output(path, "wb") as f:
         f.write(data)

@@ -47,12 +47,14 @@ class RiggedMesh:
     colors: np.ndarray | None = None
     motion: object = None
     report: dict = field(default_factory=dict)
+    surface: object = None  # armature.mesh.materials.Surface: per-face materials (+ UVs)
     name: str = "armature"
     clip: str | None = None
     up: object = None
     forward: object = None
     height: float | None = None
     axes_source: str = "given"
+    file_scale: float | None = None
 
     def placement(self):
         """The :class:`armature.rig.placement.Placement` into glTF's frame (Y-up, metres,
@@ -61,7 +63,8 @@ class RiggedMesh:
         from armature.rig.placement import gltf_placement
 
         return gltf_placement(self.vertices, self.skeleton, up=self.up, forward=self.forward,
-                              height=self.height, up_source=self.axes_source)
+                              height=self.height, up_source=self.axes_source,
+                              file_scale=self.file_scale)
 
     def glb_bytes(self) -> bytes:
         """The GLB in glTF's frame; what was chosen goes to ``report["gltf"]``."""
@@ -72,7 +75,7 @@ class RiggedMesh:
         return build_glb(self.vertices, self.faces, self.skeleton, self.indices, self.weights,
                          uvs=self.uvs, texture=self.texture, colors=self.colors,
                          motion=self.motion, name=self.name, clip=self.clip,
-                         placement=placement)
+                         placement=placement, surface=self.surface)
 
     def write_glb(self, path: str | os.PathLike) -> None:
         from armature.fileio import atomic_output
@@ -155,61 +158,15 @@ def _textured_load(path: Path, vertices: np.ndarray):
             np.asarray(uv, dtype=np.float64), image)
 
 
-def _gltf_visuals(path: Path, num_vertices: int):
-    """(uvs, texture bytes, colors) of a .gltf/.glb in the vertex order of
-    :func:`armature.mesh.load_mesh` (primitives of the scene's mesh instances, in turn).
-
-    UVs and the base-colour image are kept when every primitive has TEXCOORD_0 and they
-    all use one image; otherwise per-vertex colours come from each primitive's material
-    ``baseColorFactor`` when those differ. Returns (None, None, None) when the file does not
-    line up with the loaded vertices (any doubt: geometry only).
-    """
-    import base64
-
-    from armature.mesh import gltf as G  # the mesh reader's own traversal, same order
+def _gltf_surface(path: Path, mesh):
+    """The glTF file's materials and UVs lined up with ``mesh`` (None on any doubt:
+    geometry only, the default material)."""
+    from armature.mesh.materials import gltf_surface
 
     try:
-        data = path.read_bytes()
-        doc, bin_chunk = G._split_container(str(path), data)
-        buffers = G._load_buffers(str(path), doc, bin_chunk)
-        reader = G._AccessorReader(str(path), doc, buffers)
-        meshes = doc.get("meshes", []) or []
-        prims = [p for mi, _, _, _ in G._mesh_instances(str(path), doc, {})
-                 for p in G._primitives(str(path), meshes, mi)]
-        counts = [reader.count(p["attributes"]["POSITION"]) for p in prims]
-        if sum(counts) != num_vertices or not prims:
-            return None, None, None
-        materials = doc.get("materials", []) or []
-
-        def pbr(p):
-            m = p.get("material")
-            return (materials[m].get("pbrMetallicRoughness", {}) or {}) if m is not None else {}
-
-        images = set()
-        for p in prims:
-            tex = pbr(p).get("baseColorTexture")
-            images.add(None if tex is None else doc["textures"][tex["index"]].get("source"))
-        if all("TEXCOORD_0" in p["attributes"] for p in prims) and len(images) == 1 \
-                and None not in images:
-            uv = np.concatenate([reader.read(p["attributes"]["TEXCOORD_0"]).astype(np.float64)
-                                 for p in prims])
-            img = doc["images"][images.pop()]
-            if "bufferView" in img:
-                bv = doc["bufferViews"][img["bufferView"]]
-                raw = buffers[bv.get("buffer", 0)]
-                blob = bytes(raw[bv.get("byteOffset", 0): bv.get("byteOffset", 0) + bv["byteLength"]])
-            elif str(img.get("uri", "")).startswith("data:"):
-                blob = base64.b64decode(img["uri"].split(",", 1)[1])
-            else:
-                return None, None, None
-            # glTF UVs have a top-left origin; RiggedMesh keeps OBJ's bottom-left one.
-            return np.column_stack([uv[:, 0], 1.0 - uv[:, 1]]), blob, None
-        factors = [tuple(pbr(p).get("baseColorFactor", (1.0, 1.0, 1.0, 1.0))) for p in prims]
-        if len(set(factors)) > 1:
-            return None, None, np.repeat(np.array(factors, dtype=np.float64)[:, :3], counts, axis=0)
+        return gltf_surface(path, len(mesh.vertices), len(mesh.faces))
     except Exception:  # noqa: BLE001 - optional extras; the geometry was read already
-        return None, None, None
-    return None, None, None
+        return None
 
 
 def rig_arrays(vertices, faces, skeleton, *, motion=None, proxy=None, uvs=None, texture=None,
@@ -293,8 +250,13 @@ def rig_file(mesh_path, *, skeleton=None, motion=None, part=None, up="auto", for
         motion, report["motion_source"] = load_motion(motion)
 
     vertices, faces, uvs, texture, colors = mesh.vertices, mesh.faces, None, None, None
-    if part is None and path.suffix.lower() in (".glb", ".gltf"):
-        uvs, texture, colors = _gltf_visuals(path, len(mesh.vertices))
+    surface, file_scale = None, None
+    if path.suffix.lower() in (".glb", ".gltf"):
+        from armature.mesh.gltf_scale import scene_scale
+
+        file_scale = scene_scale(path)  # the file was read already: no new failure here
+        if part is None:
+            surface = _gltf_surface(path, mesh)
     textured = _textured_load(path, mesh.vertices) if part is None else None
     if textured is not None:
         vertices, faces, uvs, texture = textured
@@ -308,11 +270,17 @@ def rig_file(mesh_path, *, skeleton=None, motion=None, part=None, up="auto", for
                          fps=fps)
     except ArmatureError as e:
         raise type(e)(f"{path}: {e}") from None
-    rig.report = {**report, **rig.report, "uvs": uvs is not None, "texture": texture is not None,
-                  "colors": colors is not None}
+    rig.surface = surface
+    rig.report = {**report, **rig.report,
+                  "uvs": uvs is not None or (surface is not None and surface.uvs is not None),
+                  "texture": texture is not None or (surface is not None and surface.textured > 0),
+                  "colors": colors is not None,
+                  "materials": len(surface.materials) if surface is not None else 1,
+                  "textures": surface.textured if surface is not None else int(texture is not None)}
     rig.name = safe_name(name or path.name)
     rig.clip = clip
     rig.up, rig.forward, rig.height, rig.axes_source = gl_up, gl_forward, height, axes_source
+    rig.file_scale = file_scale
     try:
         rig.report["gltf"] = rig.placement().report
     except ArmatureError as e:

@@ -13,7 +13,8 @@ is still its bind pose and the animation plays the same motion:
   else from the skeleton's own joints (hips → neck, left → right thigh).
 - scale: ``height`` (metres) / the mesh's extent along up when a height is asked for;
   otherwise the unit among m, dm, cm, mm and inch that makes the character's extent
-  closest to a typical adult's 1.7 m (on a log scale), reported with its scale factor.
+  closest to a typical adult's 1.7 m (on a log scale), reported with its scale factor
+  (times the file's own scale, when a skinned glTF's scene scales its stored vertices).
 - translation: the lowest vertex on y = 0 and the rest pose's root joint at x = z = 0.
 
 Joint rotations transform by conjugation (``q' = R q R⁻¹``), joint offsets by ``scale · R``,
@@ -106,13 +107,15 @@ def _axis_text(v: np.ndarray) -> str:
 
 
 def gltf_placement(vertices, skeleton, *, up=None, forward=None, height: float | None = None,
-                   up_source: str = "given") -> Placement:
+                   up_source: str = "given", file_scale: float | None = None) -> Placement:
     """The transform from the mesh's space to glTF's (see the module docstring).
 
     vertices (V, 3): the mesh in the skeleton's space (its rest / bind pose).
     up, forward: the character's up and facing in mesh coordinates ("+z", a 3-vector, or
     None to find them from the skeleton). height: the character's height in metres along
-    up (None: infer the unit).
+    up (None: infer the unit). file_scale: the scale the input file itself applies to these
+    vertices (a skinned glTF's scaled armature node: :mod:`armature.mesh.gltf_scale`); the
+    unit is then inferred from the scaled size, and both factors multiply.
     """
     from armature.retarget.axes import snap
     from armature.retarget.rotations import frame_from_axes
@@ -146,8 +149,10 @@ def gltf_placement(vertices, skeleton, *, up=None, forward=None, height: float |
             raise ArmatureError("the character has no height along its up axis")
         scale, unit, scale_source = height / extent, None, "height"
     else:
-        unit, scale = infer_unit(extent)
-        scale_source = "inferred"
+        base = float(file_scale) if file_scale and np.isfinite(file_scale) else 1.0
+        unit, scale = infer_unit(extent * base)
+        scale *= base
+        scale_source = "inferred" if base == 1.0 else "file+inferred"
     placed = scale * (V @ rotation.T)
     root = int(np.flatnonzero(np.asarray(skeleton.parents) < 0)[0])
     root_pos = scale * (rotation @ rest_joint_positions(skeleton)[root])
@@ -155,6 +160,7 @@ def gltf_placement(vertices, skeleton, *, up=None, forward=None, height: float |
     report = {
         "up": _axis_text(up_v), "forward": _axis_text(fw_v), "axes_source": source,
         "unit": unit, "scale": float(scale), "scale_source": scale_source,
+        "file_scale": float(file_scale) if file_scale else None,
         "height_m": round(float(extent * scale), 6),
         "rotated": not np.allclose(rotation, np.eye(3)),
     }
