@@ -66,7 +66,12 @@ def outputs(shared_data, tmp_path_factory):
              "-o", str(d / "cesium175.glb")],
             ["rig", str(mh), "--part", "body", "--skeleton", str(d / "mh.bvh"), "-o",
              str(d / "makehuman.glb"), "--report", str(d / "rig_mh.json")],
+            ["rig", str(S / "meshes" / "Quaternius_Adventurer.gltf"), "-o",
+             str(d / "adventurer.glb"), "--report", str(d / "rig_adventurer.json")],
         ]
+        king = S / "dev" / "raw" / "Quaternius_ModularMen_King.glb"  # Z-up, scale-100 node
+        if king.is_file():
+            runs.append(["rig", str(king), "-o", str(d / "king.glb")])
         for args in runs:
             assert main(args) == 0, args
     finally:
@@ -74,7 +79,8 @@ def outputs(shared_data, tmp_path_factory):
     jobs = [{"kind": "bvh", "path": str(d / n), "frames": [0, 7, 31, 120]}
             for n in ("cesium.bvh", "mh.bvh", "kinect.bvh", "cesium_walk.bvh")]
     jobs += [{"kind": "glb", "path": str(d / n), "times": TIMES}
-             for n in ("CesiumMan.glb", "cesium175.glb", "makehuman.glb")]
+             for n in ("CesiumMan.glb", "cesium175.glb", "makehuman.glb", "adventurer.glb",
+                       "king.glb") if (d / n).exists()]
     jobs += [{"kind": "obj", "path": str(d / "cesium_curve.obj")},
              {"kind": "ply", "path": str(d / "cesium_contracted.ply")}]
     (d / "jobs.json").write_text(json.dumps(jobs))
@@ -88,7 +94,7 @@ def outputs(shared_data, tmp_path_factory):
 def test_every_output_is_mode_0644(outputs):
     d, _, _ = outputs
     made = [p for p in d.iterdir() if p.name not in ("jobs.json", "res.json")]
-    assert len(made) == 13
+    assert len(made) >= 15
     assert {p.name: oct(stat.S_IMODE(p.stat().st_mode)) for p in made} == \
         {p.name: "0o644" for p in made}
 
@@ -147,9 +153,13 @@ def _expected_glb_vertices(mesh, skeleton, motion_path, part=None, height=None):
 
 
 @pytest.mark.parametrize("name, height", [("CesiumMan.glb", "cesiumman"), ("cesium175.glb", 1.75),
-                                          ("makehuman.glb", "makehuman")])
+                                          ("makehuman.glb", "makehuman"),
+                                          ("adventurer.glb", "quaternius_adventurer"),
+                                          ("king.glb", (1.6, 2.0))])
 def test_glb_stands_upright_in_metres_on_the_ground(outputs, shared_data, name, height):
     _, res, _ = outputs
+    if name not in res:
+        pytest.skip(f"{name}: its source is not in the shared data")
     r = res[name]
     if isinstance(height, str):  # the artist's height, in the file's unit (MakeHuman: dm)
         gt = json.loads((shared_data / "cases" / height / "gt.json").read_text())
@@ -157,8 +167,12 @@ def test_glb_stands_upright_in_metres_on_the_ground(outputs, shared_data, name, 
     v = np.array(r["rest"])
     lo, hi = v.min(axis=0), v.max(axis=0)
     ext = hi - lo
-    print(f"{name}: {ext[2]:.4f} m tall (expected {height:.4f}), lowest z {lo[2]:.1e}")
-    assert abs(ext[2] - height) <= 0.01 * height, (ext, height)  # metres, along Blender's up
+    if isinstance(height, tuple):  # a human of unknown height: plausible, in metres
+        print(f"{name}: {ext[2]:.4f} m tall (expected {height}), lowest z {lo[2]:.1e}")
+        assert height[0] <= ext[2] <= height[1]
+    else:
+        print(f"{name}: {ext[2]:.4f} m tall (expected {height:.4f}), lowest z {lo[2]:.1e}")
+        assert abs(ext[2] - height) <= 0.01 * height, (ext, height)  # metres, Blender's up
     assert ext[2] > ext[0] and ext[2] > 2 * ext[1]  # standing, not lying
     assert abs(lo[2]) <= 1e-4  # feet on the ground
     bones = r["bones_rest"]
@@ -194,6 +208,24 @@ def test_glb_skin_deforms_with_the_animation_as_ours_does(outputs, shared_data):
         assert err <= 1e-4, (t, err)
     moved = np.linalg.norm(np.array(r["poses"]["0.5"]) - np.array(r["poses"]["0.0"]), axis=1)
     assert moved.max() > 0.05 * height  # the skin moves with the walk
+
+
+def test_glb_materials_arrive_in_blender(outputs):
+    d, res, _ = outputs
+    ours = json.loads((d / "rig_adventurer.json").read_text())["materials"]
+    assert ours >= 5
+    assert len(res["adventurer.glb"]["materials"]) == ours
+    # CesiumMan's one textured material keeps its name and its image
+    assert res["CesiumMan.glb"]["images"] == ["CesiumMan_texture_0"]
+    assert res["CesiumMan.glb"]["materials"] == ["Cesium_Man-effect"]
+
+
+def test_the_product_never_imports_bpy():
+    root = Path(__file__).resolve().parents[1]
+    offenders = [str(p) for top in ("armature", "app", "workers", "api_schemas")
+                 for p in (root / top).rglob("*.py")
+                 if "import bpy" in p.read_text(encoding="utf-8")]
+    assert offenders == []
 
 
 def test_curve_skeleton_files_import_with_their_counts(outputs):
