@@ -53,7 +53,8 @@ def outputs(shared_data, tmp_path_factory):
     old = os.umask(0o022)
     try:
         runs = [
-            ["skeleton", str(cesium), "-o", str(d / "cesium.bvh"), "--report", str(d / "cesium.json")],
+            ["skeleton", str(cesium), "-o", str(d / "cesium.bvh"), "--report", str(d / "cesium.json"),
+             "--preview", str(d / "cesium.png")],
             ["skeleton", str(mh), "--part", "body", "-o", str(d / "mh.bvh")],
             ["curve-skeleton", str(cesium), "-o", str(d / "cesium_curve.json"), "--obj",
              str(d / "cesium_curve.obj"), "--contracted", str(d / "cesium_contracted.ply")],
@@ -94,7 +95,7 @@ def outputs(shared_data, tmp_path_factory):
 def test_every_output_is_mode_0644(outputs):
     d, _, _ = outputs
     made = [p for p in d.iterdir() if p.name not in ("jobs.json", "res.json")]
-    assert len(made) >= 15
+    assert len(made) >= 16
     assert {p.name: oct(stat.S_IMODE(p.stat().st_mode)) for p in made} == \
         {p.name: "0o644" for p in made}
 

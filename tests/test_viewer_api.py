@@ -131,9 +131,11 @@ def test_retarget_map_and_fps_reach_the_core(jobs):
     assert unmapped.content != base.content
     glb = client.get("/v1/retarget", params={**q, "format": "glb", "fps": 15, "height": 1.6})
     assert glb.status_code == 200, glb.text
-    for params, what in [({"map": "{not json"}, "JSON"), ({"map": '["a"]'}, "object"),
-                         ({"map": '{"Nope": "Hips"}'}, "Nope"), ({"fps": 0}, "fps"),
-                         ({"height": 1.7}, "height")]:
+    bvh_height = client.get("/v1/retarget", params={**q, "height": 1.7})  # ignored for BVH
+    assert bvh_height.status_code == 200 and bvh_height.content == base.content
+    for params, what in [({"map": "{not json"}, "map"), ({"map": '["a"]'}, "map"),
+                         ({"map": '{"a": 1}'}, "map"), ({"map": '{"Nope": "Hips"}'}, "Nope"),
+                         ({"fps": 0}, "fps")]:
         r = client.get("/v1/retarget", params={**q, **params})
         assert r.status_code == 422, (params, r.text)
         assert r.headers["content-type"].startswith("application/problem+json")

@@ -29,6 +29,12 @@ from app.problems import ProblemError, problem_responses
 
 router = APIRouter(prefix="/v1", tags=["retarget"], dependencies=[Depends(api_key_dep)])
 RETARGET_VERSION = "1"  # bump when the core's retargeting changes its output
+MAP_MAX_CHARS = 8192  # a 17-joint map is ~500 characters; 60-joint rigs stay well under
+# The ``map`` query: a flat JSON object of joint name -> joint name or null (names without
+# quotes or backslashes), so the schema itself says what is accepted.
+_NAME = r'"[^"\\]*"'
+MAP_PATTERN = (r"^\s*\{\s*(?:" + _NAME + r"\s*:\s*(?:" + _NAME + r"|null)\s*"
+               r"(?:,\s*" + _NAME + r"\s*:\s*(?:" + _NAME + r"|null)\s*)*)?\}\s*$")
 _locks: dict[str, threading.Lock] = {}
 _locks_guard = threading.Lock()
 
@@ -195,7 +201,7 @@ async def get_retarget(
     format: Annotated[Literal["bvh", "glb"], Query(
         description="bvh, or glb: the skeleton's mesh skinned and playing the motion")] = "bvh",
     map: Annotated[str | None, Query(
-        max_length=MAP_MAX_CHARS,
+        max_length=MAP_MAX_CHARS, pattern=MAP_PATTERN,
         description='joint pairs overriding the automatic mapping, as JSON: {"target joint": '
                     '"source joint" | null} (as `armature retarget --map MAP.json`)',
         openapi_examples={
@@ -206,8 +212,9 @@ async def get_retarget(
         gt=0, le=1000, description="output frame rate in Hz (default: the motion's own)",
         openapi_examples={"30": {"summary": "30 frames per second", "value": 30}})] = None,
     height: Annotated[float | None, Query(
-        ge=0.05, le=100, description="format=glb only: the character's height in metres "
-                                     "(default: the mesh's unit is inferred)",
+        ge=0.05, le=100, description="format=glb: the character's height in metres (default: "
+                                     "the mesh's unit is inferred); a BVH keeps the "
+                                     "skeleton's units, so format=bvh ignores it",
         openapi_examples={"1.75": {"summary": "a 1.75 m character", "value": 1.75}})] = None,
     settings=Depends(settings_dep), storage=Depends(storage_dep),
 ):
@@ -219,9 +226,6 @@ async def get_retarget(
     if format == "glb":  # issue 8: rigged GLB, computed and cached by the viewer module
         return await run_in_threadpool(_glb, request, settings, storage, skeleton, motion,
                                        in_place, feet, mapping, fps, height)
-    if height is not None:
-        raise ProblemError(422, "height applies to format=glb only (a BVH keeps the "
-                                "skeleton's own units)")
     url = database_url(request)
     owner = current_owner.get()
     options = _options_key(mapping, fps)
@@ -291,9 +295,6 @@ def fetch_artifact(storage, art: dict, dest) -> None:
         storage.fetch(art["key"], dest)
 
 
-MAP_MAX_CHARS = 8192  # a 17-joint map is ~500 characters; 60-joint rigs stay well under
-
-
 def parse_map_query(text: str | None) -> dict | None:
     """The ``map`` query parameter (JSON text) as a joint map, or None; 422 problems for
     text that is not JSON or not an object of joint name → joint name | null."""
@@ -305,7 +306,7 @@ def parse_map_query(text: str | None) -> dict | None:
     from armature.retarget import check_map
 
     try:
-        data = json.loads(text)
+        data = json.loads(text, strict=False)  # the pattern lets control characters through
     except json.JSONDecodeError as e:
         raise ProblemError(422, f"map: not valid JSON ({e.msg} at character {e.pos})") from None
     try:
