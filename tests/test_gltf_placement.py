@@ -147,9 +147,26 @@ def test_rig_cli_writes_a_z_up_cm_character_upright_in_metres(z_up_files, manneq
     assert (g.scenes[0].name, g.nodes[0].name, g.meshes[0].name, g.skins[0].name,
             g.animations[0].name) == ("Zed Body", "Zed Body", "Zed Body", "Zed Body_skeleton",
                                       "wave")
+    placed = g.scenes[0].extras["armature_placement"]
+    assert placed.get("unit") == gl["unit"] and placed["scale"] == pytest.approx(gl["scale"])
     if validator_available():
         issues = validate_glb(out)["issues"]
         assert issues["numErrors"] == 0 and issues["numWarnings"] == 0, issues["messages"]
+
+
+def test_rig_cli_map_and_fps(z_up_files, capsys):
+    d, _ = z_up_files
+    (d / "map.json").write_text('{"LeftElbow": null}')
+    out = d / "mapped.glb"
+    assert main(["rig", str(d / "Zed Body.ply"), "--skeleton", str(d / "skel.bvh"), "--motion",
+                 str(d / "wave.bvh"), "--map", str(d / "map.json"), "--fps", "15", "-o",
+                 str(out)]) == 0, capsys.readouterr().err
+    g, acc = read_back(out.read_bytes())
+    times = acc(g.animations[0].samplers[0].input)
+    np.testing.assert_allclose(np.diff(times), 1 / 15, atol=1e-6)
+    assert main(["rig", str(d / "Zed Body.ply"), "--skeleton", str(d / "skel.bvh"), "--motion",
+                 str(d / "wave.bvh"), "--fps", "0", "-o", str(d / "x.glb")]) == 2
+    assert "--fps" in capsys.readouterr().err and not (d / "x.glb").exists()
 
 
 def test_rig_cli_bad_height_is_one_line(z_up_files, capsys):

@@ -30,6 +30,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--height", type=float, default=None, metavar="METRES",
                    help="scale the character to this height in the GLB (default: infer the "
                         "file's unit — m, dm, cm, mm or inch — from its size; reported)")
+    p.add_argument("--map", default=None, metavar="MAP.json",
+                   help='joint pairs overriding the automatic mapping when retargeting: '
+                        '{"target": "source" | null} (as `armature retarget --map`)')
+    p.add_argument("--fps", type=float, default=None,
+                   help="frame rate of the animation (default: the motion's own)")
     p.add_argument("--in-place", action="store_true", help="retarget with no horizontal root travel")
     p.add_argument("--feet", default="none", choices=("lock", "none"),
                    help="lock: pin the feet during foot contacts when retargeting (default none)")
@@ -44,9 +49,16 @@ def run(args: argparse.Namespace) -> int:
 
     if args.height is not None and not (math.isfinite(args.height) and args.height > 0):
         raise ArmatureError(f"--height must be a positive number of metres, got {args.height}")
+    if args.fps is not None and not (math.isfinite(args.fps) and args.fps > 0):
+        raise ArmatureError(f"--fps must be a positive number, got {args.fps}")
+    mapping = None
+    if args.map:
+        from armature.retarget import load_map
+
+        mapping = load_map(args.map)
     rig = rig_file(args.mesh, skeleton=args.skeleton, motion=args.motion, part=args.part,
                    up=args.up, forward=args.forward, in_place=args.in_place, feet=args.feet,
-                   height=args.height)
+                   height=args.height, mapping=mapping, fps=args.fps)
     rig.write_glb(args.output)
     if args.report:
         rig.report["output"] = str(args.output)

@@ -302,6 +302,8 @@ def build_glb(vertices, faces, skeleton, indices, weights, *, normals=None, uvs=
     gltf.skins.append(g.Skin(name=f"{name}_skeleton", joints=joint_nodes, inverseBindMatrices=ibm_acc,
                              skeleton=top))
     gltf.scenes.append(g.Scene(name=name, nodes=[0, top]))
+    if placement is not None:  # how the input was placed, for tools that read extras
+        gltf.scenes[0].extras = {"armature_placement": placement.report}
 
     # -- animation ----------------------------------------------------------------------
     if motion is not None:
