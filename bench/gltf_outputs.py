@@ -60,9 +60,12 @@ def main() -> int:
             continue
         g = pygltflib.GLTF2.load_from_bytes(data)
         blob = g.binary_blob()
-        a = g.accessors[g.meshes[0].primitives[0].attributes.POSITION]
-        bv = g.bufferViews[a.bufferView]
-        pos = np.frombuffer(blob, np.float32, a.count * 3, bv.byteOffset).reshape(-1, 3)
+        parts = []
+        for prim in g.meshes[0].primitives:  # one per material
+            a = g.accessors[prim.attributes.POSITION]
+            bv = g.bufferViews[a.bufferView]
+            parts.append(np.frombuffer(blob, np.float32, a.count * 3, bv.byteOffset).reshape(-1, 3))
+        pos = np.concatenate(parts)
         hips = np.asarray(g.nodes[g.skins[0].joints[0]].translation)
         gl = rig.report["gltf"]
         if validator_available():
