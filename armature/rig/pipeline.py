@@ -7,7 +7,9 @@ Typical use::
     rig = rig_file("body.obj", motion="walk.bvh")      # builds the skeleton when none given
     rig.write_glb("body.glb")                           # or rig.glb_bytes()
 
-Everything stays in the mesh's own coordinates and units (CONVENTIONS.md).
+The rig (mesh, skeleton, weights, motion) stays in the mesh's own coordinates and units
+(CONVENTIONS.md); the GLB it writes is in glTF's frame — Y-up, metres, feet on the ground,
+hips above the origin (:mod:`armature.rig.placement`; ``report["gltf"]`` says how).
 """
 
 from __future__ import annotations
@@ -45,13 +47,35 @@ class RiggedMesh:
     colors: np.ndarray | None = None
     motion: object = None
     report: dict = field(default_factory=dict)
+    surface: object = None  # armature.mesh.materials.Surface: per-face materials (+ UVs)
+    name: str = "armature"
+    clip: str | None = None
+    up: object = None
+    forward: object = None
+    height: float | None = None
+    axes_source: str = "given"
+    file_scale: float | None = None
+
+    def placement(self):
+        """The :class:`armature.rig.placement.Placement` into glTF's frame (Y-up, metres,
+        on the ground): ``up``/``forward`` (mesh coordinates; None: from the skeleton's
+        joints), ``height`` (metres; None: the unit is inferred)."""
+        from armature.rig.placement import gltf_placement
+
+        return gltf_placement(self.vertices, self.skeleton, up=self.up, forward=self.forward,
+                              height=self.height, up_source=self.axes_source,
+                              file_scale=self.file_scale)
 
     def glb_bytes(self) -> bytes:
+        """The GLB in glTF's frame; what was chosen goes to ``report["gltf"]``."""
         from armature.rig.gltf import build_glb
 
+        placement = self.placement()
+        self.report["gltf"] = placement.report
         return build_glb(self.vertices, self.faces, self.skeleton, self.indices, self.weights,
                          uvs=self.uvs, texture=self.texture, colors=self.colors,
-                         motion=self.motion)
+                         motion=self.motion, name=self.name, clip=self.clip,
+                         placement=placement, surface=self.surface)
 
     def write_glb(self, path: str | os.PathLike) -> None:
         from armature.fileio import atomic_output
@@ -63,7 +87,14 @@ class RiggedMesh:
 
 def load_motion(path: str | os.PathLike):
     """A Motion from a BVH file, or from any recording :mod:`armature.motion` reads
-    (Kinect CSV/TXT/JSON, …). Returns ``(motion, report)``."""
+    (Kinect CSV/TXT/JSON, …), or ``clip:NAME`` of the built-in library
+    (:mod:`armature.clips`). Returns ``(motion, report)``."""
+    from armature.clips import find_clip, is_clip_ref, load_clip
+
+    if is_clip_ref(str(path)):
+        clip = find_clip(str(path))
+        return load_clip(str(path)), {"source": f"clip:{clip.name}", "format": "bvh",
+                                      "clip": clip.info()}
     p = Path(path)
     if p.suffix.lower() == ".bvh":
         from armature.bvh import read_bvh
@@ -74,20 +105,24 @@ def load_motion(path: str | os.PathLike):
     return convert_file(p)
 
 
-def fit_motion(skeleton, motion, *, in_place: bool = False, feet: str | None = None):
+def fit_motion(skeleton, motion, *, in_place: bool = False, feet: str | None = None,
+               mapping: dict | None = None, fps: float | None = None):
     """``motion`` on ``skeleton``: as is when it already has the skeleton's joints and
     offsets (and no option asks for a change), else retargeted
-    (:func:`armature.retarget.retarget`, with ``in_place`` and ``feet``). Returns
+    (:func:`armature.retarget.retarget`, with ``in_place``, ``feet``, ``mapping`` — joint
+    pairs overriding the automatic ones — and ``fps``, the output frame rate). Returns
     (motion, report)."""
     same = (list(motion.skeleton.names) == list(skeleton.names)
             and motion.skeleton.offsets.shape == skeleton.offsets.shape
             and np.allclose(motion.skeleton.offsets, skeleton.offsets, atol=1e-6))
-    if same and not in_place and feet in (None, "none"):
+    if same and not in_place and feet in (None, "none") and not mapping and (
+            fps is None or abs(float(fps) - motion.fps) < 1e-9):
         return motion, {"retargeted": False}
     from armature.retarget import retarget
 
     out, report = retarget(skeleton, motion, in_place=in_place,
-                           feet=None if feet in (None, "none") else feet)
+                           feet=None if feet in (None, "none") else feet, mapping=mapping,
+                           fps=fps)
     return out, {"retargeted": True, **report}
 
 
@@ -123,65 +158,20 @@ def _textured_load(path: Path, vertices: np.ndarray):
             np.asarray(uv, dtype=np.float64), image)
 
 
-def _gltf_visuals(path: Path, num_vertices: int):
-    """(uvs, texture bytes, colors) of a .gltf/.glb in the vertex order of
-    :func:`armature.mesh.load_mesh` (primitives of the scene's mesh instances, in turn).
-
-    UVs and the base-colour image are kept when every primitive has TEXCOORD_0 and they
-    all use one image; otherwise per-vertex colours come from each primitive's material
-    ``baseColorFactor`` when those differ. Returns (None, None, None) when the file does not
-    line up with the loaded vertices (any doubt: geometry only).
-    """
-    import base64
-
-    from armature.mesh import gltf as G  # the mesh reader's own traversal, same order
+def _gltf_surface(path: Path, mesh):
+    """The glTF file's materials and UVs lined up with ``mesh`` (None on any doubt:
+    geometry only, the default material)."""
+    from armature.mesh.materials import gltf_surface
 
     try:
-        data = path.read_bytes()
-        doc, bin_chunk = G._split_container(str(path), data)
-        buffers = G._load_buffers(str(path), doc, bin_chunk)
-        reader = G._AccessorReader(str(path), doc, buffers)
-        meshes = doc.get("meshes", []) or []
-        prims = [p for mi, _, _, _ in G._mesh_instances(str(path), doc, {})
-                 for p in G._primitives(str(path), meshes, mi)]
-        counts = [reader.count(p["attributes"]["POSITION"]) for p in prims]
-        if sum(counts) != num_vertices or not prims:
-            return None, None, None
-        materials = doc.get("materials", []) or []
-
-        def pbr(p):
-            m = p.get("material")
-            return (materials[m].get("pbrMetallicRoughness", {}) or {}) if m is not None else {}
-
-        images = set()
-        for p in prims:
-            tex = pbr(p).get("baseColorTexture")
-            images.add(None if tex is None else doc["textures"][tex["index"]].get("source"))
-        if all("TEXCOORD_0" in p["attributes"] for p in prims) and len(images) == 1 \
-                and None not in images:
-            uv = np.concatenate([reader.read(p["attributes"]["TEXCOORD_0"]).astype(np.float64)
-                                 for p in prims])
-            img = doc["images"][images.pop()]
-            if "bufferView" in img:
-                bv = doc["bufferViews"][img["bufferView"]]
-                raw = buffers[bv.get("buffer", 0)]
-                blob = bytes(raw[bv.get("byteOffset", 0): bv.get("byteOffset", 0) + bv["byteLength"]])
-            elif str(img.get("uri", "")).startswith("data:"):
-                blob = base64.b64decode(img["uri"].split(",", 1)[1])
-            else:
-                return None, None, None
-            # glTF UVs have a top-left origin; RiggedMesh keeps OBJ's bottom-left one.
-            return np.column_stack([uv[:, 0], 1.0 - uv[:, 1]]), blob, None
-        factors = [tuple(pbr(p).get("baseColorFactor", (1.0, 1.0, 1.0, 1.0))) for p in prims]
-        if len(set(factors)) > 1:
-            return None, None, np.repeat(np.array(factors, dtype=np.float64)[:, :3], counts, axis=0)
+        return gltf_surface(path, len(mesh.vertices), len(mesh.faces))
     except Exception:  # noqa: BLE001 - optional extras; the geometry was read already
-        return None, None, None
-    return None, None, None
+        return None
 
 
 def rig_arrays(vertices, faces, skeleton, *, motion=None, proxy=None, uvs=None, texture=None,
-               colors=None, in_place: bool = False, feet: str | None = None):
+               colors=None, in_place: bool = False, feet: str | None = None,
+               mapping: dict | None = None, fps: float | None = None):
     """Skin weights for (vertices, faces) on ``skeleton`` and, with ``motion``, the motion
     fitted to the skeleton (:func:`fit_motion`). Returns a :class:`RiggedMesh`."""
     import time
@@ -193,44 +183,80 @@ def rig_arrays(vertices, faces, skeleton, *, motion=None, proxy=None, uvs=None, 
     report = {"vertices": int(len(vertices)), "faces": int(len(faces)),
               "joints": int(skeleton.num_joints), "weights_s": round(time.perf_counter() - t0, 4)}
     if motion is not None:
-        motion, mreport = fit_motion(skeleton, motion, in_place=in_place, feet=feet)
+        motion, mreport = fit_motion(skeleton, motion, in_place=in_place, feet=feet,
+                                     mapping=mapping, fps=fps)
         report["motion"] = {"frames": int(motion.num_frames), "fps": float(motion.fps), **mreport}
     return RiggedMesh(np.asarray(vertices, dtype=np.float64), np.asarray(faces, dtype=np.int64),
                       skeleton, idx, w, uvs=uvs, texture=texture, colors=colors, motion=motion,
                       report=report)
 
 
+def _axis_or_none(spec):
+    return None if spec is None or str(spec).lower() == "auto" else spec
+
+
+def safe_name(text: str, default: str = "armature") -> str:
+    """A display name for glTF objects from a file name or clip id: its stem, printable,
+    at most 64 characters."""
+    stem = Path(str(text)).stem if text else ""
+    stem = "".join(c if c.isprintable() and c not in '"\\' else "_" for c in stem).strip()
+    return stem[:64] or default
+
+
 def rig_file(mesh_path, *, skeleton=None, motion=None, part=None, up="auto", forward="auto",
-             in_place: bool = False, feet: str | None = None):
+             in_place: bool = False, feet: str | None = None, height: float | None = None,
+             mapping: dict | None = None, fps: float | None = None,
+             name: str | None = None, clip: str | None = None):
     """Rig the mesh file at ``mesh_path``.
 
     skeleton: a Skeleton in the mesh's space, a path to such a BVH, or None to build one
         (:func:`armature.skeleton.build_skeleton`; its report is kept).
-    motion: a Motion, a path (BVH or a recording), or None.
+    motion: a Motion, a path (BVH, a recording, or ``clip:NAME`` of the built-in library),
+        or None.
     part: one named part of the file (as for ``armature skeleton --part``).
-    in_place, feet: retargeting options (no horizontal root travel; "lock" pins the feet).
+    up, forward: the mesh's up and facing axes ("auto", "+z", …, or a 3-vector): for
+        building the skeleton and for turning the GLB upright; with "auto" and a built
+        skeleton the detected axes are used, with a given skeleton its joints tell.
+    in_place, feet, mapping, fps: retargeting options (no horizontal root travel; "lock"
+        pins the feet; joint pairs overriding the automatic mapping; output frame rate).
+    height: the character's height in the GLB, metres (None: the unit is inferred).
+    name, clip: what the GLB's objects and animation are called (default: the mesh file's
+        stem and the motion file's stem or clip name).
     """
     from armature.mesh import load_mesh
 
     path = Path(mesh_path)
     mesh = load_mesh(path, part=part)
     report: dict = {"mesh": str(path)}
+    gl_up, gl_forward = _axis_or_none(up), _axis_or_none(forward)
+    axes_source = "given"
     if skeleton is None:
         from armature.skeleton import build_skeleton
 
         res = build_skeleton(path, up=up, forward=forward, part=part)
         skeleton = res.skeleton
         report["skeleton"] = res.report
+        if gl_up is None:
+            axes_source = "detected"
+        gl_up = gl_up or (res.report.get("up") or {}).get("vector")
+        gl_forward = gl_forward or (res.report.get("forward") or {}).get("vector")
     elif isinstance(skeleton, (str, os.PathLike)):
         from armature.bvh import read_bvh
 
         skeleton = read_bvh(skeleton).skeleton
     if isinstance(motion, (str, os.PathLike)):
+        if clip is None:
+            clip = safe_name(str(motion).removeprefix("clip:"), "motion")
         motion, report["motion_source"] = load_motion(motion)
 
     vertices, faces, uvs, texture, colors = mesh.vertices, mesh.faces, None, None, None
-    if part is None and path.suffix.lower() in (".glb", ".gltf"):
-        uvs, texture, colors = _gltf_visuals(path, len(mesh.vertices))
+    surface, file_scale = None, None
+    if path.suffix.lower() in (".glb", ".gltf"):
+        from armature.mesh.gltf_scale import scene_scale
+
+        file_scale = scene_scale(path)  # the file was read already: no new failure here
+        if part is None:
+            surface = _gltf_surface(path, mesh)
     textured = _textured_load(path, mesh.vertices) if part is None else None
     if textured is not None:
         vertices, faces, uvs, texture = textured
@@ -240,9 +266,23 @@ def rig_file(mesh_path, *, skeleton=None, motion=None, part=None, up="auto", for
         raise InputFormatError(f"{path}: the mesh has no vertices")
     try:
         rig = rig_arrays(vertices, faces, skeleton, motion=motion, uvs=uvs, texture=texture,
-                         colors=colors, in_place=in_place, feet=feet)
+                         colors=colors, in_place=in_place, feet=feet, mapping=mapping,
+                         fps=fps)
     except ArmatureError as e:
         raise type(e)(f"{path}: {e}") from None
-    rig.report = {**report, **rig.report, "uvs": uvs is not None, "texture": texture is not None,
-                  "colors": colors is not None}
+    rig.surface = surface
+    rig.report = {**report, **rig.report,
+                  "uvs": uvs is not None or (surface is not None and surface.uvs is not None),
+                  "texture": texture is not None or (surface is not None and surface.textured > 0),
+                  "colors": colors is not None,
+                  "materials": len(surface.materials) if surface is not None else 1,
+                  "textures": surface.textured if surface is not None else int(texture is not None)}
+    rig.name = safe_name(name or path.name)
+    rig.clip = clip
+    rig.up, rig.forward, rig.height, rig.axes_source = gl_up, gl_forward, height, axes_source
+    rig.file_scale = file_scale
+    try:
+        rig.report["gltf"] = rig.placement().report
+    except ArmatureError as e:
+        raise type(e)(f"{path}: {e}") from None
     return rig
