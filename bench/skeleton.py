@@ -1,8 +1,10 @@
-"""Whole `armature skeleton` wall time per shared human (issue 5: <= 1.5 s for 15k vertices).
+"""Whole `armature skeleton` wall time per shared human (issue 5: <= 1.5 s for 15k vertices;
+issue 12: <= 2 s for 30k vertices).
 
 Runs the installed command as a subprocess (process start, imports, loading, curve
 skeleton, recognition, placement, BVH writing: what a user waits for) on every human case
-in ../shared/data/cases and on a generated ~15k-vertex mannequin, ``--repeat`` times each,
+in ../shared/data/cases, three development characters and generated ~15k- and ~30k-vertex
+mannequins, ``--repeat`` times each,
 and prints the best and median wall times, the best CPU time of the child process (user +
 system, from getrusage: the load-independent figure on a shared machine) and the per-stage
 timings of the report. The load average (from /proc/loadavg) is printed before and after.
@@ -33,6 +35,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from armature.shared_data import shared_data_dir  # noqa: E402
 
 HUMANS = ["makehuman", "cesiumman", "quaternius_adventurer"]
+DEV = ["rigify_sophia", "quaternius_witch_zup", "godot_platformer_robot"]
 
 
 def load() -> str:
@@ -58,14 +61,19 @@ def main() -> None:
     data = shared_data_dir()
     if data is not None:
         inputs += [(name, data / "cases" / name / "mesh.ply") for name in HUMANS]
+        # the development characters by other artists: the largest (Sophia, 10k vertices,
+        # 42 pieces) and two that the surface reading handles (robe, 960-vertex robot)
+        inputs += [(name, data / "dev" / "cases" / name / "mesh.ply") for name in DEV
+                   if (data / "dev" / "cases" / name / "mesh.ply").exists()]
     else:
-        print("shared data absent: only the mannequin is measured")
+        print("shared data absent: only the mannequins are measured")
     from armature.synthetic.mannequin import make_mannequin
 
-    m = make_mannequin("a", target_vertices=15000)
-    mq = tmp / "mannequin_15k.ply"
-    m.to_trimesh().export(mq)
-    inputs.append((f"mannequin ({len(m.vertices)} v)", mq))
+    for n in (15000, 30000):  # issue 5: <= 1.5 s at 15k; issue 12: <= 2 s at 30k
+        m = make_mannequin("a", resolution=150 if n <= 15000 else 220, target_vertices=n)
+        mq = tmp / f"mannequin_{n // 1000}k.ply"
+        m.to_trimesh().export(mq)
+        inputs.append((f"mannequin ({len(m.vertices)} v)", mq))
 
     print(f"load average before: {load()}  (2 shared cores)")
     print(f"{'input':28s} {'verts':>6s} {'best s':>7s} {'median':>7s} {'cpu s':>6s}  "
