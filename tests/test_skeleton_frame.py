@@ -162,3 +162,73 @@ def test_cli_markers(tmp_path, mannequin):
     p = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert p.returncode == 2 and "unknown marker 'elbow'" in p.stderr
     assert len(p.stderr.strip().splitlines()) == 1 and not out.exists()
+
+
+# --- refusals of non-humans through the whole pipeline (curve skeleton + surface) ------
+
+def _capsule(a, b, r):
+    import trimesh
+
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    c = trimesh.creation.capsule(height=float(np.linalg.norm(b - a)), radius=r, count=[12, 12])
+    c.apply_transform(trimesh.geometry.align_vectors([0, 0, 1], (b - a) / np.linalg.norm(b - a)))
+    c.apply_translation((a + b) / 2)
+    return c
+
+
+def _fox():
+    """A fox-like quadruped on all fours, Y-up, facing +Z: body, four legs, neck, head
+    with a snout and two ears, a long tail (overlapping capsules, as game animals are)."""
+    import trimesh
+
+    parts = [_capsule([0, 0.5, -0.45], [0, 0.55, 0.45], 0.16)]
+    parts += [_capsule([x, 0.45, z], [x, 0.05, z + 0.05], 0.05)
+              for x in (-0.1, 0.1) for z in (-0.4, 0.38)]
+    parts += [_capsule([0, 0.6, 0.45], [0, 0.8, 0.65], 0.08),
+              _capsule([0, 0.82, 0.65], [0, 0.8, 0.85], 0.09),
+              _capsule([0, 0.55, -0.5], [0, 0.35, -1.0], 0.07)]
+    parts += [_capsule([x, 0.88, 0.62], [x, 0.98, 0.6], 0.03) for x in (-0.05, 0.05)]
+    return trimesh.util.concatenate(parts)
+
+
+def _table():
+    import trimesh
+
+    top = trimesh.creation.box([1, 0.05, 0.6])
+    top.apply_translation([0, 0.7, 0])
+    return trimesh.util.concatenate(
+        [top] + [_capsule([x, 0, z], [x, 0.7, z], 0.03) for x in (-0.45, 0.45) for z in (-0.25, 0.25)])
+
+
+@pytest.mark.parametrize("name", ["fox", "fox_zup", "table", "box"])
+def test_animals_and_objects_are_refused(tmp_path, name):
+    import trimesh
+
+    from armature.errors import NotHumanError
+    from armature.skeleton import build_skeleton
+
+    mesh = {"fox": _fox, "fox_zup": _fox, "table": _table,
+            "box": lambda: trimesh.creation.box([1.0, 0.5, 0.3])}[name]()
+    if name == "fox_zup":  # the same animal in a Z-up file
+        mesh.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]))
+    path = tmp_path / f"{name}.ply"
+    mesh.export(path)
+    with pytest.raises(NotHumanError, match="not a recognizable human"):
+        build_skeleton(path)
+
+
+def test_standing_human_problem_on_a_mannequin(mannequin):
+    """The plausibility tests pass a textbook body and catch a tail read as a leg."""
+    from armature.skeleton.api import standing_human_problem
+
+    m = mannequin
+    V, F = np.asarray(m.vertices), np.asarray(m.faces)
+    S = np.vstack([V, sample_surface(V, F, 20000)])
+    up, fw = np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0])
+    J = {k: np.asarray(v, float) for k, v in m.joints.items()}
+    assert standing_human_problem(J, S, up, fw, mirrored=True) is None
+    bad = dict(J, RightAnkle=J["RightAnkle"] + np.array([0.0, 0.1, -0.6]),
+               RightKnee=J["RightKnee"] + np.array([0.0, 0.0, -0.3]))
+    assert "mirrored pair" in standing_human_problem(bad, S, up, fw, mirrored=True)
+    short = dict(J, LeftKnee=J["LeftHip"] + 0.01, LeftAnkle=J["LeftHip"] + 0.02)
+    assert "leg is" in standing_human_problem(short, S, up, fw, mirrored=False)

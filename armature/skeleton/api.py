@@ -40,6 +40,11 @@ LOW_CONFIDENCE = 0.5
 #: on the characters the curve skeleton reads right, 43 % on one it misreads; the
 #: elephant (trunk and ears, not a human body plan for the surface reading) 20 %.
 DISAGREE = 0.25
+LEGS_MISMATCH = 0.25  # a stride in a relaxed stance stays well under this
+#: Limits of :func:`standing_human_problem` (fractions of the height; the measured
+#: ranges are in its docstring).
+FEET_OFF_FLOOR = 0.2
+LEG_MIN = 0.09
 #: Surface samples for the frame cues and the surface reading (area-uniform).
 SURFACE_SAMPLES = 30000
 LIMB_JOINTS = [j for j in JOINTS if j.startswith(("Left", "Right"))]
@@ -201,6 +206,11 @@ def skeleton_from_curve(mesh, curve, *, up="auto", forward="auto", naming="biovi
     disagreement = None
     if body is not None:
         joints, ends = place_joints(tree, body, V, F, vnode)
+        why = standing_human_problem(joints, surface, up_vec, fw_vec,
+                                     mirrored=aligned and up_use is not None)
+        if why is not None:
+            body, curve_error = None, NotHumanError(f"not a recognizable human: {why}")
+    if body is not None:
         if reading is not None:
             h = float(np.ptp(surface @ up_vec))
             disagreement = float(np.mean([np.linalg.norm(joints[j] - reading.joints[j])
@@ -327,6 +337,45 @@ def _recognize_tree(nodes, edges, radius, V, vnode, up_v, fw_v, up_source="force
                 if res[1].cost < best[1].cost:
                     best = res
     return best
+
+
+def standing_human_problem(joints, surface, up, forward, *, mirrored: bool) -> str | None:
+    """Why a reading (canonical joint → (3,) in mesh coordinates) is no standing human,
+    or None. ``surface``: (N, 3) samples; ``up`` / ``forward``: unit vectors; ``mirrored``:
+    the character has a left/right mirror plane (armature.skeleton.frame). The tests and
+    the ranges measured on the development characters' rigs:
+
+    - legs: hip → knee → ankle, each at least LEG_MIN of the height (rigs: 0.14-0.56; ears or
+      a tail read as legs are shorter);
+    - what the body stands on (the lowest 3 % of the surface) lies under its ankles:
+      median distance at most FEET_OFF_FLOOR (rigs: 0.02-0.11);
+    - with a mirror plane, the ankles are mirror images within LEGS_MISMATCH (rigs:
+      under 0.002; a quadruped's tail and hind leg are not).
+    """
+    h = surface @ up
+    height = float(np.ptp(h))
+    legs = [np.linalg.norm(joints[f"{s}Hip"] - joints[f"{s}Knee"]) +
+            np.linalg.norm(joints[f"{s}Knee"] - joints[f"{s}Ankle"]) for s in ("Left", "Right")]
+    leg = float(np.min(legs)) / height
+    if leg < LEG_MIN:
+        return f"a leg is {leg:.2f} of its height (humans: 0.14-0.56)"
+    low = surface[h < h.min() + 0.03 * height]
+    d = np.minimum(np.linalg.norm(low - joints["LeftAnkle"], axis=1),
+                   np.linalg.norm(low - joints["RightAnkle"], axis=1))
+    off = float(np.median(d) / height)
+    if off > FEET_OFF_FLOOR:
+        return (f"what it stands on is not under its feet ({100 * off:.0f} % of its height "
+                "away: an animal on all fours, a tail or a stand?)")
+    if mirrored:
+        left = np.cross(up, forward)
+        q = surface @ left
+        c = 0.5 * float(np.sum(np.percentile(q, [1, 99])))
+        la, ra = joints["LeftAnkle"], joints["RightAnkle"]
+        mism = float(np.linalg.norm(la - 2.0 * (float(la @ left) - c) * left - ra) / height)
+        if mism > LEGS_MISMATCH:
+            return (f"its legs are not a mirrored pair ({100 * mism:.0f} % of its height "
+                    "apart from mirror images: an animal on all fours, a tail read as a leg?)")
+    return None
 
 
 def _plain(d: dict) -> dict:
