@@ -232,3 +232,34 @@ def test_standing_human_problem_on_a_mannequin(mannequin):
     assert "mirrored pair" in standing_human_problem(bad, S, up, fw, mirrored=True)
     short = dict(J, LeftKnee=J["LeftHip"] + 0.01, LeftAnkle=J["LeftHip"] + 0.02)
     assert "leg is" in standing_human_problem(short, S, up, fw, mirrored=False)
+
+
+@pytest.mark.shared
+@pytest.mark.parametrize("how", ["rotated", "scaled", "mirrored"])
+def test_transformed_copies_of_a_dev_character(shared_data, tmp_path, how):
+    """A real character by another artist, rotated (Y-up → Z-up facing -Y, as Blender
+    exports), scaled ×100 (centimetres) or mirrored: the joints come out transformed
+    the same way (mirrored: Left and Right exchanged)."""
+    import trimesh
+
+    from armature.skeleton import build_skeleton
+
+    case = shared_data / "dev" / "cases" / "mixamo_quaternius_cleric"
+    if not case.exists():
+        pytest.skip("development case absent")
+    base = build_skeleton(case / "mesh.ply")
+    m = trimesh.load(case / "mesh.ply", process=False)
+    T = {"rotated": trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]),
+         "scaled": np.diag([100.0, 100.0, 100.0, 1.0]),
+         "mirrored": np.diag([-1.0, 1.0, 1.0, 1.0])}[how]
+    m.apply_transform(T)
+    if how == "mirrored":
+        m.invert()  # keep the faces outward
+    path = tmp_path / f"{how}.ply"
+    m.export(path)
+    res = build_skeleton(path)
+    h = base.report["height"] * (100.0 if how == "scaled" else 1.0)
+    for j in JOINTS:
+        want = trimesh.transform_points([base.joints[swap(j) if how == "mirrored" else j]], T)[0]
+        assert np.linalg.norm(res.joints[j] - want) / h < 0.02, (how, j)
+    assert not res.report["warnings"], res.report["warnings"]
