@@ -35,11 +35,11 @@ from armature.errors import NotHumanError
 ROWS = 160
 #: Elbow as a fraction of the shoulder→wrist distance (upper arm 0.186 / (0.186 + 0.146)
 #: of the height, Drillis & Contini).
-ELBOW_FRACTION = 0.56
+ELBOW_FRACTION = 0.54
 #: The wrist is looked for at the thinnest section between these fractions of the
 #: shoulder→hand-tip distance (the hand is 0.108 of the height, 25 % of the arm; cartoon
 #: fists up to 40 %).
-WRIST_SEARCH = (0.55, 0.88)
+WRIST_SEARCH = (0.62, 0.76)
 #: Knee as a fraction of the ankle→hip height (thigh 0.245, shank 0.246 of the height).
 KNEE_FRACTION = 0.5
 #: Hip joints above the crotch, as a fraction of the crotch height (development set:
@@ -53,6 +53,7 @@ ANKLE_IN_FOOT = 0.7
 #: 0.55-0.72 on all but four (three chibis, one boxman); the clamp holds for heads under
 #: HIP_CLAMP_HEAD of the height (adult proportions: neck-to-top 0.18-0.38).
 HIP_OF_SHOULDER = (0.55, 0.72)
+HIP_MEDIAN = 0.65  # the median of the adult-proportioned ones
 HIP_CLAMP_HEAD = 0.4
 #: With no gap between the legs (a robe, a long dress), the crotch is taken at this
 #: fraction of the armpit height (development set: 0.55-0.72 on characters with legs).
@@ -331,7 +332,8 @@ def read_joints(points: np.ndarray, up: np.ndarray, forward: np.ndarray) -> Slic
     head_frac = 1.0 - neck_h / height
     lo, hi = HIP_OF_SHOULDER
     if head_frac < HIP_CLAMP_HEAD:
-        hip_h = float(np.clip(hip_h, lo * sh_h, hi * sh_h))
+        # below the range the reading is no reading (the gap closed low): the median
+        hip_h = HIP_MEDIAN * sh_h if hip_h < lo * sh_h else min(hip_h, hi * sh_h)
     feats["head"] = head_frac
     for side, sgn in (("Left", 1.0), ("Right", -1.0)):
         leg = (sgn * xs > 0) & (hs < crotch_h) & (sgn * xs < 1.2 * torso_hw)
