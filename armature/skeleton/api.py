@@ -45,6 +45,8 @@ LEGS_MISMATCH = 0.25  # a stride in a relaxed stance stays well under this
 #: ranges are in its docstring).
 FEET_OFF_FLOOR = 0.2
 LEG_MIN = 0.09
+#: A head branch whose tip is above this fraction of the height is no snout or trunk.
+SNOUT_BELOW = 0.9
 #: Surface samples for the frame cues and the surface reading (area-uniform).
 SURFACE_SAMPLES = 30000
 LIMB_JOINTS = [j for j in JOINTS if j.startswith(("Left", "Right"))]
@@ -157,8 +159,15 @@ def skeleton_from_curve(mesh, curve, *, up="auto", forward="auto", naming="biovi
                             f"the curve skeleton's {body.up_axis or 'reading'} was used: "
                             "pass --up to force it")
     if fw_v is None:
-        facing = decide_facing(frame, body.forward if body else None,
-                               body.forward_source if body else "")
+        curve_src = body.forward_source if body else ""
+        if curve_src == "head branch":
+            # a snout or trunk reaches out below the top of the head; a branch ending at
+            # the top (ears, hair buns, a hat) that leans forward says nothing
+            tip = float(tree.nodes[body.head] @ body.up)
+            hh = surface @ body.up
+            if tip > hh.min() + SNOUT_BELOW * float(np.ptp(hh)):
+                curve_src = "head branch at the top"
+        facing = decide_facing(frame, body.forward if body else None, curve_src)
         if body is not None and (float(np.dot(facing.forward, body.forward)) < 0.99 or
                                  body.forward_source in ("convention", "knees")):
             # the surface cues outvote the curve skeleton's facing (a fused or lost leg

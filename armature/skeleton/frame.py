@@ -55,7 +55,8 @@ W_TOES, W_HEELS, W_FACE, W_CONVENTION = 3.0, 1.0, 0.5, 0.5
 #: height) weighs as much as the toes (a misnamed chibi's ear or hair bun reaches out
 #: too, so it is not decisive); its feet a little more than the surface's heels; its
 #: knees little; its convention fallback nothing (the surface has its own).
-W_CURVE = {"head branch": 3.0, "feet": 1.5, "knees": 0.5, "convention": 0.0}
+W_CURVE = {"head branch": 3.0, "head branch at the top": 0.0, "feet": 1.5, "knees": 0.5,
+           "convention": 0.0}
 W_ARMS, W_FEET, W_SOLES, W_UP_CONVENTION = 1.0, 1.0, 2.5, 1.5
 #: Slab (fraction of the height) at each end in which flat, level faces are measured for
 #: the soles cue.
