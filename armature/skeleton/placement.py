@@ -32,6 +32,8 @@ the same at any scale and in any orientation.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from scipy.sparse import csgraph
 
@@ -122,297 +124,410 @@ def _segment_vertices(tree: Tree, body: Body, vertex_node: np.ndarray) -> np.nda
     return label[tree.owner[vertex_node]]
 
 
+@dataclass
+class _Surface:
+    """The dense surface in the body frame, shared by the joint-group readers.
+
+    P (N, 3) points with their body-part label ``part`` (see :func:`_segment_vertices`),
+    ``y`` their height along up; ``floor`` / ``H`` the lowest height and the height;
+    ``verts`` / ``faces`` / ``vpart`` the mesh and its vertices' labels; ``nodes`` the
+    curve-skeleton nodes.
+    """
+
+    P: np.ndarray
+    part: np.ndarray
+    y: np.ndarray
+    floor: float
+    H: float
+    up: np.ndarray
+    fw: np.ndarray
+    lf: np.ndarray
+    verts: np.ndarray
+    faces: np.ndarray
+    vpart: np.ndarray
+    nodes: np.ndarray
+
+    def frame(self, p):  # (lat, fwd, up) coordinates
+        return np.stack([p @ self.lf, p @ self.fw, p @ self.up], axis=-1)
+
+    def from_frame(self, c):
+        return c[0] * self.lf + c[1] * self.fw + c[2] * self.up
+
+
+# Ratios of the character's height (H) unless said otherwise. Their values were set on the
+# characters of ../shared/data/cases (issue 5) and checked on the development set (issue
+# 12); anatomical ones say so.
+#: a leg whose lowest point is within this of the floor stands (else it is raised)
+STANDING_SOLE = 0.1
+#: foot profile: slices from 0.5 % to 14 % above the sole, 1.6 % thick
+FOOT_PROFILE = (0.005, 0.14, 28)
+FOOT_SLICE = 0.008
+#: the shin's front-to-back extent is the median of the profile above 9 %
+SHIN_FROM = 0.09
+#: a section longer than this times the shin's is foot (a foot is 3-4x as long as the
+#: shin is deep; the heel and ankle bones widen it less)
+FOOT_WIDEN = 1.35
+#: the ankle: the top of the foot-like sections, kept 1.5-8 % above the sole (rigs: 1-10 %),
+#: else 4.5 % (the anatomical ankle height, Drillis & Contini 0.039 + the sole)
+ANKLE_RANGE = (0.015, 0.08)
+ANKLE_DEFAULT = 0.045
+#: the shin's centre just above the ankle, 1.5-6 % above it
+SHIN_ABOVE_ANKLE = (0.015, 0.06)
+#: the foot slab whose forward-most point is the toe tip
+TOE_SLAB = 0.05
+#: a crotch under 38 % of the height is suspect (touching thighs stop the rays): the
+#: curve skeleton's leg junction, 3 % lower, wins if it is higher
+LOW_CROTCH, PELVIS_BELOW_JUNCTION = 0.38, 0.03
+#: the thigh section just below the crotch that places the hip joints laterally
+THIGH_BAND = (0.03, 0.09)
+THIGH_FALLBACK = 0.05  # the ten leg points nearest this far below the crotch, if none
+#: with a raised leg, the hip's depth from a pelvis slice 4 % above the crotch
+PELVIS_SLICE_ABOVE, PELVIS_SLICE_HALF = 0.04, 0.02
+#: the Hips root sits this far above the thigh joints
+HIPS_ABOVE_THIGHS = 0.015
+#: the torso's half-width is measured in a band this half-thick around the height where
+#: the arm starts; the shoulder is kept 5-35 % along the arm's centre line (default 20 %)
+ARM_START_BAND = 0.04
+SHOULDER_ALONG = (0.05, 0.35)
+SHOULDER_DEFAULT = 0.2
+#: a hanging arm's centre line arches over the shoulder: an apex within the first 40 % of
+#: the line, more than 4 % above the outline crossing, is the joint
+APEX_WITHIN, APEX_RISE = 0.4, 0.04
+#: the wrist without a palm jump: 71 % of shoulder → fingertip (anatomical: hand 0.108
+#: of 0.44 of the height shoulder to fingertip, 75 %; rigs 55-77 %)
+WRIST_PRIOR = 0.71
+#: the arm's section profile for the palm jump: 50-92 % of shoulder → tip; a lasting
+#: widening by 20 % beyond 60 % is the palm; the wrist is kept at 62-80 %; full trust in
+#: the jump at 25 % more widening
+WRIST_PROFILE = (0.5, 0.92, 43)
+PALM_WIDEN, PALM_FROM, WRIST_ALONG, PALM_TRUST = 1.2, 0.6, (0.62, 0.8), 0.25
+#: the upper arm's axis from ring centres at 25-50 % of shoulder → wrist
+UPPER_ARM_RINGS = (0.25, 0.5, 6)
+#: an arm more than 30° below level hangs; its joint is raised (by at most 5 %) to one
+#: upper-arm radius below the top of the shoulder's surface (a column 1.5 % wide, 5 %
+#: deep, up to 15 % above it), found in the first 30 % of the upper arm
+HANGING_SIN, SHOULDER_CAP, SHOULDER_LIFT_MAX, PROXIMAL = 0.5, (0.015, 0.05, 0.15), 0.05, 0.3
+#: the neck: the narrowest section in a column 12 % wide around the head's top, from 4 %
+#: below the shoulders to 8 % below the head top (slices 1.4 % thick); without one, 6 %
+#: above the shoulders; Neck and Head joints 2.5 % below and above it
+NECK_COLUMN, NECK_SEARCH, NECK_SLICE, NECK_DEFAULT = 0.12, (0.04, 0.08, 44), 0.007, 0.06
+NECK_HEAD_OFFSET = 0.025
+#: the neck's section at the Neck joint (2 % thick) and the piece of it around the neck
+#: junction (gaps over 2.5 %)
+NECK_SECTION, NECK_PIECE_GAP = 0.01, 0.025
+#: Chest 3 % below the shoulders (at least 2 % below the neck); Spine 30 % of Hips →
+#: Chest, its depth 30 % of the way from the Hips' to the shoulders'
+CHEST_BELOW_SHOULDERS, CHEST_BELOW_NECK, SPINE_ALONG, SPINE_DEPTH = 0.03, 0.02, 0.3, 0.3
+
+
 def place_joints(tree: Tree, body: Body, points: np.ndarray, faces: np.ndarray,
                  vertex_node: np.ndarray) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
     """Joint positions (name → (3,)) and End Site positions (joint name → (3,)).
 
     points (V, 3) / faces (F, 3): the input mesh; vertex_node (V,): each vertex's
-    curve-skeleton node.
+    curve-skeleton node. One reader per joint group, in this order (each uses what the
+    earlier ones placed): ankles, crotch and hip height, hips and knees, arms, neck and
+    head, spine — the rules are in the module docstring and in each reader's.
     """
-    up, fw, lf = body.up, body.forward, body.left
     verts = np.asarray(points, dtype=np.float64)
+    faces = np.asarray(faces, dtype=np.int64)
     vpart = _segment_vertices(tree, body, vertex_node)
     # Slices, rings and centroids are taken over the vertices plus an area-uniform sample
     # of the surface (labelled like their nearest vertex): a low-poly or unevenly
     # decimated mesh has too few, too unevenly spread vertices for them on its own.
-    P, part = _dense_surface(verts, np.asarray(faces, dtype=np.int64), vpart)
-    y = P @ up
+    P, part = _dense_surface(verts, faces, vpart)
+    y = P @ body.up
     floor, top = float(y.min()), float(y.max())
-    H = top - floor
-    nodes = tree.nodes
+    s = _Surface(P=P, part=part, y=y, floor=floor, H=top - floor, up=body.up, fw=body.forward,
+                 lf=body.left, verts=verts, faces=faces, vpart=vpart, nodes=tree.nodes)
     joints: dict[str, np.ndarray] = {}
     ends: dict[str, np.ndarray] = {}
-
-    def frame(p):  # (lat, fwd, up) coordinates
-        return np.stack([p @ lf, p @ fw, p @ up], axis=-1)
-
-    def from_frame(c):
-        return c[0] * lf + c[1] * fw + c[2] * up
-
-    # ---- legs ---------------------------------------------------------------------------
-    # Each leg is read in its own frame: "down" is -up for a standing leg (its sole on the
-    # floor), else the direction from the pelvis junction to the foot's tip (a raised leg);
-    # the foot's length is measured along the facing direction made perpendicular to it.
-    leg_info = {}
+    legs = {}
     for side, lab in (("Left", 4), ("Right", 5)):
-        V = P[part == lab]
-        if len(V) < 10:  # the leg owns almost no surface: fall back to its nodes
-            V = nodes[body.paths[f"{side}Leg"]]
-        foot_leaf = nodes[body.paths[f"{side}Leg"][-1]]
-        standing = float((V @ up).min()) - floor < 0.1 * H
-        if standing:
-            dn = -up
-        else:
-            dn = _unit(foot_leaf - nodes[body.pelvis])
-        ax_up = -dn
-        ax_fw = _unit(fw - (fw @ ax_up) * ax_up)
-        ax_lf = np.cross(ax_up, ax_fw)
-        vy = V @ ax_up
-        sole = float(vy.min())
-        ext = []
-        heights = sole + H * np.linspace(0.005, 0.14, 28)
-        for h0 in heights:
-            sl = V[np.abs(vy - h0) < 0.008 * H]
-            ext.append(np.ptp(sl @ ax_fw) if len(sl) >= 3 else np.nan)
-        ext = np.array(ext)
-        upper = ext[heights > sole + 0.09 * H]
-        shin = np.nanmedian(upper) if np.isfinite(upper).any() else np.nan
-        ankle_h = sole + 0.045 * H
-        if np.isfinite(shin):
-            foot_like = np.flatnonzero(ext > 1.35 * shin)
-            if len(foot_like):
-                ankle_h = float(np.clip(heights[foot_like.max()], sole + 0.015 * H,
-                                        sole + 0.08 * H))
-        shin_sl = V[(vy > ankle_h + 0.015 * H) & (vy < ankle_h + 0.06 * H)]
-        if len(shin_sl) < 3:
-            shin_sl = V[np.argsort(np.abs(vy - ankle_h))[:10]]
-        c = shin_sl.mean(0)
-        ankle = (c @ ax_lf) * ax_lf + (c @ ax_fw) * ax_fw + ankle_h * ax_up
-        foot = V[vy < sole + 0.05 * H]
-        toe = foot[np.argmax(foot @ ax_fw)] if len(foot) else foot_leaf
-        leg_info[side] = dict(V=V, vy=V @ up, sole=sole, ankle=ankle, toe=toe,
-                              standing=standing)
-        joints[f"{side}Ankle"] = ankle
-        ends[f"{side}Ankle"] = toe
-
-    # crotch: the first surface met going up between the legs (rays cast along up from
-    # between the ankles, across the body's depth)
-    lat_l = float(np.median(leg_info["Left"]["V"] @ lf))
-    lat_r = float(np.median(leg_info["Right"]["V"] @ lf))
-    mid_lat = 0.5 * (lat_l + lat_r)
-    # rays start above the lower ankle: with a raised leg the other one still stands
-    ankle_low = min(float(joints["LeftAnkle"] @ up), float(joints["RightAnkle"] @ up))
-    # the crotch lies between the ankles and the shoulders, wherever the proportions put it
-    # (a stocky or chibi body's crotch is well under 20 % of its height)
-    shoulder_low = min(float(nodes[s] @ up) for s in body.shoulders)
-    crotch = _crotch_height(verts, faces, vpart, up, fw, lf, mid_lat, ankle_low, floor, H,
-                            ceiling=shoulder_low, fallback=float(nodes[body.pelvis] @ up))
-    # thighs that touch (a heavy body, a low-poly one) stop the rays at the contact, low
-    # down: then the curve skeleton's leg junction, if higher, is the better guess
-    if crotch < floor + 0.38 * H:
-        crotch = max(crotch, float(nodes[body.pelvis] @ up) - 0.03 * H)
-    hip_h = crotch + _hip_rise(P[np.isin(part, (0, 4, 5))], up, fw, crotch, shoulder_low,
-                               floor, H)
+        legs[side] = _ankle(s, body, side, lab)
+        joints[f"{side}Ankle"] = legs[side]["ankle"]
+        ends[f"{side}Ankle"] = legs[side]["toe"]
+    mid_lat, crotch, hip_h = _crotch_and_hip_height(s, body, legs)
     for side in ("Left", "Right"):
-        info = leg_info[side]
-        V, vy = info["V"], info["vy"]
-        # the thigh: body surface (not arms) on this side of the mid plane just below the
-        # crotch — independent of where the curve skeleton splits the legs
-        sign = 1.0 if side == "Left" else -1.0
-        side_mask = np.isin(part, (0, 4, 5)) & (sign * (P @ lf - mid_lat) > 0)
-        thigh = P[side_mask & (y < crotch - 0.03 * H) & (y > crotch - 0.09 * H)]
-        if len(thigh) < 3:
-            thigh = V[np.argsort(np.abs(vy - (crotch - 0.05 * H)))[:10]]
-        # lateral from the thigh; front-to-back from the thigh too when the leg stands, from
-        # the pelvis when it is raised (the raised thigh would pull the joint forward)
-        c = frame(thigh.mean(0))
-        if not info["standing"]:
-            pelvis_sl = P[np.isin(part, (0, 4, 5)) & (np.abs(y - (crotch + 0.04 * H)) < 0.02 * H)]
-            if len(pelvis_sl) >= 5:
-                c[1] = float(np.median(pelvis_sl @ fw))
-        hip = from_frame(np.array([c[0], c[1], hip_h]))
-        joints[f"{side}Hip"] = hip
-        # knee: bend of the leg centre line between hip and ankle, else halfway
-        line = _between(hip, info["ankle"], _smooth(nodes[body.paths[f"{side}Leg"]]))
-        knee = _limb_middle(line, 0.0, line.length, hip, info["ankle"], P[side_mask])
-        joints[f"{side}Knee"] = knee
-
-    # ---- torso --------------------------------------------------------------------------
-    T = P[part == 0]
-    ty = T @ up
-
-    # the trunk's centre line: slices of torso and leg surface (the pelvis belongs to
-    # whichever the curve skeleton gave it), never of the arms
-    trunk = P[np.isin(part, (0, 4, 5))]
-    trunk_y = trunk @ up
-
-    def torso_centre(h0: float) -> np.ndarray:
-        sl = trunk[np.abs(trunk_y - h0) < 0.02 * H]
-        if len(sl) < 5:
-            sl = trunk[np.argsort(np.abs(trunk_y - h0))[:20]]
-        c = frame(sl.mean(0))
-        return from_frame(np.array([c[0], c[1], h0]))
-
-    hip_mid = 0.5 * (joints["LeftHip"] + joints["RightHip"])
-    hips_h = float(hip_mid @ up) + 0.015 * H
-
-    # ---- arms ---------------------------------------------------------------------------
+        joints[f"{side}Hip"], joints[f"{side}Knee"] = _hip_and_knee(
+            s, body, side, legs[side], mid_lat, crotch, hip_h)
     shoulder_h = []
     for side, lab in (("Left", 2), ("Right", 3)):
-        V = P[part == lab]
-        path = body.paths[f"{side}Arm"]
-        cl = _smooth(nodes[path], passes=4)
-        if len(V) < 10:
-            V = nodes[path]
-        end_dir = _unit(cl[-1] - cl[max(0, int(0.8 * len(cl)) - 1)])
-        tip = V[np.argmax((V - cl[-1]) @ end_dir)]
-        line = Polyline(np.vstack([cl, tip]))
-        s_all = line.project(V)
-        # shoulder: where the arm line leaves the torso's outline (the torso's half-width
-        # around the height where the arm starts)
-        sign = 1.0 if side == "Left" else -1.0
-        grid = np.linspace(0, line.length, 200)
-        start_h = float(line.at(0.15 * line.length) @ up)
-        band = T[np.abs(ty - start_h) < 0.04 * H]
-        centre_lat = float(np.median(band @ lf)) if len(band) >= 5 else float(cl[0] @ lf)
-        half_w = (float(np.quantile(sign * (band @ lf - centre_lat), _HALF_W_Q))
-                  if len(band) >= 5 else 0.08 * H)
-        lat_along = np.array([sign * (line.at(s) @ lf - centre_lat) for s in grid])
-        k = np.flatnonzero(lat_along >= half_w)
-        s_sh = float(grid[k[0]]) if len(k) else 0.2 * line.length
-        s_sh = float(np.clip(s_sh, 0.05 * line.length, 0.35 * line.length))
-        # arms hanging down: the centre line rises from the chest to the top of the
-        # shoulder and then falls along the arm, and the torso outline is only met on the
-        # way down; the joint is at the top of that arch, not on the upper arm
-        heights = np.array([line.at(x) @ up for x in grid])
-        apex = int(np.argmax(np.where(grid <= 0.4 * line.length, heights, -np.inf)))
-        if heights[apex] - line.at(s_sh) @ up > 0.04 * H and grid[apex] < s_sh:
-            s_sh = float(grid[apex])
-        shoulder = line.at(s_sh)
-        # wrist: where the hand begins — the narrowest cross-section of the distal arm just
-        # before the cross-section widens by a third (the palm); without such a jump, the
-        # usual hand length (29 % of shoulder → fingertip)
-        s_tip = line.length
-        s_prior = s_sh + 0.71 * (s_tip - s_sh)
-        prof_s = s_sh + (s_tip - s_sh) * np.linspace(0.5, 0.92, 43)
-        width = np.array([_ring_extent(line, V, s_all, s) for s in prof_s])
-        s_w = s_prior
-        finite = np.isfinite(width)
-        if finite.sum() >= 8:
-            ps, wd = prof_s[finite], width[finite]
-            run_min = np.minimum.accumulate(wd)
-            # a widening that lasts (three samples in a row), not one noisy ring; it is
-            # trusted more the larger it is (continuous, so that a small change of the
-            # input does not flip the wrist between the two estimates)
-            wide = np.array([wd[i:i + 3].min() for i in range(len(wd))])
-            ratio = np.where(ps > s_sh + 0.6 * (s_tip - s_sh), wide / run_min, 0.0)
-            jump = np.flatnonzero(ratio > 1.2)
-            if len(jump):
-                j = int(jump[0])
-                s_j = float(ps[int(np.argmin(wd[: j + 1]))])
-                s_j = float(np.clip(s_j, s_sh + 0.62 * (s_tip - s_sh),
-                                    s_sh + 0.8 * (s_tip - s_sh)))
-                w = float(np.clip((ratio.max() - 1.2) / 0.25, 0.0, 1.0))
-                s_w = w * s_j + (1 - w) * s_prior
-        wrist = line.at(s_w)
-        # the shoulder joint lies on the upper arm's own axis (ring centres of the arm
-        # surface between shoulder and elbow); a curve skeleton dips towards its chest
-        # junction there, so pull the estimate onto that axis
-        rings = [_ring_centre(line, V, s_all, s_sh + f * (s_w - s_sh))
-                 for f in np.linspace(0.25, 0.5, 6)]
-        rings = np.array([r for r in rings if r is not None])
-        if len(rings) >= 3:
-            c0 = rings.mean(0)
-            axis = np.linalg.svd(rings - c0)[2][0]
-            shoulder = c0 + axis * float((shoulder - c0) @ axis)
-        # ... and, for an arm hanging more than 30° below level, about one upper-arm radius
-        # below the top of the shoulder's surface: a curve skeleton whose arm leaves the
-        # chest low would put it on the upper arm otherwise, so raise it (never lower it)
-        # to that level (a level arm's centre line already runs through the joint)
-        prox = V[(s_all > s_sh) & (s_all < s_sh + 0.3 * (s_w - s_sh))]
-        hanging = len(rings) >= 3 and abs(float(axis @ up)) > 0.5  # > 30° below level
-        if len(prox) >= 6 and hanging:
-            rel = prox - c0
-            arm_r = float(np.median(np.linalg.norm(rel - np.outer(rel @ axis, axis), axis=1)))
-            sc = frame(shoulder)
-            cap = (part != 1) & (np.abs(P @ lf - sc[0]) < 0.015 * H) & \
-                (np.abs(P @ fw - sc[1]) < 0.05 * H) & (y < sc[2] + 0.15 * H)
-            if cap.sum() >= 3:
-                lift = float(y[cap].max()) - arm_r - sc[2]
-                if lift > 0:
-                    shoulder = shoulder + min(lift, 0.05 * H) * up
-        elbow = _limb_middle(line, s_sh, s_w, shoulder, wrist, V)
-        joints[f"{side}Shoulder"] = shoulder
-        joints[f"{side}Elbow"] = elbow
-        joints[f"{side}Wrist"] = wrist
-        ends[f"{side}Wrist"] = tip
-        shoulder_h.append(float(shoulder @ up))
-
-    # ---- neck and head --------------------------------------------------------------------
-    Hd = P[part == 1]
-    head_path = body.paths["head"]
-    hcl = _smooth(nodes[head_path])
-    head_top = (Hd[np.argmax(Hd @ up)] if len(Hd) else hcl[-1])
+        shoulder, elbow, wrist, tip = _arm(s, body, side, lab)
+        joints[f"{side}Shoulder"], joints[f"{side}Elbow"] = shoulder, elbow
+        joints[f"{side}Wrist"], ends[f"{side}Wrist"] = wrist, tip
+        shoulder_h.append(float(shoulder @ s.up))
     sh_h = float(np.mean(shoulder_h))
+    joints["Neck"], joints["Head"], ends["Head"], neck_h = _neck_and_head(s, body, sh_h)
+    _spine(s, joints, mid_lat, sh_h, neck_h)
+    return joints, ends
+
+
+def _ankle(s: _Surface, body: Body, side: str, lab: int) -> dict:
+    """Ankle and toe tip of one leg: where the foot begins — the top of the part whose
+    section is elongated front-to-back like a foot (FOOT_WIDEN× the shin's) — on the
+    shin's centre. A raised leg (its sole off the floor) is read in its own frame, along
+    the leg. Returns the leg's surface, heights, sole, ankle, toe and whether it stands."""
+    up, fw, H, nodes = s.up, s.fw, s.H, s.nodes
+    V = s.P[s.part == lab]
+    if len(V) < 10:  # the leg owns almost no surface: fall back to its nodes
+        V = nodes[body.paths[f"{side}Leg"]]
+    foot_leaf = nodes[body.paths[f"{side}Leg"][-1]]
+    standing = float((V @ up).min()) - s.floor < STANDING_SOLE * H
+    dn = -up if standing else _unit(foot_leaf - nodes[body.pelvis])
+    ax_up = -dn
+    ax_fw = _unit(fw - (fw @ ax_up) * ax_up)
+    ax_lf = np.cross(ax_up, ax_fw)
+    vy = V @ ax_up
+    sole = float(vy.min())
+    ext = []
+    heights = sole + H * np.linspace(*FOOT_PROFILE)
+    for h0 in heights:
+        sl = V[np.abs(vy - h0) < FOOT_SLICE * H]
+        ext.append(np.ptp(sl @ ax_fw) if len(sl) >= 3 else np.nan)
+    ext = np.array(ext)
+    upper = ext[heights > sole + SHIN_FROM * H]
+    shin = np.nanmedian(upper) if np.isfinite(upper).any() else np.nan
+    ankle_h = sole + ANKLE_DEFAULT * H
+    if np.isfinite(shin):
+        foot_like = np.flatnonzero(ext > FOOT_WIDEN * shin)
+        if len(foot_like):
+            ankle_h = float(np.clip(heights[foot_like.max()], sole + ANKLE_RANGE[0] * H,
+                                    sole + ANKLE_RANGE[1] * H))
+    shin_sl = V[(vy > ankle_h + SHIN_ABOVE_ANKLE[0] * H) & (vy < ankle_h + SHIN_ABOVE_ANKLE[1] * H)]
+    if len(shin_sl) < 3:
+        shin_sl = V[np.argsort(np.abs(vy - ankle_h))[:10]]
+    c = shin_sl.mean(0)
+    ankle = (c @ ax_lf) * ax_lf + (c @ ax_fw) * ax_fw + ankle_h * ax_up
+    foot = V[vy < sole + TOE_SLAB * H]
+    toe = foot[np.argmax(foot @ ax_fw)] if len(foot) else foot_leaf
+    return dict(V=V, vy=V @ up, sole=sole, ankle=ankle, toe=toe, standing=standing)
+
+
+def _crotch_and_hip_height(s: _Surface, body: Body, legs: dict) -> tuple[float, float, float]:
+    """(lateral mid plane, crotch height, hip-joint height) along up: the crotch is the
+    first surface met by rays cast up between the legs from above the lower ankle,
+    anywhere below the shoulders (a stocky or chibi body's crotch is well under 20 % of
+    its height); the hips at the pelvis' deepest section above it (:func:`_hip_rise`)."""
+    up, H, nodes = s.up, s.H, s.nodes
+    lat_l = float(np.median(legs["Left"]["V"] @ s.lf))
+    lat_r = float(np.median(legs["Right"]["V"] @ s.lf))
+    mid_lat = 0.5 * (lat_l + lat_r)
+    # rays start above the lower ankle: with a raised leg the other one still stands
+    ankle_low = min(float(legs["Left"]["ankle"] @ up), float(legs["Right"]["ankle"] @ up))
+    shoulder_low = min(float(nodes[sh] @ up) for sh in body.shoulders)
+    crotch = _crotch_height(s.verts, s.faces, s.vpart, up, s.fw, s.lf, mid_lat, ankle_low,
+                            s.floor, H, ceiling=shoulder_low,
+                            fallback=float(nodes[body.pelvis] @ up))
+    # thighs that touch (a heavy body, a low-poly one) stop the rays at the contact, low
+    # down: then the curve skeleton's leg junction, if higher, is the better guess
+    if crotch < s.floor + LOW_CROTCH * H:
+        crotch = max(crotch, float(nodes[body.pelvis] @ up) - PELVIS_BELOW_JUNCTION * H)
+    hip_h = crotch + _hip_rise(s.P[np.isin(s.part, (0, 4, 5))], up, s.fw, crotch,
+                               shoulder_low, s.floor, H)
+    return mid_lat, crotch, hip_h
+
+
+def _hip_and_knee(s: _Surface, body: Body, side: str, info: dict, mid_lat: float,
+                  crotch: float, hip_h: float) -> tuple[np.ndarray, np.ndarray]:
+    """A thigh joint on the thigh's centre just below the crotch (body surface, not arms,
+    on this side of the mid plane: independent of where the curve skeleton splits the
+    legs) at ``hip_h``; the knee at the bend of the leg's centre line, else halfway
+    (:func:`_limb_middle`)."""
+    P, y, H = s.P, s.y, s.H
+    V, vy = info["V"], info["vy"]
+    sign = 1.0 if side == "Left" else -1.0
+    side_mask = np.isin(s.part, (0, 4, 5)) & (sign * (P @ s.lf - mid_lat) > 0)
+    thigh = P[side_mask & (y < crotch - THIGH_BAND[0] * H) & (y > crotch - THIGH_BAND[1] * H)]
+    if len(thigh) < 3:
+        thigh = V[np.argsort(np.abs(vy - (crotch - THIGH_FALLBACK * H)))[:10]]
+    # lateral from the thigh; front-to-back from the thigh too when the leg stands, from
+    # the pelvis when it is raised (the raised thigh would pull the joint forward)
+    c = s.frame(thigh.mean(0))
+    if not info["standing"]:
+        pelvis_sl = P[np.isin(s.part, (0, 4, 5)) &
+                      (np.abs(y - (crotch + PELVIS_SLICE_ABOVE * H)) < PELVIS_SLICE_HALF * H)]
+        if len(pelvis_sl) >= 5:
+            c[1] = float(np.median(pelvis_sl @ s.fw))
+    hip = s.from_frame(np.array([c[0], c[1], hip_h]))
+    line = _between(hip, info["ankle"], _smooth(s.nodes[body.paths[f"{side}Leg"]]))
+    knee = _limb_middle(line, 0.0, line.length, hip, info["ankle"], P[side_mask])
+    return hip, knee
+
+
+def _arm(s: _Surface, body: Body, side: str, lab: int):
+    """(shoulder, elbow, wrist, hand tip) of one arm. The shoulder where the arm's centre
+    line leaves the torso's outline (its half-width at that height; the top of the arch
+    for an arm hanging down), moved onto the upper arm's own axis and, for a hanging arm,
+    up to one upper-arm radius below the top of the shoulder; the wrist where the
+    section widens into the palm, else WRIST_PRIOR of shoulder → fingertip (a blend);
+    the elbow at the bend, else halfway."""
+    up, lf, H, P, y, nodes = s.up, s.lf, s.H, s.P, s.y, s.nodes
+    T = P[s.part == 0]
+    ty = T @ up
+    V = P[s.part == lab]
+    path = body.paths[f"{side}Arm"]
+    cl = _smooth(nodes[path], passes=4)
+    if len(V) < 10:
+        V = nodes[path]
+    end_dir = _unit(cl[-1] - cl[max(0, int(0.8 * len(cl)) - 1)])
+    tip = V[np.argmax((V - cl[-1]) @ end_dir)]
+    line = Polyline(np.vstack([cl, tip]))
+    s_all = line.project(V)
+    sign = 1.0 if side == "Left" else -1.0
+    grid = np.linspace(0, line.length, 200)
+    start_h = float(line.at(0.15 * line.length) @ up)
+    band = T[np.abs(ty - start_h) < ARM_START_BAND * H]
+    centre_lat = float(np.median(band @ lf)) if len(band) >= 5 else float(cl[0] @ lf)
+    half_w = (float(np.quantile(sign * (band @ lf - centre_lat), _HALF_W_Q))
+              if len(band) >= 5 else 0.08 * H)
+    lat_along = np.array([sign * (line.at(x) @ lf - centre_lat) for x in grid])
+    k = np.flatnonzero(lat_along >= half_w)
+    s_sh = float(grid[k[0]]) if len(k) else SHOULDER_DEFAULT * line.length
+    s_sh = float(np.clip(s_sh, SHOULDER_ALONG[0] * line.length, SHOULDER_ALONG[1] * line.length))
+    # arms hanging down: the centre line rises from the chest to the top of the
+    # shoulder and then falls along the arm, and the torso outline is only met on the
+    # way down; the joint is at the top of that arch, not on the upper arm
+    heights = np.array([line.at(x) @ up for x in grid])
+    apex = int(np.argmax(np.where(grid <= APEX_WITHIN * line.length, heights, -np.inf)))
+    if heights[apex] - line.at(s_sh) @ up > APEX_RISE * H and grid[apex] < s_sh:
+        s_sh = float(grid[apex])
+    shoulder = line.at(s_sh)
+    # wrist: where the hand begins — the narrowest cross-section of the distal arm just
+    # before the cross-section widens (the palm); without such a jump, the usual hand
+    # length
+    s_tip = line.length
+    s_prior = s_sh + WRIST_PRIOR * (s_tip - s_sh)
+    prof_s = s_sh + (s_tip - s_sh) * np.linspace(*WRIST_PROFILE)
+    width = np.array([_ring_extent(line, V, s_all, x) for x in prof_s])
+    s_w = s_prior
+    finite = np.isfinite(width)
+    if finite.sum() >= 8:
+        ps, wd = prof_s[finite], width[finite]
+        run_min = np.minimum.accumulate(wd)
+        # a widening that lasts (three samples in a row), not one noisy ring; it is
+        # trusted more the larger it is (continuous, so that a small change of the
+        # input does not flip the wrist between the two estimates)
+        wide = np.array([wd[i:i + 3].min() for i in range(len(wd))])
+        ratio = np.where(ps > s_sh + PALM_FROM * (s_tip - s_sh), wide / run_min, 0.0)
+        jump = np.flatnonzero(ratio > PALM_WIDEN)
+        if len(jump):
+            j = int(jump[0])
+            s_j = float(ps[int(np.argmin(wd[: j + 1]))])
+            s_j = float(np.clip(s_j, s_sh + WRIST_ALONG[0] * (s_tip - s_sh),
+                                s_sh + WRIST_ALONG[1] * (s_tip - s_sh)))
+            w = float(np.clip((ratio.max() - PALM_WIDEN) / PALM_TRUST, 0.0, 1.0))
+            s_w = w * s_j + (1 - w) * s_prior
+    wrist = line.at(s_w)
+    # the shoulder joint lies on the upper arm's own axis (ring centres of the arm
+    # surface between shoulder and elbow); a curve skeleton dips towards its chest
+    # junction there, so pull the estimate onto that axis
+    rings = [_ring_centre(line, V, s_all, s_sh + f * (s_w - s_sh))
+             for f in np.linspace(*UPPER_ARM_RINGS)]
+    rings = np.array([r for r in rings if r is not None])
+    if len(rings) >= 3:
+        c0 = rings.mean(0)
+        axis = np.linalg.svd(rings - c0)[2][0]
+        shoulder = c0 + axis * float((shoulder - c0) @ axis)
+    # ... and, for an arm hanging more than 30° below level, about one upper-arm radius
+    # below the top of the shoulder's surface: a curve skeleton whose arm leaves the
+    # chest low would put it on the upper arm otherwise, so raise it (never lower it)
+    # to that level (a level arm's centre line already runs through the joint)
+    prox = V[(s_all > s_sh) & (s_all < s_sh + PROXIMAL * (s_w - s_sh))]
+    hanging = len(rings) >= 3 and abs(float(axis @ up)) > HANGING_SIN
+    if len(prox) >= 6 and hanging:
+        rel = prox - c0
+        arm_r = float(np.median(np.linalg.norm(rel - np.outer(rel @ axis, axis), axis=1)))
+        sc = s.frame(shoulder)
+        cap = (s.part != 1) & (np.abs(P @ lf - sc[0]) < SHOULDER_CAP[0] * H) & \
+            (np.abs(P @ s.fw - sc[1]) < SHOULDER_CAP[1] * H) & (y < sc[2] + SHOULDER_CAP[2] * H)
+        if cap.sum() >= 3:
+            lift = float(y[cap].max()) - arm_r - sc[2]
+            if lift > 0:
+                shoulder = shoulder + min(lift, SHOULDER_LIFT_MAX * H) * up
+    elbow = _limb_middle(line, s_sh, s_w, shoulder, wrist, V)
+    return shoulder, elbow, wrist, tip
+
+
+def _neck_and_head(s: _Surface, body: Body, sh_h: float):
+    """(Neck, Head, head top, neck height): the neck's narrowest horizontal section
+    between the shoulders and the head top (all the surface within a column around the
+    head: arms next to the neck count, so a shoulder is never mistaken for a neck); the
+    Neck joint a little below it (the base of the neck), the Head joint a little above
+    (the skull's base), both on the neck's axis."""
+    up, lf, H, P, y, nodes = s.up, s.lf, s.H, s.P, s.y, s.nodes
+    Hd = P[s.part == 1]
+    hcl = _smooth(nodes[body.paths["head"]])
+    head_top = (Hd[np.argmax(Hd @ up)] if len(Hd) else hcl[-1])
     top_h = float(head_top @ up)
-    # the neck's narrowest horizontal section between the shoulders and the head top (all
-    # the surface within a column around the head: arms next to the neck count, so a
-    # shoulder is never mistaken for a neck); the Neck joint sits a little below it (the
-    # base of the neck), the Head joint a little above (the skull's base)
-    HT = P
-    hty = y
     head_lat = float(np.median(Hd[Hd @ up > top_h - 0.05 * H] @ lf)) if len(Hd) else \
         float(head_top @ lf)
-    column = np.abs(HT @ lf - head_lat) < 0.12 * H
-    hs = np.linspace(sh_h - 0.04 * H, top_h - 0.08 * H, 44)
+    column = np.abs(P @ lf - head_lat) < NECK_COLUMN * H
+    hs = np.linspace(sh_h - NECK_SEARCH[0] * H, top_h - NECK_SEARCH[1] * H, NECK_SEARCH[2])
     widths = []
     for h0 in hs:
-        sl = HT[column & (np.abs(hty - h0) < 0.007 * H)]
+        sl = P[column & (np.abs(y - h0) < NECK_SLICE * H)]
         widths.append(np.ptp(sl @ lf) if len(sl) >= 4 else np.inf)
     widths = np.array(widths)
     if np.isfinite(widths).any() and len(hs):
         narrow = float(hs[int(np.argmin(widths))])
     else:
-        narrow = sh_h + 0.06 * H
-    neck_h = float(np.clip(narrow - 0.025 * H, sh_h + 0.005 * H, top_h - 0.12 * H))
-    head_h = float(np.clip(narrow + 0.025 * H, neck_h + 0.02 * H, top_h - 0.06 * H))
-
+        narrow = sh_h + NECK_DEFAULT * H
+    neck_h = float(np.clip(narrow - NECK_HEAD_OFFSET * H, sh_h + 0.005 * H, top_h - 0.12 * H))
+    head_h = float(np.clip(narrow + NECK_HEAD_OFFSET * H, neck_h + 0.02 * H, top_h - 0.06 * H))
     # both on the neck's axis: the centroid of the neck's section at the Neck joint (a
     # slice through the head would be pulled forward by the face and jaw)
-    sl = HT[column & (np.abs(hty - neck_h) < 0.01 * H)]
+    sl = P[column & (np.abs(y - neck_h) < NECK_SECTION * H)]
     if len(sl) < 4:
-        sl = HT[np.argsort(np.abs(hty - neck_h))[:10]]
+        sl = P[np.argsort(np.abs(y - neck_h))[:10]]
     # only the piece of that section around the neck's junction: a trunk, a hand or a
     # ponytail hanging beside the neck is a separate piece of the slice
-    sl = _blob_near(sl, nodes[body.neck], up, 0.025 * H)
-    c = frame(sl)
+    sl = _blob_near(sl, nodes[body.neck], up, NECK_PIECE_GAP * H)
+    c = s.frame(sl)
     # centroid and box centre disagree when a hood, collar or backpack rides on the
     # neck: take the middle
     neck_axis = 0.5 * (c.mean(0) + 0.5 * (c.min(0) + c.max(0)))
-    joints["Neck"] = from_frame(np.array([neck_axis[0], neck_axis[1], neck_h]))
-    joints["Head"] = from_frame(np.array([neck_axis[0], neck_axis[1], head_h]))
-    ends["Head"] = head_top
+    neck = s.from_frame(np.array([neck_axis[0], neck_axis[1], neck_h]))
+    head = s.from_frame(np.array([neck_axis[0], neck_axis[1], head_h]))
+    return neck, head, head_top, neck_h
 
-    chest_h = sh_h - 0.03 * H
+
+def _spine(s: _Surface, joints: dict, mid_lat: float, sh_h: float, neck_h: float) -> None:
+    """Hips, Spine and Chest (into ``joints``), and the spine chain's plane: the trunk's
+    centre (slices of torso and leg surface, never of the arms) at HIPS_ABOVE_THIGHS above
+    the thigh joints, CHEST_BELOW_SHOULDERS below the shoulders and SPINE_ALONG between;
+    all on the mid-sagittal plane between the thigh joints, the chest level with the
+    shoulder joints front-to-back (slices there also cut backpacks, breasts and collars),
+    the spine's depth between the hips' and the shoulders'."""
+    H = s.H
+    trunk = s.P[np.isin(s.part, (0, 4, 5))]
+    trunk_y = trunk @ s.up
+
+    def torso_centre(h0: float) -> np.ndarray:
+        sl = trunk[np.abs(trunk_y - h0) < 0.02 * H]
+        if len(sl) < 5:
+            sl = trunk[np.argsort(np.abs(trunk_y - h0))[:20]]
+        c = s.frame(sl.mean(0))
+        return s.from_frame(np.array([c[0], c[1], h0]))
+
+    hip_mid = 0.5 * (joints["LeftHip"] + joints["RightHip"])
+    hips_h = float(hip_mid @ s.up) + HIPS_ABOVE_THIGHS * H
+    chest_h = sh_h - CHEST_BELOW_SHOULDERS * H
     joints["Hips"] = torso_centre(hips_h)
-    chest_h = min(chest_h, neck_h - 0.02 * H)
+    chest_h = min(chest_h, neck_h - CHEST_BELOW_NECK * H)
     joints["Chest"] = torso_centre(chest_h)
-    joints["Spine"] = torso_centre(hips_h + 0.3 * (chest_h - hips_h))
-    # the spine chain sits on the mid-sagittal plane between the thigh joints; the chest
-    # level with the shoulder joints front-to-back (slices there also cut backpacks,
-    # breasts and collars), the spine between hips and chest
-    sh_mid = frame(0.5 * (joints["LeftShoulder"] + joints["RightShoulder"]))
-    hips_f = frame(joints["Hips"])
+    joints["Spine"] = torso_centre(hips_h + SPINE_ALONG * (chest_h - hips_h))
+    sh_mid = s.frame(0.5 * (joints["LeftShoulder"] + joints["RightShoulder"]))
+    hips_f = s.frame(joints["Hips"])
     for name in ("Hips", "Spine", "Chest", "Neck", "Head"):
-        c = frame(joints[name])
+        c = s.frame(joints[name])
         if name in ("Hips", "Spine"):
             c[0] = mid_lat
         if name == "Chest":
             c[1] = sh_mid[1]
         if name == "Spine":
-            c[1] = 0.7 * hips_f[1] + 0.3 * sh_mid[1]
-        joints[name] = from_frame(c)
-    return joints, ends
+            c[1] = (1 - SPINE_DEPTH) * hips_f[1] + SPINE_DEPTH * sh_mid[1]
+        joints[name] = s.from_frame(c)
 
 
 def sample_surface(V: np.ndarray, F: np.ndarray, n: int, seed: int = 0) -> np.ndarray:
