@@ -149,7 +149,14 @@ def skeleton_from_curve(mesh, curve, *, up="auto", forward="auto", naming="biovi
         tree, body, found = _recognize_tree(nodes, edges, radius, V, vnode, up_use, fw_v,
                                             up_src)
     except NotHumanError as e:
-        if up_use is None:  # no frame to read the surface in either
+        if up_use is None and aligned and frame.up_contested:
+            # the cues read the file upside down and the curve skeleton cannot say:
+            # the file's convention (+Y/+Z up) stands, with a warning
+            up_use, up_src = -frame.up, "convention"
+            frame = surface_frame(surface, up=up_use, vertices=V, faces=F)
+            warnings.append(f"up {axis_name(up_use)} is the file's convention: the surface "
+                            "cues read the body upside down; pass --up to force it")
+        elif up_use is None:  # no frame to read the surface in either
             raise
         curve_error, tree, body, found = e, None, None, 0
     if body is not None and up_use is None:
