@@ -72,8 +72,8 @@ def test_obj_errors_name_the_line(tmp_path, body, match):
 
 
 def test_unsupported_archives_and_missing(tmp_path):
-    with pytest.raises(UnsupportedFormatError, match=r"\.fbx"):
-        load_mesh(tmp_path / "x.fbx")
+    with pytest.raises(UnsupportedFormatError, match=r"\.dae"):
+        load_mesh(tmp_path / "x.dae")
     z = tmp_path / "x.obj"
     z.write_bytes(b"PK\x03\x04" + b"\0" * 100)
     with pytest.raises(UnsupportedFormatError, match="archive"):

@@ -55,6 +55,10 @@ def run_skeleton(path: Path, params: dict, workdir: Path, progress: Progress):
             trimesh.Trimesh(vertices=contracted, faces=faces, process=False).export(
                 arts["contracted.ply"], file_type="ply")
     report = to_plain(res.report)
+    if path.suffix.lower() == ".fbx":
+        from armature.mesh.fbx import source_frame_report
+
+        report["source_frame"] = source_frame_report(path)
     report.setdefault("timings", {})
     if isinstance(report["timings"], dict):
         report["timings"].setdefault("total_s", round(t_build, 3))
@@ -78,6 +82,17 @@ def run_motion(path: Path, params: dict, workdir: Path, progress: Progress):
         motion = read_bvh(path, max_frames=params.get("_limits", {}).get("max_frames"))
         arts["motion.bvh"] = path
         report = {"format": "bvh", "stored_as_is": True}
+    elif path.suffix.lower() == ".fbx":
+        from armature.fbx import read_fbx_motion
+
+        progress("converting", 0.1)
+        lim = params.get("_limits", {})
+        motion, report = read_fbx_motion(path, fps=params.get("fps"),
+                                         max_frames=lim.get("max_frames"),
+                                         max_bytes=lim.get("max_bytes"))
+        progress("writing", 0.9)
+        arts["motion.bvh"] = workdir / "motion.bvh"
+        write_bvh(motion, arts["motion.bvh"])
     else:
         from armature.motion import convert_file
 

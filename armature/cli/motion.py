@@ -10,7 +10,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     from armature.kinect import FORMATS
 
     p = sub.add_parser(
-        "motion", help="convert a skeleton recording (Kinect v1/v2, Azure, MSR, NTU, generic) to BVH",
+        "motion", help="convert a skeleton recording (Kinect v1/v2, Azure, MSR, NTU, generic) "
+                       "or an FBX animation to BVH",
         description="Convert a skeleton recording to a BVH motion with fixed bone lengths "
                     "(Y up, right-handed, T-pose rest facing +Z, canonical joint names).")
     p.add_argument("recording", help="the recording file")
@@ -33,6 +34,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="longest gap in seconds that is interpolated; longer ones hold (default 0.5)")
     p.add_argument("--symmetric", action="store_true",
                    help="make left and right bone lengths equal")
+    p.add_argument("--take", default=None,
+                   help="FBX input: the take (animation stack) to convert (default: the first)")
     p.add_argument("--report", default=None, help="write a JSON report here")
     p.set_defaults(func=run)
 
@@ -66,6 +69,13 @@ def run(args: argparse.Namespace) -> int:
     _keep_freed_memory()
     from armature.bvh import write_bvh
     from armature.fileio import atomic_output
+
+    if args.recording.lower().endswith(".fbx"):  # an animation clip: its take, as keyed
+        from armature.fbx import read_fbx_motion
+
+        motion, report = read_fbx_motion(args.recording, take=args.take, fps=args.fps,
+                                         units=args.units)
+        return _write(motion, report, args, write_bvh, atomic_output)
     from armature.motion import OneEuroParams, convert_file
 
     kw = {}
@@ -79,6 +89,10 @@ def run(args: argparse.Namespace) -> int:
     motion, report = convert_file(args.recording, format=args.format, body=args.body,
                                   filter=args.filter, fps=args.fps, units=args.units,
                                   symmetric=args.symmetric, **kw)
+    return _write(motion, report, args, write_bvh, atomic_output)
+
+
+def _write(motion, report, args, write_bvh, atomic_output) -> int:
     write_bvh(motion, args.output)
     if args.report:
         report["output"] = str(args.output)

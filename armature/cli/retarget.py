@@ -17,7 +17,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "the root path is scaled by the ratio of leg lengths. The output keeps "
                     "the target's hierarchy, names, offsets and axes.")
     p.add_argument("--skeleton", required=True, help="target skeleton (.bvh; its rest pose is used)")
-    p.add_argument("--motion", required=True, help="source motion (.bvh)")
+    p.add_argument("--motion", required=True, help="source motion (.bvh, or an .fbx take)")
     p.add_argument("-o", "--output", required=True, help="output .bvh")
     p.add_argument("--map", default=None, metavar="MAP.json",
                    help='joint pairs overriding the automatic mapping: {"target": "source" | null}')
@@ -40,7 +40,7 @@ def run(args: argparse.Namespace) -> int:
     if args.fps is not None and not (math.isfinite(args.fps) and args.fps > 0):
         raise ArmatureError(f"--fps must be a positive number, got {args.fps}")
     target = read_bvh(args.skeleton).skeleton
-    source = read_bvh(args.motion)
+    source = _read_motion(args.motion, read_bvh)
     overrides = load_map(args.map) if args.map else None
     try:
         motion, report = retarget(target, source, mapping=overrides, in_place=args.in_place,
@@ -55,3 +55,12 @@ def run(args: argparse.Namespace) -> int:
             json.dump(report, f, indent=2)
             f.write("\n")
     return 0
+
+
+def _read_motion(path: str, read_bvh):
+    """A BVH file, or the first take of an FBX file (skeleton animation, with or without skin)."""
+    if path.lower().endswith(".fbx"):
+        from armature.fbx import read_fbx_motion
+
+        return read_fbx_motion(path)[0]
+    return read_bvh(path)

@@ -50,6 +50,10 @@ def run(args: argparse.Namespace) -> int:
     res = build_skeleton(args.mesh, up=args.up, forward=args.forward, part=args.part,
                          target_vertices=args.target_vertices, naming=args.naming)
     write_bvh(res.motion, args.output)
+    if args.report and args.mesh.lower().endswith(".fbx"):
+        from armature.mesh.fbx import source_frame_report
+
+        res.report["source_frame"] = source_frame_report(args.mesh)
     if args.report:
         with atomic_output(args.report) as f:
             json.dump(res.report, f, indent=1)

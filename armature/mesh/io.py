@@ -25,7 +25,7 @@ from armature.mesh.arrays import used_vertices
 from armature.mesh.model import Mesh
 from armature.mesh.validate import MAX_FACES, MAX_VERTICES, check_limits, validate_arrays
 
-FORMATS = ("obj", "ply", "stl", "off", "glb", "gltf")
+FORMATS = ("obj", "ply", "stl", "off", "glb", "gltf", "fbx")
 _ARCHIVE_MAGIC = (b"PK\x03\x04", b"PK\x05\x06", b"\x1f\x8b", b"7z\xbc\xaf", b"Rar!", b"BZh")
 #: A file larger than this is refused before reading (bytes).
 MAX_FILE_BYTES = 512 * 1024 * 1024
@@ -60,10 +60,18 @@ def load_mesh(
         from armature.errors import LimitExceededError
 
         raise LimitExceededError(f"{where}: {size:,} bytes exceed the limit of {max_bytes:,}")
+    lim = {"max_vertices": max_vertices, "max_faces": max_faces}
+    frame = None
+    if ext == "fbx":
+        from armature.mesh.fbx import read_fbx_mesh
+
+        v, f, parts, pieces, frame = read_fbx_mesh(where, p, max_bytes=max_bytes, **lim)
+        v, f = validate_arrays(v, f, where, **lim)
+        mesh = Mesh(vertices=v, faces=f, parts=parts, source=where, pieces=pieces, frame=frame)
+        return select_part(mesh, part) if part is not None else mesh
     data = p.read_bytes()
     if data.startswith(_ARCHIVE_MAGIC):
         raise UnsupportedFormatError(f"{where}: archives are not read; give the mesh file itself")
-    lim = {"max_vertices": max_vertices, "max_faces": max_faces}
     if ext == "obj":
         v, f, parts, pieces = _read_obj(where, data, **lim)
     elif ext in ("glb", "gltf"):
@@ -109,6 +117,7 @@ def select_part(mesh: Mesh, name: str) -> Mesh:
         parts={name: np.arange(len(faces))},
         source=mesh.source,
         pieces=1,
+        frame=mesh.frame,
     )
 
 

@@ -8,6 +8,26 @@ import numpy as np
 
 
 @dataclass(frozen=True)
+class SourceFrame:
+    """The file's own statement of the mesh's axes and units (nothing is applied).
+
+    to_metres_y_up: (4, 4) from the mesh's coordinates (as stored) to metres with +Y up,
+    +Z front, +X right — glTF's frame — composed from the file's bind or node matrix and
+    its unit and axis settings. up: the mesh-space axis that maps to +Y (``"+z"`` …);
+    unit_meters: metres per mesh unit. report: the file's settings as written (JSON-able).
+    """
+
+    to_metres_y_up: np.ndarray
+    up: str
+    unit_meters: float
+    report: dict = field(default_factory=dict)
+
+    def as_report(self) -> dict:
+        return {"up": self.up, "unit_meters": self.unit_meters,
+                "to_metres_y_up": np.round(self.to_metres_y_up, 9).tolist(), **self.report}
+
+
+@dataclass(frozen=True)
 class Mesh:
     """A triangle mesh in the input file's own coordinates and units.
 
@@ -18,6 +38,8 @@ class Mesh:
     glTF meshes); empty when the file has no parts.
     source: where the mesh came from (a file path) for error messages; may be empty.
     pieces: how many pieces the file held (glTF primitives, OBJ groups) before merging.
+    frame: what the file says about its axes and units (FBX), for writers that must apply
+    them (glTF: metres, Y up); None when the format says nothing.
     """
 
     vertices: np.ndarray
@@ -25,6 +47,7 @@ class Mesh:
     parts: dict[str, np.ndarray] = field(default_factory=dict)
     source: str = ""
     pieces: int = 1
+    frame: SourceFrame | None = None
 
     @property
     def n_vertices(self) -> int:

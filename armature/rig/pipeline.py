@@ -62,13 +62,17 @@ class RiggedMesh:
 
 
 def load_motion(path: str | os.PathLike):
-    """A Motion from a BVH file, or from any recording :mod:`armature.motion` reads
+    """A Motion from a BVH file, an FBX take, or from any recording :mod:`armature.motion` reads
     (Kinect CSV/TXT/JSON, …). Returns ``(motion, report)``."""
     p = Path(path)
     if p.suffix.lower() == ".bvh":
         from armature.bvh import read_bvh
 
         return read_bvh(p), {"source": str(p), "format": "bvh"}
+    if p.suffix.lower() == ".fbx":
+        from armature.fbx import read_fbx_motion
+
+        return read_fbx_motion(p)
     from armature.motion import convert_file
 
     return convert_file(p)

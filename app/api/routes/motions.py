@@ -16,7 +16,8 @@ router = APIRouter(prefix="/v1/motions", tags=["motions"], dependencies=[Depends
 
 RECORDING_TYPES = {".csv": "Kinect v2 CSV", ".txt": "Kinect v1 / MSR Action3D text",
                    ".json": "Azure Kinect body-tracking JSON", ".skeleton": "NTU RGB+D",
-                   ".bvh": "BVH (validated, stored as is)"}
+                   ".bvh": "BVH (validated, stored as is)",
+                   ".fbx": "FBX animation take (with or without skin, e.g. a Mixamo clip)"}
 ARTIFACTS = {"motion.bvh": "motion", "report.json": "report"}
 JobId = Annotated[str, Path(max_length=36, description="job id")]
 

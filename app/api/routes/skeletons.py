@@ -15,7 +15,8 @@ from app.problems import problem_responses
 router = APIRouter(prefix="/v1/skeletons", tags=["skeletons"], dependencies=[Depends(api_key_dep)])
 
 MESH_TYPES = {".obj": "Wavefront OBJ", ".ply": "PLY", ".off": "OFF", ".stl": "STL",
-              ".glb": "glTF binary", ".gltf": "glTF (embedded buffers)"}
+              ".glb": "glTF binary", ".gltf": "glTF (embedded buffers)",
+              ".fbx": "FBX 7.x (binary or ASCII; a skinned mesh in its bind pose)"}
 ARTIFACTS = {"skeleton.bvh": "skeleton", "curve_skeleton.json": "curve_skeleton",
              "report.json": "report", "contracted.ply": "contracted"}
 JobId = Annotated[str, Path(max_length=36, description="job id")]
