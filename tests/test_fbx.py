@@ -218,3 +218,25 @@ def test_mixamo_clip_retargets_onto_a_generated_skeleton(shared_data, tmp_path):
         w = src[:, motion.skeleton.index(sb)] - src[:, motion.skeleton.index(sa)]
         cos = np.sum(u * w, 1) / np.linalg.norm(u, axis=1) / np.linalg.norm(w, axis=1)
         assert np.degrees(np.arccos(np.clip(cos, -1, 1))).max() < 3
+
+
+def test_api_accepts_an_fbx_take_and_an_fbx_character(tmp_path, zup_fbx):
+    from fastapi.testclient import TestClient
+
+    from app.main import create_app
+    from app.settings import Settings
+    from workers.tasks import execute
+
+    settings = Settings(data_dir=tmp_path / "var", heartbeat_interval=0.2,
+                        heartbeat_timeout=1.0, queued_grace=0.0)
+    with TestClient(create_app(settings)) as client:
+        r = client.post("/v1/motions", files={"recording": ("clip.fbx", zup_fbx.read_bytes())})
+        assert r.status_code == 202, r.text
+        job = r.json()
+        assert execute(job["id"], settings) == "succeeded"
+        done = client.get(f"/v1/motions/{job['id']}").json()
+        assert done["result"]["frames"] == 31 and done["result"]["joints"] == 3
+        bvh = client.get(f"/v1/motions/{job['id']}/motion.bvh")
+        assert bvh.status_code == 200 and bvh.content.startswith(b"HIERARCHY")
+        r = client.post("/v1/skeletons", files={"mesh": ("tetra.fbx", zup_fbx.read_bytes())})
+        assert r.status_code == 202, r.text  # accepted (a tetrahedron is then not a human)
