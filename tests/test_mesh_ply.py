@@ -1,5 +1,5 @@
-"""The numpy PLY reader (armature.mesh.ply) and the numpy stand-ins for trimesh on the
-skeleton path (surface sampling, ray casting): same results as trimesh, hostile headers."""
+"""The PLY reader (armature.mesh.ply), OFF and STL, and the surface sampling and ray casting of
+the skeleton path: same results as trimesh where it is right, hostile headers."""
 
 import io
 import time
@@ -186,27 +186,29 @@ def test_load_mesh_uses_it_and_refuses_point_clouds(tmp_path, sphere):
     assert m.n_faces == len(sphere.faces) and m.pieces == 1
 
 
-# -- the numpy stand-ins for trimesh on the skeleton path ------------------------------------
+# -- surface sampling and ray casting on the skeleton path (trimesh + embreex) ---------------
 
-def test_sample_surface_is_trimeshs(sphere):
-    import trimesh
-
+def test_sample_surface_is_deterministic_on_the_surface_and_area_uniform(sphere):
     from armature.skeleton.placement import sample_surface
 
     V = np.asarray(sphere.vertices) * [1.0, 2.0, 0.5]
     F = np.asarray(sphere.faces)
-    ref = trimesh.sample.sample_surface(trimesh.Trimesh(V, F, process=False), 5000, seed=0)[0]
-    np.testing.assert_array_equal(sample_surface(V, F, 5000, seed=0), ref)
+    a = sample_surface(V, F, 20000, seed=0)
+    np.testing.assert_array_equal(a, sample_surface(V, F, 20000, seed=0))
     other = sample_surface(V, F, 5000, seed=1)
-    assert not np.allclose(other, ref)
+    assert not np.allclose(other, a[:5000])
     # on the surface: the scaled unit sphere's faces are flat, so |p / scale| is <= 1
     r = np.linalg.norm(other / [1.0, 2.0, 0.5], axis=1)
     assert r.max() <= 1 + 1e-9 and r.min() > 0.95
+    # area-uniform: the share of points on the faces with y > 0 is their share of the area
+    tri = V[F]
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    top = tri[:, :, 1].mean(axis=1) > 0.5
+    share = area[top].sum() / area.sum()
+    assert abs(np.mean(a[:, 1] > 0.5) - share) < 0.02
 
 
-def test_ray_hits_match_trimesh(sphere):
-    import trimesh
-
+def test_ray_hits_enter_and_leave_a_sphere(sphere):
     from armature.skeleton.placement import ray_hits
 
     V, F = np.asarray(sphere.vertices), np.asarray(sphere.faces)
@@ -214,12 +216,12 @@ def test_ray_hits_match_trimesh(sphere):
     up = np.array([0.0, 0.0, 1.0])
     origins = np.c_[rng.uniform(-0.5, 0.5, (7, 2)), np.full(7, -2.0)]
     got = ray_hits(V, F, origins, up)
-    ref, ray, _ = trimesh.Trimesh(V, F, process=False).ray.intersects_location(
-        origins, np.tile(up, (7, 1)), multiple_hits=True)
     for r in range(7):
         h = np.sort(got[r] @ up)
-        assert len(h) == 2  # in and out of the sphere
-        np.testing.assert_allclose(h, np.sort(ref[ray == r] @ up), atol=1e-5)
+        assert len(h) == 2  # in and out of the (faceted) unit sphere
+        z = np.sqrt(1 - (origins[r, :2] ** 2).sum())
+        np.testing.assert_allclose(h, [-z, z], atol=0.05)
+        np.testing.assert_allclose(got[r][:, :2], np.tile(origins[r, :2], (2, 1)), atol=1e-6)
     # from the centre: only the hit in front; from above: none; a ray beside: none
     h = ray_hits(V, F, [[0.01, 0.02, 0.0], [0.0, 0.0, 2.0], [3.0, 0.0, -2.0]], up)
     assert len(h[0]) == 1 and h[0][0, 2] > 0.9 and len(h[1]) == 0 and len(h[2]) == 0

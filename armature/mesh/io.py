@@ -1,14 +1,19 @@
-"""Reading meshes from files: OBJ, PLY, STL, OFF, GLB and glTF (embedded buffers only).
+"""Reading meshes from files: OBJ, PLY, STL, OFF, GLB, glTF (embedded buffers only) and FBX.
 
 The result is one :class:`~armature.mesh.model.Mesh` in the file's own coordinates and
 units, whatever the number of pieces, in the file's vertex order (``vertex_node`` maps
-every input vertex). Every format is parsed here in numpy, not by trimesh: importing
-trimesh alone cost ~0.25 s of the 1.5 s ``armature skeleton`` budget (issue 5), and these
-readers check the headers' counts against the limits and the bytes present before
-allocating. OBJ keeps groups as selectable parts and names the bad line; PLY has its
-own module (:mod:`armature.mesh.ply`); OFF and STL are small (below; STL corners are
-welded into shared vertices).
-glTF has its own reader (:mod:`armature.mesh.gltf`) for the skinning rule.
+every input vertex). Every reader first checks the declared counts against the limits
+and the bytes present, before allocating. STL is read by trimesh (corners welded into
+shared vertices); FBX by ufbx (:mod:`armature.mesh.fbx`). The others stay ours because
+trimesh 5.2.5 reads them wrongly (measured):
+- OBJ: it splits vertices at UV seams (the file's vertex order is lost) unless
+  ``maintain_order``, and then it merges the ``g`` groups that ``--part`` selects;
+- PLY (:mod:`armature.mesh.ply`): it refuses valid binary files that mix triangles and
+  quads ("PLY is unexpected length!") or carry a second face list;
+- OFF: it silently drops the faces after a vertex row with a trailing ``# comment`` and
+  reads 4-D ``4OFF`` as 3-D;
+- glTF (:mod:`armature.mesh.gltf`): it places a skinned primitive by its node transform,
+  which glTF says to ignore (the skin's bind space is the POSITION as stored).
 Archives are never unpacked (trimesh would: NOTES.md).
 """
 
@@ -146,6 +151,7 @@ def _concat(where: str, pieces: list[tuple[str, np.ndarray, np.ndarray]]):
 
 def _read_obj(where: str, data: bytes, *, max_vertices, max_faces):
     """OBJ: ``v`` and ``f`` records (polygons fan-triangulated), ``g``/``o`` groups as parts."""
+    # ours: trimesh splits vertices at UV seams, or with maintain_order merges the g groups
     text = data.decode("utf-8", errors="replace")
     # Cheap pre-count so a huge file is refused before we build Python lists.
     check_limits(
@@ -217,6 +223,7 @@ def _read_off(where: str, data: bytes, *, max_vertices, max_faces):
     """OFF (text): optional ``OFF``/``COFF``/``NOFF``/``STOFF`` keyword, counts, vertex rows
     (the first three values are x y z; colours, normals or texture coordinates after them
     are skipped), face rows ``n i0 ... i(n-1) [colour]`` fan-triangulated; ``#`` comments."""
+    # ours: trimesh drops every face after a vertex row with a trailing "# comment"
     from armature.mesh.ply import _triangulate
 
     lines = data.split(b"\n")
@@ -301,32 +308,25 @@ def _floats3(row: bytes) -> bool:
     return len(t) >= 3
 
 
-_STL_VERTEX = re.compile(rb"vertex\s+(\S+)\s+(\S+)\s+(\S+)")
-
-
 def _read_stl(where: str, data: bytes, *, max_vertices, max_faces):
     """STL, binary (80-byte header, uint32 count, 50-byte records) or ASCII (``solid`` ...
-    ``vertex x y z`` ...); a triangle soup welded (exactly equal corners) into shared
-    vertices. A binary file whose header happens to start with ``solid`` is read as
-    binary when its size matches the count."""
+    ``vertex x y z`` ...), read by trimesh after the counts are checked against the bytes
+    present and the limits; the triangle soup is welded (exactly equal corners) into shared
+    vertices. A binary file whose header happens to start with ``solid`` is binary when its
+    size matches the count."""
+    import io
+
+    from trimesh.exchange.stl import load_stl
+
     n = int(np.frombuffer(data, dtype="<u4", count=1, offset=80)[0]) if len(data) >= 84 else -1
     if n >= 0 and 84 + 50 * n == len(data):
         check_limits(3 * n, n, where, max_vertices=max_vertices, max_faces=max_faces)
-        rec = np.frombuffer(data, dtype=np.dtype([("n", "<f4", (3,)), ("v", "<f4", (3, 3)),
-                                                  ("a", "<u2")]), count=n, offset=84)
-        v = rec["v"].reshape(-1, 3).astype(np.float64)
     elif data[:5].lower() == b"solid":
         m = data.count(b"vertex")
         check_limits(m, m // 3, where, max_vertices=max_vertices, max_faces=max_faces)
-        found = _STL_VERTEX.findall(data)
-        if not found or len(found) % 3 or len(found) != m:
-            raise InputFormatError(f"{where}: not a readable ASCII STL file ({len(found)} "
-                                   "'vertex x y z' records, expected a multiple of 3)")
-        try:
-            v = np.array(found).astype(np.float64)
-        except ValueError:
-            raise InputFormatError(f"{where}: not a readable ASCII STL file (a vertex "
-                                   "coordinate is not a number)") from None
+        if m == 0 or m % 3:
+            raise InputFormatError(f"{where}: not a readable ASCII STL file ({m} 'vertex x y z' "
+                                   "records, expected a multiple of 3)")
     elif n >= 0:
         raise InputFormatError(
             f"{where}: binary STL header says {n} triangles but the file size does not match"
@@ -334,8 +334,14 @@ def _read_stl(where: str, data: bytes, *, max_vertices, max_faces):
     else:
         raise InputFormatError(f"{where}: not an STL file ({len(data)} bytes: neither "
                                "'solid' text nor a binary header)")
+    try:
+        got = load_stl(io.BytesIO(data))
+    except Exception as e:  # trimesh raises ValueError/HeaderError/IndexError on bad text
+        raise InputFormatError(f"{where}: not a readable STL file ({str(e)[:80] or type(e).__name__})") from None
+    v = np.asarray(got["vertices"], dtype=np.float64).reshape(-1, 3)
+    f = np.asarray(got["faces"], dtype=np.int64).reshape(-1, 3)
     if not len(v):
-        return v.reshape(0, 3), np.zeros((0, 3), dtype=np.int64)
+        return v, np.zeros((0, 3), dtype=np.int64)
     # a triangle soup: weld exactly equal corners (lossless) into shared vertices
     v, inv = np.unique(v, axis=0, return_inverse=True)
-    return v, inv.reshape(-1, 3).astype(np.int64)
+    return v, inv.reshape(-1)[f].astype(np.int64)

@@ -1,11 +1,10 @@
 """PLY reader in numpy: ASCII and binary (little / big endian), any element layout.
 
-Why our own reader and not trimesh's: importing trimesh costs ~0.25 s of process start (it
-pulls networkx, scipy.optimize, scipy.ndimage and PIL), more than the rest of loading a
-15k-vertex mesh, and ``armature skeleton`` has a 1.5 s budget (issue 5); trimesh also
-loads a header claiming 2·10⁹ vertices with one data row as a 1-point cloud without a
-word (NOTES.md). This reader checks every count against the limits and against the bytes
-actually present *before* allocating, so a lying header costs nothing.
+Why our own reader: trimesh 5.2.5 refuses valid binary PLY that mixes triangles and quads
+("PLY is unexpected length!") or has a second list property on faces, and loads a header
+claiming 2·10⁹ vertices with one data row as a 1-point cloud without a word (NOTES.md).
+This reader checks every count against the limits and against the bytes actually present
+*before* allocating, so a lying header costs nothing.
 
 What is read: the ``vertex`` element's ``x``, ``y``, ``z`` (any scalar type; other
 properties — normals, colours, ... — are skipped) and the ``face`` element's

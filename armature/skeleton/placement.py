@@ -417,29 +417,13 @@ def place_joints(tree: Tree, body: Body, points: np.ndarray, faces: np.ndarray,
 
 def sample_surface(V: np.ndarray, F: np.ndarray, n: int, seed: int = 0) -> np.ndarray:
     """``n`` area-uniform random points on the triangles ``F`` of vertices ``V`` (n, 3),
-    in mesh units; deterministic for a given ``seed``.
+    in mesh units; deterministic for a given ``seed`` (``trimesh.sample.sample_surface``)."""
+    import trimesh
 
-    The algorithm and random stream of ``trimesh.sample.sample_surface(mesh, n, seed=seed)``
-    (trimesh 5.2; faces picked by cumulative area, then a point of the parallelogram folded
-    into the triangle), operation for operation, so the points are the very ones the
-    trimesh call gave. Written here because importing trimesh costs ~0.25 s of process
-    start (networkx, scipy.optimize, PIL), a sixth of the ``armature skeleton`` budget.
-    """
-    V = np.asarray(V, dtype=np.float64)
-    F = np.asarray(F, dtype=np.int64)
-    tri = V[F]
-    edges = tri[:, 1:, :] - tri[:, :2, :]
-    cross = np.cross(edges[:, 0], edges[:, 1])
-    weight_cum = np.cumsum(np.sqrt((cross ** 2).sum(axis=1)) / 2.0)
-    random = np.random.default_rng(seed).random
-    face_index = np.searchsorted(weight_cum, random(n) * weight_cum[-1])
-    origins = tri[:, 0][face_index]
-    vectors = (tri[:, 1:] - tri[:, :1])[face_index]
-    lengths = random((n, 2, 1))
-    fold = lengths.sum(axis=1).reshape(-1) > 1.0
-    lengths[fold] -= 1.0
-    lengths = np.abs(lengths)
-    return (vectors * lengths).sum(axis=1) + origins
+    mesh = trimesh.Trimesh(vertices=np.asarray(V, dtype=np.float64),
+                           faces=np.asarray(F, dtype=np.int64), process=False, validate=False)
+    points, _ = trimesh.sample.sample_surface(mesh, n, seed=seed)
+    return np.asarray(points, dtype=np.float64)
 
 
 def _dense_surface(V: np.ndarray, F: np.ndarray, label: np.ndarray, n: int = 30000):
@@ -459,39 +443,19 @@ def ray_hits(P: np.ndarray, faces: np.ndarray, origins: np.ndarray,
     """Every intersection of the rays ``origins + t * direction`` (t > 0) with the
     triangles: for each ray, the (k, 3) hit points (mesh units), in no order.
 
-    Möller–Trumbore in float64 against the triangles whose extent across ``direction``
-    overlaps the rays' (the few under a cluster of parallel rays), instead of trimesh's
-    ``ray.intersects_location(..., multiple_hits=True)``: importing trimesh and embree
-    costs ~0.3 s of process start for seven rays.
+    trimesh's ray query with every hit (``multiple_hits=True``), through embreex when it
+    is installed (a dependency), else trimesh's own triangle test.
     """
+    import trimesh
+
     d = np.asarray(direction, dtype=np.float64)
     d = d / np.linalg.norm(d)
     O = np.asarray(origins, dtype=np.float64).reshape(-1, 3)
-    tri = np.asarray(P, dtype=np.float64)[np.asarray(faces, dtype=np.int64)]
-    # two axes across the rays; keep triangles whose projected box meets the rays' box
-    a = np.cross(d, [1.0, 0.0, 0.0] if abs(d[0]) < 0.9 else [0.0, 1.0, 0.0])
-    a /= np.linalg.norm(a)
-    basis = np.stack([a, np.cross(d, a)], axis=1)          # (3, 2)
-    t2 = tri @ basis                                        # (F, 3, 2)
-    o2 = O @ basis
-    pad = 1e-9 * max(float(np.ptp(t2)), 1.0)
-    keep = np.all((t2.min(axis=1) <= o2.max(axis=0) + pad)
-                  & (t2.max(axis=1) >= o2.min(axis=0) - pad), axis=1)
-    tri = tri[keep]
-    A = tri[:, 0][None]                                     # (1, T, 3)
-    e1 = (tri[:, 1] - tri[:, 0])[None]
-    e2 = (tri[:, 2] - tri[:, 0])[None]
-    pvec = np.cross(d, e2)
-    det = np.einsum("rtk,rtk->rt", e1, pvec)
-    ok = np.abs(det) > 1e-14 * np.maximum(np.einsum("rtk,rtk->rt", e1, e1), 1e-300)
-    inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
-    tvec = O[:, None, :] - A                                # (R, T, 3)
-    u = np.einsum("rtk,rtk->rt", tvec, np.broadcast_to(pvec, tvec.shape)) * inv
-    qvec = np.cross(tvec, e1)
-    v = (qvec @ d) * inv
-    t = np.einsum("rtk,rtk->rt", np.broadcast_to(e2, qvec.shape), qvec) * inv
-    hit = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 0)
-    return [O[r] + t[r][hit[r]][:, None] * d for r in range(len(O))]
+    mesh = trimesh.Trimesh(vertices=np.asarray(P, dtype=np.float64),
+                           faces=np.asarray(faces, dtype=np.int64), process=False, validate=False)
+    loc, ray, _ = mesh.ray.intersects_location(O, np.broadcast_to(d, O.shape).copy(),
+                                               multiple_hits=True)
+    return [np.asarray(loc[ray == r], dtype=np.float64).reshape(-1, 3) for r in range(len(O))]
 
 
 def _between(p0: np.ndarray, p1: np.ndarray, pts: np.ndarray) -> Polyline:
