@@ -444,15 +444,28 @@ def ray_hits(P: np.ndarray, faces: np.ndarray, origins: np.ndarray,
     triangles: for each ray, the (k, 3) hit points (mesh units), in no order.
 
     trimesh's ray query with every hit (``multiple_hits=True``), through embreex when it
-    is installed (a dependency), else trimesh's own triangle test.
+    is installed (a dependency), else trimesh's own triangle test; only the triangles whose
+    extent across ``direction`` meets the rays' are handed to it (building embree's tree
+    for a 27k-face body took 50 ms, for those few triangles under 1 ms).
     """
     import trimesh
 
     d = np.asarray(direction, dtype=np.float64)
     d = d / np.linalg.norm(d)
     O = np.asarray(origins, dtype=np.float64).reshape(-1, 3)
-    mesh = trimesh.Trimesh(vertices=np.asarray(P, dtype=np.float64),
-                           faces=np.asarray(faces, dtype=np.int64), process=False, validate=False)
+    V = np.asarray(P, dtype=np.float64)
+    Fi = np.asarray(faces, dtype=np.int64)
+    a = np.cross(d, [1.0, 0.0, 0.0] if abs(d[0]) < 0.9 else [0.0, 1.0, 0.0])
+    a /= np.linalg.norm(a)
+    basis = np.stack([a, np.cross(d, a)], axis=1)          # (3, 2): two axes across the rays
+    t2 = V[Fi] @ basis                                      # (F, 3, 2)
+    o2 = O @ basis
+    pad = 1e-9 * max(float(np.ptp(t2)), 1.0) if len(Fi) else 0.0
+    keep = np.all((t2.min(axis=1) <= o2.max(axis=0) + pad)
+                  & (t2.max(axis=1) >= o2.min(axis=0) - pad), axis=1)
+    if not keep.any():
+        return [np.zeros((0, 3)) for _ in range(len(O))]
+    mesh = trimesh.Trimesh(vertices=V, faces=Fi[keep], process=False, validate=False)
     loc, ray, _ = mesh.ray.intersects_location(O, np.broadcast_to(d, O.shape).copy(),
                                                multiple_hits=True)
     return [np.asarray(loc[ray == r], dtype=np.float64).reshape(-1, 3) for r in range(len(O))]
