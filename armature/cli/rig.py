@@ -12,12 +12,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         "rig", help="rig and skin a mesh (optionally animated) as a .glb",
         description="Build the 17-joint skeleton of a human mesh (or take --skeleton), compute "
                     "bone-heat skin weights (at most 4 joints per vertex) and write the skinned "
-                    "mesh as glTF 2.0 binary. With --motion (a BVH, or a Kinect recording that "
+                    "mesh as glTF 2.0 binary. With --motion (a BVH, an FBX take, or a Kinect recording that "
                     "`armature motion` reads) the motion is retargeted onto the skeleton and "
                     "stored as an animation. The mesh keeps its own axes and units.")
-    p.add_argument("mesh", help="input mesh (.obj, .ply, .off, .stl, .glb, .gltf)")
+    p.add_argument("mesh", help="input mesh (.obj, .ply, .off, .stl, .glb, .gltf, .fbx)")
     p.add_argument("-o", "--output", required=True, help="output .glb")
-    p.add_argument("--motion", default=None, help="motion to attach (.bvh or a recording)")
+    p.add_argument("--motion", default=None, help="motion to attach (.bvh, an .fbx take, or a recording)")
     p.add_argument("--skeleton", default=None, metavar="SKEL.bvh",
                    help="use this skeleton (its rest pose in the mesh's space) instead of building one")
     p.add_argument("--part", default=None, help="rig only this named part of the file")

@@ -20,7 +20,7 @@ def register(sub) -> None:
     # let "--up -z" work like "--up=-z": argparse takes "-z" for an option unless it looks
     # like a negative number, so axis names join the numbers (no option here is -x/-y/-z)
     p._negative_number_matcher = re.compile(r"^-(\d+$|\d*\.\d+$|[xyzXYZ]$)")
-    p.add_argument("mesh", help="input mesh (OBJ, PLY, STL, OFF, glTF/GLB)")
+    p.add_argument("mesh", help="input mesh (OBJ, PLY, STL, OFF, glTF/GLB, FBX)")
     p.add_argument("-o", "--output", required=True, metavar="OUT.bvh", help="BVH to write")
     p.add_argument("--report", metavar="R.json",
                    help="write joint positions, bone lengths, up/forward, curve-skeleton "
