@@ -240,3 +240,14 @@ def test_api_accepts_an_fbx_take_and_an_fbx_character(tmp_path, zup_fbx):
         assert bvh.status_code == 200 and bvh.content.startswith(b"HIERARCHY")
         r = client.post("/v1/skeletons", files={"mesh": ("tetra.fbx", zup_fbx.read_bytes())})
         assert r.status_code == 202, r.text  # accepted (a tetrahedron is then not a human)
+
+
+def test_skeleton_report_names_the_fbx_frame(zup_fbx, tmp_path):
+    from armature.mesh.fbx import source_frame_report
+
+    load_mesh(zup_fbx)
+    rep = source_frame_report(zup_fbx)  # remembered: no second read
+    assert rep["up"] == "+z" and rep["fbx"]["unit_meters"] == pytest.approx(0.01)
+    zup_fbx.write_text(zup_fbx.read_text().replace('"UnitScaleFactor", "double", "Number", "",1',
+                                                   '"UnitScaleFactor", "double", "Number", "",100'))
+    assert source_frame_report(zup_fbx)["fbx"]["unit_meters"] == pytest.approx(1.0)  # re-read

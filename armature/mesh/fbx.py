@@ -50,6 +50,7 @@ def read_fbx_mesh(where: str, path, *, max_vertices=None, max_faces=None, max_by
     v, f, parts = _concat(where, pieces)
     frame = _frame(scene, ref, skinned=bool(skinned), used=[m.name for m in use],
                    left_out=[m.name for m in meshes if m not in use])
+    remember_frame(path, frame)
     return v, f, parts, len(use), frame
 
 
@@ -69,11 +70,31 @@ def _frame(scene, ref: np.ndarray, *, skinned: bool, used: list, left_out: list)
     return SourceFrame(to_metres_y_up=m, up=up, unit_meters=unit, report=report)
 
 
+#: Frames of the FBX files read lately, keyed by (resolved path, size, mtime): the skeleton
+#: pipeline returns no mesh, and its report wants the frame without reading the file again.
+_FRAMES: dict[tuple, SourceFrame] = {}
+
+
+def _key(path) -> tuple:
+    from pathlib import Path
+
+    p = Path(path).resolve()
+    st = p.stat()
+    return (str(p), st.st_size, st.st_mtime_ns)
+
+
+def remember_frame(path, frame: SourceFrame) -> None:
+    if len(_FRAMES) > 64:
+        _FRAMES.clear()
+    _FRAMES[_key(path)] = frame
+
+
 def source_frame_report(path) -> dict:
-    """The unit and axis settings of the FBX mesh at ``path`` (:attr:`Mesh.frame`), for reports.
+    """The unit and axis settings of the FBX mesh at ``path`` (:attr:`Mesh.frame`), for
+    reports: from the last :func:`read_fbx_mesh` of the same unchanged file, else read."""
+    frame = _FRAMES.get(_key(path))
+    if frame is None:
+        from armature.mesh.io import load_mesh
 
-    Reads the file again (~0.2 s): the skeleton pipeline returns no mesh."""
-    from armature.mesh.io import load_mesh
-
-    frame = load_mesh(path).frame
+        frame = load_mesh(path).frame
     return frame.as_report() if frame is not None else {}
