@@ -251,3 +251,12 @@ def test_skeleton_report_names_the_fbx_frame(zup_fbx, tmp_path):
     zup_fbx.write_text(zup_fbx.read_text().replace('"UnitScaleFactor", "double", "Number", "",1',
                                                    '"UnitScaleFactor", "double", "Number", "",100'))
     assert source_frame_report(zup_fbx)["fbx"]["unit_meters"] == pytest.approx(1.0)  # re-read
+
+
+@pytest.mark.shared
+def test_a_take_without_curves_is_refused(shared_data):
+    clip = shared_data / "dev" / "fbx" / "Unity_SimpleMan_ascii_Maya2018.fbx"
+    if not clip.exists():
+        pytest.skip("no FBX development files")
+    with pytest.raises(InputFormatError, match="'Take 001' animates nothing"):
+        read_fbx_motion(clip)

@@ -155,6 +155,7 @@ def extract(path: str, opts: dict) -> dict[str, np.ndarray]:
                       "end": float(st_.time_end)})
     meta["takes"] = takes
     meta["curves"] = len(curves)
+    meta["keyed_curves"] = sum(1 for c in curves if len(H(c.keyframes)))
     take = opts.get("take")
     if want_animation and stacks and opts.get("sample", False):
         pick = 0

@@ -59,6 +59,9 @@ def read_fbx_motion(
         raise InputFormatError(f"{where}: the FBX file has no skeleton (no bones)")
     if scene.take_world is None:
         raise InputFormatError(f"{where}: the FBX file has no animation take")
+    if scene.keyed_curves == 0:
+        raise InputFormatError(f"{where}: take {scene.sampled['take']!r} animates nothing "
+                               "(no animation curves: a still pose)")
     joints, parents, dropped = _joint_tree(scene)
     st = scene.settings
     conv = np.eye(4)

@@ -109,7 +109,7 @@ class FbxScene:
     node_bind_world (N, 4, 4): the bone's bind matrix (a skin cluster's TransformLink),
     NaN for nodes without one; takes: [{"name", "begin", "end"}] in seconds;
     take_world (T, N, 4, 4) with ``sampled`` {"take", "fps", "begin", "frames"} when a take
-    was sampled.
+    was sampled; keyed_curves: how many animation curves have keys.
     """
 
     source: str
@@ -123,6 +123,7 @@ class FbxScene:
     takes: list[dict]
     take_world: np.ndarray | None = None
     sampled: dict = field(default_factory=dict)
+    keyed_curves: int = 0
 
 
 def read_fbx(
@@ -218,7 +219,8 @@ def _scene(where: str, data: dict[str, np.ndarray]) -> FbxScene:
                     node_rest_world=data["node_rest_world"],
                     node_bind_world=data["node_bind_world"], meshes=meshes,
                     takes=meta["takes"], take_world=data.get("take_world"),
-                    sampled=meta.get("sampled", {}))
+                    sampled=meta.get("sampled", {}),
+                    keyed_curves=int(meta.get("keyed_curves", 0)))
 
 
 def _triangulate(where: str, name: str, faces: np.ndarray, indices: np.ndarray,
