@@ -292,3 +292,16 @@ def test_stl_binary_named_solid_and_errors():
                   b"vertex 1 0 0\nendloop\nendfacet\nendsolid\n", **lim)
     with pytest.raises(InputFormatError, match="not an STL file"):
         _read_stl("t.stl", b"", **lim)
+
+
+def test_stl_with_several_solids():
+    # trimesh returns {"geometry": {...}} for an ASCII STL of several solids (found by the fuzzer)
+    from armature.mesh.io import _read_stl
+
+    facet = "facet normal 0 0 1\nouter loop\nvertex 0 0 0\nvertex 1 0 0\nvertex {}\nendloop\nendfacet\n"
+    data = (f"solid a\n{facet.format('0 1 0')}endsolid a\nsolid b\n{facet.format('0 0 1')}"
+            "endsolid b\n").encode()
+    v, f = _read_stl("t.stl", data, max_vertices=None, max_faces=None)
+    assert len(v) == 4 and len(f) == 2
+    assert sorted(map(tuple, v[f].reshape(-1, 3).tolist())) == sorted(
+        [(0, 0, 0), (1, 0, 0), (0, 1, 0), (0, 0, 0), (1, 0, 0), (0, 0, 1)])

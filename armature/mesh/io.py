@@ -338,8 +338,13 @@ def _read_stl(where: str, data: bytes, *, max_vertices, max_faces):
         got = load_stl(io.BytesIO(data))
     except Exception as e:  # trimesh raises ValueError/HeaderError/IndexError on bad text
         raise InputFormatError(f"{where}: not a readable STL file ({str(e)[:80] or type(e).__name__})") from None
-    v = np.asarray(got["vertices"], dtype=np.float64).reshape(-1, 3)
-    f = np.asarray(got["faces"], dtype=np.int64).reshape(-1, 3)
+    solids = list(got["geometry"].values()) if "geometry" in got else [got]  # several 'solid's
+    vs = [np.asarray(g["vertices"], dtype=np.float64).reshape(-1, 3) for g in solids]
+    base = np.cumsum([0] + [len(x) for x in vs])
+    v = np.concatenate(vs) if vs else np.zeros((0, 3))
+    f = (np.concatenate([np.asarray(g["faces"], dtype=np.int64).reshape(-1, 3) + base[k]
+                         for k, g in enumerate(solids)]) if solids
+         else np.zeros((0, 3), dtype=np.int64))
     if not len(v):
         return v, np.zeros((0, 3), dtype=np.int64)
     # a triangle soup: weld exactly equal corners (lossless) into shared vertices
