@@ -260,3 +260,12 @@ def test_a_take_without_curves_is_refused(shared_data):
         pytest.skip("no FBX development files")
     with pytest.raises(InputFormatError, match="'Take 001' animates nothing"):
         read_fbx_motion(clip)
+
+
+def test_non_finite_transforms_are_refused(tmp_path):
+    p = tmp_path / "nan.fbx"
+    p.write_text(fbx_text(TETRA_V, TETRA_F, bones=(("Hips", None, (0, 90, 0)),
+                                                   ("Spine", "Hips", (0, float("nan"), 0))),
+                          spin=("Hips", 10)))
+    with pytest.raises(InputFormatError, match="non-finite"):
+        read_fbx_motion(p)

@@ -301,3 +301,32 @@ def test_gltf_scene_index_out_of_range(tmp_path):
             load_mesh(p)
     p.write_text(json.dumps({**doc, "scene": None}))
     assert len(load_mesh(p).faces) == 80
+
+
+@pytest.mark.parametrize("what", ["mesh", "motion"])
+def test_fbx_reader(tmp_path, what):
+    """ufbx runs in a child process: whatever the bytes, a result or one clean line."""
+    from armature.fbx import read_fbx_motion
+    from armature.mesh import load_mesh
+    from tests.fbx_gen import fbx_text
+
+    v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1.0]])
+    f = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+    seed = fbx_text(v, f, bones=(("Hips", None, (0, 1, 0)), ("Spine", "Hips", (0, 1, 0))),
+                    spin=("Spine", 30)).encode()
+
+    @settings(FUZZ, max_examples=max(5, EXAMPLES // 8))  # a child process per example
+    @given(data=inputs(seed))
+    def run(data):
+        p = tmp_path / "x.fbx"
+        p.write_bytes(data)
+        if what == "mesh":
+            mesh = expect_clean(lambda: load_mesh(p, max_vertices=100_000, max_faces=100_000), p)
+            if mesh is not None:
+                assert mesh.faces.min() >= 0 and mesh.faces.max() < len(mesh.vertices)
+        else:
+            got = expect_clean(lambda: read_fbx_motion(p, max_frames=10_000), p)
+            if got is not None:
+                assert np.isfinite(got[0].rotations).all()
+
+    run()

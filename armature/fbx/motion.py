@@ -69,6 +69,12 @@ def read_fbx_motion(
 
     rest_world = conv @ _rest_world(scene, joints, parents)         # (J, 4, 4)
     world = conv @ scene.take_world[:, joints]                       # (F, J, 4, 4)
+    bad = ~np.isfinite(world).all(axis=(2, 3))
+    if bad.any() or not np.isfinite(rest_world).all():
+        f, j = (np.argwhere(bad)[0] if bad.any()
+                else (0, int(np.argwhere(~np.isfinite(rest_world).all(axis=(1, 2)))[0, 0])))
+        raise InputFormatError(f"{where}: bone {scene.node_names[joints[j]]!r} has a non-finite "
+                               f"transform" + (f" at frame {int(f)}" if bad.any() else " at rest"))
     R0 = _rotation_part(rest_world[:, :3, :3])
     R = _rotation_part(world[..., :3, :3])
     P0, P = rest_world[:, :3, 3], world[..., :3, 3]
