@@ -1,11 +1,11 @@
-"""Meshes: loading (our own numpy readers for OBJ, PLY, STL, OFF, glTF/GLB), validation,
-proxy preparation.
+"""Meshes: loading (OBJ, PLY, OFF, glTF/GLB by our readers, STL by trimesh, FBX by ufbx;
+:mod:`armature.mesh.io` says why), validation, proxy preparation.
 
 pymeshlab (the decimation fallback) is imported only inside the function that needs it.
 """
 
 from armature.mesh.io import FORMATS, load_mesh, select_part
-from armature.mesh.model import Mesh
+from armature.mesh.model import Mesh, SourceFrame
 from armature.mesh.proxy import Proxy, prepare_proxy
 from armature.mesh.validate import MAX_FACES, MAX_VERTICES, validate_arrays
 
@@ -22,6 +22,7 @@ __all__ = [
     "MAX_VERTICES",
     "Mesh",
     "Proxy",
+    "SourceFrame",
     "load_mesh",
     "mesh_from_arrays",
     "prepare_proxy",
