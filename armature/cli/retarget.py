@@ -18,7 +18,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "the target's hierarchy, names, offsets and axes.")
     p.add_argument("--skeleton", required=True, help="target skeleton (.bvh; its rest pose is used)")
     p.add_argument("--motion", required=True,
-                   help="source motion (.bvh, or clip:NAME of the built-in library: `armature clips`)")
+                   help="source motion (.bvh, an .fbx take, or clip:NAME of the built-in library: `armature clips`)")
     p.add_argument("-o", "--output", required=True, help="output .bvh")
     p.add_argument("--map", default=None, metavar="MAP.json",
                    help='joint pairs overriding the automatic mapping: {"target": "source" | null}')

@@ -20,7 +20,7 @@ def register(sub) -> None:
     # let "--up -z" work like "--up=-z": argparse takes "-z" for an option unless it looks
     # like a negative number, so axis names join the numbers (no option here is -x/-y/-z)
     p._negative_number_matcher = re.compile(r"^-(\d+$|\d*\.\d+$|[xyzXYZ]$)")
-    p.add_argument("mesh", help="input mesh (OBJ, PLY, STL, OFF, glTF/GLB)")
+    p.add_argument("mesh", help="input mesh (OBJ, PLY, STL, OFF, glTF/GLB, FBX)")
     p.add_argument("-o", "--output", required=True, metavar="OUT.bvh", help="BVH to write")
     p.add_argument("--report", metavar="R.json",
                    help="write joint positions, bone lengths, up/forward, curve-skeleton "
@@ -60,6 +60,10 @@ def run(args: argparse.Namespace) -> int:
                          target_vertices=args.target_vertices, naming=args.naming,
                          markers=markers)
     write_bvh(res.motion, args.output)
+    if args.report and args.mesh.lower().endswith(".fbx"):
+        from armature.mesh.fbx import source_frame_report
+
+        res.report["source_frame"] = source_frame_report(args.mesh)
     if args.report:
         with atomic_output(args.report) as f:
             json.dump(res.report, f, indent=1)

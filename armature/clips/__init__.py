@@ -135,9 +135,14 @@ def load_clip(ref: str):
 
 
 def read_motion_source(spec):
-    """A BVH Motion from a path or a ``clip:NAME``."""
+    """A BVH Motion from a ``clip:NAME``, a BVH path, or an FBX take (the file's first
+    take: skeleton animation, with or without skin)."""
     if is_clip_ref(str(spec)):
         return load_clip(str(spec))
+    if str(spec).lower().endswith(".fbx"):
+        from armature.fbx import read_fbx_motion
+
+        return read_fbx_motion(spec)[0]
     from armature.bvh import read_bvh
 
     return read_bvh(spec)

@@ -86,7 +86,7 @@ class RiggedMesh:
 
 
 def load_motion(path: str | os.PathLike):
-    """A Motion from a BVH file, or from any recording :mod:`armature.motion` reads
+    """A Motion from a BVH file, an FBX take, any recording :mod:`armature.motion` reads
     (Kinect CSV/TXT/JSON, …), or ``clip:NAME`` of the built-in library
     (:mod:`armature.clips`). Returns ``(motion, report)``."""
     from armature.clips import find_clip, is_clip_ref, load_clip
@@ -100,6 +100,10 @@ def load_motion(path: str | os.PathLike):
         from armature.bvh import read_bvh
 
         return read_bvh(p), {"source": str(p), "format": "bvh"}
+    if p.suffix.lower() == ".fbx":
+        from armature.fbx import read_fbx_motion
+
+        return read_fbx_motion(p)
     from armature.motion import convert_file
 
     return convert_file(p)
