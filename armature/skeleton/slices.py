@@ -77,7 +77,7 @@ PLAUSIBLE = {"shoulder": (0.3, 0.92), "armpit": (0.2, 0.9), "arm": (0.15, 0.75)}
 class SliceReading:
     """Joints (canonical name → (3,) mesh coordinates), end sites (HeadTop, LeftHandTip,
     RightHandTip, LeftToeTip, RightToeTip) and what was read (heights in fractions of the
-    height, ``legs_apart``: a gap between the legs was seen)."""
+    height; ``gap_between_legs``: a gap was seen, ``hem``: it was taken for a hem)."""
 
     joints: dict[str, np.ndarray]
     end_sites: dict[str, np.ndarray]
@@ -240,6 +240,7 @@ def read_joints(points: np.ndarray, up: np.ndarray, forward: np.ndarray) -> Slic
                             "front view")
     below = half[max(start, armpit_r - int(0.1 * ROWS)): armpit_r - 1]
     torso_hw = float(np.median(below)) if len(below) else float(torso_w)
+    gap_seen, hem = crotch_r is not None, False
     if crotch_r is not None:
         # a hem, not a crotch: the body above the gap is far wider than the two legs
         # below it (a robe or dress flaring over legs that show under it)
@@ -248,7 +249,7 @@ def read_joints(points: np.ndarray, up: np.ndarray, forward: np.ndarray) -> Slic
         legs_hw = 0.5 * (cols.max() - cols.min() + 1) * px if len(cols) else 0.0
         above = np.median(half[crotch_r + 2: crotch_r + 7])
         if above > ROBE_FLARE * legs_hw:
-            crotch_r = None
+            crotch_r, hem = None, True
     if crotch_r is None:
         crotch_r = int(ROBE_CROTCH * armpit_r)
     crotch_h = crotch_r * px
@@ -264,7 +265,8 @@ def read_joints(points: np.ndarray, up: np.ndarray, forward: np.ndarray) -> Slic
 
     # --- arms ---------------------------------------------------------------------------
     feats = {"crotch": crotch_h / height, "armpit": armpit_h / height,
-             "torso_halfwidth": torso_hw / height, "legs_apart": float(crotch_r > bottom + 2)}
+             "torso_halfwidth": torso_hw / height, "gap_between_legs": float(gap_seen),
+             "hem": float(hem)}
     shoulder_h = []
     for side, sgn in (("Left", 1.0), ("Right", -1.0)):
         region = _arm_region(img, px, x0, sgn, torso_hw, crotch_r, armpit_r)
