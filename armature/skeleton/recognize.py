@@ -186,6 +186,71 @@ def _naming_cost(f: dict[str, float]) -> tuple[float, str | None]:
     return float(cost), reason
 
 
+def naming_score(tree: Tree, M: np.ndarray, dist: np.ndarray, leaves: list[int],
+                 subset: tuple[int, ...], naming: tuple[int, int, int, int, int],
+                 f: dict[str, float], up: np.ndarray | None
+                 ) -> tuple[float, str | None, int, int]:
+    """The whole score of one naming: ``(cost, reason it is not human or None, pelvis node,
+    neck node)``. 0 is a textbook human; the terms:
+
+    - proportions and symmetry (:func:`_naming_cost`: arm and leg pairs, shoulder gap, the
+      head, torso and arm ranges :data:`_SOFT` / :data:`_HARD` relative to the legs);
+    - legs continue the torso: the pelvis→feet direction points away from the head
+      (a quadruped's legs leave its body sideways), hard limit cos > -0.5;
+    - with a known ``up`` the torso stands along it (hard limit :data:`UPRIGHT_COS`);
+    - both legs leave the pelvis the same way (within 110°);
+    - every extremity left out is minor next to the legs (a spur, a weapon) or belongs to
+      the head (ears, horns, a hat, a trunk) and is minor next to the head branch (hard
+      limit 1.5× the scale).
+
+    ``M``: tip-to-tip tree distances; ``dist``: distances from each leaf to every node;
+    ``leaves``: leaf node ids; ``subset``: the five kept extremities (indices into
+    ``leaves``); ``naming``: (head, hand, hand, foot, foot) among them; ``f``:
+    :func:`_naming_features`.
+    """
+    h, a, b, c, d = naming
+    k = len(leaves)
+    cost, reason = _naming_cost(f)
+    # legs continue the torso: the pelvis→feet direction points away from the
+    # head (a quadruped's legs leave its body sideways)
+    pelvis = int(np.argmin(dist[h] + dist[c] + dist[d]))
+    upper = a if M[h, a] + M[h, c] - M[a, c] <= M[h, b] + M[h, c] - M[b, c] else b
+    neck = int(np.argmin(dist[h] + dist[upper] + dist[c]))
+    axis = _unit(tree.nodes[neck] - tree.nodes[pelvis])
+    feet = _unit(0.5 * (tree.nodes[leaves[c]] + tree.nodes[leaves[d]]) - tree.nodes[pelvis])
+    along = float(np.dot(axis, feet))
+    if along > -0.5:
+        reason = reason or "its legs do not continue its torso"
+    cost += (max(0.0, along + 0.8) / 0.3) ** 2
+    # with a known up (forced, or read from the surface: armature.skeleton.frame)
+    # the torso must stand: a bunny's ears read as legs put its feet above
+    # its head
+    if up is not None:
+        rise = float(np.dot(axis, up))
+        if rise < UPRIGHT_COS:
+            reason = reason or "its head is not above its feet"
+        cost += (max(0.0, 0.9 - rise) / 0.2) ** 2
+    # both legs leave the pelvis the same way (a quadruped read with its neck
+    # as a leg fails here)
+    legs = [_unit(tree.nodes[leaves[x]] - tree.nodes[pelvis]) for x in (c, d)]
+    if float(np.dot(*legs)) < np.cos(np.radians(110)):
+        reason = reason or "its legs point apart"
+    # an extremity left out must be minor next to the legs (a spur, a weapon),
+    # or belong to the head (ears, horns, a hat, a trunk: it leaves the head
+    # branch beyond the neck) and be minor next to the head branch
+    kept = [x for x in range(k) if x in subset]
+    for x in range(k):
+        if x not in subset:
+            reach = min(0.5 * (M[x, y] + M[x, z] - M[y, z])
+                        for y, z in itertools.combinations(kept, 2))
+            on_head = 0.5 * (M[h, x] + M[h, c] - M[x, c]) < f["head_len"]
+            scale = max(f["leg_len"], f["head_len"]) if on_head else f["leg_len"]
+            cost += 4.0 * (reach / scale) ** 2
+            if reach > 1.5 * scale:
+                reason = reason or "it has more than four limbs"
+    return cost, reason, pelvis, neck
+
+
 def recognize(tree: Tree, points: np.ndarray, vertex_node: np.ndarray, *,
               up: np.ndarray | None = None, forward: np.ndarray | None = None,
               up_source: str = "forced", forward_source: str = "forced") -> Body:
@@ -215,44 +280,8 @@ def recognize(tree: Tree, points: np.ndarray, vertex_node: np.ndarray, *,
                 f = _naming_features(M, h, a, b, c, d)
                 if f is None:
                     continue
-                cost, reason = _naming_cost(f)
-                # legs continue the torso: the pelvis→feet direction points away from the
-                # head (a quadruped's legs leave its body sideways)
-                pelvis = int(np.argmin(dist[h] + dist[c] + dist[d]))
-                upper = a if M[h, a] + M[h, c] - M[a, c] <= M[h, b] + M[h, c] - M[b, c] else b
-                neck = int(np.argmin(dist[h] + dist[upper] + dist[c]))
-                axis = _unit(tree.nodes[neck] - tree.nodes[pelvis])
-                feet = _unit(0.5 * (tree.nodes[leaves[c]] + tree.nodes[leaves[d]]) - tree.nodes[pelvis])
-                along = float(np.dot(axis, feet))
-                if along > -0.5:
-                    reason = reason or "its legs do not continue its torso"
-                cost += (max(0.0, along + 0.8) / 0.3) ** 2
-                # with a known up (forced, or read from the surface: armature.skeleton.frame)
-                # the torso must stand: a bunny's ears read as legs put its feet above
-                # its head
-                if up is not None:
-                    rise = float(np.dot(axis, up))
-                    if rise < UPRIGHT_COS:
-                        reason = reason or "its head is not above its feet"
-                    cost += (max(0.0, 0.9 - rise) / 0.2) ** 2
-                # both legs leave the pelvis the same way (a quadruped read with its neck
-                # as a leg fails here)
-                legs = [_unit(tree.nodes[leaves[x]] - tree.nodes[pelvis]) for x in (c, d)]
-                if float(np.dot(*legs)) < np.cos(np.radians(110)):
-                    reason = reason or "its legs point apart"
-                # an extremity left out must be minor next to the legs (a spur, a weapon),
-                # or belong to the head (ears, horns, a hat, a trunk: it leaves the head
-                # branch beyond the neck) and be minor next to the head branch
-                kept = [x for x in range(k) if x in subset]
-                for x in range(k):
-                    if x not in subset:
-                        reach = min(0.5 * (M[x, y] + M[x, z] - M[y, z])
-                                    for y, z in itertools.combinations(kept, 2))
-                        on_head = 0.5 * (M[h, x] + M[h, c] - M[x, c]) < f["head_len"]
-                        scale = max(f["leg_len"], f["head_len"]) if on_head else f["leg_len"]
-                        cost += 4.0 * (reach / scale) ** 2
-                        if reach > 1.5 * scale:
-                            reason = reason or "it has more than four limbs"
+                cost, reason, pelvis, neck = naming_score(tree, M, dist, leaves, subset,
+                                                          (h, a, b, c, d), f, up)
                 cand = (cost, reason, subset, h, a, b, c, d, f, pelvis, neck)
                 if reason is not None:
                     reasons.append((cost, reason))
