@@ -4,6 +4,7 @@ broker + local storage; jobs are run by calling the real worker task function.""
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import tempfile
 from datetime import timedelta
@@ -402,3 +403,32 @@ def test_skeleton_markers_reach_the_job_and_bad_markers_are_422(client):
                                                  "leftwrist": [0.7, 1.4, 0]}
     for bad in ('{"nose": [0, 0, 0]}', '{"chin": [0, 1]}', "[1, 2, 3]", "{not json"):
         assert_problem(client.post("/v1/skeletons", files=mesh, data={"markers": bad}), 422)
+
+
+def test_skeleton_job_result_reports_facing_confidence_warnings_and_markers(tmp_path):
+    """The job result carries what --report says about the reading: the facing with its
+    confidence and cues, the warnings and the joints the markers moved."""
+    from armature.synthetic.mannequin import make_mannequin
+
+    settings = Settings(data_dir=tmp_path / "var", heartbeat_interval=0.2,
+                        heartbeat_timeout=1.0, queued_grace=0.0)
+    with TestClient(create_app(settings)) as client:
+        _skeleton_job_result(client, settings, make_mannequin)
+
+
+def _skeleton_job_result(client, settings, make_mannequin):
+    import io
+
+    m = make_mannequin("a")
+    buf = io.BytesIO()
+    m.to_trimesh().export(buf, file_type="ply")
+    knee = [float(x) for x in m.joints["LeftKnee"] + [0.0, 0.02, 0.0]]
+    r = client.post("/v1/skeletons", files={"mesh": ("m.ply", buf.getvalue())},
+                    data={"markers": json.dumps({"left_knee": knee})})
+    assert r.status_code == 202, r.text
+    job = r.json()
+    assert run_job(settings, job["id"]) == "succeeded"
+    res = client.get(f"/v1/skeletons/{job['id']}").json()["result"]
+    assert res["forward"]["axis"] == "+z" and 0.5 < res["forward"]["confidence"] <= 1.0
+    assert {c["cue"] for c in res["forward"]["cues"]} >= {"toes", "heels", "convention"}
+    assert res["warnings"] == [] and res["markers"] == ["LeftKnee"]
