@@ -13,6 +13,7 @@ from app import problems
 from app.api.routes import health, jobs, motions, retarget, skeletons
 from app.api.uploads import UploadLimitMiddleware
 from app.db.session import init_db
+from app.queue import make_celery
 from app.settings import Settings, get_settings
 from app.storage import get_storage
 from armature import __version__
@@ -35,11 +36,9 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     settings.data_dir.mkdir(parents=True, exist_ok=True)
     if migrate:
         init_db(settings.resolved_database_url)
-    from workers.celery_app import make_celery
-
     app.state.settings = settings
     app.state.storage = get_storage(settings)
-    app.state.celery = make_celery(settings)
+    app.state.celery = make_celery(settings)  # producer only: tasks go by name
     problems.install(app)
     from app.api.deps import RateLimiter
 

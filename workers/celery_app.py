@@ -10,57 +10,15 @@ the job record.
 from __future__ import annotations
 
 from celery import Celery
-from kombu import Queue
 
+from app import queue as producer
+from app.queue import QUEUES, broker_options  # noqa: F401  (re-exported)
 from app.settings import Settings, get_settings
-
-QUEUES = ("mesh", "motion")
-
-
-def broker_options(settings: Settings) -> dict:
-    if settings.is_filesystem_broker:
-        d = settings.broker_dir
-        for sub in ("queue", "processed", "control"):
-            (d / sub).mkdir(parents=True, exist_ok=True)
-        return {"data_folder_in": str(d / "queue"), "data_folder_out": str(d / "queue"),
-                "processed_folder": str(d / "processed"), "store_processed": False,
-                "control_folder": str(d / "control"),
-                "polling_interval": settings.broker_polling_interval}
-    if settings.resolved_broker_url.startswith(("redis://", "rediss://")):
-        return {"visibility_timeout": settings.redis_visibility_timeout}
-    return {}
 
 
 def make_celery(settings: Settings | None = None) -> Celery:
-    settings = settings or get_settings()
-    app = Celery("armature", broker=settings.resolved_broker_url, include=["workers.tasks"])
-    app.conf.update(
-        broker_transport_options=broker_options(settings),
-        broker_connection_retry_on_startup=True,
-        broker_connection_timeout=5,
-        task_queues=[Queue(q, routing_key=q) for q in QUEUES],
-        task_default_queue="motion",
-        task_routes={"armature.skeleton": {"queue": "mesh"},
-                     "armature.motion": {"queue": "motion"}},
-        task_acks_late=True,
-        task_reject_on_worker_lost=False,
-        task_retry_on_worker_lost=True,
-        task_default_retry_delay=1,
-        task_soft_time_limit=settings.soft_time_limit,
-        task_time_limit=settings.hard_time_limit,
-        task_ignore_result=True,
-        task_store_errors_even_if_ignored=False,
-        result_backend=None,
-        worker_prefetch_multiplier=1,
-        worker_hijack_root_logger=False,
-        worker_send_task_events=False,
-        worker_enable_remote_control=True,
-        task_serializer="json",
-        accept_content=["json"],
-        timezone="UTC",
-    )
-    app.armature_settings = settings
-    return app
+    """The worker's Celery app: the API's configuration (:mod:`app.queue`) plus the tasks."""
+    return producer.make_celery(settings, include=["workers.tasks"])
 
 
 _apps: dict[int, Celery] = {}

@@ -5,25 +5,27 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import logging
+from typing import Annotated
 from urllib.parse import quote
 
-from fastapi import Request, Response, UploadFile
+from fastapi import Depends, Path, Request, Response, UploadFile
 from fastapi.responses import FileResponse, JSONResponse, StreamingResponse
 from pydantic import BaseModel
 from sqlalchemy import update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
-from api_schemas.jobs import FINISHED, JobKind, JobStatus, params_digest
+from api_schemas.jobs import FINISHED, JobKind, JobOut, JobStatus, params_digest
 from app import jobs as J
-from app.api.deps import current_owner
+from app.api.deps import celery_dep, current_owner, session_dep, storage_dep
 from app.api.uploads import ascii_name, display_name, extension, save_upload
 from app.db.models import Job
-from app.problems import ProblemError
+from app.problems import ProblemError, problem_responses
 from app.settings import Settings
 from app.storage import Storage, iter_chunks
 
 log = logging.getLogger("armature.api")
+JobId = Annotated[str, Path(max_length=36, description="job id")]
 
 
 def job_or_404(session: Session, kind: JobKind, job_id: str) -> Job:
@@ -156,3 +158,42 @@ def delete(session: Session, storage: Storage, celery, job: Job) -> None:
     session.commit()
     with contextlib.suppress(Exception):
         storage.delete_prefix(f"jobs/{job.id}")
+
+
+def add_job_routes(router, kind: JobKind, artifacts: dict[str, str], default_stem: str) -> None:
+    """Register ``GET /{job_id}``, ``DELETE /{job_id}`` and ``GET /{job_id}/<artifact>``
+    for a job kind on ``router`` (operation ids ``get_<kind>``, ``delete_<kind>``,
+    ``get_<kind>_<artifact key>``). ``artifacts`` maps a file name to its key;
+    ``default_stem`` names downloads of an upload without a name."""
+    def get_job(job_id: JobId, session: Session = Depends(session_dep)):
+        return job_json(job_or_404(session, kind, job_id))
+
+    def delete_job(job_id: JobId, session: Session = Depends(session_dep),
+                   storage=Depends(storage_dep), celery=Depends(celery_dep)):
+        delete(session, storage, celery, job_or_404(session, kind, job_id))
+        return Response(status_code=204)
+
+    router.add_api_route("/{job_id}", get_job, methods=["GET"], name=f"get_{kind}",
+                         response_model=JobOut, responses=problem_responses(404))
+    router.add_api_route("/{job_id}", delete_job, methods=["DELETE"], name=f"delete_{kind}",
+                         status_code=204, responses=problem_responses(404),
+                         summary="Cancel the job (if unfinished) and delete its artifacts")
+    for name, key in artifacts.items():
+        _add_artifact_route(router, kind, name, key, default_stem)
+
+
+def _add_artifact_route(router, kind: JobKind, name: str, key: str, default_stem: str) -> None:
+    def download(job_id: JobId, session: Session = Depends(session_dep),
+                 storage=Depends(storage_dep)):
+        job = job_or_404(session, kind, job_id)
+        stem = job.input_filename.rsplit(".", 1)[0] or default_stem
+        return artifact(job, name, storage, download_name=f"{stem}.{name}")
+
+    media = "application/json" if name.endswith(".json") else "application/octet-stream"
+    schema = {"type": "object"} if media == "application/json" else {"type": "string",
+                                                                     "format": "binary"}
+    router.add_api_route(
+        f"/{{job_id}}/{name}", download, methods=["GET"], name=f"get_{kind}_{key}",
+        summary=f"Download {name}", response_class=Response,
+        responses={200: {"content": {media: {"schema": schema}}, "description": name},
+                   **problem_responses(404, 409)})

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from fastapi import APIRouter, Depends, File, Form, Path, Query, Request, Response, UploadFile
+from fastapi import APIRouter, Depends, File, Form, Query, Request, UploadFile
 from sqlalchemy.orm import Session
 
 from api_schemas.jobs import JobKind, JobOut, MotionParams
@@ -18,7 +18,6 @@ RECORDING_TYPES = {".csv": "Kinect v2 CSV", ".txt": "Kinect v1 / MSR Action3D te
                    ".json": "Azure Kinect body-tracking JSON", ".skeleton": "NTU RGB+D",
                    ".bvh": "BVH (validated, stored as is)"}
 ARTIFACTS = {"motion.bvh": "motion", "report.json": "report"}
-JobId = Annotated[str, Path(max_length=36, description="job id")]
 
 
 def known_formats() -> list[str]:
@@ -55,36 +54,4 @@ def create_motion(
                            session=session, settings=settings, storage=storage, celery=celery)
 
 
-@router.get("/{job_id}", response_model=JobOut, responses=problem_responses(404))
-def get_motion(job_id: JobId, session: Session = Depends(session_dep)):
-    return jobviews.job_json(jobviews.job_or_404(session, JobKind.motion, job_id))
-
-
-@router.delete("/{job_id}", status_code=204, responses=problem_responses(404),
-               summary="Cancel the job (if unfinished) and delete its artifacts")
-def delete_motion(job_id: JobId, session: Session = Depends(session_dep),
-                  storage=Depends(storage_dep), celery=Depends(celery_dep)):
-    jobviews.delete(session, storage, celery, jobviews.job_or_404(session, JobKind.motion, job_id))
-    return Response(status_code=204)
-
-
-def _artifact_route(name: str):
-    def download(job_id: JobId, session: Session = Depends(session_dep),
-                 storage=Depends(storage_dep)):
-        job = jobviews.job_or_404(session, JobKind.motion, job_id)
-        stem = job.input_filename.rsplit(".", 1)[0] or "recording"
-        return jobviews.artifact(job, name, storage, download_name=f"{stem}.{name}")
-
-    download.__name__ = f"get_motion_{ARTIFACTS[name]}"
-    media = "application/json" if name.endswith(".json") else "application/octet-stream"
-    router.add_api_route(
-        f"/{{job_id}}/{name}", download, methods=["GET"], summary=f"Download {name}",
-        response_class=Response,
-        responses={200: {"content": {media: {"schema": {"type": "string", "format": "binary"}
-                                             if media != "application/json" else {"type": "object"}}},
-                         "description": name},
-                   **problem_responses(404, 409)})
-
-
-for _name in ARTIFACTS:
-    _artifact_route(_name)
+jobviews.add_job_routes(router, JobKind.motion, ARTIFACTS, default_stem="recording")
