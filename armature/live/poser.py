@@ -1,0 +1,247 @@
+"""One live frame -> a pose of the target skeleton, with the offline rig and retarget code.
+
+At the first frame that shows a body, the recording's rig (:func:`armature.motion.rig.
+build_rig`: T-pose rest, the body's own layout at branching joints) is built from that
+frame, and the retarget plan (:func:`armature.retarget.align.build_plan`: joint mapping,
+the rotation ``A`` between the two worlds, rest-pose corrections) from the rig's and the
+target's rest poses — the same rest-pose alignment as offline. Then, per frame:
+
+1. the rig's local rotations (:func:`armature.motion.solve.solve_rotations` on that one
+   frame: a twist that cannot be read from a straight limb is zero rather than bridged
+   from later frames, which a causal solver cannot see);
+2. the target's global rotations (:func:`armature.retarget.align.solve_global_rotations`
+   and :func:`~armature.retarget.align.straighten_torso`), aimed at the observed joint
+   positions, so the target's bones point where the recording's segments point;
+3. the root: the source hips scaled by the ratio of leg lengths (the source's from the
+   running estimate, :mod:`.lengths`), lifted so the feet of the first pose stand on the
+   target's rest floor;
+4. with ``feet="lock"``, a causal foot lock: a source ankle low (within 6 % of a leg of
+   the first frame's floor) and slow (under half a leg per second since the last frame)
+   is in contact; the target ankle stays where the contact began (two-bone IK), and lets
+   go at once when the contact ends.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from armature.bvh.model import Skeleton
+from armature.errors import NotHumanError
+from armature.motion.rig import build_rig
+from armature.retarget import align, axes
+from armature.retarget import feet as footlock
+from armature.retarget.mapping import map_joints
+from armature.retarget.names import SIDES
+from armature.retarget.rotations import matrix_to_quat
+
+from .kernel import CompiledSolver, SourceSolver, TargetSolver
+
+ROOT_CHANNELS = ("Xposition", "Yposition", "Zposition", "Zrotation", "Xrotation", "Yrotation")
+JOINT_CHANNELS = ("Zrotation", "Xrotation", "Yrotation")
+
+
+def _rest(skel: Skeleton) -> np.ndarray:
+    pos = np.zeros((skel.num_joints, 3))
+    for j, p in enumerate(skel.parents.tolist()):
+        pos[j] = skel.offsets[j] + (pos[p] if p >= 0 else 0.0)
+    return pos
+
+
+def _lowest_feet(skel: Skeleton, P: np.ndarray, G: np.ndarray | None, joints: list[int],
+                 up: np.ndarray) -> float:
+    h = [float(P[j] @ up) for j in joints]
+    for j in joints:
+        if j in skel.end_sites:
+            e = skel.end_sites[j] if G is None else G[j] @ skel.end_sites[j]
+            h.append(float((P[j] + e) @ up))
+    return min(h)
+
+
+def _subtree(skel: Skeleton, j: int) -> list[int]:
+    out, stack = [], [j]
+    while stack:
+        k = stack.pop()
+        out.append(k)
+        stack.extend(skel.children(k))
+    return out
+
+
+class LivePoser:
+    """Poses of ``target`` from frames of one body (layout order, metres, Y up).
+
+    names/parents: the stream's joints; first/conf0: the first frame showing the body
+    (positions (J, 3) with NaN where unknown, confidence levels (J,)); fps: the grid rate.
+    Raises NotHumanError when the body or the target cannot be mapped.
+    """
+
+    def __init__(self, target: Skeleton, names: list[str], parents: np.ndarray,
+                 first: np.ndarray, conf0: np.ndarray, fps: float, feet: str = "none"):
+        self.target, self.fps, self.feet = target, float(fps), feet
+        known = np.all(np.isfinite(first), axis=-1) & (conf0 > 0)
+        track = np.where(known[:, None], first, np.nan)[None]
+        weight = np.where(conf0 == 2, 1.0, 0.5)[None]
+        rig, _, _ = build_rig(list(names), np.asarray(parents), track, conf0[None], track,
+                              weight)
+        self.rig = rig
+        J = len(rig.names)
+        src = Skeleton(rig.names, rig.parents, rig.offsets,
+                       [ROOT_CHANNELS] + [JOINT_CHANNELS] * (J - 1), dict(rig.end_sites))
+        self.source = src
+        pair, info = map_joints(target, src)
+        roles_t = {r: target.index(n) for r, n in info["target_roles"].items()}
+        roles_s = {r: src.index(n) for r, n in info["source_roles"].items()}
+        for who, roles in (("target skeleton", roles_t), ("stream", roles_s)):
+            legs = all(s + "UpperLeg" in roles for s in SIDES)
+            arms = all(s + "UpperArm" in roles for s in SIDES)
+            if "Hips" not in roles or not (legs or arms):
+                raise NotHumanError(f"the {who} has no recognisable body: hips and a pair "
+                                    "of legs or arms are needed")
+        if roles_t["Hips"] not in pair:
+            raise NotHumanError("the target's hips could not be matched to the stream")
+        self.pair, self.roles_t, self.roles_s = pair, roles_t, roles_s
+        self.rest_t = _rest(target)
+        rest_s = _rest(src)
+        tr0 = track[:, rig.source]
+        try:
+            up_t, right_t = axes.body_axes(self.rest_t, roles_t)
+            up_s = axes.motion_up(tr0, rest_s, roles_s)
+            _, right_s = axes.body_axes(rest_s, roles_s)
+        except ValueError as e:
+            raise NotHumanError(f"cannot find up and facing: {e}") from None
+        frame_t, frame_s = axes.world_frame(up_t, right_t), axes.world_frame(up_s, right_s)
+        self.up_t, self.up_s = frame_t[:, 1], frame_s[:, 1]
+        self.A = axes.source_to_target(frame_s, frame_t)
+        self.plans = align.build_plan(target, self.rest_t, src, rest_s, pair, roles_t, self.A)
+        self.source_solver = SourceSolver(rig)
+        self.target_solver = TargetSolver(self.plans, target, self.A)
+        self.solver = CompiledSolver(self.source_solver, self.target_solver)
+        self.hips_t, self.hips_s = roles_t["Hips"], pair[roles_t["Hips"]]
+        self.neck_t = roles_t.get("Neck") if roles_t.get("Neck") in pair else None
+        self.parents_t = target.parents.tolist()
+        self.root = target.roots[0]
+        # leg chains: target rest length; source bones as (layout child, layout parent)
+        self.leg_t = self._leg(self.rest_t, roles_t)
+        self.leg_bones: list[tuple[int, int]] = []
+        for s in SIDES:
+            chain = [roles_s.get(s + r) for r in ("UpperLeg", "LowerLeg", "Ankle")]
+            if None not in chain:
+                self.leg_bones += [(int(rig.source[chain[1]]), int(rig.source[chain[0]])),
+                                   (int(rig.source[chain[2]]), int(rig.source[chain[1]]))]
+        self.n_legs = max(1, len(self.leg_bones) // 2)
+        self.feet_t = [j for s in SIDES if (a := roles_t.get(s + "Ankle")) is not None
+                       for j in _subtree(target, a)]
+        self.prev_q: np.ndarray | None = None
+        self.lift = None
+        self.contacts: dict[str, dict] = {}
+        self.prev_ankle: dict[str, np.ndarray] = {}
+        self.floor_s = None
+
+    @staticmethod
+    def _leg(pos: np.ndarray, roles: dict[str, int]) -> float | None:
+        out = []
+        for s in SIDES:
+            chain = [roles.get(s + r) for r in ("UpperLeg", "LowerLeg", "Ankle")]
+            if None not in chain:
+                out.append(float(np.linalg.norm(np.diff(pos[chain], axis=0), axis=1).sum()))
+        return float(np.mean(out)) if out else None
+
+    def scale(self, lengths: np.ndarray) -> float:
+        """Target / source leg length, the source's from the running bone lengths (J,)
+        (layout order); 1 until both are known."""
+        if not self.leg_t or not self.leg_bones:
+            return 1.0
+        leg_s = sum(float(lengths[c]) for c, _ in self.leg_bones) / self.n_legs
+        return self.leg_t / leg_s if leg_s > 0 else 1.0
+
+    def _fk(self, G: np.ndarray) -> np.ndarray:
+        off = self.target.offsets
+        P = np.zeros((len(self.parents_t), 3))
+        for j, p in enumerate(self.parents_t):
+            P[j] = P[p] + G[p] @ off[j] if p >= 0 else (0.0 if j == self.root else off[j])
+        return P
+
+    def pose(self, track: np.ndarray, weight: np.ndarray, lengths: np.ndarray
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(root position (3,), local rotations (Jt, 4) x y z w, global positions (Jt, 3))
+        of the target for one frame: track (J, 3) metres and weight (J,) in layout order,
+        every joint of the rig known (held when untracked)."""
+        rig = self.rig
+        tr = track[rig.source]
+        Gs, G = self.solver.solve(tr, weight[rig.source])
+        tr = tr[None]
+        if self.neck_t is not None:
+            align.straighten_torso(G[None], self.target, self.hips_t, self.neck_t, tr,
+                                   self.hips_s, self.pair[self.neck_t], self.A)
+        P0 = self._fk(G)
+        scale = self.scale(lengths)
+        want = scale * (self.A @ tr[0, self.hips_s])
+        root_pos = want - (P0[self.hips_t] - P0[self.root])
+        if self.lift is None:  # first pose: stand its feet on the target's rest floor
+            self.lift = 0.0
+            if self.feet_t:
+                floor_t = _lowest_feet(self.target, self.rest_t, None, self.feet_t, self.up_t)
+                now = _lowest_feet(self.target, P0 + root_pos, G, self.feet_t, self.up_t)
+                self.lift = floor_t - now
+        root_pos = root_pos + self.up_t * self.lift
+        P = P0 + root_pos
+        if self.feet == "lock":
+            G, P = self._lock_feet(G, P, root_pos, tr[0], lengths, scale)
+        par = self.target.parents
+        local = np.where((par < 0)[:, None, None], G,
+                         np.einsum("nki,nkj->nij", G[np.maximum(par, 0)], G))  # Pᵀ G
+        q = matrix_to_quat(local)
+        if self.prev_q is not None:  # same hemisphere as the previous pose
+            q = np.where((np.sum(q * self.prev_q, axis=-1) < 0)[:, None], -q, q)
+        self.prev_q = q
+        return root_pos, q, P
+
+    def _lock_feet(self, G, P, root_pos, tr, lengths, scale):
+        leg_s = self.leg_t / scale if self.leg_t else None
+        if not leg_s:
+            return G, P
+        changed = False
+        for s in SIDES:
+            chain = [self.roles_t.get(s + r) for r in ("UpperLeg", "LowerLeg", "Ankle")]
+            a_s = self.pair.get(chain[2]) if chain[2] is not None else None
+            if None in chain or a_s is None:
+                continue
+            ankle = tr[a_s]
+            h = float(ankle @ self.up_s)
+            if self.floor_s is None:
+                self.floor_s = {}
+            floor = self.floor_s.setdefault(s, h)
+            prev = self.prev_ankle.get(s)
+            self.prev_ankle[s] = ankle
+            speed = np.inf
+            if prev is not None:
+                d = ankle - prev
+                speed = float(np.linalg.norm(d - (d @ self.up_s) * self.up_s)) * self.fps
+            contact = (h - floor < footlock.LOW_FRACTION * leg_s
+                       and speed < footlock.SLOW_LEGS_PER_S * leg_s)
+            th, kn, an = chain
+            if not contact:
+                self.contacts.pop(s, None)
+                continue
+            pin = self.contacts.setdefault(s, P[an].copy())
+            hgt = P[an] @ self.up_t
+            goal = pin - (pin @ self.up_t) * self.up_t + hgt * self.up_t
+            r1, r2 = footlock.two_bone_ik(P[th][None], P[kn][None], P[an][None], goal[None])
+            below_knee, below_ankle = set(_subtree(self.target, kn)), set(_subtree(self.target, an))
+            for j in _subtree(self.target, th):
+                if j not in below_ankle:
+                    G[j] = (r2[0] if j in below_knee else r1[0]) @ G[j]
+            changed = True
+        if changed:
+            P = self._fk(G) + root_pos
+        return G, P
+
+    def rest_pose(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return rest_pose(self.target)
+
+
+def rest_pose(target: Skeleton) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(root, rotations, positions) of the target's rest pose (before a body is seen)."""
+    q = np.zeros((target.num_joints, 4))
+    q[:, 3] = 1.0
+    rest = _rest(target)
+    return rest[target.roots[0]].copy(), q, rest

@@ -1,0 +1,223 @@
+"""A live take: frames in (validated, recorded, filtered), poses out, the BVH files at the end.
+
+Processing of one frame is causal (no look-ahead): the sensor's axes and units are turned
+into Armature's (:mod:`.layouts`); an untracked joint holds its last known position (the
+offline converter interpolates short gaps, which needs the frame after the gap); the
+positions are filtered (:mod:`.filter`) on the grid of the format's rate; bone lengths are
+estimated as frames arrive (:mod:`.lengths`); the pose is computed by :mod:`.poser`.
+
+:meth:`LiveTake.finish` runs the offline pipeline (``armature.motion.convert_recording``
+with the same filter, then ``armature.retarget.retarget``) on every recorded frame, so
+the saved ``motion.bvh`` has the take's bone lengths fixed (the weighted median over all
+of it, the estimate the live one converges to) and ``retarget.bvh`` is what ``armature
+retarget`` makes of it. Frames whose pose was skipped under load are recorded all the same.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from armature.bvh.model import Motion, Skeleton
+from armature.errors import ArmatureError
+from armature.motion.filters import OneEuroParams
+
+from .filter import OnlineOneEuro, Passthrough
+from .layouts import UNIT_SCALE, LiveInputError, StreamLayout
+from .lengths import RunningBoneLengths
+from .poser import LivePoser, rest_pose
+
+#: Frames one take may hold (2 h at 30 fps); beyond it the stream is refused.
+MAX_FRAMES = 216_000
+#: Longest sensor gap (s) bridged by interpolating the grid frames in it (as offline);
+#: after a longer one the filter restarts from the new frame.
+MAX_BRIDGE_S = 0.5
+
+
+class LiveTake:
+    """One body streamed live onto ``target``.
+
+    layout: the stream's joints (:func:`.layouts.layout_for`); units: of the positions sent
+    (default: the format's own); filter: ``one-euro`` or ``none``; feet: ``lock`` or
+    ``none``; fps: the grid rate (default: the format's nominal rate).
+    """
+
+    def __init__(self, target: Skeleton, layout: StreamLayout, *, units: str | None = None,
+                 filter: str = "one-euro", feet: str = "none", fps: float | None = None,
+                 one_euro_params: OneEuroParams | None = None, max_frames: int = MAX_FRAMES):
+        if filter not in ("one-euro", "none"):
+            raise LiveInputError(f"filter: unknown {filter!r} (one-euro or none)")
+        if feet not in ("lock", "none"):
+            raise LiveInputError(f"feet: unknown {feet!r} (lock or none)")
+        units = units or layout.units
+        if units not in UNIT_SCALE:
+            raise LiveInputError(f"start: units: unknown {units!r} ({', '.join(UNIT_SCALE)})")
+        self.target, self.layout, self.filter_name, self.feet = target, layout, filter, feet
+        self.scale = UNIT_SCALE[units]
+        self.fps = float(fps or layout.nominal_fps)
+        self.params = one_euro_params or OneEuroParams()
+        self.max_frames = max_frames
+        self.filter = OnlineOneEuro(self.fps, self.params) if filter == "one-euro" else Passthrough()
+        J = layout.num_joints
+        self.times: list[float] = []
+        self.raw: list[np.ndarray] = []
+        self.conf: list[np.ndarray] = []
+        self.held = np.full((J, 3), np.nan)
+        self.held_conf = np.zeros(J, dtype=np.uint8)
+        self.filtered: np.ndarray | None = None
+        self.lengths: RunningBoneLengths | None = None
+        self.poser: LivePoser | None = None
+        self.slot = -1
+        self.slots: list[int] = []  # grid frame of each frame received (the saved BVH's)
+        self.t0: float | None = None
+
+    @property
+    def num_frames(self) -> int:
+        return len(self.times)
+
+    # -- frames in ---------------------------------------------------------------------
+    def parse_frame(self, t, positions, confidence=None) -> tuple[float, np.ndarray, np.ndarray]:
+        """Validate one frame message's fields -> (t, positions (J, 3) metres in Armature
+        axes, NaN where untracked; confidence levels (J,))."""
+        n = self.layout.num_sent
+        if isinstance(t, bool) or not isinstance(t, (int, float)) or not math.isfinite(t):
+            raise LiveInputError("frame: t must be a finite number of seconds")
+        if not isinstance(positions, list) or len(positions) != n:
+            got = len(positions) if isinstance(positions, list) else type(positions).__name__
+            raise LiveInputError(f"frame: positions must list {n} joints "
+                                 f"({self.layout.format}), got {got}")
+        rows = np.full((n, 3), np.nan)
+        for i, p in enumerate(positions):
+            if p is None:
+                continue
+            if (not isinstance(p, list) or len(p) != 3
+                    or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in p)):
+                raise LiveInputError(f"frame: positions[{i}] must be [x, y, z] or null")
+            rows[i] = p
+        if confidence is None:
+            c = np.where(np.all(np.isfinite(rows), axis=1), 2, 0).astype(np.uint8)
+        else:
+            if (not isinstance(confidence, list) or len(confidence) != n or not all(
+                    isinstance(v, (int, float)) and not isinstance(v, bool) for v in confidence)):
+                raise LiveInputError(f"frame: confidence must list {n} numbers")
+            c = self.layout.levels(np.array(confidence, dtype=float))
+        J = self.layout.num_joints
+        pos = np.full((J, 3), np.nan)
+        conf = np.zeros(J, dtype=np.uint8)
+        idx = self.layout.order if self.layout.order is not None else np.arange(J)
+        pos[idx] = rows * self.scale
+        conf[idx] = c
+        bad = ~np.all(np.isfinite(pos), axis=1) | np.all(pos == 0.0, axis=1)  # as the readers
+        conf[bad] = 0
+        pos[conf == 0] = np.nan
+        pos = pos @ self.layout.rotation.T
+        return float(t), pos, conf
+
+    def push(self, t, positions, confidence=None) -> int:
+        """Record and filter one frame (cheap: no rotation solve); returns its number."""
+        t, pos, conf = self.parse_frame(t, positions, confidence)
+        if self.times and t <= self.times[-1]:
+            raise LiveInputError(f"frame {len(self.times)}: t = {t:g} s does not increase "
+                                 f"(previous {self.times[-1]:g} s)")
+        if len(self.times) >= self.max_frames:
+            raise LiveInputError(f"the take reached the limit of {self.max_frames:,} frames")
+        if self.layout.settle_sides and (conf > 0).sum() >= 10:
+            self.layout = self.layout.settle(pos)
+        self.times.append(t)
+        self.raw.append(pos)
+        self.conf.append(conf)
+        known = conf > 0
+        self.held[known] = pos[known]
+        self.held_conf = np.where(known, conf, np.minimum(self.held_conf, 1))
+        if self.t0 is None:
+            self.t0 = t
+        slot = max(self.slot + 1, int(round((t - self.t0) * self.fps)))
+        steps = slot - self.slot if self.slot >= 0 else 1
+        if steps * 1.0 / self.fps > MAX_BRIDGE_S and isinstance(self.filter, OnlineOneEuro):
+            self.filter = OnlineOneEuro(self.fps, self.params)
+            steps = 1
+        self.slot = slot
+        self.slots.append(slot)
+        seen = np.all(np.isfinite(self.held), axis=1)
+        x = np.where(seen[:, None], self.held, 0.0)
+        self.filtered = np.where(seen[:, None], self.filter(x, steps), np.nan)
+        if self.lengths is None:
+            self.lengths = RunningBoneLengths(self.layout.parents)
+        self.lengths.add(pos, conf)
+        return len(self.times) - 1
+
+    # -- pose out ----------------------------------------------------------------------
+    def pose(self) -> dict:
+        """The newest frame's pose on the target: ``{"root", "rotations", "positions",
+        "tracked"}`` (arrays; see :meth:`pose_message` for the JSON form)."""
+        if self.poser is None and self.filtered is not None:
+            root_ok = self.held_conf[0] > 0 or np.isfinite(self.held[0]).all()
+            if root_ok and np.count_nonzero(np.isfinite(self.held).all(axis=1)) >= 8:
+                try:
+                    self.poser = LivePoser(self.target, self.layout.names, self.layout.parents,
+                                           self.held, np.where(np.isfinite(self.held).all(axis=1),
+                                                               np.maximum(self.held_conf, 1), 0),
+                                           self.fps, self.feet)
+                except ArmatureError:
+                    if self.num_frames > 5 * self.fps:  # no usable body for 5 s: give up
+                        raise
+                    self.poser = None
+        if self.poser is None:
+            root, q, p = rest_pose(self.target)
+            return {"root": root, "rotations": q, "positions": p, "tracked": False}
+        rig_src = self.poser.rig.source
+        track = self.filtered.copy()
+        missing = ~np.isfinite(track[rig_src]).all(axis=1)
+        if missing.any():  # a rig joint not seen since: its first-frame position
+            track[rig_src[missing]] = self.poser_first(rig_src[missing])
+        weight = np.where(self.held_conf == 2, 1.0, np.where(self.held_conf == 1, 0.5, 0.1))
+        legs = [c for c, _ in self.poser.leg_bones]
+        root, q, p = self.poser.pose(track, weight, self.lengths.lengths(legs))
+        return {"root": root, "rotations": q, "positions": p, "tracked": True}
+
+    def poser_first(self, idx: np.ndarray) -> np.ndarray:
+        return self.held[idx]
+
+    def pose_message(self, frame: int) -> dict:
+        """The ``pose`` message of the protocol for frame number ``frame`` (the newest)."""
+        pose = self.pose()
+        names = self.target.names
+        rot = np.round(pose["rotations"], 6).tolist()
+        pos = np.round(pose["positions"], 5).tolist()
+        return {"type": "pose", "frame": frame, "t": self.times[frame],
+                "root": np.round(pose["root"], 5).tolist(),
+                "rotations": dict(zip(names, rot, strict=True)),
+                "positions": dict(zip(names, pos, strict=True)),
+                "tracked": pose["tracked"]}
+
+    # -- end ---------------------------------------------------------------------------
+    def recording(self):
+        """The recorded frames as a :class:`armature.kinect.Recording` (one body)."""
+        from armature.kinect import Recording
+
+        F = self.num_frames
+        t = np.array(self.times)
+        return Recording(np.array(self.raw).reshape(F, self.layout.num_joints, 3),
+                         np.array(self.conf).reshape(F, self.layout.num_joints),
+                         t - t[0] if F else t, list(self.layout.names), self.layout.parents,
+                         np.zeros(F), np.arange(F), self.layout.format, "live stream",
+                         self.fps, list(self.layout.sensor_names))
+
+    def finish(self) -> tuple[Motion, dict, Motion, dict]:
+        """(motion, report, retargeted motion, retarget report) from the whole take, by the
+        offline pipeline; ArmatureError when the take has no usable body."""
+        from armature.motion import convert_recording
+        from armature.retarget import retarget
+
+        if self.num_frames == 0:
+            raise LiveInputError("the take has no frames")
+        motion, report = convert_recording(self.recording(), filter=self.filter_name,
+                                           fps=self.fps, one_euro_params=self.params,
+                                           source="live stream")
+        out, rt_report = retarget(self.target, motion, feet=self.feet)
+        lengths = self.lengths.lengths() if self.lengths is not None else None
+        if lengths is not None:
+            report["live_bone_lengths_m"] = {n: round(float(v), 4) for n, v in
+                                             zip(self.layout.names, lengths, strict=True) if v > 0}
+        return motion, report, out, rt_report
