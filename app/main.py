@@ -10,7 +10,7 @@ from fastapi.openapi.utils import get_openapi
 
 from api_schemas.jobs import Problem
 from app import problems
-from app.api.routes import health, jobs, motions, retarget, skeletons
+from app.api.routes import health, jobs, live, motions, retarget, skeletons
 from app.api.uploads import UploadLimitMiddleware
 from app.db.session import init_db
 from app.queue import make_celery
@@ -59,6 +59,8 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
             allow_credentials=False, max_age=600)
     for module in (skeletons, motions, retarget, jobs, health):
         app.include_router(module.router)
+    app.include_router(live.router)
+    app.include_router(live.http_router)
     app.include_router(__import__("app.api.routes.view", fromlist=["router"]).router)  # viewer + rigged.glb (issue 8)
     _install_openapi(app)
     return app

@@ -78,23 +78,36 @@ async def api_key_dep(request: Request) -> str | None:
         current_owner.set(None)
         _rate_check(request, "addr:" + (request.client.host if request.client else "?"))
         return None
-    given = request.headers.get("x-api-key")
-    auth = request.headers.get("authorization", "")
-    if not given and auth.lower().startswith("bearer "):
-        given = auth[7:].strip()
-    if given:
-        digest = key_digest(given)
-        for k in keys:
-            ok = (hmac.compare_digest(k[7:].lower(), digest) if k.startswith("sha256:")
-                  else hmac.compare_digest(given, k))
-            if ok:
-                owner = digest[:32]
-                current_owner.set(owner)
-                request.state.owner = owner
-                _rate_check(request, "key:" + owner)
-                return owner
+    owner = owner_of_key(keys, given_key(request))
+    if owner is not None:
+        current_owner.set(owner)
+        request.state.owner = owner
+        _rate_check(request, "key:" + owner)
+        return owner
     raise ProblemError(401, "a valid API key is required (X-API-Key or Authorization: Bearer)",
                        headers={"WWW-Authenticate": "Bearer"})
+
+
+def given_key(conn) -> str | None:
+    """The key a request (or WebSocket handshake) carries: X-API-Key or Bearer."""
+    given = conn.headers.get("x-api-key")
+    auth = conn.headers.get("authorization", "")
+    if not given and auth.lower().startswith("bearer "):
+        given = auth[7:].strip()
+    return given or None
+
+
+def owner_of_key(keys: list[str], given: str | None) -> str | None:
+    """The owner id (a digest prefix) of ``given`` when it is one of ``keys``, else None."""
+    if not given:
+        return None
+    digest = key_digest(given)
+    for k in keys:
+        ok = (hmac.compare_digest(k[7:].lower(), digest) if k.startswith("sha256:")
+              else hmac.compare_digest(given, k))
+        if ok:
+            return digest[:32]
+    return None
 
 
 class RateLimiter:

@@ -1,0 +1,347 @@
+"""``WS /v1/live``: a capture client streams skeleton frames and gets back, frame by frame,
+the pose of a generated skeleton (issue 15; protocol in ``docs/live.md``). Then
+``GET /v1/live/{id}/motion.bvh`` / ``retarget.bvh`` / ``report.json`` return the take.
+
+The shell only speaks the protocol: parsing and validating messages, the drop policy and
+storing the results; the processing is :mod:`armature.live` (causal, one frame at a time).
+
+Drop policy: every frame received is recorded, filtered and kept for the saved BVH, in
+order, whatever the load. Poses are computed newest first: while a pose is being computed
+or sent, frames that arrive are recorded but only the newest of them is posed next; the
+others are never queued behind it. The next pose lists the skipped frame numbers in
+``skipped``, so a client knows which frames will get no pose.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import logging
+import time
+import uuid
+from datetime import UTC, datetime
+from typing import Annotated
+
+from fastapi import APIRouter, Depends, Path, Query, Request, Response, WebSocket
+from starlette.concurrency import run_in_threadpool
+from starlette.websockets import WebSocketDisconnect, WebSocketState
+
+from api_schemas.jobs import JobKind, JobStatus
+from app.api import jobviews
+from app.api.deps import (
+    api_key_dep,
+    current_owner,
+    database_url,
+    given_key,
+    owner_of_key,
+    session_dep,
+    storage_dep,
+)
+from app.db.session import get_sessionmaker
+from app.problems import ProblemError, problem_responses
+
+log = logging.getLogger("armature.live")
+
+router = APIRouter(prefix="/v1/live", tags=["live"])
+http_router = APIRouter(prefix="/v1/live", tags=["live"], dependencies=[Depends(api_key_dep)])
+
+ARTIFACTS = {"motion.bvh": "application/octet-stream",
+             "retarget.bvh": "application/octet-stream", "report.json": "application/json"}
+SessionId = Annotated[str, Path(max_length=36, description="live session id")]
+
+#: RFC 6455 close codes used.
+CLOSE_NORMAL, CLOSE_UNSUPPORTED, CLOSE_POLICY, CLOSE_ERROR = 1000, 1003, 1008, 1011
+START_TIMEOUT_S = 30.0  # the start message must come within this
+IDLE_TIMEOUT_S = 60.0  # and then a frame (or the end) at least this often
+
+_kernel_ready = False
+
+
+class Refused(Exception):
+    """Close the socket with an error message and a close code."""
+
+    def __init__(self, detail: str, code: int = CLOSE_POLICY):
+        super().__init__(detail)
+        self.detail, self.code = detail, code
+
+
+def _warm_kernel() -> None:
+    """Load (compile on a cold cache) the compiled live solve, off the event loop."""
+    global _kernel_ready
+    if not _kernel_ready:
+        from armature.live.selftest import warm
+
+        warm()
+        _kernel_ready = True
+
+
+def _load_skeleton(ws: WebSocket, skeleton_id: str):
+    from armature.bvh import parse_bvh
+
+    storage = ws.app.state.storage
+    session = get_sessionmaker(database_url(ws))()
+    try:
+        try:
+            job = jobviews.job_or_404(session, JobKind.skeleton, skeleton_id)
+        except ProblemError as e:
+            raise Refused(e.detail) from None
+        if job.status != JobStatus.succeeded:
+            raise Refused(f"skeleton job {skeleton_id} is {job.status}; a live stream needs "
+                          "it succeeded")
+        art = (job.artifacts or {}).get("skeleton.bvh")
+        if art is None:
+            raise Refused(f"skeleton job {skeleton_id} has no skeleton.bvh")
+        with storage.open(art["key"]) as f:
+            data = f.read()
+    finally:
+        session.close()
+    return parse_bvh(data, source=f"skeleton {skeleton_id}").skeleton
+
+
+async def _send(ws: WebSocket, msg: dict) -> None:
+    await ws.send_text(json.dumps(msg, separators=(",", ":")))
+
+
+async def _refuse(ws: WebSocket, detail: str, code: int) -> None:
+    with contextlib.suppress(Exception):
+        if ws.application_state == WebSocketState.CONNECTED:
+            await _send(ws, {"type": "error", "detail": detail})
+            await ws.close(code=code, reason=detail[:120])
+
+
+async def _receive(ws: WebSocket, timeout: float) -> dict:
+    try:
+        msg = await asyncio.wait_for(ws.receive(), timeout)
+    except TimeoutError:
+        raise Refused(f"no message for {timeout:g} s") from None
+    if msg["type"] == "websocket.disconnect":
+        raise WebSocketDisconnect(msg.get("code", 1000))
+    text = msg.get("text")
+    if text is None:
+        raise Refused("messages are JSON text; binary messages are not accepted",
+                      CLOSE_UNSUPPORTED)
+    try:
+        doc = json.loads(text)
+    except (json.JSONDecodeError, RecursionError):
+        raise Refused("a message is not valid JSON") from None
+    if not isinstance(doc, dict) or not isinstance(doc.get("type"), str):
+        raise Refused('a message must be a JSON object with a "type"')
+    return doc
+
+
+@router.websocket("")
+async def live(ws: WebSocket, skeleton: str = Query(..., max_length=64),
+               format: str = Query(..., max_length=40), filter: str = Query("one-euro"),
+               feet: str = Query("none")):
+    await ws.accept()
+    try:
+        await _session(ws, skeleton, format, filter, feet)
+    except Refused as e:
+        await _refuse(ws, e.detail, e.code)
+    except WebSocketDisconnect:
+        pass
+    except Exception:  # a bug: say so, with a reason, rather than drop the connection
+        log.exception("live session failed")
+        await _refuse(ws, "internal error", CLOSE_ERROR)
+
+
+async def _session(ws: WebSocket, skeleton_id: str, fmt: str, filter_name: str, feet: str):
+    from armature.errors import ArmatureError
+    from armature.kinect import FORMATS
+    from armature.live import LiveInputError, LiveTake, layout_for
+
+    settings = ws.app.state.settings
+    keys = settings.api_keys
+    owner = owner_of_key(keys, given_key(ws)) if keys else None
+    if fmt not in FORMATS:
+        raise Refused(f"format: unknown {fmt!r}; one of {', '.join(FORMATS)}")
+    if filter_name not in ("one-euro", "none"):
+        raise Refused(f"filter: unknown {filter_name!r} (one-euro or none)")
+    if feet not in ("lock", "none"):
+        raise Refused(f"feet: unknown {feet!r} (lock or none)")
+    start = await _receive(ws, START_TIMEOUT_S)
+    if start["type"] != "start":
+        raise Refused(f'the first message must be {{"type": "start"}}, got {start["type"]!r}')
+    if keys and owner is None:  # browsers cannot set headers on a WebSocket: "key" in start
+        owner = owner_of_key(keys, start.get("key") if isinstance(start.get("key"), str) else None)
+        if owner is None:
+            raise Refused("a valid API key is required (X-API-Key or Authorization: Bearer "
+                          'on the handshake, or "key" in the start message)')
+    current_owner.set(owner)
+    target = await run_in_threadpool(_load_skeleton, ws, skeleton_id)
+    units = start.get("units")
+    if units is not None and not isinstance(units, str):
+        raise Refused("start: units must be m, cm or mm")
+    try:
+        layout = layout_for(fmt, start.get("joints"), up=str(start.get("up", "+y")),
+                            handedness=str(start.get("handedness", "right")))
+        take = LiveTake(target, layout, units=units, filter=filter_name, feet=feet)
+    except LiveInputError as e:
+        raise Refused(str(e)) from None
+    await run_in_threadpool(_warm_kernel)
+
+    arrived: dict[int, float] = {}
+    wake = asyncio.Event()
+    state = {"newest": -1, "posed": -1, "done": False, "skipped": 0, "error": None}
+
+    async def poser():
+        while True:
+            await wake.wait()
+            wake.clear()
+            n = state["newest"]
+            if n > state["posed"]:
+                skipped = list(range(state["posed"] + 1, n))
+                try:
+                    msg = take.pose_message(n)
+                except ArmatureError as e:
+                    state["error"] = str(e)
+                    return
+                if skipped:
+                    msg["skipped"] = skipped
+                    state["skipped"] += len(skipped)
+                msg["server_ms"] = round((time.perf_counter() - arrived.pop(n)) * 1000.0, 3)
+                for k in skipped:
+                    arrived.pop(k, None)
+                state["posed"] = n
+                await _send(ws, msg)
+            if state["done"] and state["posed"] >= state["newest"]:
+                return
+
+    task = asyncio.create_task(poser())
+    try:
+        while True:
+            if task.done():
+                if state["error"]:
+                    raise Refused(state["error"])
+                task.result()
+            msg = await _receive(ws, IDLE_TIMEOUT_S)
+            kind = msg["type"]
+            if kind == "frame":
+                t_in = time.perf_counter()
+                try:
+                    n = take.push(msg.get("t"), msg.get("positions"), msg.get("confidence"))
+                except LiveInputError as e:
+                    raise Refused(f"frame {take.num_frames}: {e}") from None
+                arrived[n] = t_in
+                state["newest"] = n
+                wake.set()
+                await asyncio.sleep(0)  # let the poser take it at once when it is idle
+            elif kind == "end":
+                break
+            else:
+                raise Refused(f"unknown message type {kind!r} (frame or end)")
+        state["done"] = True
+        wake.set()
+        await task
+        if state["error"]:
+            raise Refused(state["error"])
+    finally:
+        if not task.done():
+            task.cancel()
+    if take.num_frames == 0:
+        raise Refused("the take has no frames")
+    sid = str(uuid.uuid4())
+    try:
+        summary = await run_in_threadpool(_finish_and_store, ws, take, sid, owner, skeleton_id,
+                                          fmt, filter_name, feet)
+    except ArmatureError as e:
+        raise Refused(f"the take could not be converted: {e}") from None
+    base = f"/v1/live/{sid}"
+    await _send(ws, {"type": "end", "session": sid,
+                     "links": {name: f"{base}/{name}" for name in ARTIFACTS},
+                     "frames": take.num_frames, "posed": take.num_frames - state["skipped"],
+                     "skipped": state["skipped"], **summary})
+    await ws.close(code=CLOSE_NORMAL)
+
+
+def _finish_and_store(ws: WebSocket, take, sid: str, owner: str | None, skeleton_id: str,
+                      fmt: str, filter_name: str, feet: str) -> dict:
+    from armature.bvh import format_bvh
+
+    storage = ws.app.state.storage
+    motion, report, retargeted, rt_report = take.finish()
+    from app.jsonutil import to_plain
+
+    blobs = {"motion.bvh": format_bvh(motion).encode(),
+             "retarget.bvh": format_bvh(retargeted).encode(),
+             "report.json": json.dumps(to_plain({"motion": report, "retarget": rt_report}),
+                                       indent=1).encode()}
+    arts = {}
+    for name, data in blobs.items():
+        stored = storage.put_bytes(f"live/{sid}/{name}", data)
+        arts[name] = {"key": stored.key, "sha256": stored.sha256, "size": stored.size,
+                      "media_type": ARTIFACTS[name]}
+    meta = {"id": sid, "owner": owner, "skeleton": skeleton_id, "format": fmt,
+            "filter": filter_name, "feet": feet, "frames": take.num_frames,
+            "created_at": datetime.now(UTC).isoformat(), "artifacts": arts}
+    storage.put_bytes(f"live/{sid}/meta.json", json.dumps(meta).encode())
+    return {"duration_s": report.get("duration_s"), "fps": report.get("fps")}
+
+
+def _meta(storage, sid: str) -> dict:
+    try:
+        uuid.UUID(sid)
+        with storage.open(f"live/{sid}/meta.json") as f:
+            meta = json.loads(f.read())
+    except (ValueError, FileNotFoundError, OSError):
+        raise ProblemError(404, f"no live session {sid!r}") from None
+    except Exception:  # S3: a missing object
+        raise ProblemError(404, f"no live session {sid!r}") from None
+    owner = current_owner.get()
+    if owner is not None and meta.get("owner") != owner:
+        raise ProblemError(404, f"no live session {sid!r}")
+    return meta
+
+
+def _artifact_route(name: str, media: str) -> None:
+    def download(session_id: SessionId, storage=Depends(storage_dep)):
+        meta = _meta(storage, session_id)
+        a = meta["artifacts"][name]
+        return jobviews.serve_blob(storage, a["key"], a["sha256"], media,
+                                   f"live-{session_id[:8]}-{name}")
+
+    schema = {"type": "object"} if media == "application/json" else {"type": "string",
+                                                                     "format": "binary"}
+    http_router.add_api_route(
+        f"/{{session_id}}/{name}", download, methods=["GET"], summary=f"Download {name}",
+        name=f"get_live_{name.replace('.', '_')}", response_class=Response,
+        responses={200: {"content": {media: {"schema": schema}}, "description": name},
+                   **problem_responses(404)})
+
+
+for _name, _media in ARTIFACTS.items():
+    _artifact_route(_name, _media)
+
+
+@http_router.get("/frames", summary="A motion job's recording as live frames (for replay)",
+                 responses=problem_responses(404, 409, 422))
+def replay_frames(request: Request, motion: str = Query(..., max_length=36,
+                                                        description="a motion job id"),
+                  session=Depends(session_dep), storage=Depends(storage_dep)):
+    """The uploaded recording of motion job ``motion`` as the messages a capture client
+    would send (``start`` fields and ``frames``, in the format's own units and axes), for
+    the viewer's replay through ``WS /v1/live``."""
+    from armature.errors import ArmatureError
+    from armature.live.replay import replay_messages
+
+    job = jobviews.job_or_404(session, JobKind.motion, motion)
+    if job.status != JobStatus.succeeded:
+        raise ProblemError(409, f"motion job {motion} is {job.status}", job_status=job.status)
+    fmt = (job.result or {}).get("format") or (job.params or {}).get("format")
+    if job.input_ext == ".bvh":
+        raise ProblemError(422, f"motion job {motion} was a BVH upload, not a recording")
+    import tempfile
+    from pathlib import Path as FsPath
+
+    settings = request.app.state.settings
+    settings.tmp_dir.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=settings.tmp_dir) as d:
+        path = FsPath(d) / f"input{job.input_ext}"
+        storage.fetch(job.input_key, path)
+        try:
+            doc = replay_messages(path, format=fmt if fmt and fmt != "auto" else "auto",
+                                  body=(job.params or {}).get("body"))
+        except ArmatureError as e:
+            raise ProblemError(422, f"motion job {motion}: {e}") from None
+    return doc

@@ -1,0 +1,140 @@
+"""Helpers of the live tests: a real uvicorn server on an ephemeral port (in a thread), job
+rows for stored skeleton BVHs, a generated standing-and-waving take."""
+
+from __future__ import annotations
+
+import contextlib
+import socket
+import threading
+import time
+
+import numpy as np
+
+from app import jobs as J
+from app.api.deps import key_digest
+from app.db.models import Job
+from app.db.session import session_scope
+
+KEY1, KEY2 = "live-key-one-0123456789", "live-key-two-0123456789"
+
+
+class Server:
+    """``create_app(settings)`` served by uvicorn on 127.0.0.1:<ephemeral>."""
+
+    def __init__(self, app):
+        import uvicorn
+
+        self.app = app
+        self.sock = socket.socket()
+        self.sock.bind(("127.0.0.1", 0))
+        self.port = self.sock.getsockname()[1]
+        self.server = uvicorn.Server(uvicorn.Config(app, log_level="warning", lifespan="on"))
+        self.thread = threading.Thread(target=self.server.run, kwargs={"sockets": [self.sock]},
+                                       daemon=True)
+
+    def __enter__(self):
+        self.thread.start()
+        for _ in range(200):
+            if self.server.started:
+                break
+            time.sleep(0.05)
+        return self
+
+    def __exit__(self, *exc):
+        self.server.should_exit = True
+        self.thread.join(10)
+        with contextlib.suppress(OSError):
+            self.sock.close()
+
+    @property
+    def http(self) -> str:
+        return f"http://127.0.0.1:{self.port}"
+
+    @property
+    def ws(self) -> str:
+        return f"ws://127.0.0.1:{self.port}"
+
+
+def add_skeleton_job(app, settings, job_id: str, bvh_text: str, owner_key: str | None) -> None:
+    """A succeeded skeleton job whose skeleton.bvh is ``bvh_text``."""
+    stored = app.state.storage.put_bytes(f"jobs/{job_id}/skeleton.bvh", bvh_text.encode())
+    owner = key_digest(owner_key)[:32] if owner_key else None
+    with session_scope(settings.resolved_database_url) as s:
+        s.add(Job(id=job_id, kind="skeleton", status="succeeded", progress=1.0,
+                  created_at=J.utcnow(), attempts=1, input_filename="mesh.ply",
+                  input_ext=".ply", input_size=1, input_sha256="0" * 64,
+                  input_key="uploads/none", params={}, owner=owner,
+                  artifacts={"skeleton.bvh": {"key": stored.key, "sha256": stored.sha256,
+                                              "media_type": "application/octet-stream",
+                                              "size": stored.size}}))
+
+
+def generated_target_bvh() -> str:
+    """A 17-joint canonical skeleton (cm) made from a generated standing body."""
+    from armature.bvh import format_bvh
+    from armature.bvh.model import Motion, Skeleton
+    from armature.kinect.joints import CANONICAL
+    from armature.live import layout_for
+    from armature.live.poser import JOINT_CHANNELS, ROOT_CHANNELS
+    from armature.live.selftest import standing_frame
+
+    lay = layout_for("kinect-v2-csv")
+    pos = standing_frame(lay.names, lay.parents) * 100.0
+    parent_of = {"Spine": "Hips", "Chest": "Spine", "Neck": "Chest", "Head": "Neck",
+                 "LeftShoulder": "Chest", "RightShoulder": "Chest", "LeftHip": "Hips",
+                 "RightHip": "Hips"}
+    for s in ("Left", "Right"):
+        parent_of.update({f"{s}Elbow": f"{s}Shoulder", f"{s}Wrist": f"{s}Elbow",
+                          f"{s}Knee": f"{s}Hip", f"{s}Ankle": f"{s}Knee"})
+    names = list(CANONICAL)
+    parents = np.array([names.index(parent_of[n]) if n in parent_of else -1 for n in names])
+    at = np.array([pos[lay.names.index(n)] for n in names])
+    off = at - np.where((parents >= 0)[:, None], at[np.maximum(parents, 0)], 0.0)
+    ends = {names.index(n): np.array(v) for n, v in
+            (("Head", [0, 15, 0]), ("LeftWrist", [10, 0, 0]), ("RightWrist", [-10, 0, 0]),
+             ("LeftAnkle", [0, -5, 12]), ("RightAnkle", [0, -5, 12]))}
+    skel = Skeleton(names, parents, off, [ROOT_CHANNELS] + [JOINT_CHANNELS] * 16, ends)
+    q = np.zeros((1, 17, 4))
+    q[..., 3] = 1.0
+    return format_bvh(Motion(skel, 1 / 30, q, np.broadcast_to(off, (1, 17, 3)).copy()))
+
+
+def generated_take(fmt: str = "kinect-v2-csv", frames: int = 90, fps: float = 30.0,
+                   seed: int = 0) -> tuple[dict, list[dict]]:
+    """(start message, frame messages): a generated body standing, waving its right arm and
+    bending its left knee, with sensor noise, in the format's own units and axes."""
+    from armature.live import layout_for
+    from armature.live.layouts import UNIT_SCALE
+    from armature.live.selftest import standing_frame
+
+    lay = layout_for(fmt)
+    rng = np.random.default_rng(seed)
+    base = standing_frame(lay.names, lay.parents)
+    idx = {n: i for i, n in enumerate(lay.names)}
+    out = []
+    for f in range(frames):
+        t = f / fps
+        pos = base.copy()
+        a = 0.9 * np.sin(2 * np.pi * 0.7 * t)  # right forearm swings up and down
+        e, w = idx["RightElbow"], idx["RightWrist"]
+        arm = pos[w] - pos[e]
+        rot = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+        for j in range(len(pos)):  # everything below the elbow turns with the forearm
+            k = j
+            while k >= 0 and k != e:
+                k = int(lay.parents[k])
+            if k == e and j != e:
+                pos[j] = pos[e] + rot @ (pos[j] - pos[e])
+        del arm
+        b = 0.4 * (1 - np.cos(2 * np.pi * 0.5 * t))  # left knee bends forward
+        kn = idx["LeftKnee"]
+        rotk = np.array([[1, 0, 0], [0, np.cos(b), -np.sin(b)], [0, np.sin(b), np.cos(b)]])
+        for n in ("LeftAnkle", "LeftFoot"):
+            if n in idx:
+                pos[idx[n]] = pos[kn] + rotk @ (pos[idx[n]] - pos[kn])
+        pos = pos + rng.normal(0, 0.003, pos.shape) + [0.3 * t, 0.0, 2.0]
+        sensor = pos @ lay.rotation / UNIT_SCALE[lay.units]
+        out.append({"type": "frame", "t": round(t, 6), "positions": np.round(sensor, 6).tolist(),
+                    "confidence": [2] * len(pos)})
+    start = {"type": "start", "joints": list(lay.sensor_names), "units": lay.units}
+    return start, out
