@@ -64,7 +64,10 @@ def run_serve(args) -> int:
     url = settings.public_url or f"http://{args.host}:{args.port}"
     config = uvicorn.Config("app.main:create_app", factory=True, host=args.host, port=args.port,
                             log_level=args.log_level, proxy_headers=True,
-                            timeout_keep_alive=args.keep_alive)
+                            timeout_keep_alive=args.keep_alive,
+                            # live streams (WS /v1/live) send small JSON messages 30 times a
+                            # second: deflate would cost more CPU than the bytes it saves
+                            ws_per_message_deflate=False)
     server = uvicorn.Server(config)
     print(f"Armature API on {url}  (docs {url}/docs; data in {settings.data_dir.resolve()})",
           flush=True)

@@ -87,21 +87,26 @@ class LiveTake:
             got = len(positions) if isinstance(positions, list) else type(positions).__name__
             raise LiveInputError(f"frame: positions must list {n} joints "
                                  f"({self.layout.format}), got {got}")
-        rows = np.full((n, 3), np.nan)
-        for i, p in enumerate(positions):
-            if p is None:
-                continue
-            if (not isinstance(p, list) or len(p) != 3
-                    or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in p)):
-                raise LiveInputError(f"frame: positions[{i}] must be [x, y, z] or null")
-            rows[i] = p
+        rows = None
+        if None not in positions:  # fast path: a numeric (n, 3) array
+            try:
+                arr = np.array(positions)
+            except (ValueError, TypeError):  # ragged: the slow path names the entry
+                arr = np.zeros(0)
+            if arr.shape == (n, 3) and arr.dtype.kind in "fi":
+                rows = arr.astype(float)
+        if rows is None:
+            rows = self._rows(positions, n)
         if confidence is None:
             c = np.where(np.all(np.isfinite(rows), axis=1), 2, 0).astype(np.uint8)
         else:
-            if (not isinstance(confidence, list) or len(confidence) != n or not all(
-                    isinstance(v, (int, float)) and not isinstance(v, bool) for v in confidence)):
+            try:
+                carr = np.array(confidence) if isinstance(confidence, list) else None
+            except (ValueError, TypeError):
+                carr = None
+            if carr is None or carr.shape != (n,) or carr.dtype.kind not in "fi":
                 raise LiveInputError(f"frame: confidence must list {n} numbers")
-            c = self.layout.levels(np.array(confidence, dtype=float))
+            c = self.layout.levels(carr.astype(float))
         J = self.layout.num_joints
         pos = np.full((J, 3), np.nan)
         conf = np.zeros(J, dtype=np.uint8)
@@ -113,6 +118,19 @@ class LiveTake:
         pos[conf == 0] = np.nan
         pos = pos @ self.layout.rotation.T
         return float(t), pos, conf
+
+    @staticmethod
+    def _rows(positions: list, n: int) -> np.ndarray:
+        """Positions with nulls (untracked) or malformed entries, checked one by one."""
+        rows = np.full((n, 3), np.nan)
+        for i, p in enumerate(positions):
+            if p is None:
+                continue
+            if (not isinstance(p, list) or len(p) != 3
+                    or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in p)):
+                raise LiveInputError(f"frame: positions[{i}] must be [x, y, z] or null")
+            rows[i] = p
+        return rows
 
     def push(self, t, positions, confidence=None) -> int:
         """Record and filter one frame (cheap: no rotation solve); returns its number."""
@@ -148,36 +166,47 @@ class LiveTake:
         return len(self.times) - 1
 
     # -- pose out ----------------------------------------------------------------------
+    def poser_inputs(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """(positions, confidence) copies to build the poser from, once a body is seen
+        (the root and at least 8 joints known) and while there is no poser yet."""
+        if self.poser is not None or self.filtered is None:
+            return None
+        known = np.isfinite(self.held).all(axis=1)
+        if not known[0] or np.count_nonzero(known) < 8:
+            return None
+        return self.held.copy(), np.where(known, np.maximum(self.held_conf, 1), 0)
+
+    def make_poser(self, inputs: tuple[np.ndarray, np.ndarray]) -> LivePoser | None:
+        """The poser from :meth:`poser_inputs` (tens of ms: callers may run it in a thread;
+        it reads nothing :meth:`push` changes). None while the body cannot be mapped yet;
+        ArmatureError when that lasted 5 s."""
+        try:
+            return LivePoser(self.target, self.layout.names, self.layout.parents, inputs[0],
+                             inputs[1], self.fps, self.feet)
+        except ArmatureError:
+            if self.num_frames > 5 * self.fps:  # no usable body for 5 s: give up
+                raise
+            return None
+
     def pose(self) -> dict:
         """The newest frame's pose on the target: ``{"root", "rotations", "positions",
-        "tracked"}`` (arrays; see :meth:`pose_message` for the JSON form)."""
-        if self.poser is None and self.filtered is not None:
-            root_ok = self.held_conf[0] > 0 or np.isfinite(self.held[0]).all()
-            if root_ok and np.count_nonzero(np.isfinite(self.held).all(axis=1)) >= 8:
-                try:
-                    self.poser = LivePoser(self.target, self.layout.names, self.layout.parents,
-                                           self.held, np.where(np.isfinite(self.held).all(axis=1),
-                                                               np.maximum(self.held_conf, 1), 0),
-                                           self.fps, self.feet)
-                except ArmatureError:
-                    if self.num_frames > 5 * self.fps:  # no usable body for 5 s: give up
-                        raise
-                    self.poser = None
+        "tracked"}`` (arrays; see :meth:`pose_message` for the JSON form). Before a body
+        is seen: the target's rest pose, ``tracked`` false."""
+        inputs = self.poser_inputs()
+        if inputs is not None:
+            self.poser = self.make_poser(inputs)
         if self.poser is None:
             root, q, p = rest_pose(self.target)
             return {"root": root, "rotations": q, "positions": p, "tracked": False}
         rig_src = self.poser.rig.source
         track = self.filtered.copy()
         missing = ~np.isfinite(track[rig_src]).all(axis=1)
-        if missing.any():  # a rig joint not seen since: its first-frame position
-            track[rig_src[missing]] = self.poser_first(rig_src[missing])
+        if missing.any():  # a rig joint unknown since the rig was built: hold its position
+            track[rig_src[missing]] = self.held[rig_src[missing]]
         weight = np.where(self.held_conf == 2, 1.0, np.where(self.held_conf == 1, 0.5, 0.1))
         legs = [c for c, _ in self.poser.leg_bones]
         root, q, p = self.poser.pose(track, weight, self.lengths.lengths(legs))
         return {"root": root, "rotations": q, "positions": p, "tracked": True}
-
-    def poser_first(self, idx: np.ndarray) -> np.ndarray:
-        return self.held[idx]
 
     def pose_message(self, frame: int) -> dict:
         """The ``pose`` message of the protocol for frame number ``frame`` (the newest)."""

@@ -189,6 +189,13 @@ async def _session(ws: WebSocket, skeleton_id: str, fmt: str, filter_name: str, 
         while True:
             await wake.wait()
             wake.clear()
+            if take.poser is None and (inputs := take.poser_inputs()) is not None:
+                # tens of ms of setup: off the loop, so the other streams keep their pace
+                try:
+                    take.poser = await run_in_threadpool(take.make_poser, inputs)
+                except ArmatureError as e:
+                    state["error"] = str(e)
+                    return
             n = state["newest"]
             if n > state["posed"]:
                 skipped = list(range(state["posed"] + 1, n))
