@@ -72,8 +72,8 @@ def test_generated_take_streams_poses_and_saves_both_bvhs(service):
     with connect(_url(service, filter="one-euro"), additional_headers={"X-API-Key": KEY1}) as ws:
         poses, end = _stream(ws, start, frames)
     assert end["type"] == "end" and end["frames"] == 60
-    assert [p["frame"] for p in poses] + sum((p.get("skipped", []) for p in poses), []) \
-        == sorted(set(range(60)))
+    assert sorted([p["frame"] for p in poses] + sum((p.get("skipped", []) for p in poses), [])) \
+        == list(range(60))
     p = poses[-1]
     names = {"Hips", "Spine", "Chest", "Neck", "Head", "LeftShoulder", "RightWrist", "LeftAnkle"}
     assert names <= set(p["rotations"]) and names <= set(p["positions"])
