@@ -1,4 +1,5 @@
-"""The browser viewer, ``GET /v1/view?skeleton={id}&motion={id}`` (or ``?src=/path.glb``),
+"""The browser viewer, ``GET /v1/view?skeleton={id}&motion={id}`` (or ``?src=/path.glb``, or
+``?skeleton={id}&live={motion id}``: the recording replayed through ``WS /v1/live``),
 and the GLB it shows, ``GET /v1/skeletons/{id}/rigged.glb[?motion={id}]``.
 
 A small three.js page (three.js from npm, served from this app — no CDN) that loads the
@@ -98,6 +99,7 @@ PAGE = """<!doctype html>
     <option value="0">native</option><option value="60">60</option><option value="30">30</option>
     <option value="24">24</option><option value="15">15</option><option value="10">10</option>
     <option value="5">5</option></select></label>
+  <span id="live"></span>
 </div>
 <script type="module" src="/v1/view/assets/viewer.js"></script>
 </body>
@@ -121,13 +123,21 @@ def view(
                             description="instead of ids: a GLB path on this server"),
     up: Literal["y", "z"] = Query("y", description="the mesh's up axis (z: shown rotated upright)"),
     autoplay: bool = Query(True, description="start playing the animation"),
+    live: str | None = Query(None, pattern=ID_PATTERN,
+                             description="motion job id: replay its recording through "
+                                         "WS /v1/live at its own rate, animating the skeleton "
+                                         "(needs skeleton; docs/live.md)"),
+    filter: Literal["one-euro", "none"] = Query("one-euro", description="live: the filter"),
 ) -> HTMLResponse:
+    if live is not None and (skeleton is None or motion is not None or src is not None):
+        raise ProblemError(422, "live needs skeleton (and neither motion nor src)")
     url = glb_url(skeleton, motion, src)
     if three_dir() is None:
         raise ProblemError(503, "three.js is not installed on this server (run `make node-deps`)")
     importmap = {"imports": {"three": "/v1/view/vendor/three/build/three.module.js",
                              "three/addons/": "/v1/view/vendor/three/examples/jsm/"}}
-    config = {"src": url, "up": up, "autoplay": autoplay, "skeleton": skeleton, "motion": motion}
+    config = {"src": url, "up": up, "autoplay": autoplay, "skeleton": skeleton, "motion": motion,
+              "live": live, "filter": filter}
     html = PAGE.replace("{importmap}", _json_for_html(importmap)).replace(
         "{config}", _json_for_html(config))
     return HTMLResponse(html, headers={"Cache-Control": "no-store",

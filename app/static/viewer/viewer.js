@@ -1,5 +1,6 @@
 // Armature viewer: a skinned, animated glTF (from the Armature API) in three.js.
-// Controls: play/pause, scrub, skeleton on/off, playback frame rate. State for tests and
+// Controls: play/pause, scrub, skeleton on/off, playback frame rate; ?live=MOTION replays a
+// recording through WS /v1/live and poses the character live. State for tests and
 // scripts is on window.armatureViewer and <html data-state="loading|ready|error">.
 import * as THREE from 'three';
 import { GLTFLoader } from 'three/addons/loaders/GLTFLoader.js';
@@ -202,6 +203,77 @@ loader.load(config.src, (gltf) => {
   frameCamera(root, skinned ? skinned.skeleton.bones : []);
   if (rootBone) lastRoot = rootBone.getWorldPosition(new THREE.Vector3());
   loaded = true;
+  if (config.live) startLive(root, skinned ? skinned.skeleton.bones : []).catch((e) => fail(e.message || e));
 }, undefined, (err) => fail(`could not load ${config.src}: ${err && err.message || err}`));
 }
 requestAnimationFrame(frame);
+
+// Live: replay motion job config.live's recording through WS /v1/live at its own rate and
+// pose the character with the answers (docs/live.md); the latency is the round trip from
+// sending a frame to receiving its pose.
+async function startLive(model, bones) {
+  const byName = new Map(bones.map((b) => [b.name, b]));
+  const live = state.live = { frames: 0, sent: 0, posed: 0, skipped: 0, latencyMs: null,
+    latencies: [], done: false, session: null, links: null, framed: false };
+  const label = $('live');
+  const r = await fetch(`/v1/live/frames?motion=${encodeURIComponent(config.live)}`,
+                        { headers: key ? { 'X-API-Key': key } : {} });
+  const doc = await r.json();
+  if (!r.ok) throw new Error(`recording of motion ${config.live}: ${doc.detail || r.status}`);
+  live.frames = doc.frames.length;
+  const proto = location.protocol === 'https:' ? 'wss' : 'ws';
+  const q = new URLSearchParams({ skeleton: config.skeleton, format: doc.format, filter: config.filter || 'one-euro' });
+  const ws = new WebSocket(`${proto}://${location.host}/v1/live?${q}`);
+  const sent = new Map();
+  const pct = (a, p) => { const s = [...a].sort((x, y) => x - y); return s.length ? s[Math.min(s.length - 1, Math.floor(p / 100 * s.length))] : NaN; };
+  const show = () => {
+    const lat = live.latencyMs == null ? '–' : live.latencyMs.toFixed(1);
+    label.textContent = `live: frame ${live.posed + live.skipped}/${live.frames}, latency ${lat} ms` +
+      (live.latencies.length ? ` (p50 ${pct(live.latencies, 50).toFixed(1)}, p99 ${pct(live.latencies, 99).toFixed(1)})` : '') +
+      (live.skipped ? `, ${live.skipped} skipped` : '') + (live.done ? ' — done' : '');
+  };
+  ws.onopen = () => {
+    ws.send(JSON.stringify(key ? { ...doc.start, key } : doc.start));
+    const t0 = performance.now(), first = doc.frames.length ? doc.frames[0].t : 0;
+    let i = 0;
+    const tick = () => {
+      while (i < doc.frames.length && t0 + (doc.frames[i].t - first) * 1000 <= performance.now()) {
+        sent.set(i, performance.now());
+        ws.send(JSON.stringify(doc.frames[i]));
+        i += 1;
+        live.sent = i;
+      }
+      if (i < doc.frames.length) setTimeout(tick, Math.max(0, t0 + (doc.frames[i].t - first) * 1000 - performance.now()));
+      else ws.send(JSON.stringify({ type: 'end' }));
+    };
+    tick();
+  };
+  ws.onmessage = (e) => {
+    const m = JSON.parse(e.data);
+    if (m.type === 'pose') {
+      for (const [name, qv] of Object.entries(m.rotations)) {
+        const b = byName.get(name);
+        if (b) b.quaternion.set(qv[0], qv[1], qv[2], qv[3]);
+      }
+      if (rootBone) rootBone.position.set(m.root[0], m.root[1], m.root[2]);
+      if (m.tracked && !live.framed) {  // face the performer, not the rest pose
+        live.framed = true;
+        model.updateMatrixWorld(true);
+        frameCamera(model, bones);
+        if (rootBone) lastRoot = rootBone.getWorldPosition(new THREE.Vector3());
+      }
+      live.posed += 1;
+      live.skipped += (m.skipped || []).length;
+      live.latencyMs = performance.now() - sent.get(m.frame);
+      live.latencies.push(live.latencyMs);
+      show();
+    } else if (m.type === 'end') {
+      live.done = true; live.session = m.session; live.links = m.links;
+      show();
+    } else if (m.type === 'error') {
+      fail(`live: ${m.detail}`);
+    }
+  };
+  ws.onclose = (e) => { if (!live.done && !state.error) fail(`live stream closed (${e.code}) ${e.reason}`); };
+  show();
+}
