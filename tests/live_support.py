@@ -101,9 +101,11 @@ def generated_target_bvh() -> str:
 
 
 def generated_take(fmt: str = "kinect-v2-csv", frames: int = 90, fps: float = 30.0,
-                   seed: int = 0) -> tuple[dict, list[dict]]:
+                   seed: int = 0, drift: float = 0.3, noise: float = 0.003
+                   ) -> tuple[dict, list[dict]]:
     """(start message, frame messages): a generated body standing, waving its right arm and
-    bending its left knee, with sensor noise, in the format's own units and axes."""
+    bending its left knee, drifting sideways at ``drift`` m/s, with sensor noise (``noise``
+    metres), in the format's own units and axes."""
     from armature.live import layout_for
     from armature.live.layouts import UNIT_SCALE
     from armature.live.selftest import standing_frame
@@ -133,7 +135,7 @@ def generated_take(fmt: str = "kinect-v2-csv", frames: int = 90, fps: float = 30
         for n in ("LeftAnkle", "LeftFoot"):
             if n in idx:
                 pos[idx[n]] = pos[kn] + rotk @ (pos[idx[n]] - pos[kn])
-        pos = pos + rng.normal(0, 0.003, pos.shape) + [0.3 * t, 0.0, 2.0]
+        pos = pos + rng.normal(0, noise, pos.shape) + [drift * t, 0.0, 2.0]
         sensor = pos @ lay.rotation / UNIT_SCALE[lay.units]
         out.append({"type": "frame", "t": round(t, 6), "positions": np.round(sensor, 6).tolist(),
                     "confidence": [2] * len(pos)})
