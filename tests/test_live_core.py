@@ -11,7 +11,7 @@ import pytest
 from armature.bvh import parse_bvh
 from armature.kinect import read_recording
 from armature.kinect.writers import write_recording
-from armature.live import LiveInputError, LiveTake, layout_for
+from armature.live import LiveInputError, LiveTake, compiled, layout_for
 from armature.live.filter import OnlineOneEuro
 from armature.live.lengths import RunningBoneLengths
 from armature.live.replay import replay_messages
@@ -19,6 +19,7 @@ from armature.motion import convert_recording
 from armature.motion.filters import OneEuroParams, one_euro
 from armature.motion.rig import bone_lengths
 from armature.retarget import align
+from armature.retarget.rotations import matrix_to_quat
 from tests.live_support import generated_take, generated_target_bvh
 
 
@@ -94,6 +95,20 @@ def test_solvers_agree_with_the_offline_retarget_and_each_other(target):
         assert np.allclose(G_np, G_off, atol=1e-9)
         Gs_c, G_c = poser.solver.solve(tr, w)
         assert np.allclose(Gs_c, Gs, atol=1e-9) and np.allclose(G_c, G_np, atol=1e-9)
+        # the torso straightening, forward kinematics and local quaternions, compiled
+        path, turn, neck_s = poser.torso
+        G_ref = G_off[None].copy()
+        align.straighten_torso(G_ref, target, poser.hips_t, poser.neck_t, tr[None],
+                               poser.hips_s, neck_s, poser.A)
+        u = poser.A @ (tr[neck_s] - tr[poser.hips_s])
+        compiled.straighten(G_c, poser.offsets_t, path, turn, u / np.linalg.norm(u))
+        assert np.allclose(G_c, G_ref[0], atol=1e-9)
+        P, q = compiled.fk_and_locals(G_c, poser.parents_arr, poser.offsets_t, poser.root)
+        par = target.parents
+        local = np.where((par < 0)[:, None, None], G_c,
+                         np.einsum("nki,nkj->nij", G_c[np.maximum(par, 0)], G_c))
+        assert np.allclose(q, matrix_to_quat(local), atol=1e-9)
+        assert np.allclose(P, poser._fk(G_c), atol=1e-9)
 
 
 def test_poses_before_a_body_are_the_rest_pose(target):

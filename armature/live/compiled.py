@@ -236,3 +236,77 @@ def solve_target(pos_s, rot_s, A, kind, parent, driver, post, kptr, krest, kfrom
                 delta = _min_rotation(cur[best - lo], want[best - lo])
         G[j] = delta @ g0
     return G
+
+
+@_jit
+def straighten(G, offsets, path, turn, u):
+    """armature.retarget.align.straighten_torso for one frame, in place on G (J, 3, 3):
+    ``path`` is hips, spine…, neck; ``turn`` the joints turned; ``u`` the unit source
+    hips → neck direction in the target's world."""
+    n = path.shape[0]
+    s = G[path[0]] @ offsets[path[1]]
+    v = np.zeros(3)
+    w = np.zeros(3)
+    for i in range(1, n - 1):
+        j, c = path[i], path[i + 1]
+        b = G[j] @ offsets[c]
+        inside = False
+        for t in turn:
+            if t == j:
+                inside = True
+        if inside:
+            v += b
+        else:
+            w += b
+    r2 = _dot(v, v)
+    if not r2 > 0:
+        return
+    q = s + w
+    uq = _dot(u, q)
+    t = uq + math.sqrt(max(uq * uq - _dot(q, q) + r2, 0.0))
+    rc = _min_rotation(_unit(v, 1e-12), _unit(t * u - q, 1e-12))
+    for j in turn:
+        G[j] = rc @ G[j]
+
+
+@_jit
+def _quat(m):
+    """armature.retarget.rotations.matrix_to_quat for one matrix."""
+    sq = np.array([1 + m[0, 0] - m[1, 1] - m[2, 2], 1 - m[0, 0] + m[1, 1] - m[2, 2],
+                   1 - m[0, 0] - m[1, 1] + m[2, 2], 1 + m[0, 0] + m[1, 1] + m[2, 2]])
+    k = int(np.argmax(sq))
+    big = 0.5 * math.sqrt(max(sq[k], 1e-300))
+    inv = 0.25 / big
+    sx, sy, sz = (m[2, 1] - m[1, 2]) * inv, (m[0, 2] - m[2, 0]) * inv, (m[1, 0] - m[0, 1]) * inv
+    pxy, pxz, pyz = (m[0, 1] + m[1, 0]) * inv, (m[0, 2] + m[2, 0]) * inv, (m[1, 2] + m[2, 1]) * inv
+    if k == 0:
+        q = np.array([big, pxy, pxz, sx])
+    elif k == 1:
+        q = np.array([pxy, big, pyz, sy])
+    elif k == 2:
+        q = np.array([pxz, pyz, big, sz])
+    else:
+        q = np.array([sx, sy, sz, big])
+    q /= math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    if q[3] < 0:
+        q = -q
+    return q
+
+
+@_jit
+def fk_and_locals(G, parents, offsets, root):
+    """(positions (J, 3) with ``root`` at the origin and other roots at their OFFSET,
+    local rotations as quaternions (J, 4) x y z w) of a skeleton posed by globals G."""
+    J = G.shape[0]
+    P = np.zeros((J, 3))
+    Q = np.empty((J, 4))
+    for j in range(J):
+        p = parents[j]
+        if p >= 0:
+            P[j] = P[p] + G[p] @ offsets[j]
+            Q[j] = _quat(G[p].T @ G[j])
+        else:
+            if j != root:
+                P[j] = offsets[j]
+            Q[j] = _quat(G[j])
+    return P, Q

@@ -32,7 +32,6 @@ from armature.retarget import align, axes
 from armature.retarget import feet as footlock
 from armature.retarget.mapping import map_joints
 from armature.retarget.names import SIDES
-from armature.retarget.rotations import matrix_to_quat
 
 from .kernel import CompiledSolver, SourceSolver, TargetSolver
 
@@ -131,10 +130,32 @@ class LivePoser:
         self.feet_t = [j for s in SIDES if (a := roles_t.get(s + "Ankle")) is not None
                        for j in _subtree(target, a)]
         self.prev_q: np.ndarray | None = None
+        self.parents_arr = np.asarray(target.parents, dtype=np.int64)
+        self.offsets_t = np.ascontiguousarray(target.offsets, dtype=float)
+        self.torso = self._torso_path()
         self.lift = None
         self.contacts: dict[str, dict] = {}
         self.prev_ankle: dict[str, np.ndarray] = {}
         self.floor_s = None
+
+    def _torso_path(self):
+        """(path hips…neck, joints turned, source neck) for the torso straightening, the
+        joints :func:`armature.retarget.align.straighten_torso` picks; None when it would
+        do nothing."""
+        if self.neck_t is None:
+            return None
+        path = [self.neck_t]
+        while path[-1] != self.hips_t:
+            p = int(self.target.parents[path[-1]])
+            if p < 0:
+                return None
+            path.append(p)
+        path = path[::-1]
+        if len(path) < 3:
+            return None
+        turn = path[1:-2] if len(path) >= 4 else path[1:-1]
+        return (np.array(path, dtype=np.int64), np.array(turn, dtype=np.int64),
+                self.pair[self.neck_t])
 
     @staticmethod
     def _leg(pos: np.ndarray, roles: dict[str, int]) -> float | None:
@@ -165,16 +186,20 @@ class LivePoser:
         """(root position (3,), local rotations (Jt, 4) x y z w, global positions (Jt, 3))
         of the target for one frame: track (J, 3) metres and weight (J,) in layout order,
         every joint of the rig known (held when untracked)."""
+        from . import compiled
+
         rig = self.rig
         tr = track[rig.source]
         Gs, G = self.solver.solve(tr, weight[rig.source])
-        tr = tr[None]
-        if self.neck_t is not None:
-            align.straighten_torso(G[None], self.target, self.hips_t, self.neck_t, tr,
-                                   self.hips_s, self.pair[self.neck_t], self.A)
-        P0 = self._fk(G)
+        if self.torso is not None:
+            path, turn, neck_s = self.torso
+            u = self.A @ (tr[neck_s] - tr[self.hips_s])
+            n = np.linalg.norm(u)
+            if n > 1e-12:
+                compiled.straighten(G, self.offsets_t, path, turn, u / n)
+        P0, q = compiled.fk_and_locals(G, self.parents_arr, self.offsets_t, self.root)
         scale = self.scale(lengths)
-        want = scale * (self.A @ tr[0, self.hips_s])
+        want = scale * (self.A @ tr[self.hips_s])
         root_pos = want - (P0[self.hips_t] - P0[self.root])
         if self.lift is None:  # first pose: stand its feet on the target's rest floor
             self.lift = 0.0
@@ -185,11 +210,9 @@ class LivePoser:
         root_pos = root_pos + self.up_t * self.lift
         P = P0 + root_pos
         if self.feet == "lock":
-            G, P = self._lock_feet(G, P, root_pos, tr[0], lengths, scale)
-        par = self.target.parents
-        local = np.where((par < 0)[:, None, None], G,
-                         np.einsum("nki,nkj->nij", G[np.maximum(par, 0)], G))  # Pᵀ G
-        q = matrix_to_quat(local)
+            G, P, changed = self._lock_feet(G, P, root_pos, tr, lengths, scale)
+            if changed:
+                q = compiled.fk_and_locals(G, self.parents_arr, self.offsets_t, self.root)[1]
         if self.prev_q is not None:  # same hemisphere as the previous pose
             q = np.where((np.sum(q * self.prev_q, axis=-1) < 0)[:, None], -q, q)
         self.prev_q = q
@@ -198,7 +221,7 @@ class LivePoser:
     def _lock_feet(self, G, P, root_pos, tr, lengths, scale):
         leg_s = self.leg_t / scale if self.leg_t else None
         if not leg_s:
-            return G, P
+            return G, P, False
         changed = False
         for s in SIDES:
             chain = [self.roles_t.get(s + r) for r in ("UpperLeg", "LowerLeg", "Ankle")]
@@ -233,7 +256,7 @@ class LivePoser:
             changed = True
         if changed:
             P = self._fk(G) + root_pos
-        return G, P
+        return G, P, changed
 
     def rest_pose(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         return rest_pose(self.target)
