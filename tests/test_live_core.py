@@ -207,3 +207,37 @@ def test_feet_lock_holds_the_planted_foot(target):
     drift_locked = np.ptp(runs["lock"][10:, 0])
     assert drift_free > 5.0  # cm: the body moves ~15 cm in 2 s
     assert drift_locked < 0.2 * drift_free
+
+
+def test_rig_rebuilt_from_the_take_so_far_matches_the_offline_rig(shared_data):
+    """Kinect v1 hangs head and shoulders from one joint whose distances vary: offline
+    inserts girdle joints, decided over the take. Live starts from the first frame's rig
+    and rebuilds it from the frames so far (REBUILD_AT); by then it is the offline one."""
+    from armature.bvh import forward_kinematics
+    from armature.retarget import retarget
+
+    path = shared_data / "kinect/v1_utkinect/joints_s01_e01.txt"
+    target = parse_bvh(generated_target_bvh()).skeleton
+    doc = replay_messages(path)
+    take = LiveTake(target, layout_for(doc["format"]), filter="none")
+    poses = []
+    for i, f in enumerate(doc["frames"]):
+        take.push(f["t"], f["positions"], f["confidence"])
+        poses.append(take.pose_message(i))
+    offline, _ = convert_recording(read_recording(path), filter="none")
+    assert take.poser.rig.names == offline.skeleton.names
+    assert "ShoulderGirdle" in offline.skeleton.names
+    out, _ = retarget(target, offline)
+    P_off, _ = forward_kinematics(out)
+    slot = np.array(take.slots)
+    late = slot[300:]
+    P_live = np.array([[p["positions"][n] for n in target.names] for p in poses[300:]])
+    P_ref = P_off[late]
+    worst = 0.0
+    for j, p in enumerate(target.parents.tolist()):
+        if p < 0:
+            continue
+        a, b = P_ref[:, j] - P_ref[:, p], P_live[:, j] - P_live[:, p]
+        cos = np.sum(a * b, -1) / np.linalg.norm(a, axis=-1) / np.linalg.norm(b, axis=-1)
+        worst = max(worst, float(np.percentile(np.degrees(np.arccos(np.clip(cos, -1, 1))), 95)))
+    assert worst < 2.0, worst

@@ -74,13 +74,17 @@ class LivePoser:
     """
 
     def __init__(self, target: Skeleton, names: list[str], parents: np.ndarray,
-                 first: np.ndarray, conf0: np.ndarray, fps: float, feet: str = "none"):
+                 track: np.ndarray, conf: np.ndarray, fps: float, feet: str = "none",
+                 samples: np.ndarray | None = None):
         self.target, self.fps, self.feet = target, float(fps), feet
-        known = np.all(np.isfinite(first), axis=-1) & (conf0 > 0)
-        track = np.where(known[:, None], first, np.nan)[None]
-        weight = np.where(conf0 == 2, 1.0, 0.5)[None]
-        rig, _, _ = build_rig(list(names), np.asarray(parents), track, conf0[None], track,
-                              weight)
+        track = np.asarray(track, dtype=float)
+        if track.ndim == 2:  # one frame
+            track, conf = track[None], np.asarray(conf)[None]
+        # track: positions with untracked joints held (NaN before a joint is first seen:
+        # build_rig leaves out a joint not known in every frame); samples: the raw ones
+        weight = np.where(conf == 2, 1.0, np.where(conf == 1, 0.5, 0.1))
+        samples = track if samples is None else samples
+        rig, _, _ = build_rig(list(names), np.asarray(parents), samples, conf, track, weight)
         self.rig = rig
         J = len(rig.names)
         src = Skeleton(rig.names, rig.parents, rig.offsets,
@@ -100,7 +104,10 @@ class LivePoser:
         self.pair, self.roles_t, self.roles_s = pair, roles_t, roles_s
         self.rest_t = _rest(target)
         rest_s = _rest(src)
-        tr0 = track[:, rig.source]
+        # joints the rig inserted: a girdle sits midway between its left/right pair, a
+        # zero-length joint on its parent (build_rig's own track columns for them)
+        self.girdle_kids = [(g, *rig.children(g)[:2]) for g in sorted(rig.girdles)]
+        tr0 = np.stack([self.rig_track(f) for f in track[-300:]])
         try:
             up_t, right_t = axes.body_axes(self.rest_t, roles_t)
             up_s = axes.motion_up(tr0, rest_s, roles_s)
@@ -137,6 +144,13 @@ class LivePoser:
         self.contacts: dict[str, dict] = {}
         self.prev_ankle: dict[str, np.ndarray] = {}
         self.floor_s = None
+
+    def rig_track(self, track: np.ndarray) -> np.ndarray:
+        """Positions (J_rig, 3) of the rig's joints from the stream's (J, 3)."""
+        tr = track[self.rig.source]
+        for g, a, b in self.girdle_kids:
+            tr[g] = 0.5 * (tr[a] + tr[b])
+        return tr
 
     def _torso_path(self):
         """(path hips…neck, joints turned, source neck) for the torso straightening, the
@@ -188,9 +202,11 @@ class LivePoser:
         every joint of the rig known (held when untracked)."""
         from . import compiled
 
-        rig = self.rig
-        tr = track[rig.source]
-        Gs, G = self.solver.solve(tr, weight[rig.source])
+        tr = self.rig_track(track)
+        w = weight[self.rig.source]
+        for g, a, b in self.girdle_kids:
+            w[g] = min(w[a], w[b])
+        Gs, G = self.solver.solve(tr, w)
         if self.torso is not None:
             path, turn, neck_s = self.torso
             u = self.A @ (tr[neck_s] - tr[self.hips_s])

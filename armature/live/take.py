@@ -30,6 +30,9 @@ from .poser import LivePoser, rest_pose
 
 #: Frames one take may hold (2 h at 30 fps); beyond it the stream is refused.
 MAX_FRAMES = 216_000
+#: Frame counts after which the poser is rebuilt from all frames so far (0.5, 2, 10, 30 s at
+#: 30 fps); the rig is first built from the first frame that shows the body.
+REBUILD_AT = (15, 60, 300, 900)
 #: Longest sensor gap (s) bridged by interpolating the grid frames in it (as offline);
 #: after a longer one the filter restarts from the new frame.
 MAX_BRIDGE_S = 0.5
@@ -69,7 +72,9 @@ class LiveTake:
         self.lengths: RunningBoneLengths | None = None
         self.poser: LivePoser | None = None
         self.slot = -1
-        self.slots: list[int] = []  # grid frame of each frame received (the saved BVH's)
+        self.slots: list[int] = []
+        self.track_hist: list[np.ndarray] = []  # filtered frames, up to REBUILD_AT[-1]
+        self.built_at = 0  # grid frame of each frame received (the saved BVH's)
         self.t0: float | None = None
 
     @property
@@ -160,33 +165,59 @@ class LiveTake:
         seen = np.all(np.isfinite(self.held), axis=1)
         x = np.where(seen[:, None], self.held, 0.0)
         self.filtered = np.where(seen[:, None], self.filter(x, steps), np.nan)
+        if len(self.track_hist) < REBUILD_AT[-1]:
+            self.track_hist.append(self.filtered)
         if self.lengths is None:
             self.lengths = RunningBoneLengths(self.layout.parents)
         self.lengths.add(pos, conf)
         return len(self.times) - 1
 
     # -- pose out ----------------------------------------------------------------------
-    def poser_inputs(self) -> tuple[np.ndarray, np.ndarray] | None:
-        """(positions, confidence) copies to build the poser from, once a body is seen
-        (the root and at least 8 joints known) and while there is no poser yet."""
-        if self.poser is not None or self.filtered is None:
+    def poser_inputs(self) -> tuple | None:
+        """What to build the poser from, when one is due, else None: at the first frame that
+        shows a body (the root and at least 8 joints known), then again after
+        :data:`REBUILD_AT` frames, from all frames so far (the rig's rest layout and its
+        inserted joints are statistics over the take, as offline; a longer window gives
+        the offline ones). Copies: building may run in a thread while frames arrive."""
+        if self.filtered is None:
             return None
-        known = np.isfinite(self.held).all(axis=1)
-        if not known[0] or np.count_nonzero(known) < 8:
+        if self.poser is None:
+            known = np.isfinite(self.held).all(axis=1)
+            if not known[0] or np.count_nonzero(known) < 8:
+                return None
+            return (self.held.copy(), np.where(known, np.maximum(self.held_conf, 1), 0), None)
+        due = [n for n in REBUILD_AT if n <= self.num_frames and n > self.built_at]
+        if not due:
             return None
-        return self.held.copy(), np.where(known, np.maximum(self.held_conf, 1), 0)
+        self.built_at = due[-1]
+        track = np.array(self.track_hist)
+        conf = np.array(self.conf[:len(track)])
+        raw = np.array(self.raw[:len(track)])
+        for j in range(track.shape[1]):  # joints seen late: their first position before
+            ok = np.flatnonzero(np.isfinite(track[:, j]).all(axis=1))
+            if len(ok) and ok[0] > 0:
+                track[:ok[0], j] = track[ok[0], j]
+        return track, conf, raw
 
-    def make_poser(self, inputs: tuple[np.ndarray, np.ndarray]) -> LivePoser | None:
+    def make_poser(self, inputs: tuple) -> LivePoser | None:
         """The poser from :meth:`poser_inputs` (tens of ms: callers may run it in a thread;
         it reads nothing :meth:`push` changes). None while the body cannot be mapped yet;
         ArmatureError when that lasted 5 s."""
+        track, conf, raw = inputs
         try:
-            return LivePoser(self.target, self.layout.names, self.layout.parents, inputs[0],
-                             inputs[1], self.fps, self.feet)
+            poser = LivePoser(self.target, self.layout.names, self.layout.parents, track,
+                              conf, self.fps, self.feet, samples=raw)
         except ArmatureError:
+            if self.poser is not None:  # keep the one we have
+                return self.poser
             if self.num_frames > 5 * self.fps:  # no usable body for 5 s: give up
                 raise
             return None
+        old = self.poser
+        if old is not None:  # the same character: keep its floor, hemispheres, contacts
+            poser.lift, poser.prev_q = old.lift, old.prev_q
+            poser.floor_s, poser.contacts, poser.prev_ankle = old.floor_s, old.contacts, old.prev_ankle
+        return poser
 
     def pose(self) -> dict:
         """The newest frame's pose on the target: ``{"root", "rotations", "positions",
@@ -194,7 +225,7 @@ class LiveTake:
         is seen: the target's rest pose, ``tracked`` false."""
         inputs = self.poser_inputs()
         if inputs is not None:
-            self.poser = self.make_poser(inputs)
+            self.poser = self.make_poser(inputs) or self.poser
         if self.poser is None:
             root, q, p = rest_pose(self.target)
             return {"root": root, "rotations": q, "positions": p, "tracked": False}

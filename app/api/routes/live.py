@@ -183,19 +183,35 @@ async def _session(ws: WebSocket, skeleton_id: str, fmt: str, filter_name: str, 
 
     arrived: dict[int, float] = {}
     wake = asyncio.Event()
-    state = {"newest": -1, "posed": -1, "done": False, "skipped": 0, "error": None}
+    state = {"newest": -1, "posed": -1, "done": False, "skipped": 0, "error": None,
+             "building": False}
+
+    rebuilds: list[asyncio.Task] = []
+
+    async def rebuild(inputs):
+        try:
+            take.poser = await run_in_threadpool(take.make_poser, inputs)
+        except ArmatureError:
+            pass  # keep the current one
+        finally:
+            state["building"] = False
 
     async def poser():
         while True:
             await wake.wait()
             wake.clear()
-            if take.poser is None and (inputs := take.poser_inputs()) is not None:
-                # tens of ms of setup: off the loop, so the other streams keep their pace
-                try:
-                    take.poser = await run_in_threadpool(take.make_poser, inputs)
-                except ArmatureError as e:
-                    state["error"] = str(e)
-                    return
+            if not state["building"] and (inputs := take.poser_inputs()) is not None:
+                # tens of ms of setup, off the loop so the other streams keep their pace; a
+                # rebuild runs beside the poses (the current rig keeps posing meanwhile)
+                if take.poser is None:
+                    try:
+                        take.poser = await run_in_threadpool(take.make_poser, inputs)
+                    except ArmatureError as e:
+                        state["error"] = str(e)
+                        return
+                else:
+                    state["building"] = True
+                    rebuilds.append(asyncio.create_task(rebuild(inputs)))
             n = state["newest"]
             if n > state["posed"]:
                 skipped = list(range(state["posed"] + 1, n))
@@ -246,6 +262,9 @@ async def _session(ws: WebSocket, skeleton_id: str, fmt: str, filter_name: str, 
     finally:
         if not task.done():
             task.cancel()
+        for r in rebuilds:
+            if not r.done():
+                r.cancel()
     if take.num_frames == 0:
         raise Refused("the take has no frames")
     sid = str(uuid.uuid4())
