@@ -117,20 +117,22 @@ def test_viewer_replays_a_recording_live_and_poses_the_character(shared_data, tm
     assert (img > 140).mean() > 0.03, "the character is on screen"
 
 
-def test_live_view_needs_a_skeleton_and_no_motion():
+def test_live_view_poses_a_skeleton_rig_and_is_ignored_without_one():
     from fastapi.testclient import TestClient
 
     from tests.test_viewer import make_app
 
+    def config(r):
+        return json.loads(r.text.split('id="armature-config">')[1].split("</script>")[0])
+
     with TestClient(make_app()) as c:
-        assert c.get("/v1/view?live=abc").status_code == 422
-        assert c.get("/v1/view?skeleton=s1&motion=m1&live=abc").status_code == 422
-        r = c.get("/v1/view?skeleton=s1&live=m-2")
-        if r.status_code == 200:  # three.js installed
-            cfg = r.text.split('id="armature-config">')[1].split("</script>")[0]
-            assert json.loads(cfg)["live"] == "m-2"
-        else:
-            assert r.status_code == 503
+        r = c.get("/v1/view?skeleton=s1&motion=m1&live=m-2")
+        if r.status_code == 503:  # three.js not installed
+            return
+        cfg = config(r)
+        assert cfg["live"] == "m-2" and cfg["src"] == "/v1/skeletons/s1/rigged.glb"
+        assert config(c.get("/v1/view?live=abc"))["live"] is None
+        assert config(c.get("/v1/view?skeleton=s1&src=/x.glb&live=abc"))["live"] is None
 
 
 @pytest.mark.parametrize("bad", ["x y", "a" * 65])

@@ -125,13 +125,14 @@ def view(
     autoplay: bool = Query(True, description="start playing the animation"),
     live: str | None = Query(None, pattern=ID_PATTERN,
                              description="motion job id: replay its recording through "
-                                         "WS /v1/live at its own rate, animating the skeleton "
-                                         "(needs skeleton; docs/live.md)"),
+                                         "WS /v1/live at its own rate, posing the skeleton's "
+                                         "rig (with skeleton, instead of motion; ignored "
+                                         "without skeleton or with src; docs/live.md)"),
     filter: Literal["one-euro", "none"] = Query("one-euro", description="live: the filter"),
 ) -> HTMLResponse:
-    if live is not None and (skeleton is None or motion is not None or src is not None):
-        raise ProblemError(422, "live needs skeleton (and neither motion nor src)")
-    url = glb_url(skeleton, motion, src)
+    if live is not None and (skeleton is None or src is not None):
+        live = None  # as src wins over skeleton, live needs a skeleton's rig to pose
+    url = glb_url(skeleton, None if live else motion, src)
     if three_dir() is None:
         raise ProblemError(503, "three.js is not installed on this server (run `make node-deps`)")
     importmap = {"imports": {"three": "/v1/view/vendor/three/build/three.module.js",
