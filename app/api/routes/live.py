@@ -70,9 +70,15 @@ def _warm_kernel() -> None:
     """Load (compile on a cold cache) the compiled live solve, off the event loop."""
     global _kernel_ready
     if not _kernel_ready:
+        import sys
+
         from armature.live.selftest import warm
 
         warm()
+        # A rig rebuild or a take's final conversion runs in the threadpool for tens of ms
+        # of Python; with CPython's default 5 ms GIL switch interval every frame arriving
+        # meanwhile waits up to 5 ms for the event loop. 1 ms keeps live poses prompt.
+        sys.setswitchinterval(min(sys.getswitchinterval(), 0.001))
         _kernel_ready = True
 
 
