@@ -69,7 +69,8 @@ async def stream(ws_url: str, start: dict, frames: list[dict], fps: float, delay
 
     await asyncio.sleep(delay)
     sent: dict[int, float] = {}
-    rtt, server, skipped = [], [], []
+    rtt, server, skipped, at = [], [], [], []
+    t_first = [time.perf_counter()]
     async with connect(ws_url, max_size=2**22) as ws:
         await ws.send(json.dumps(start))
 
@@ -78,6 +79,7 @@ async def stream(ws_url: str, start: dict, frames: list[dict], fps: float, delay
                 msg = json.loads(raw)
                 if msg["type"] == "pose":
                     rtt.append(time.perf_counter() - sent[msg["frame"]])
+                    at.append(sent[msg["frame"]] - t_first[0])
                     server.append(msg["server_ms"] / 1000.0)
                     skipped.extend(msg.get("skipped", []))
                 elif msg["type"] == "end":
@@ -88,7 +90,7 @@ async def stream(ws_url: str, start: dict, frames: list[dict], fps: float, delay
                     return
 
         task = asyncio.create_task(reader())
-        t0 = time.perf_counter()
+        t0 = t_first[0] = time.perf_counter()
         for i, f in enumerate(frames):
             due = t0 + f["t"] - frames[0]["t"]
             wait = due - time.perf_counter()
@@ -98,7 +100,7 @@ async def stream(ws_url: str, start: dict, frames: list[dict], fps: float, delay
             await ws.send(json.dumps(f))
         await ws.send(json.dumps({"type": "end"}))
         await asyncio.wait_for(task, 120)
-    res.update(sent=len(frames), rtt=rtt, server=server, skipped=skipped,
+    res.update(sent=len(frames), rtt=rtt, server=server, skipped=skipped, at=at,
                late=max(0.0, time.perf_counter() - t0 - (frames[-1]["t"] - frames[0]["t"])))
 
 
@@ -165,6 +167,12 @@ def main() -> int:
           f"max {q(rtt, 100):.2f}")
     print(f"server ms:     p50 {q(server, 50):.2f}  p95 {q(server, 95):.2f}  "
           f"p99 {q(server, 99):.2f}  max {q(server, 100):.2f}")
+    steady = [x for r in res for x, a in zip(r.get("rtt", []), r.get("at", []), strict=True)
+              if a >= 2.0]
+    steady_s = [x for r in res for x, a in zip(r.get("server", []), r.get("at", []), strict=True)
+                if a >= 2.0]
+    print(f"after the first 2 s: round trip p99 {q(steady, 99):.2f} ms, server p99 "
+          f"{q(steady_s, 99):.2f} ms ({len(steady)} poses)")
     print(f"load average before {load0[0]:.2f}, after {load1[0]:.2f} (1 min; {os.cpu_count()} CPUs)")
     if errors:
         print("errors:", errors[:3])
