@@ -161,18 +161,16 @@ def test_joint_subsets_in_any_order_units_and_errors(target):
 
 
 @pytest.mark.parametrize("fmt", ["kinect-v2-csv", "azure-json", "ntu-skeleton",
-                                 "kinect-v1-text", "generic-json"])
+                                 "kinect-v1-text", "generic-json", "msr-action3d"])
 def test_streamed_frames_read_as_the_file_reader_reads_them(tmp_path, target, fmt):
     """A generated take written in ``fmt``, replayed as messages and streamed, is recorded
     exactly as ``read_recording`` reads the file, and saved as ``convert_recording``
     converts it."""
-    src_fmt = "kinect-v2-csv" if fmt == "generic-json" else fmt
-    if fmt == "kinect-v1-text":
-        src_fmt = "kinect-v1-text"
+    src_fmt = {"generic-json": "kinect-v2-csv", "msr-action3d": "kinect-v1-text"}.get(fmt, fmt)
     _, frames = generated_take(src_fmt, frames=40, seed=11)
     seed = LiveTake(target, layout_for(src_fmt))
     _feed(seed, frames)
-    path = tmp_path / f"take.{ {'azure-json': 'json', 'generic-json': 'json', 'ntu-skeleton': 'skeleton', 'kinect-v1-text': 'txt'}.get(fmt, 'csv') }"
+    path = tmp_path / f"take.{ {'azure-json': 'json', 'generic-json': 'json', 'ntu-skeleton': 'skeleton', 'kinect-v1-text': 'txt', 'msr-action3d': 'txt'}.get(fmt, 'csv') }"
     write_recording(seed.recording(), path, fmt)
     doc = replay_messages(path)
     assert doc["format"] == fmt
