@@ -90,6 +90,7 @@ async def stream(ws_url: str, start: dict, frames: list[dict], fps: float, delay
                     return
 
         task = asyncio.create_task(reader())
+        encoded = [json.dumps(f) for f in frames]  # the client's own cost kept out of the loop
         t0 = t_first[0] = time.perf_counter()
         for i, f in enumerate(frames):
             due = t0 + f["t"] - frames[0]["t"]
@@ -97,7 +98,7 @@ async def stream(ws_url: str, start: dict, frames: list[dict], fps: float, delay
             if wait > 0:
                 await asyncio.sleep(wait)
             sent[i] = time.perf_counter()
-            await ws.send(json.dumps(f))
+            await ws.send(encoded[i])
         await ws.send(json.dumps({"type": "end"}))
         await asyncio.wait_for(task, 120)
     res.update(sent=len(frames), rtt=rtt, server=server, skipped=skipped, at=at,
