@@ -38,6 +38,15 @@ REBUILD_AT = (15, 60, 300, 900)
 MAX_BRIDGE_S = 0.5
 
 
+def build_poser(target, names, parents, track, conf, fps, feet, raw
+                ) -> tuple[LivePoser | None, ArmatureError | None]:
+    """(poser, None), or (None, the error) when the body cannot be mapped (yet)."""
+    try:
+        return LivePoser(target, names, parents, track, conf, fps, feet, samples=raw), None
+    except ArmatureError as e:
+        return None, e
+
+
 class LiveTake:
     """One body streamed live onto ``target``.
 
@@ -199,25 +208,30 @@ class LiveTake:
                 track[:ok[0], j] = track[ok[0], j]
         return track, conf, raw
 
-    def make_poser(self, inputs: tuple) -> LivePoser | None:
-        """The poser from :meth:`poser_inputs` (tens of ms: callers may run it in a thread;
-        it reads nothing :meth:`push` changes). None while the body cannot be mapped yet;
-        ArmatureError when that lasted 5 s."""
+    def poser_args(self, inputs: tuple) -> tuple:
+        """Arguments of :func:`build_poser` for :meth:`poser_inputs`' result: plain data
+        (picklable: the build may run in another thread or process)."""
         track, conf, raw = inputs
-        try:
-            poser = LivePoser(self.target, self.layout.names, self.layout.parents, track,
-                              conf, self.fps, self.feet, samples=raw)
-        except ArmatureError:
-            if self.poser is not None:  # keep the one we have
-                return self.poser
-            if self.num_frames > 5 * self.fps:  # no usable body for 5 s: give up
-                raise
-            return None
+        return (self.target, self.layout.names, self.layout.parents, track, conf, self.fps,
+                self.feet, raw)
+
+    def adopt(self, poser: LivePoser | None, error: ArmatureError | None = None) -> None:
+        """Take a built poser (or the error its build raised): the current one is kept when
+        the new body could not be mapped; ArmatureError when no body could be for 5 s."""
+        if poser is None:
+            if self.poser is None and self.num_frames > 5 * self.fps:
+                raise error or LiveInputError("no usable body in the stream for 5 s")
+            return
         old = self.poser
         if old is not None:  # the same character: keep its floor, hemispheres, contacts
             poser.lift, poser.prev_q = old.lift, old.prev_q
             poser.floor_s, poser.contacts, poser.prev_ankle = old.floor_s, old.contacts, old.prev_ankle
-        return poser
+        self.poser = poser
+
+    def make_poser(self, inputs: tuple) -> None:
+        """Build and adopt the poser here (tens of ms)."""
+        poser, error = build_poser(*self.poser_args(inputs))
+        self.adopt(poser, error)
 
     def pose(self) -> dict:
         """The newest frame's pose on the target: ``{"root", "rotations", "positions",
@@ -225,7 +239,7 @@ class LiveTake:
         is seen: the target's rest pose, ``tracked`` false."""
         inputs = self.poser_inputs()
         if inputs is not None:
-            self.poser = self.make_poser(inputs) or self.poser
+            self.make_poser(inputs)
         if self.poser is None:
             root, q, p = rest_pose(self.target)
             return {"root": root, "rotations": q, "positions": p, "tracked": False}

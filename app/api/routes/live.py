@@ -15,9 +15,11 @@ others are never queued behind it. The next pose lists the skipped frame numbers
 from __future__ import annotations
 
 import asyncio
+import atexit
 import contextlib
 import json
 import logging
+import threading
 import time
 import uuid
 from datetime import UTC, datetime
@@ -75,11 +77,51 @@ def _warm_kernel() -> None:
         from armature.live.selftest import warm
 
         warm()
+        _builder_pool().submit(warm).result(timeout=300)  # the builder process, warm too
         # A rig rebuild or a take's final conversion runs in the threadpool for tens of ms
         # of Python; with CPython's default 5 ms GIL switch interval every frame arriving
         # meanwhile waits up to 5 ms for the event loop. 1 ms keeps live poses prompt.
         sys.setswitchinterval(min(sys.getswitchinterval(), 0.001))
         _kernel_ready = True
+
+
+_pool = None
+_pool_guard = threading.Lock()
+
+
+def _builder_pool():
+    """One worker process for rig builds: a build is tens of ms of Python, and in a thread
+    it would share the GIL with the event loop (sessions started together rebuild
+    together: hundreds of ms of every stream's poses held back). Spawned, so nothing of
+    the server's threads or sockets is inherited."""
+    global _pool
+    with _pool_guard:
+        if _pool is None:
+            import multiprocessing
+            from concurrent.futures import ProcessPoolExecutor
+
+            _pool = ProcessPoolExecutor(max_workers=1,
+                                        mp_context=multiprocessing.get_context("spawn"))
+            atexit.register(_pool.shutdown, wait=False, cancel_futures=True)
+        return _pool
+
+
+async def _build(args):
+    """:func:`armature.live.take.build_poser` in the builder process (in a thread if that
+    process is not available)."""
+    from concurrent.futures.process import BrokenProcessPool
+
+    from armature.live.take import build_poser
+
+    global _pool
+    try:
+        return await asyncio.get_running_loop().run_in_executor(_builder_pool(), build_poser,
+                                                                *args)
+    except (BrokenProcessPool, OSError, RuntimeError):
+        log.warning("live: rig builder process unavailable; building in a thread")
+        with _pool_guard:
+            _pool = None
+        return await run_in_threadpool(build_poser, *args)
 
 
 def _load_skeleton(ws: WebSocket, skeleton_id: str):
@@ -196,9 +238,9 @@ async def _session(ws: WebSocket, skeleton_id: str, fmt: str, filter_name: str, 
 
     async def rebuild(inputs):
         try:
-            take.poser = await run_in_threadpool(take.make_poser, inputs)
-        except ArmatureError:
-            pass  # keep the current one
+            poser, _ = await _build(take.poser_args(inputs))
+            if poser is not None:  # else keep the current one
+                take.adopt(poser)
         finally:
             state["building"] = False
 
@@ -211,7 +253,7 @@ async def _session(ws: WebSocket, skeleton_id: str, fmt: str, filter_name: str, 
                 # rebuild runs beside the poses (the current rig keeps posing meanwhile)
                 if take.poser is None:
                     try:
-                        take.poser = await run_in_threadpool(take.make_poser, inputs)
+                        take.adopt(*await _build(take.poser_args(inputs)))
                     except ArmatureError as e:
                         state["error"] = str(e)
                         return
