@@ -278,20 +278,34 @@ class LiveTake:
                          np.zeros(F), np.arange(F), self.layout.format, "live stream",
                          self.fps, list(self.layout.sensor_names))
 
+    def finish_args(self) -> tuple:
+        """Arguments of :func:`finish_recording` (plain data: it may run in another
+        process)."""
+        if self.num_frames == 0:
+            raise LiveInputError("the take has no frames")
+        lengths = self.lengths.lengths() if self.lengths is not None else None
+        live = None if lengths is None else {
+            n: round(float(v), 4) for n, v in zip(self.layout.names, lengths, strict=True) if v > 0}
+        return (self.target, self.recording(), self.filter_name, self.fps, self.params,
+                self.feet, live)
+
     def finish(self) -> tuple[Motion, dict, Motion, dict]:
         """(motion, report, retargeted motion, retarget report) from the whole take, by the
         offline pipeline; ArmatureError when the take has no usable body."""
-        from armature.motion import convert_recording
-        from armature.retarget import retarget
+        return finish_recording(*self.finish_args())
 
-        if self.num_frames == 0:
-            raise LiveInputError("the take has no frames")
-        motion, report = convert_recording(self.recording(), filter=self.filter_name,
-                                           fps=self.fps, one_euro_params=self.params,
-                                           source="live stream")
-        out, rt_report = retarget(self.target, motion, feet=self.feet)
-        lengths = self.lengths.lengths() if self.lengths is not None else None
-        if lengths is not None:
-            report["live_bone_lengths_m"] = {n: round(float(v), 4) for n, v in
-                                             zip(self.layout.names, lengths, strict=True) if v > 0}
-        return motion, report, out, rt_report
+
+def finish_recording(target: Skeleton, recording, filter: str, fps: float,
+                     params: OneEuroParams, feet: str, live_lengths: dict | None = None
+                     ) -> tuple[Motion, dict, Motion, dict]:
+    """The offline pipeline on a live take's recording: ``convert_recording`` (same filter
+    and grid) then ``retarget`` onto ``target``."""
+    from armature.motion import convert_recording
+    from armature.retarget import retarget
+
+    motion, report = convert_recording(recording, filter=filter, fps=fps,
+                                       one_euro_params=params, source="live stream")
+    out, rt_report = retarget(target, motion, feet=feet)
+    if live_lengths is not None:
+        report["live_bone_lengths_m"] = live_lengths
+    return motion, report, out, rt_report

@@ -90,7 +90,8 @@ _pool_guard = threading.Lock()
 
 
 def _builder_pool():
-    """One worker process for rig builds: a build is tens of ms of Python, and in a thread
+    """One worker process for rig builds (and the final conversion of a take): a build is
+    tens of ms of Python, and in a thread
     it would share the GIL with the event loop (sessions started together rebuild
     together: hundreds of ms of every stream's poses held back). Spawned, so nothing of
     the server's threads or sockets is inherited."""
@@ -106,22 +107,26 @@ def _builder_pool():
         return _pool
 
 
-async def _build(args):
-    """:func:`armature.live.take.build_poser` in the builder process (in a thread if that
-    process is not available)."""
+async def _in_builder(name: str, args: tuple):
+    """``armature.live.take.<name>(*args)`` in the builder process (in a thread if that
+    process is not available): rig builds and a take's final conversion."""
     from concurrent.futures.process import BrokenProcessPool
 
-    from armature.live.take import build_poser
+    from armature.live import take as core
 
+    fn = getattr(core, name)
     global _pool
     try:
-        return await asyncio.get_running_loop().run_in_executor(_builder_pool(), build_poser,
-                                                                *args)
+        return await asyncio.get_running_loop().run_in_executor(_builder_pool(), fn, *args)
     except (BrokenProcessPool, OSError, RuntimeError):
-        log.warning("live: rig builder process unavailable; building in a thread")
+        log.warning("live: builder process unavailable; running %s in a thread", name)
         with _pool_guard:
             _pool = None
-        return await run_in_threadpool(build_poser, *args)
+        return await run_in_threadpool(fn, *args)
+
+
+async def _build(args):
+    return await _in_builder("build_poser", args)
 
 
 def _load_skeleton(ws: WebSocket, skeleton_id: str):
