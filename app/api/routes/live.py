@@ -77,7 +77,10 @@ def _warm_kernel() -> None:
         from armature.live.selftest import warm
 
         warm()
-        _builder_pool().submit(warm).result(timeout=300)  # the builder process, warm too
+        try:  # the builder process, warm too
+            _builder_pool().submit(warm).result(timeout=300)
+        except Exception as e:  # no subprocesses here: builds run in threads (slower)
+            log.warning("live: builder process not available (%s)", e)
         # A rig rebuild or a take's final conversion runs in the threadpool for tens of ms
         # of Python; with CPython's default 5 ms GIL switch interval every frame arriving
         # meanwhile waits up to 5 ms for the event loop. 1 ms keeps live poses prompt.
