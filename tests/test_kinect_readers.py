@@ -130,7 +130,7 @@ def test_generic_json_with_unknown_names_needs_parents(tmp_path):
 @pytest.mark.parametrize("fmt", FORMATS)
 def test_detected_from_content_not_extension(tmp_path, fmt):
     truth, _ = truth_recording("azure" if fmt == "azure-json" else "v1" if fmt in (
-        "kinect-v1-text", "msr-action3d") else "v2", F=4)
+        "kinect-v1-text", "msr-action3d", "msrc-12") else "v2", F=4)
     p = tmp_path / "misleading.csv"
     p.write_text(format_recording(truth, fmt))
     assert read_recording(p).format == fmt

@@ -152,7 +152,8 @@ def truth_recording(kind: str, F: int = 90, seed: int = 0, fps: float = 30.0,
 
 
 CASES = [("kinect-v2-csv", "v2", {}), ("ntu-skeleton", "v2", {}), ("kinect-v1-text", "v1", {}),
-         ("msr-action3d", "v1", {}), ("azure-json", "azure", {}),
+         ("msr-action3d", "v1", {}), ("msrc-12", "v1", {}), ("keraal", "v2", {}),
+         ("azure-json", "azure", {}),
          ("generic-csv", "v2", {"units": "mm", "up": "+z"}),
          ("generic-json", "azure", {"units": "cm", "up": "-y"})]
 

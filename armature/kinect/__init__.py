@@ -4,7 +4,8 @@
 >>> rec = read_recording("take.txt", format="msr-action3d")
 
 Formats (:data:`FORMATS`): Kinect v2 CSV, Kinect v1 text (UTKinect), MSR Action3D
-``skeleton3D.txt``, Azure Kinect Body Tracking JSON, NTU RGB+D ``.skeleton``, and
+``skeleton3D.txt``, MSRC-12, KERAAL, Azure Kinect Body Tracking JSON, NTU RGB+D
+``.skeleton``, and
 Armature's generic CSV / JSON (``docs/recording-formats.md``).
 """
 
@@ -35,26 +36,33 @@ def __getattr__(name: str):
 __all__ = ["FORMATS", "INFERRED", "MISSING", "TRACKED", "Recording", "detect_format",
            "read_recording"]
 
-FORMATS = ("kinect-v2-csv", "kinect-v1-text", "msr-action3d", "azure-json", "ntu-skeleton",
-           "generic-csv", "generic-json")
+FORMATS = ("kinect-v2-csv", "kinect-v1-text", "msr-action3d", "msrc-12", "keraal", "azure-json",
+           "ntu-skeleton", "generic-csv", "generic-json")
 
 _TEXT_READERS = {
     "kinect-v2-csv": "read_kinect_v2_csv", "kinect-v1-text": "read_kinect_v1_text",
     "msr-action3d": "read_msr_action3d", "ntu-skeleton": "read_ntu_skeleton",
-    "generic-csv": "read_generic_csv",
+    "msrc-12": "read_msrc12", "keraal": "read_keraal", "generic-csv": "read_generic_csv",
 }
 _JSON_READERS = {"azure-json": "read_azure_json", "generic-json": "read_generic_json"}
 
 
 def _first_lines(text: str, n: int) -> list[str]:
-    out = []
-    for line in text.splitlines():
-        s = line.strip()
-        if s and not s.startswith("#"):
-            out.append(s)
-            if len(out) == n:
-                break
-    return out
+    """The first ``n`` non-empty, non-comment lines, stripped (reads only the file's head:
+    splitting all of an 80 MB take to look at three lines costs a second)."""
+    size = 1 << 16
+    while True:
+        head = text[:size]
+        out = []
+        for line in head.splitlines()[:-1] if size < len(text) else head.splitlines():
+            s = line.strip()
+            if s and not s.startswith("#"):
+                out.append(s)
+                if len(out) == n:
+                    return out
+        if size >= len(text):
+            return out
+        size *= 4
 
 
 def _is_number(s: str) -> bool:
@@ -90,10 +98,13 @@ def detect_format(text: str, name: str = "", doc: dict | None = None) -> str | N
     toks = first.split()
     if not all(_is_number(t) for t in toks):
         return None
-    if len(toks) == 61:
-        return "kinect-v1-text"
-    if len(toks) == 4:
-        return "msr-action3d"
+    widths = {len(ln.split()) for ln in lines}
+    # whitespace tables with one frame (or joint) per line, told apart by their width:
+    # 61 = frame + 20 × xyz (Kinect v1 text), 81 = timestamp + 20 × xyzw (MSRC-12),
+    # 175 = 25 × (xyz + quaternion) (KERAAL), 4 = x y z confidence (MSR Action3D)
+    table = {61: "kinect-v1-text", 81: "msrc-12", 175: "keraal", 4: "msr-action3d"}
+    if len(toks) in table:
+        return table[len(toks)] if widths == {len(toks)} else None
     if len(toks) == 1 and len(lines) >= 3 and lines[1].split()[0].isdigit() \
             and len(lines[2].split()) == 10:
         return "ntu-skeleton"

@@ -148,6 +148,56 @@ def read_kinect_v1_text(path: Path, text: str) -> Recording:
                      "kinect-v1-text", str(path), 30.0, list(KINECT_V1))
 
 
+# -- MSRC-12 and KERAAL (whitespace tables, one body per line) -----------------------------
+def read_msrc12(path: Path, text: str) -> Recording:
+    """MSRC-12 ``.csv`` (space-separated despite the name): ``timestamp x0 y0 z0 w0 … x19
+    y19 z19 w19`` per line, 81 values, Kinect v1 joint order, metres, camera space.
+
+    The timestamp is in microseconds (about 33,000 a row at 30 Hz). Rows whose 80 joint
+    values are all zero come before tracking starts: no body (they are trimmed). The
+    fourth value per joint is 1 throughout and undocumented, so it is not read as a
+    tracking state; every joint of a non-empty row is tracked, an all-zero joint missing.
+    """
+    arr = _load_table(path, text, None, None)
+    if arr.shape[1] != 81:
+        raise InputFormatError(f"{path}: line 1: expected 81 values (timestamp + 20 × x y z w), "
+                               f"got {arr.shape[1]}")
+    us = arr[:, 0]
+    if np.any(np.diff(us) <= 0):
+        bad = int(np.flatnonzero(np.diff(us) <= 0)[0]) + 2
+        raise InputFormatError(f"{path}: line {bad}: timestamps do not increase")
+    data = arr[:, 1:].reshape(len(arr), 20, 4)
+    pos = data[:, :, :3].copy()
+    conf = np.full(pos.shape[:2], TRACKED, dtype=np.uint8)
+    _zero_rows_missing(pos, conf)
+    empty = np.all(conf == MISSING, axis=1)
+    F = len(arr)
+    return Recording(pos, conf, (us - us[0]) * 1e-6, _renamed(KINECT_V1),
+                     parents_from_map(KINECT_V1, KINECT_V1_PARENT), np.where(empty, -1, 0),
+                     np.arange(F), "msrc-12", str(path), 30.0, list(KINECT_V1))
+
+
+def read_keraal(path: Path, text: str) -> Recording:
+    """KERAAL Kinect ``.txt``: ``x y z qx qy qz qw`` × 25 per line (175 values), Kinect v2
+    joint order, metres, camera space, 30 Hz, no timestamps (the line is the time base).
+
+    The orientation quaternions (w last; 0 0 0 0 on leaf joints) are not used: the motion
+    is solved from the positions, as for every format. An all-zero position is missing.
+    """
+    arr = _load_table(path, text, None, None)
+    if arr.shape[1] != 175:
+        raise InputFormatError(f"{path}: line 1: expected 175 values (25 × x y z qx qy qz qw), "
+                               f"got {arr.shape[1]}")
+    pos = arr.reshape(len(arr), 25, 7)[:, :, :3].copy()
+    conf = np.full(pos.shape[:2], TRACKED, dtype=np.uint8)
+    _zero_rows_missing(pos, conf)
+    F = len(arr)
+    empty = np.all(conf == MISSING, axis=1)
+    return Recording(pos, conf, np.arange(F) / 30.0, _renamed(KINECT_V2),
+                     parents_from_map(KINECT_V2, KINECT_V2_PARENT), np.where(empty, -1, 0),
+                     np.arange(F), "keraal", str(path), 30.0, list(KINECT_V2))
+
+
 # -- MSR Action3D --------------------------------------------------------------------------
 def _up_rotation(up: str) -> np.ndarray:
     """Proper rotation (3×3) taking the axis ``up`` (``+x`` … ``-z``) to +Y."""

@@ -75,6 +75,27 @@ def format_msr_action3d(rec: Recording) -> str:
     return _rows(data, "%.6f", " ")
 
 
+def format_msrc12(rec: Recording) -> str:
+    """MSRC-12: microsecond timestamp, then x y z 1 per Kinect v1 joint, single spaces;
+    a frame without a body is a row of zeros (as before tracking starts in the dataset)."""
+    pos, conf = _layout(rec, KINECT_V1)
+    us = np.rint(rec.timestamps * 1e6).astype(np.int64)
+    w = np.where(np.any(conf != MISSING, axis=1, keepdims=True), 1.0, 0.0)
+    data = np.concatenate([pos, np.broadcast_to(w[..., None], pos.shape[:2] + (1,))], axis=2)
+    return "".join(f"{t} " + " ".join(f"{v:.6f}" for v in row) + "\n"
+                   for t, row in zip(us.tolist(), data.reshape(len(pos), -1).tolist(), strict=True))
+
+
+def format_keraal(rec: Recording) -> str:
+    """KERAAL: x y z qx qy qz qw per Kinect v2 joint (identity quaternions: the reader does
+    not use them), a space after the last value and CRLF, as in the dataset."""
+    pos, _ = _layout(rec, KINECT_V2)
+    q = np.zeros(pos.shape[:2] + (4,))
+    q[..., 3] = 1.0
+    data = np.concatenate([pos, q], axis=2).reshape(len(pos), -1)
+    return "".join(" ".join(f"{v:.6f}" for v in row) + " \r\n" for row in data.tolist())
+
+
 def format_azure_json(rec: Recording) -> str:
     pos, conf = _layout(rec, AZURE_KINECT)
     pos = pos @ _up_rotation("-y").T * 1000.0  # Y up, m -> Y down, mm (a half turn)
@@ -159,7 +180,8 @@ def format_generic_json(rec: Recording, units: str = "m", up: str = "+y") -> str
 
 WRITERS = {
     "kinect-v2-csv": format_kinect_v2_csv, "kinect-v1-text": format_kinect_v1_text,
-    "msr-action3d": format_msr_action3d, "azure-json": format_azure_json,
+    "msr-action3d": format_msr_action3d, "msrc-12": format_msrc12, "keraal": format_keraal,
+    "azure-json": format_azure_json,
     "ntu-skeleton": format_ntu_skeleton, "generic-csv": format_generic_csv,
     "generic-json": format_generic_json,
 }
