@@ -69,6 +69,10 @@ class MotionParams(BaseModel):
     body: int | None = Field(None, ge=0, le=2**63 - 1, description="body id to extract (NTU ids are 64-bit)")
     filter: Literal["one-euro", "none"] = "one-euro"
     fps: float | None = Field(None, gt=0, le=1000, description="output frame rate (Hz)")
+    units: Literal["cm", "m", "mm"] = Field("cm", description="length unit of the BVH")
+    origin: Literal["floor", "keep"] = Field(
+        "floor", description="floor: at frame 0 the root stands above the origin on the floor "
+                             "(y = 0), facing +Z; keep: the sensor's own placement")
 
 
 def params_digest(kind: JobKind | str, input_sha256: str, params: BaseModel) -> str:

@@ -44,7 +44,7 @@ def _segment_error(rec, motion) -> float:
 def test_real_recording_reproduced(shared_data, rel):
     path = shared_data / "kinect" / rel
     rec = read_recording(path)
-    motion, report = convert_file(path, filter="none", units="m")
+    motion, report = convert_file(path, filter="none", units="m", origin="keep")
     assert _segment_error(rec, motion) < 0.5
     assert report["frames_out"] == motion.num_frames and report["body"] in (0, 1)
     for name in report["joints_added"]:  # helper joints: zero length or a girdle
@@ -53,7 +53,7 @@ def test_real_recording_reproduced(shared_data, rel):
     L = np.linalg.norm(motion.skeleton.offsets, axis=1)
     for name, length in report["bone_lengths_m"].items():
         assert L[motion.skeleton.index(name)] == pytest.approx(length, abs=1e-4)
-    filtered, rep = convert_file(path, units="m")
+    filtered, rep = convert_file(path, units="m", origin="keep")
     assert _segment_error(rec, filtered) < 3.0 and rep["filter"]["name"] == "one-euro"
 
 

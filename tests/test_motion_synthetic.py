@@ -174,7 +174,7 @@ def test_round_trip_recovers_rotations_and_positions(tmp_path, fmt, kind, kw):
     write_recording(truth, path, fmt, **kw)
     rec = read_recording(path)
     assert rec.format == fmt
-    motion, report = convert_recording(rec, filter="none", units="m")
+    motion, report = convert_recording(rec, filter="none", units="m", origin="keep")
     names = motion.skeleton.names
     assert sorted(names) == sorted(truth.joint_names)  # no helper joints on rigid data
     assert motion.num_frames == truth.num_rows and motion.fps == pytest.approx(fps)
@@ -195,7 +195,7 @@ def test_bvh_file_round_trip_and_units(tmp_path):
     from armature.cli import main
 
     out, rep = tmp_path / "take.bvh", tmp_path / "r.json"
-    assert main(["motion", str(src), "-o", str(out), "--filter", "none", "--report", str(rep)]) == 0
+    assert main(["motion", str(src), "-o", str(out), "--filter", "none", "--origin", "keep", "--report", str(rep)]) == 0
     m = read_bvh(out)
     pos, _ = forward_kinematics(m)
     hips = truth.joint_names.index("LeftWrist")
@@ -220,7 +220,7 @@ def test_gaps_are_interpolated_and_reported():
     pos[20:26, w] = 0.0
     rec = Recording(pos, conf, truth.timestamps, truth.joint_names, truth.parents,
                     truth.body_ids, truth.frame_index, nominal_fps=30.0)
-    motion, report = convert_recording(rec, filter="none", units="m")
+    motion, report = convert_recording(rec, filter="none", units="m", origin="keep")
     assert report["gaps_filled"] == {"LeftWrist": 6}
     fk, _ = forward_kinematics(motion)
     j = motion.skeleton.index("LeftWrist")
@@ -244,14 +244,14 @@ def test_irregular_timestamps_resampled_and_dropped_frames_filled(tmp_path):
     t = truth.timestamps[keep] + np.random.default_rng(1).uniform(-1e-3, 1e-3, len(keep))
     rec = Recording(truth.positions[keep], truth.confidence[keep], t - t[0], truth.joint_names,
                     truth.parents, np.zeros(len(keep)), keep, nominal_fps=30.0)
-    motion, report = convert_recording(rec, filter="none", units="m")
+    motion, report = convert_recording(rec, filter="none", units="m", origin="keep")
     assert motion.num_frames == 90 and report["resampled"]
     fk, _ = forward_kinematics(motion)
     h = truth.joint_names.index("Head")
     j = motion.skeleton.index("Head")
     assert np.abs(fk[keep, j] - truth.positions[keep, h]).max() < 1e-6  # kept frames exact
     # a different output rate interpolates
-    m2, r2 = convert_recording(rec, filter="none", fps=60)
+    m2, r2 = convert_recording(rec, filter="none", fps=60, origin="keep")
     assert m2.frame_time == pytest.approx(1 / 60) and abs(m2.num_frames - 179) <= 1
 
 
@@ -298,8 +298,8 @@ def test_filter_smooths_jitter_but_follows_motion():
     noisy = truth.positions + rng.normal(0, 0.01, truth.positions.shape)
     rec = Recording(noisy, truth.confidence, truth.timestamps, truth.joint_names, truth.parents,
                     truth.body_ids, truth.frame_index, nominal_fps=30.0)
-    raw, _ = convert_recording(rec, filter="none", units="m")
-    smooth, rep = convert_recording(rec, units="m")
+    raw, _ = convert_recording(rec, filter="none", units="m", origin="keep")
+    smooth, rep = convert_recording(rec, units="m", origin="keep")
     assert rep["filter"]["name"] == "one-euro" and rep["filter"]["min_cutoff"] > 0
 
     def jitter(m):

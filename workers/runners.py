@@ -86,6 +86,8 @@ def run_motion(path: Path, params: dict, workdir: Path, progress: Progress):
                                       body=params.get("body"),
                                       filter=params.get("filter", "one-euro"),
                                       fps=params.get("fps"),
+                                      units=params.get("units", "cm"),
+                                      origin=params.get("origin", "floor"),
                                       **params.get("_limits", {}))
         progress("writing", 0.9)
         arts["motion.bvh"] = workdir / "motion.bvh"
@@ -100,6 +102,9 @@ def run_motion(path: Path, params: dict, workdir: Path, progress: Progress):
         "duration_s": round(frames * frame_time, 3) if frame_time else None,
         "joints": len(motion.skeleton.names), "seconds": round(time.perf_counter() - t0, 3),
     }
+    if "bodies" in report:  # the performer and every body seen (id, tracked frames)
+        summary["body"] = report.get("body")
+        summary["bodies"] = report["bodies"]
     return summary, arts
 
 

@@ -31,6 +31,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="output length unit (default cm)")
     p.add_argument("--max-gap", type=float, default=None,
                    help="longest gap in seconds that is interpolated; longer ones hold (default 0.5)")
+    p.add_argument("--origin", default="floor", choices=("floor", "keep"),
+                   help="floor (default): at frame 0 the root stands above the origin on the "
+                        "floor (y = 0), facing +Z; keep: the sensor's own placement")
     p.add_argument("--symmetric", action="store_true",
                    help="make left and right bone lengths equal")
     p.add_argument("--report", default=None, help="write a JSON report here")
@@ -78,7 +81,7 @@ def run(args: argparse.Namespace) -> int:
             beta=d.beta if args.beta is None else args.beta)
     motion, report = convert_file(args.recording, format=args.format, body=args.body,
                                   filter=args.filter, fps=args.fps, units=args.units,
-                                  symmetric=args.symmetric, **kw)
+                                  origin=args.origin, symmetric=args.symmetric, **kw)
     write_bvh(motion, args.output)
     if args.report:
         report["output"] = str(args.output)

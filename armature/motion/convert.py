@@ -1,13 +1,14 @@
 """Recording -> BVH :class:`~armature.bvh.Motion` (the public pipeline).
 
-1. choose the body (tracked in most frames, or ``body``); 2. trim frames without it at
+1. choose the body (:data:`~.prepare.BODY_RULE`, or ``body``); 2. trim frames without it at
 both ends; 3. fill untracked joints (interpolate gaps up to ``max_gap`` seconds, hold
 longer ones); 4. put frames on a uniform grid at the nominal rate (or ``fps``);
 5. One Euro filter on positions (``filter="one-euro"``, :class:`OneEuroParams`);
 6. fixed bone lengths (weighted median over the take, optionally symmetric) and a
 T-pose rest (:mod:`.rig`); 7. per-frame local rotations (:mod:`.solve`); the root's
-position channels follow the hips. Output: Y up, right-handed, the recording's own
-world trajectory, lengths in ``units`` (cm by default), ZXY rotation channels.
+position channels follow the hips; 8. placement (:mod:`.place`): by default turned and
+moved so frame 0's root is above the origin, on the floor, facing +Z. Output: Y up,
+right-handed, lengths in ``units`` (cm by default), ZXY rotation channels.
 """
 
 from __future__ import annotations
@@ -22,7 +23,8 @@ from armature.errors import ArmatureError, LimitExceededError
 from armature.kinect import MISSING, TRACKED, Recording, read_recording
 
 from .filters import OneEuroParams, one_euro
-from .prepare import choose_body, fill_gaps, nominal_fps, sample_weights, to_grid, trim
+from .place import ORIGINS, place_on_floor
+from .prepare import BODY_RULE, choose_body, fill_gaps, nominal_fps, sample_weights, to_grid, trim
 from .rig import build_rig
 from .rotations import make_continuous
 from .solve import solve_rotations
@@ -40,13 +42,15 @@ def convert_recording(recording: Recording, *, body: int | None = None,
                       filter: str = "one-euro", fps: float | None = None, units: str = "cm",
                       max_gap: float = DEFAULT_MAX_GAP, symmetric: bool = False,
                       one_euro_params: OneEuroParams | None = None,
-                      source: str | None = None,
+                      source: str | None = None, origin: str = "floor",
                       max_frames: int | None = MAX_FRAMES) -> tuple[Motion, dict]:
     """Convert an in-memory recording; returns (motion, report dict).
 
     filter: ``"one-euro"`` or ``"none"``; fps: output rate (default: the recording's
     nominal rate); units: ``"cm"``, ``"m"`` or ``"mm"``; max_gap: longest gap (s)
-    interpolated, longer ones are held; symmetric: average left/right bone lengths.
+    interpolated, longer ones are held; symmetric: average left/right bone lengths;
+    origin: ``"floor"`` (default: at frame 0 the root stands above the origin, the floor
+    is y = 0 and the body faces +Z, :mod:`.place`) or ``"keep"`` (the sensor's placement).
     Raises ArmatureError ``no tracked body in <source>`` when no body is usable, and
     LimitExceededError when the output would exceed ``max_frames`` frames.
     """
@@ -55,9 +59,11 @@ def convert_recording(recording: Recording, *, body: int | None = None,
         raise ArmatureError(f"unknown filter {filter!r} (one-euro or none)")
     if units not in UNITS:
         raise ArmatureError(f"unknown units {units!r} ({', '.join(UNITS)})")
+    if origin not in ORIGINS:
+        raise ArmatureError(f"unknown origin {origin!r} ({' or '.join(ORIGINS)})")
     if fps is not None and not (0 < fps <= 1000):
         raise ArmatureError(f"fps must be in (0, 1000], got {fps}")
-    body_id, counts = choose_body(recording, body, src)
+    body_id, bodies = choose_body(recording, body, src)
     rec = recording.select_body(body_id)
     frames_read = rec.num_rows
     rec, cut_start, cut_end = trim(rec)
@@ -99,13 +105,18 @@ def convert_recording(recording: Recording, *, body: int | None = None,
     local = make_continuous(solve_rotations(rig, tr, wt, rate), inplace=True)
     del wt
 
+    root_pos = tr[:, 0]
+    if origin == "floor":
+        local[:, 0], root_pos, placement = place_on_floor(local[:, 0], root_pos, tr)
+    else:
+        placement = {"origin": "keep"}
     scale = UNITS[units]
     J = len(rig.names)
     channels = [ROOT_CHANNELS] + [JOINT_CHANNELS] * (J - 1)
     skel = Skeleton(rig.names, rig.parents, rig.offsets * scale, channels,
                     {j: v * scale for j, v in rig.end_sites.items()})
     translations = np.broadcast_to(skel.offsets, (len(tr), J, 3)).copy()
-    translations[:, 0] = tr[:, 0] * scale
+    translations[:, 0] = root_pos * scale
     motion = Motion(skel, 1.0 / rate, local, translations)
 
     gaps = {rec.joint_names[j]: int(filled[:, j].sum()) for j in range(rec.num_joints)
@@ -114,7 +125,8 @@ def convert_recording(recording: Recording, *, body: int | None = None,
         "source": str(src),
         "format": recording.format,
         "body": body_id,
-        "bodies": {str(k): v for k, v in counts.items()},
+        "bodies": bodies,
+        "body_rule": BODY_RULE if body is None else "chosen by the caller",
         "frames_in": int(frames_read),
         "frames_trimmed": {"start": cut_start, "end": cut_end},
         "frames_out": int(motion.num_frames),
@@ -132,14 +144,15 @@ def convert_recording(recording: Recording, *, body: int | None = None,
         "filter": filter_report,
         "units": units,
         "axes": "Y up, right-handed, rest pose facing +Z",
+        "placement": placement,
     }
     return motion, report
 
 
 def convert_file(path: str | os.PathLike, *, format: str = "auto", body: int | None = None,
                  filter: str = "one-euro", fps: float | None = None, units: str = "cm",
-                 **kw) -> tuple[Motion, dict]:
+                 origin: str = "floor", **kw) -> tuple[Motion, dict]:
     """Read a recording file and convert it; returns (motion, report dict)."""
     rec = read_recording(path, format=format)
     return convert_recording(rec, body=body, filter=filter, fps=fps, units=units,
-                             source=str(Path(path)), **kw)
+                             origin=origin, source=str(Path(path)), **kw)

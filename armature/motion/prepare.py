@@ -29,18 +29,48 @@ class Track:
     fps: float
 
 
-def choose_body(rec: Recording, body: int | None, source: str) -> tuple[int, dict[int, int]]:
-    """The body tracked in most frames, or ``body``; error when there is none."""
+#: How the performer is chosen when a take holds several bodies (report and docs say it).
+BODY_RULE = ("the body tracked in the most frames; on a tie, the one nearest the sensor's "
+             "centre line (smallest mean |x|, the lateral offset from the optical axis); "
+             "--body / body picks another")
+
+
+def list_bodies(rec: Recording) -> list[dict]:
+    """Every body of the take: ``{"id", "tracked_frames", "mean_offset_m"}`` in the order of
+    :data:`BODY_RULE` (the default performer first).
+
+    tracked_frames: frames in which at least one of its joints is tracked;
+    mean_offset_m: mean |x| (metres) of its known joints, the distance across the sensor's
+    centre line (x is lateral in every Kinect camera space, and Y-up turns keep it).
+    """
     counts = rec.body_frame_counts()
     if not counts:
+        return []
+    known = rec.confidence != MISSING
+    absx = np.where(known, np.abs(np.nan_to_num(rec.positions[..., 0])), 0.0).sum(axis=1)
+    nknown = known.sum(axis=1)
+    out = []
+    for bid, frames in counts.items():  # a handful of bodies: one pass over the rows each
+        rows = rec.body_ids == bid
+        n = int(nknown[rows].sum())
+        offset = float(absx[rows].sum() / n) if n else float("inf")
+        out.append({"id": bid, "tracked_frames": frames, "mean_offset_m": round(offset, 4)})
+    out.sort(key=lambda b: (-b["tracked_frames"], b["mean_offset_m"], b["id"]))
+    return out
+
+
+def choose_body(rec: Recording, body: int | None, source: str) -> tuple[int, list[dict]]:
+    """(body id, :func:`list_bodies`): the performer by :data:`BODY_RULE`, or ``body``;
+    ArmatureError when there is none, or no body with that id."""
+    bodies = list_bodies(rec)
+    if not bodies:
         raise ArmatureError(f"no tracked body in {source}")
     if body is None:
-        best = max(counts.items(), key=lambda kv: (kv[1], -kv[0]))[0]
-        return best, counts
-    if body not in counts:
+        return bodies[0]["id"], bodies
+    if body not in {b["id"] for b in bodies}:
         raise ArmatureError(f"{source}: no tracked body with id {body} "
-                            f"(bodies: {', '.join(map(str, sorted(counts)))})")
-    return body, counts
+                            f"(bodies: {', '.join(str(b['id']) for b in bodies)})")
+    return body, bodies
 
 
 def trim(rec: Recording) -> tuple[Recording, int, int]:

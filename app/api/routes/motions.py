@@ -14,7 +14,7 @@ from app.problems import ProblemError, problem_responses
 
 router = APIRouter(prefix="/v1/motions", tags=["motions"], dependencies=[Depends(api_key_dep)])
 
-RECORDING_TYPES = {".csv": "Kinect v2 CSV", ".txt": "Kinect v1 / MSR Action3D text",
+RECORDING_TYPES = {".csv": "Kinect v2 CSV, MSRC-12", ".txt": "Kinect v1 / MSR Action3D / KERAAL text",
                    ".json": "Azure Kinect body-tracking JSON", ".skeleton": "NTU RGB+D",
                    ".bvh": "BVH (validated, stored as is)"}
 ARTIFACTS = {"motion.bvh": "motion", "report.json": "report"}
@@ -41,6 +41,11 @@ def create_motion(
     body: Annotated[int | None, Form(ge=0, le=2**63 - 1)] = None,
     filter: Annotated[Literal["one-euro", "none"], Form()] = "one-euro",
     fps: Annotated[float | None, Form(gt=0, le=1000)] = None,
+    units: Annotated[Literal["cm", "m", "mm"], Form(description="length unit of the BVH",
+                                                    examples=["cm"])] = "cm",
+    origin: Annotated[Literal["floor", "keep"], Form(
+        description="floor: at frame 0 the root stands above the origin on the floor, facing "
+                    "+Z; keep: the sensor's own placement", examples=["floor"])] = "floor",
     force: Annotated[bool, Query(description="queue a new job even if an identical one exists")] = False,
     session: Session = Depends(session_dep), settings=Depends(settings_dep),
     storage=Depends(storage_dep), celery=Depends(celery_dep),
@@ -49,7 +54,8 @@ def create_motion(
     if format != "auto" and formats and format not in formats:
         raise ProblemError(422, f"format: unknown {format!r}; choose auto or one of "
                                 f"{', '.join(formats)}", title="Invalid request")
-    params = MotionParams(format=format, body=body, filter=filter, fps=fps)
+    params = MotionParams(format=format, body=body, filter=filter, fps=fps, units=units,
+                          origin=origin)
     return jobviews.submit(request, kind=JobKind.motion, upload=recording, field="recording",
                            allowed=RECORDING_TYPES, params=params, force=force,
                            session=session, settings=settings, storage=storage, celery=celery)
