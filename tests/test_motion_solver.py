@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 from scipy.spatial.transform import Rotation
 
-from armature.motion.filters import OneEuroParams, _alpha, affine_scan, one_euro
+from armature.motion.filters import OneEuroParams, affine_scan, one_euro
 from armature.motion.rotations import (
     fill_unreliable_angles,
     fit_branch,
@@ -138,23 +138,53 @@ def test_affine_scan_equals_the_loop(seed, n):
 
 
 def _one_euro_loop(x, fps, p):
+    """The filter as the paper writes it, one frame at a time, with the exact step
+    ``α = 1 - exp(-dt / τ)`` and τ from the time-defined parameters."""
     out = np.empty_like(x)
     out[0] = x[0]
     vh = np.zeros(x.shape[1:])
-    ad = _alpha(p.d_cutoff, fps)
+    ad = 1.0 - np.exp(-1.0 / (p.velocity_time * fps))
     for i in range(1, len(x)):
         vh = ad * (x[i] - x[i - 1]) * fps + (1 - ad) * vh
-        a = _alpha(p.min_cutoff + p.beta * np.linalg.norm(vh, axis=-1), fps)[..., None]
+        tau = p.time_constant / (1.0 + np.linalg.norm(vh, axis=-1) / p.speed)
+        a = (1.0 - np.exp(-1.0 / (tau * fps)))[..., None]
         out[i] = a * x[i] + (1 - a) * out[i - 1]
     return out
 
 
 @settings(max_examples=25, deadline=None)
-@given(seed=seeds, mc=st.floats(0.1, 5.0), beta=st.floats(0.0, 10.0))
-def test_one_euro_equals_the_reference_recurrence(seed, mc, beta):
+@given(seed=seeds, tc=st.floats(0.03, 2.0), speed=st.floats(0.01, 5.0))
+def test_one_euro_equals_the_reference_recurrence(seed, tc, speed):
     x = np.cumsum(np.random.default_rng(seed).normal(0, 0.01, (120, 4, 3)), axis=0)
-    p = OneEuroParams(mc, beta, 1.0)
+    p = OneEuroParams(tc, speed, 0.16)
     assert np.allclose(one_euro(x, 30.0, p), _one_euro_loop(x, 30.0, p), atol=1e-12)
+
+
+def test_one_euro_parameters_map_to_the_papers_cutoffs():
+    p = OneEuroParams.from_cutoffs(0.5, 5.0, 1.0)
+    assert p.time_constant == pytest.approx(1 / np.pi) and p.speed == pytest.approx(0.1)
+    assert p.velocity_time == pytest.approx(1 / (2 * np.pi))
+    d = p.as_dict()
+    assert d["min_cutoff_hz"] == pytest.approx(0.5) and d["beta_hz_per_m_s"] == pytest.approx(5.0)
+
+
+def test_one_euro_is_the_same_filter_at_15_and_30_fps():
+    """A signal sampled at 15 and at 30 fps comes out as the same continuous-time
+    filter's response: on the shared frames the two agree to a small fraction of what
+    the filter changes (with the paper's first-order step they differ several times more)."""
+    t30 = np.arange(300) / 30.0
+
+    def sig(t):
+        return np.stack([0.3 * np.sin(2 * np.pi * 0.7 * t), 0.1 * np.sin(2 * np.pi * 1.9 * t),
+                         0 * t], axis=1)[:, None]
+
+    p = OneEuroParams(0.3, 1e9, 0.16)  # speed effectively infinite: a fixed low-pass
+    f30 = one_euro(sig(t30), 30.0, p)[::2]
+    f15 = one_euro(sig(t30[::2]), 15.0, p)
+    change = np.abs(f30 - sig(t30[::2]))[30:].max()
+    # a first-order hold between samples: a ZOH-exact filter on 15 vs 30 fps samples of
+    # the same signal differs by the sampling, not by the filter's time scale
+    assert np.abs(f30 - f15)[30:].max() < 0.35 * change
 
 
 def test_one_euro_smooths_stillness_and_follows_motion():
@@ -185,13 +215,13 @@ def test_steady_angle_follows_trusted_frames_and_bridges_the_rest():
     true = 1.5 * np.sin(2 * np.pi * 0.5 * t) + 2.8  # crosses ±π when wrapped
     raw = np.angle(np.exp(1j * true))
     trust = np.ones(120)
-    assert np.allclose(steady_angle(raw, trust, t), np.unwrap(raw), atol=1e-5)
+    assert np.allclose(steady_angle(raw, trust, 30.0), np.unwrap(raw), atol=1e-5)
     # a straight limb for 20 frames: the reference there is noise, trust 0
     rng = np.random.default_rng(1)
     noisy = raw.copy()
     noisy[50:70] = rng.uniform(-np.pi, np.pi, 20)
     trust[50:70] = 0.0
-    got = steady_angle(noisy, trust, t)
+    got = steady_angle(noisy, trust, 30.0)
     assert np.abs(np.diff(got)).max() < 0.5  # no flip (π); the bridge is a phasor chord
     assert np.allclose(got[:50], np.unwrap(raw)[:50], atol=1e-4)
     # scattered, weakly trusted, noisy frames are pulled toward their neighbours
@@ -200,7 +230,68 @@ def test_steady_angle_follows_trusted_frames_and_bridges_the_rest():
     noisy = raw.copy()
     noisy[odd] += rng.choice([-1, 1], len(odd)) * rng.uniform(1.5, 3.0, len(odd))
     trust[odd] = 0.3
-    got = steady_angle(noisy, trust, t)
+    got = steady_angle(noisy, trust, 30.0)
     err = np.abs(np.angle(np.exp(1j * (got - true))))[odd]
     assert err.max() < 0.25 * np.abs(np.angle(np.exp(1j * (noisy - true))))[odd].min()
-    assert np.all(steady_angle(raw, np.zeros(120), t) == 0)
+    assert np.all(steady_angle(raw, np.zeros(120), 30.0) == 0)
+
+
+def test_steady_angle_never_flips_on_fully_trusted_jumps_when_smoothing():
+    """A reference that flips half a turn for three frames while fully trusted (a Kinect
+    hand jumping): the smoothed twist stays put (outlier), and a lasting half turn is
+    carried at the rate limit, not in one frame."""
+    t = np.arange(120) / 30.0
+    true = 0.3 * np.sin(2 * np.pi * 0.4 * t)
+    noisy = true.copy()
+    noisy[40:43] += np.pi
+    got = steady_angle(noisy, np.ones(120), 30.0, smooth=True)
+    assert np.abs(got - true).max() < np.radians(10)
+    step = true.copy()
+    step[60:] += np.pi * 0.9
+    got = steady_angle(step, np.ones(120), 30.0, smooth=True)
+    assert np.abs(np.diff(got)).max() <= np.radians(720) / 30 + 1e-9
+    assert abs(got[-1] - step[-1]) < 0.05  # it does get there
+
+
+def test_transported_swing_is_continuous_through_the_antipode():
+    """A bone sweeping through the direction opposite its rest one: the minimal swing's
+    axis turns half a turn there; the transported frame does not."""
+    from armature.motion.rotations import quat_arc, quat_to_matrix, transported_swing
+
+    r = np.array([1.0, 0.0, 0.0])
+    a = np.linspace(0.2, 2 * np.pi - 0.2, 200)  # in the x-z plane, through -x at a = π
+    d = np.stack([np.cos(a), 0.05 * np.ones_like(a), np.sin(a)], axis=1)
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    Q, phi = transported_swing(r, d)
+    assert np.allclose(quat_to_matrix(Q) @ r, d, atol=1e-9)  # the bone exactly
+    step = 2 * np.arccos(np.clip(np.abs(np.sum(Q[1:] * Q[:-1], axis=1)), 0, 1))
+    assert step.max() < 0.05  # ~ the direction's own step (0.031 rad)
+    m = quat_arc(np.broadcast_to(r, d.shape), d)
+    mstep = 2 * np.arccos(np.clip(np.abs(np.sum(m[1:] * m[:-1], axis=1)), 0, 1))
+    assert mstep.max() > 0.8  # the minimal swing jumps there (66° in one step)
+    # minimal = transported · twist(φ)
+    from scipy.spatial.transform import Rotation
+
+    tw = Rotation.from_rotvec(phi[:, None] * r)
+    assert np.allclose(np.abs(np.sum((Rotation.from_quat(Q) * tw).as_quat() * m, axis=1)), 1,
+                       atol=1e-9)
+
+
+def test_rotation_rate_limit_carries_a_glitch_and_leaves_the_rest():
+    from scipy.spatial.transform import Rotation
+
+    from armature.motion.rotations import limit_rotation_rate
+
+    t = np.arange(90) / 30.0
+    rv = np.stack([0.4 * np.sin(2 * np.pi * 0.5 * t), 0 * t, 0 * t], axis=1)
+    rv[45:] += [0, 2.5, 0]  # a lasting jump of ~143° at frame 45
+    q = Rotation.from_rotvec(rv).as_quat()
+    out, n = limit_rotation_rate(q, np.radians(45))
+    step = 2 * np.arccos(np.clip(np.abs(np.sum(out[1:] * out[:-1], axis=1)), 0, 1))
+    assert step.max() <= np.radians(45) + 1e-9 and 0 < n <= 6
+    same = np.abs(np.sum(out * q, axis=1)) > 1 - 1e-12
+    assert same[:40].all() and same[51:].all()  # only around the jump
+    smooth, n0 = limit_rotation_rate(q[:45], np.radians(45))
+    assert n0 == 0 and np.array_equal(smooth, q[:45])
+
+

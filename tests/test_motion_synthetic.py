@@ -300,7 +300,7 @@ def test_filter_smooths_jitter_but_follows_motion():
                     truth.body_ids, truth.frame_index, nominal_fps=30.0)
     raw, _ = convert_recording(rec, filter="none", units="m", origin="keep")
     smooth, rep = convert_recording(rec, units="m", origin="keep")
-    assert rep["filter"]["name"] == "one-euro" and rep["filter"]["min_cutoff"] > 0
+    assert rep["filter"]["name"] == "one-euro" and rep["filter"]["time_constant"] > 0
 
     def jitter(m):
         fk, _ = forward_kinematics(m)

@@ -21,10 +21,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="body id to convert (default: the body tracked in most frames)")
     p.add_argument("--filter", default="one-euro", choices=("one-euro", "none"),
                    help="jitter filter on joint positions (default one-euro)")
-    p.add_argument("--min-cutoff", type=float, default=None,
-                   help="One Euro min cutoff, Hz (default 0.5)")
-    p.add_argument("--beta", type=float, default=None,
-                   help="One Euro speed coefficient, Hz per m/s (default 5.0)")
+    p.add_argument("--smoothing", type=float, default=None, metavar="SECONDS",
+                   help="One Euro smoothing time of a still joint, seconds (default 0.32)")
+    p.add_argument("--speed", type=float, default=None, metavar="M_PER_S",
+                   help="One Euro speed at which the smoothing time halves, m/s (default 0.1)")
     p.add_argument("--fps", type=float, default=None,
                    help="output frame rate (default: the recording's nominal rate)")
     p.add_argument("--units", default="cm", choices=("cm", "m", "mm"),
@@ -74,11 +74,11 @@ def run(args: argparse.Namespace) -> int:
     kw = {}
     if args.max_gap is not None:
         kw["max_gap"] = args.max_gap
-    if args.min_cutoff is not None or args.beta is not None:
+    if args.smoothing is not None or args.speed is not None:
         d = OneEuroParams()
         kw["one_euro_params"] = OneEuroParams(
-            min_cutoff=d.min_cutoff if args.min_cutoff is None else args.min_cutoff,
-            beta=d.beta if args.beta is None else args.beta)
+            time_constant=d.time_constant if args.smoothing is None else args.smoothing,
+            speed=d.speed if args.speed is None else args.speed)
     motion, report = convert_file(args.recording, format=args.format, body=args.body,
                                   filter=args.filter, fps=args.fps, units=args.units,
                                   origin=args.origin, symmetric=args.symmetric, **kw)

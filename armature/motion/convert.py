@@ -90,8 +90,8 @@ def convert_recording(recording: Recording, *, body: int | None = None,
                                  f"above the limit of {max_frames:,}")
     weight = sample_weights(rec.confidence, filled)
     track, weight, resampled = to_grid(filled_pos, weight, t, rate)
+    params = one_euro_params or OneEuroParams()
     if filter == "one-euro":
-        params = one_euro_params or OneEuroParams()
         # joints never seen stay NaN; the filter leaves them so
         track = one_euro(track, rate, params)
         filter_report = params.as_dict()
@@ -102,7 +102,9 @@ def convert_recording(recording: Recording, *, body: int | None = None,
     rig, tr, wt = build_rig(rec.joint_names, rec.parents, rec.positions, rec.confidence,
                             track, weight, symmetric=symmetric)
     del track, weight  # the rig-ordered copies tr, wt are what is used from here (memory)
-    local = make_continuous(solve_rotations(rig, tr, wt, rate), inplace=True)
+    limited: dict[str, int] = {}
+    turn = np.radians(params.max_turn_rate) if filter == "one-euro" else None
+    local = make_continuous(solve_rotations(rig, tr, wt, rate, turn, limited), inplace=True)
     del wt
 
     root_pos = tr[:, 0]
@@ -142,6 +144,7 @@ def convert_recording(recording: Recording, *, body: int | None = None,
         "bone_lengths_m": {rig.names[j]: round(float(rig.lengths[j]), 5) for j in range(1, J)},
         "symmetric": symmetric,
         "filter": filter_report,
+        "turn_rate_limited_frames": limited,
         "units": units,
         "axes": "Y up, right-handed, rest pose facing +Z",
         "placement": placement,

@@ -1,20 +1,30 @@
-"""The One Euro filter (Casiez, Roussel & Vogel, CHI 2012), vectorized over time.
+"""The One Euro filter (Casiez, Roussel & Vogel, CHI 2012), defined in time, vectorized.
 
-An adaptive low-pass: the cutoff rises with speed, so slow motion is smoothed hard
-(jitter goes) and fast motion lags little. Per joint, per frame ``i`` at rate ``fps``:
+An adaptive low-pass: the smoothing time shrinks with speed, so slow motion is smoothed
+hard (jitter goes) and fast motion lags little. Per joint, for samples ``dt`` seconds
+apart:
 
-    dx_i   = (x_i - x_{i-1}) · fps                      raw velocity (m/s)
-    dx̂_i   = lowpass(dx, d_cutoff)                       smoothed velocity
-    fc_i   = min_cutoff + beta · |dx̂_i|                  cutoff (Hz), |·| = 3-D speed
-    α(fc)  = 1 / (1 + fps / (2π fc))
-    x̂_i    = α(fc_i) · x_i + (1 - α(fc_i)) · x̂_{i-1}
+    v_i    = (x_i - x_{i-1}) / dt                       raw velocity (m/s)
+    v̂_i    = lowpass(v, velocity_time)                   smoothed velocity
+    τ_i    = time_constant / (1 + |v̂_i| / speed)         smoothing time (s), |·| = 3-D speed
+    x̂_i    = lowpass(x, τ_i)
+
+where ``lowpass(x, τ)`` is the first-order low-pass with time constant ``τ``, discretized
+*exactly* for the sample spacing: ``x̂_i = x̂_{i-1} + α (x_i - x̂_{i-1})`` with
+``α = 1 - exp(-dt / τ)``. The paper's ``α = 1 / (1 + τ / dt)`` is that filter's
+first-order approximation, which lags more the coarser the sampling: with it the same
+parameters smoothed a 15 fps take noticeably more than a 30 fps one. With the exact
+step, a take sampled at 15 or 30 fps is filtered as the same continuous-time filter.
+
+The paper's parameters map one to one: ``min_cutoff = 1 / (2π time_constant)`` Hz,
+``beta = min_cutoff / speed`` Hz per m/s, ``d_cutoff = 1 / (2π velocity_time)`` Hz.
 
 The speed is the norm of the joint's 3-D velocity, so the three coordinates of a joint
-share one cutoff (the filter does not depend on the axes). As in the authors' reference
-code the velocity is taken from the raw samples, which makes the cutoff sequence known
-in advance; the time-varying recurrence ``x̂_i = a_i x̂_{i-1} + b_i`` is then evaluated as
-a parallel prefix scan of affine maps (log₂ F vectorized steps) instead of a Python loop
-over frames.
+share one smoothing time (the filter does not depend on the axes). As in the authors'
+reference code the velocity is taken from the raw samples, which makes the α sequence
+known in advance; the time-varying recurrence ``x̂_i = a_i x̂_{i-1} + b_i`` is then
+evaluated as a parallel prefix scan of affine maps (log₂ F vectorized steps) instead of
+a Python loop over frames.
 """
 
 from __future__ import annotations
@@ -26,29 +36,45 @@ import numpy as np
 
 @dataclass(frozen=True)
 class OneEuroParams:
-    """One Euro parameters for joint positions in metres.
+    """One Euro parameters, in seconds and metres per second (independent of the frame rate).
 
-    min_cutoff: Hz, cutoff at rest (lower = smoother when still).
-    beta:       Hz per (m/s), how fast the cutoff rises with speed (higher = less lag).
-    d_cutoff:   Hz, cutoff of the velocity estimate.
+    time_constant: s, smoothing time of a still joint (higher = smoother when still).
+    speed:         m/s, the speed at which the smoothing time has halved (lower = less
+                   lag when moving); at speed ``k · speed`` it is ``time_constant / (1 + k)``.
+    velocity_time: s, smoothing time of the velocity estimate.
+    max_turn_rate: °/s, a limit on each joint's local rotation speed (applied by the
+                   rotation solve, after the position filter).
 
-    The defaults were chosen on real Kinect v1/v2/Azure/MSR takes: still poses are
-    smoothed below 0.5 Hz while a hand moving at 1 m/s passes at about 5.5 Hz; the
-    mean segment-angle change against the raw recording stays under 2.5°
-    (``score_motion.py``), against under 3.7° for min_cutoff 1 / beta 1.
+    Defaults chosen on the real Kinect v1/v2/Azure/MSR/NTU/MSRC-12/KERAAL takes (15 and
+    30 fps): a still joint is smoothed over ~0.3 s, a hand moving at 1 m/s over ~30 ms;
+    the mean segment-angle change against the raw recording stays under 3° on every take
+    (``score_motion.py``).
     """
 
-    min_cutoff: float = 0.5
-    beta: float = 5.0
-    d_cutoff: float = 1.0
+    time_constant: float = 0.32
+    speed: float = 0.1
+    velocity_time: float = 0.16
+    #: degrees per second: the fastest a joint's local rotation may turn in the filtered
+    #: motion (45° a frame at 30 fps); a sensor glitch that throws a limb or a hand
+    #: further between two frames is carried over a few frames instead
+    max_turn_rate: float = 1350.0
+
+    @classmethod
+    def from_cutoffs(cls, min_cutoff: float, beta: float, d_cutoff: float = 1.0) -> OneEuroParams:
+        """The parameters from the paper's cutoffs (Hz, Hz per m/s, Hz)."""
+        return cls(1.0 / (2.0 * np.pi * min_cutoff), min_cutoff / beta if beta > 0 else np.inf,
+                   1.0 / (2.0 * np.pi * d_cutoff))
 
     def as_dict(self) -> dict:
-        return {"name": "one-euro", **asdict(self)}
+        return {"name": "one-euro", **asdict(self),
+                "min_cutoff_hz": round(1.0 / (2.0 * np.pi * self.time_constant), 4),
+                "beta_hz_per_m_s": round(1.0 / (2.0 * np.pi * self.time_constant) / self.speed, 4)
+                if np.isfinite(self.speed) else 0.0}
 
 
-def _alpha(cutoff: np.ndarray | float, fps: float) -> np.ndarray:
-    tau = 1.0 / (2.0 * np.pi * np.asarray(cutoff, dtype=float))
-    return 1.0 / (1.0 + tau * fps)
+def _alpha(tau: np.ndarray | float, fps: float) -> np.ndarray:
+    """Exact step of a first-order low-pass with time constant ``tau`` (s) at ``fps``."""
+    return -np.expm1(-1.0 / (np.asarray(tau, dtype=float) * fps))
 
 
 def affine_scan(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -96,12 +122,12 @@ def one_euro(x: np.ndarray, fps: float, params: OneEuroParams = OneEuroParams())
 
 
 def _one_euro_block(x: np.ndarray, fps: float, params: OneEuroParams) -> np.ndarray:
-    ad = float(_alpha(params.d_cutoff, fps))
+    ad = float(_alpha(params.velocity_time, fps))
     vel = np.zeros_like(x)
     vel[1:] = np.diff(x, axis=0) * fps
     vel_hat = affine_scan(np.full(len(x), 1.0 - ad)[:, None, None], ad * vel)
-    cutoff = params.min_cutoff + params.beta * np.linalg.norm(vel_hat, axis=-1)
-    a = _alpha(cutoff, fps)[..., None]  # (F, J, 1)
+    tau = params.time_constant / (1.0 + np.linalg.norm(vel_hat, axis=-1) / params.speed)
+    a = _alpha(tau, fps)[..., None]  # (F, J, 1)
     b = a * x
     b[0] = x[0]  # the filter starts on the first sample
     return affine_scan(1.0 - a, b)

@@ -11,9 +11,16 @@ from __future__ import annotations
 import numpy as np
 
 _EPS = 1e-12
-# λ of the twist smoother (steady_angle), in frames²: about one frame of smoothing where
-# the reference is trusted; frames without one are bridged whatever λ.
-TWIST_SMOOTHING = 1.0
+# The twist smoother (steady_angle): its time constant (s; one frame at 30 fps), the
+# residual (radians) at which a frame's reference counts half in the filtered motion (an
+# outlier beyond it), and the fastest twist (rad/s; 720°/s is a quick forearm roll, 24°
+# a frame at 30 fps).
+TWIST_TIME_CONSTANT = 1.0 / 30.0
+TWIST_OUTLIER = np.radians(30.0)
+TWIST_OUTLIER_WINDOW = 0.2  # s, the neighbourhood that tells an outlier
+TWIST_MAX_RATE = np.radians(720.0)
+# Time (s) over which a twist no frame tells drifts back to the minimal swing's.
+TWIST_PRIOR_TIME = 0.5
 
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -116,6 +123,80 @@ def swing(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     axis = np.where((s > 1e-9)[:, None], axis / np.maximum(s, 1e-300)[:, None],
                     any_perpendicular(a))
     return axis_angle(axis, np.arctan2(s, c))
+
+
+def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product ``a ⊗ b`` of (…, 4) quaternions (x, y, z, w): apply b, then a."""
+    ax, ay, az, aw = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
+    bx, by, bz, bw = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
+    return np.stack([aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx,
+                     aw * bz + ax * by - ay * bx + az * bw,
+                     aw * bw - ax * bx - ay * by - az * bz], axis=-1)
+
+
+def quat_arc(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(…, 4) minimal rotations (x, y, z, w) taking unit ``a`` onto unit ``b``; for
+    ``b = -a`` the half turn about a fixed perpendicular of ``a``."""
+    a, b = np.broadcast_arrays(np.asarray(a, dtype=float), np.asarray(b, dtype=float))
+    q = np.concatenate([cross(a, b), 1.0 + dot(a, b)[..., None]], axis=-1)
+    n = np.linalg.norm(q, axis=-1, keepdims=True)
+    flat = n[..., 0] < 1e-9
+    if np.any(flat):
+        q[flat] = np.concatenate([any_perpendicular(a[flat]), np.zeros((int(flat.sum()), 1))],
+                                 axis=-1)
+        n = np.linalg.norm(q, axis=-1, keepdims=True)
+    return q / n
+
+
+def quat_to_matrix(q: np.ndarray) -> np.ndarray:
+    """(…, 3, 3) rotation matrices of unit quaternions (…, 4) (x, y, z, w)."""
+    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    R = np.empty(q.shape[:-1] + (3, 3))
+    R[..., 0, 0] = 1 - 2 * (y * y + z * z)
+    R[..., 0, 1] = 2 * (x * y - z * w)
+    R[..., 0, 2] = 2 * (x * z + y * w)
+    R[..., 1, 0] = 2 * (x * y + z * w)
+    R[..., 1, 1] = 1 - 2 * (x * x + z * z)
+    R[..., 1, 2] = 2 * (y * z - x * w)
+    R[..., 2, 0] = 2 * (x * z - y * w)
+    R[..., 2, 1] = 2 * (y * z + x * w)
+    R[..., 2, 2] = 1 - 2 * (x * x + y * y)
+    return R
+
+
+def transported_swing(r: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rotations (F, 4) taking the rest bone ``r`` (3,) onto the directions ``d`` (F, 3)
+    with no twist of their own from frame to frame, and the twist (F,) of the minimal swing
+    relative to them.
+
+    The minimal swing from ``r`` (``quat_arc(r, d)``) is singular where ``d`` passes near
+    ``-r`` (an upper arm reaching across the chest): its axis turns half a turn between two
+    frames, and so would everything hung from it. Here frame 0 is the minimal swing and each
+    next frame adds the minimal rotation from the previous direction to the new one
+    (parallel transport of the bone's frame along its path), composed by a prefix scan of
+    quaternion products (log₂ F vectorized steps): continuous whatever the path. The
+    returned angle ``φ`` (radians about ``r``) is such that the minimal swing equals
+    ``transported · twist(φ)``; the caller may steer toward it where it is well defined.
+    """
+    F = len(d)
+    inc = np.empty((F, 4))
+    inc[0] = quat_arc(r, d[0])
+    inc[1:] = quat_arc(d[:-1], d[1:])
+    Q = inc
+    k = 1
+    while k < F:  # Q_f = inc_f ⊗ … ⊗ inc_0 (later steps on the left)
+        Q = Q.copy()
+        Q[k:] = quat_mul(Q[k:], Q[:-k])
+        Q /= np.linalg.norm(Q, axis=-1, keepdims=True)
+        k *= 2
+    # rounding drift over a long take: one more minimal step onto d exactly
+    got = apply(quat_to_matrix(Q), np.broadcast_to(r, d.shape))
+    Q = quat_mul(quat_arc(got, d), Q)
+    minimal = quat_arc(np.broadcast_to(r, d.shape), d)
+    rel = quat_mul(Q * np.array([-1.0, -1.0, -1.0, 1.0]), minimal)  # Q⁻¹ ⊗ minimal
+    phi = 2.0 * np.arctan2(rel[:, :3] @ r, rel[:, 3])
+    return Q, phi
 
 
 def perpendicular_part(v: np.ndarray, axis: np.ndarray) -> np.ndarray:
@@ -231,18 +312,32 @@ def fit_branch(rest: np.ndarray, obs: np.ndarray, weights: np.ndarray | None = N
     return axis_angle(a, np.arctan2(num, den)) @ S
 
 
-def steady_angle(raw: np.ndarray, trust: np.ndarray, t: np.ndarray,
-                 smoothing: float = TWIST_SMOOTHING) -> np.ndarray:
+def steady_angle(raw: np.ndarray, trust: np.ndarray, fps: float,
+                 prior: np.ndarray | None = None, prior_strength: np.ndarray | float = 1.0,
+                 smooth: bool = False, max_rate: float = TWIST_MAX_RATE) -> np.ndarray:
     """A twist angle series (F,) made robust to a weak or noisy reference, unwrapped.
 
-    trust (F,) in [0, 1] says how well each frame's reference defines the angle. The
-    angle's phasor ``z = e^{iθ}`` is fitted by a weighted Whittaker smoother,
-    ``min Σ w_f |z_f - e^{iθ_f}|² + λ Σ |z_{f+1} - z_f|²`` with
-    ``w = trust² / (1 - trust)`` and ``λ = smoothing`` (a tridiagonal solve, O(F)):
-    fully trusted frames are followed exactly, frames without a usable reference are
-    bridged from their neighbours (a straight limb keeps its twist, never flips), and a
-    barely trusted, noisy frame in between is smoothed instead of jumping.
-    ``t`` is unused (frames are uniform) but kept for the signature's clarity.
+    raw: (F,) angles (radians) read from a reference direction; trust (F,) in [0, 1]: how
+    well each frame's reference defines the angle (0 = not at all, a straight limb).
+    The angle's phasor ``z = e^{iθ}`` is fitted by a weighted Whittaker smoother,
+    ``min Σ w_f |z_f - e^{iθ_f}|² + λ Σ |z_{f+1} - z_f|² + Σ p_f |z_f - e^{iφ_f}|²``:
+
+    * ``w = trust² / (1 - trust + ε)``: fully trusted frames are followed exactly
+      (``ε = 1e-6``), or, with ``smooth`` (the filtered motion), with a weight of 1
+      times ``1 / (1 + (r / 30°)²)`` of their residual ``r`` against their neighbours
+      within 0.1 s (:func:`_residual_to_neighbours`): a reference that jumps for a few frames (a Kinect hand or foot) is an
+      outlier, not a twist;
+    * ``λ = (TWIST_TIME_CONSTANT · fps)²``: the smoothing is a time, so 15 and 30 fps
+      agree; frames without a usable reference are bridged from their neighbours (a
+      straight limb keeps its twist, never flips);
+    * when ``prior`` is given, a weak pull toward it (the minimal swing's twist, so a
+      twist nothing tells returns there over about ``TWIST_PRIOR_TIME`` instead of keeping
+      what an old frame said), ``p = prior_strength · λ / (TWIST_PRIOR_TIME · fps)²``;
+
+    then the angle changes by at most ``max_rate`` radians per second (a forward and a
+    backward pass of a rate limiter, averaged): where the two sides of a long bridge
+    disagree by half a turn, the twist is carried across at that rate, never in one frame.
+    A tridiagonal solve per pass, O(F).
     """
     from scipy.linalg import solve_banded
 
@@ -250,17 +345,126 @@ def steady_angle(raw: np.ndarray, trust: np.ndarray, t: np.ndarray,
     if F == 0:
         return raw
     trust = np.clip(trust, 0.0, 1.0)
-    w = trust**2 / np.maximum(1.0 - trust, 1e-6)
-    if not np.any(w > 0):
+    w0 = trust**2 / (1.0 - trust + (1.0 if smooth else 1e-6))
+    lam = float(TWIST_TIME_CONSTANT * fps) ** 2
+    if prior is None:
+        wp = np.zeros(F)
+        pz = np.zeros(F, dtype=complex)
+    else:
+        wp = np.broadcast_to(np.asarray(prior_strength, dtype=float), (F,)) \
+            * lam / (TWIST_PRIOR_TIME * fps) ** 2
+        pz = wp * np.exp(1j * prior)
+    if not np.any(w0 > 0) and not np.any(wp > 0):
         return np.zeros(F)
     if F == 1:
-        return raw.copy()
-    lam = float(smoothing)
-    main = w + 1e-9 * (1.0 + w.max()) + lam * np.r_[1.0, np.full(F - 2, 2.0), 1.0]
+        return np.array([raw[0] if w0[0] >= wp[0] else prior[0]])
+    data = np.exp(1j * raw)
     off = np.full(F - 1, -lam)
-    ab = np.zeros((3, F))
+    ab = np.zeros((3, F), dtype=complex)
     ab[0, 1:] = off
-    ab[1] = main
     ab[2, :-1] = off
-    z = solve_banded((1, 1), ab.astype(complex), w * np.exp(1j * raw))
-    return np.unwrap(np.angle(z))
+    smooth_diag = lam * np.r_[1.0, np.full(F - 2, 2.0), 1.0]
+    w = w0
+    if smooth and np.any(w0 > 0):
+        w = w0 / (1.0 + (_residual_to_neighbours(raw, trust, fps) / TWIST_OUTLIER) ** 2)
+    ab[1] = w + wp + 1e-9 * (1.0 + w0.max()) + smooth_diag
+    z = solve_banded((1, 1), ab, w * data + pz)
+    theta = np.unwrap(np.angle(z))
+    return rate_limited(theta, max_rate / fps)
+
+
+def _residual_to_neighbours(raw: np.ndarray, trust: np.ndarray, fps: float) -> np.ndarray:
+    """|angle − direction of its neighbours' mean phasor| (radians, (F,)), the neighbours
+    being the trusted frames (trust ≥ 0.5) within ``TWIST_OUTLIER_WINDOW / 2`` seconds on
+    either side, the frame itself left out. A phasor mean keeps its direction while less
+    than half of the neighbours disagree, so a reference that jumps for a few frames
+    stands out (no unwrapping involved, which a half-turn jump would confuse)."""
+    half = max(1, int(round(0.5 * TWIST_OUTLIER_WINDOW * fps)))
+    z = np.where(trust >= 0.5, np.exp(1j * raw), 0.0)
+    kernel = np.ones(2 * half + 1)
+    kernel[half] = 0.0
+    ref = np.convolve(z, kernel, mode="same")
+    resid = np.abs(np.angle(np.exp(1j * raw) * np.conj(ref)))
+    return np.where(np.abs(ref) > 1e-9, resid, 0.0)
+
+
+def rate_limited(theta: np.ndarray, step: float) -> np.ndarray:
+    """``theta`` (F,) with consecutive changes clipped to ``step``: the mean of a forward
+    and a backward pass (each a running clamp), so neither end is privileged.
+
+    A Python loop over frames, but only over the stretches where a step exceeds the limit
+    (elsewhere the series is returned as it is)."""
+    d = np.diff(theta)
+    if len(d) == 0 or np.abs(d).max() <= step:
+        return theta
+    fwd = theta.copy()
+    bwd = theta.copy()
+    for i in range(1, len(theta)):
+        fwd[i] = fwd[i - 1] + min(max(theta[i] - fwd[i - 1], -step), step)
+    for i in range(len(theta) - 2, -1, -1):
+        bwd[i] = bwd[i + 1] + min(max(theta[i] - bwd[i + 1], -step), step)
+    return 0.5 * (fwd + bwd)
+
+
+def _toward(a: np.ndarray, b: np.ndarray, step: float) -> tuple[np.ndarray, bool]:
+    """(unit quaternion ``a`` turned toward ``b`` by at most ``step`` radians (slerp),
+    whether it reached ``b``)."""
+    c = float(a @ b)
+    if c < 0.0:
+        b, c = -b, -c
+    ang = 2.0 * np.arccos(min(c, 1.0))
+    if ang <= step:
+        return b, True
+    t = step / ang
+    half = 0.5 * ang
+    out = (np.sin((1.0 - t) * half) * a + np.sin(t * half) * b) / np.sin(half)
+    return out / np.linalg.norm(out), False
+
+
+def _limited_pass(q: np.ndarray, step: float, start: np.ndarray) -> np.ndarray:
+    """One direction of :func:`limit_rotation_rate`: from each frame in ``start`` (whose
+    step from the previous one is too large) the output turns toward the input at
+    ``step`` a frame until it has caught up; elsewhere it is the input."""
+    out = q.copy()
+    F = len(q)
+    caught = 0
+    for i in start.tolist():
+        if i < caught:
+            continue
+        f = i
+        while f < F:
+            out[f], reached = _toward(out[f - 1], q[f], step)
+            if reached:
+                break
+            f += 1
+        caught = f + 1
+    return out
+
+
+def limit_rotation_rate(q: np.ndarray, step: float) -> tuple[np.ndarray, int]:
+    """Rotations (F, 4) (x, y, z, w) that change by at most ``step`` radians a frame, and
+    the number of frames changed.
+
+    Where the input turns faster (a sensor glitch that throws a limb or a hand half a
+    turn between two frames, more than a body can move), the output is carried toward it
+    at ``step`` a frame: the mean (normalized sum) of a forward and a backward pass, so
+    the transition is centred on the jump instead of lagging behind it. Frames where the
+    input turns slower are returned unchanged. Python loops only over those stretches.
+    """
+    F = len(q)
+    if F < 2:
+        return q, 0
+    q = make_continuous(q)
+    c = np.abs(np.einsum("fi,fi->f", q[1:], q[:-1]))
+    ang = 2.0 * np.arccos(np.clip(c, -1.0, 1.0))
+    bad = np.flatnonzero(ang > step) + 1
+    if len(bad) == 0:
+        return q, 0
+    fwd = _limited_pass(q, step, bad)
+    rev = q[::-1].copy()
+    bwd = _limited_pass(rev, step, np.sort(F - bad))[::-1]
+    s = np.where((np.einsum("fi,fi->f", fwd, bwd) < 0)[:, None], -bwd, bwd)
+    out = fwd + s
+    out /= np.linalg.norm(out, axis=-1, keepdims=True)
+    changed = int(np.count_nonzero(np.abs(np.einsum("fi,fi->f", out, q)) < 1.0 - 1e-12))
+    return out, changed

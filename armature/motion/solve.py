@@ -14,16 +14,19 @@ from __future__ import annotations
 
 import numpy as np
 
-from .rig import Rig, flex_direction, primary_child
+from .rig import Rig, flex_direction, primary_child, side_of
 from .rotations import (
     apply_t,
     axis_angle,
     fit_branch,
+    limit_rotation_rate,
     matrix_to_quat,
     normalize,
     perpendicular_part,
+    quat_to_matrix,
     steady_angle,
     swing,
+    transported_swing,
     twist_angle,
 )
 
@@ -32,6 +35,10 @@ from .rotations import (
 # what it does not set is interpolated in time from the frames around.
 MIN_BEND_SINE = 0.2
 FULL_BEND_SINE = 0.4
+# The minimal swing from the rest bone is followed where the bone is less than 150° from
+# its rest direction (cosine above WELL_DEFINED_COS), bridged beyond 170° (SINGULAR_COS).
+WELL_DEFINED_COS = np.cos(np.radians(150.0))
+SINGULAR_COS = np.cos(np.radians(170.0))
 
 
 def _next_bone(rig: Rig, c: int, r: np.ndarray, track: np.ndarray, g: int, rest: np.ndarray):
@@ -82,28 +89,85 @@ def _twist_reference(rig: Rig, j: int, c: int, track: np.ndarray, r: np.ndarray)
     return _next_bone(rig, c, r, track, g, rest)
 
 
-def _twist(G0: np.ndarray, r: np.ndarray, ref: np.ndarray, s_obs: np.ndarray,
-           t: np.ndarray) -> np.ndarray:
-    """Twist angles (F,) about the rest bone ``r`` turning ``ref`` toward ``s_obs``.
+def _twist(G0: np.ndarray, r: np.ndarray, ref: np.ndarray | None, s_obs: np.ndarray | None,
+           phi: np.ndarray, d_local: np.ndarray, fps: float, smooth: bool) -> np.ndarray:
+    """Twist angles (F,) about the rest bone ``r``, relative to the transported swing
+    ``G0`` (global, F × 3 × 3), turning ``ref`` toward ``s_obs``.
 
     Where the reference is weak (a nearly straight limb, whose bend direction is mostly
-    sensor noise) the angle blends toward the one interpolated from the frames where it
-    is strong, so a straight arm never flips its twist.
+    sensor noise) or missing (the child is a leaf), the angle is bridged from the frames
+    around and pulled gently toward ``phi``, the minimal swing's twist, except near the
+    swing's singularity (``d_local`` opposite ``r``); :func:`steady_angle` limits the
+    twist's rate (and, with ``smooth``, rejects references that jump), so no joint flips.
     """
+    near = np.clip(0.5 * (1.0 + d_local @ r), 0.0, 1.0) ** 2  # 0 at the antipode
+    if ref is None:  # the minimal swing's twist, bridged across its singularity
+        cos = d_local @ r
+        trust = np.clip((cos - SINGULAR_COS) / (WELL_DEFINED_COS - SINGULAR_COS), 0.0, 1.0)
+        return steady_angle(phi, trust, fps, smooth=smooth)
     s_local = apply_t(G0, s_obs)  # (P S)ᵀ s
     n_obs = np.maximum(np.linalg.norm(s_obs, axis=-1), 1e-12)
     sine = np.linalg.norm(perpendicular_part(s_local, r), axis=-1) / n_obs
     trust = np.clip((sine - MIN_BEND_SINE) / (FULL_BEND_SINE - MIN_BEND_SINE), 0.0, 1.0)
-    return steady_angle(twist_angle(ref, s_local, r), trust, t)
+    return steady_angle(twist_angle(ref, s_local, r), trust, fps, prior=phi,
+                        prior_strength=near, smooth=smooth)
 
 
-def solve_rotations(rig: Rig, track: np.ndarray, weight: np.ndarray, fps: float) -> np.ndarray:
+def _hand_twist_reference(rig: Rig, j: int, kids: list[int], prim: int, r: np.ndarray,
+                          track: np.ndarray):
+    """(rest reference ⊥ r, observed (F, 3)) of a wrist from its other child (the thumb)."""
+    for k in kids:
+        if k == kids[prim]:
+            continue
+        for e, v in rig.ends(k):
+            perp = v - (v @ r) * r
+            if np.linalg.norm(perp) > 0.3 * np.linalg.norm(v):
+                return normalize(perp), track[:, e] - track[:, j]
+    return None, None
+
+
+def _bone_directions(P: np.ndarray, bone: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """Unit bone directions in the parent's frame (Pᵀ d); a zero-length bone keeps the
+    previous frame's direction (the rest one before any)."""
+    ok = np.linalg.norm(bone, axis=-1) > 1e-9
+    d = normalize(apply_t(P, bone))
+    if not ok.all():
+        idx = np.where(ok, np.arange(len(ok)), -1)
+        idx = np.maximum.accumulate(idx)
+        d = np.where((idx >= 0)[:, None], d[np.maximum(idx, 0)], r)
+    return d
+
+
+def _single_child(rig: Rig, j: int, c: int, P: np.ndarray, track: np.ndarray, fps: float,
+                  smooth: bool, twist_ref=None) -> np.ndarray:
+    """Global rotation (F, 3, 3) of joint ``j`` whose bone to ``c`` is reproduced exactly."""
+    r = normalize(rig.offsets[c])
+    d_local = _bone_directions(P, track[:, c] - track[:, j], r)
+    Q, phi = transported_swing(r, d_local)
+    G0 = P @ quat_to_matrix(Q)
+    if twist_ref is not None:
+        ref, s_obs = twist_ref
+    elif j in rig.branch_joints:
+        ref, s_obs = None, None
+    else:
+        ref, s_obs = _twist_reference(rig, j, c, track, r)
+    return G0 @ axis_angle(r, _twist(G0, r, ref, s_obs, phi, d_local, fps, smooth))
+
+
+def solve_rotations(rig: Rig, track: np.ndarray, weight: np.ndarray, fps: float,
+                    max_turn_rate: float | None = None, limited: dict | None = None
+                    ) -> np.ndarray:
     """(F, J, 4) local rotations (x, y, z, w) of every rig joint.
 
     track: (F, J, 3) positions in rig order (metres); weight: (F, J) sample trust.
+    max_turn_rate: radians per second; when given (the filtered motion), twists are
+    also smoothed in time (:func:`steady_angle` ``smooth``) and no joint's local rotation turns
+    faster (:func:`limit_rotation_rate`, applied joint by joint down the tree, so each
+    child is solved against its parent as written and still follows its own data);
+    ``limited`` (a dict) then receives joint name -> number of frames it changed.
     """
     F, J = track.shape[:2]
-    t = np.arange(F) / fps
+    smooth = max_turn_rate is not None
     glob: dict[int, np.ndarray] = {}
     local = np.empty((F, J, 4))
     eye = np.broadcast_to(np.eye(3), (F, 3, 3))
@@ -112,11 +176,20 @@ def solve_rotations(rig: Rig, track: np.ndarray, weight: np.ndarray, fps: float)
         p = int(rig.parents[j])
         P = glob[p] if p >= 0 else eye
         kids = rig.children(j)
+        prim = primary_child(rig.names, kids) if len(kids) >= 2 else None
         if j in rig.girdles:  # left side exactly, right side opposite; no twist
             c = kids[0] if rig.names[kids[0]].startswith("Left") else kids[1]
             r = normalize(rig.offsets[c])
             d_local = normalize(apply_t(P, track[:, c] - track[:, j]))
             G = P @ swing(r, d_local)
+        elif prim is not None and side_of(rig.names[kids[prim]])[1] == "Hand" and p >= 0:
+            # a wrist: the hand bone exactly, the twist from the thumb (steadied: the
+            # Kinect's thumb and hand jump from frame to frame), the thumb's own zero-length
+            # joint carries the rest
+            c = kids[prim]
+            r = normalize(rig.offsets[c])
+            G = _single_child(rig, j, c, P, track, fps, smooth,
+                              twist_ref=_hand_twist_reference(rig, j, kids, prim, r, track))
         elif len(kids) >= 2:
             ends, first = [], []
             for k in kids:
@@ -126,27 +199,19 @@ def solve_rotations(rig: Rig, track: np.ndarray, weight: np.ndarray, fps: float)
             rest = normalize(np.array([v for _, v in ends]))
             obs = normalize(track[:, idx] - track[:, j, None])
             w = np.minimum(weight[:, idx], weight[:, j, None])
-            prim = primary_child(rig.names, kids)
             G = fit_branch(rest, obs, w, None if prim is None else first[prim])
         elif len(kids) == 1:
-            c = kids[0]
-            r = normalize(rig.offsets[c])
-            bone = track[:, c] - track[:, j]
-            ok = np.linalg.norm(bone, axis=-1) > 1e-9
-            d_local = apply_t(P, bone)  # Pᵀ d
-            d_local = np.where(ok[:, None], normalize(d_local), r)
-            S = swing(r, d_local)
-            G0 = P @ S
-            ref, s_obs = (None, None) if j in rig.branch_joints else \
-                _twist_reference(rig, j, c, track, r)
-            if ref is None:
-                G = G0
-            else:
-                G = G0 @ axis_angle(r, _twist(G0, r, ref, s_obs, t))
+            G = _single_child(rig, j, kids[0], P, track, fps, smooth)
         else:
             G = P
         local_R = G if p < 0 else np.matmul(np.swapaxes(P, 1, 2), G)  # Pᵀ G
         local[:, j] = matrix_to_quat(local_R)
+        if max_turn_rate is not None:
+            local[:, j], n = limit_rotation_rate(local[:, j], max_turn_rate / fps)
+            if n:
+                G = quat_to_matrix(local[:, j]) if p < 0 else P @ quat_to_matrix(local[:, j])
+                if limited is not None:
+                    limited[rig.names[j]] = n
         if kids:
             glob[j] = G
         if p >= 0:
