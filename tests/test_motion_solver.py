@@ -256,25 +256,33 @@ def test_steady_angle_never_flips_on_fully_trusted_jumps_when_smoothing():
 def test_transported_swing_is_continuous_through_the_antipode():
     """A bone sweeping through the direction opposite its rest one: the minimal swing's
     axis turns half a turn there; the transported frame does not."""
-    from armature.motion.rotations import quat_arc, quat_to_matrix, transported_swing
+    from armature.motion.rotations import (
+        axis_angle,
+        matrix_to_quat,
+        quat_to_matrix,
+        transported_swing,
+    )
 
     r = np.array([1.0, 0.0, 0.0])
     a = np.linspace(0.2, 2 * np.pi - 0.2, 200)  # in the x-z plane, through -x at a = π
     d = np.stack([np.cos(a), 0.05 * np.ones_like(a), np.sin(a)], axis=1)
     d /= np.linalg.norm(d, axis=1, keepdims=True)
-    Q, phi = transported_swing(r, d)
-    assert np.allclose(quat_to_matrix(Q) @ r, d, atol=1e-9)  # the bone exactly
-    step = 2 * np.arccos(np.clip(np.abs(np.sum(Q[1:] * Q[:-1], axis=1)), 0, 1))
-    assert step.max() < 0.05  # ~ the direction's own step (0.031 rad)
-    m = quat_arc(np.broadcast_to(r, d.shape), d)
-    mstep = 2 * np.arccos(np.clip(np.abs(np.sum(m[1:] * m[:-1], axis=1)), 0, 1))
-    assert mstep.max() > 0.8  # the minimal swing jumps there (66° in one step)
-    # minimal = transported · twist(φ)
-    from scipy.spatial.transform import Rotation
+    Mq, phi = transported_swing(r, d)
+    M = quat_to_matrix(Mq)
+    T = M @ axis_angle(r, -phi)
+    assert np.allclose(M @ r, d, atol=1e-9) and np.allclose(T @ r, d, atol=1e-9)
 
-    tw = Rotation.from_rotvec(phi[:, None] * r)
-    assert np.allclose(np.abs(np.sum((Rotation.from_quat(Q) * tw).as_quat() * m, axis=1)), 1,
-                       atol=1e-9)
+    def steps(R):
+        q = matrix_to_quat(R)
+        return 2 * np.arccos(np.clip(np.abs(np.sum(q[1:] * q[:-1], axis=1)), 0, 1))
+
+    assert steps(T).max() < 0.05  # ~ the direction's own step (0.031 rad)
+    assert steps(M).max() > 0.8  # the minimal swing jumps there (66° in one step)
+    # no twist of its own: each step of T is the minimal rotation between the directions
+    inc = T[1:] @ np.swapaxes(T[:-1], 1, 2)
+    ang = np.arccos(np.clip((np.trace(inc, axis1=1, axis2=2) - 1) / 2, -1, 1))
+    dir_step = np.arccos(np.clip(np.sum(d[1:] * d[:-1], axis=1), -1, 1))
+    assert np.allclose(ang, dir_step, atol=1e-7)
 
 
 def test_rotation_rate_limit_carries_a_glitch_and_leaves_the_rest():

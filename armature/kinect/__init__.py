@@ -11,7 +11,6 @@ Armature's generic CSV / JSON (``docs/recording-formats.md``).
 
 from __future__ import annotations
 
-import json
 import os
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -125,25 +124,48 @@ def read_recording(path: str | os.PathLike, format: str = "auto") -> Recording:
     if format != "auto" and format not in FORMATS:
         raise UnsupportedFormatError(f"unknown recording format {format!r}; "
                                      f"supported: {', '.join(FORMATS)}")
+    if format in _JSON_READERS or (format == "auto" and _looks_like_json(path)):
+        return _read_json_recording(path, format)
     try:
         text = path.read_text(encoding="utf-8-sig")
     except UnicodeDecodeError:
         raise UnsupportedFormatError(f"{path}: not a text recording; supported: "
                                      f"{', '.join(FORMATS)}") from None
-    doc = None
-    if format in _JSON_READERS or (format == "auto" and text.lstrip()[:1] in ("{", "[")):
-        try:
-            doc = json.loads(text)
-        except json.JSONDecodeError as e:
-            raise InputFormatError(f"{path}: line {e.lineno}: invalid JSON ({e.msg})") from None
-        if not isinstance(doc, dict):
-            raise InputFormatError(f"{path}: the JSON document must be an object")
-    fmt = detect_format(text, path.name, doc) if format == "auto" else format
+    fmt = detect_format(text, path.name) if format == "auto" else format
     if fmt is None:
         raise UnsupportedFormatError(f"{path}: not a recognised recording; supported: "
                                      f"{', '.join(FORMATS)} (use --format to force one)")
     if fmt in _JSON_READERS:
-        if doc is None:
-            raise InputFormatError(f"{path}: {fmt} needs a JSON document")
-        return getattr(readers, _JSON_READERS[fmt])(path, doc)
+        raise InputFormatError(f"{path}: {fmt} needs a JSON document")
     return getattr(readers, _TEXT_READERS[fmt])(path, text)
+
+
+def _looks_like_json(path: Path) -> bool:
+    """The file's first non-blank character (after a UTF-8 BOM) opens a JSON value."""
+    with open(path, "rb") as f:
+        head = f.read(4096)
+    if head.startswith(b"\xef\xbb\xbf"):
+        head = head[3:]
+    return head.lstrip()[:1] in (b"{", b"[")
+
+
+def _read_json_recording(path: Path, format: str) -> Recording:
+    """A JSON recording: the top-level keys tell the format (msgspec, :mod:`.jsonio`)."""
+    from . import readers
+    from .jsonio import load_json, open_bytes, probe_keys
+
+    data = open_bytes(path)
+    if not data:
+        raise InputFormatError(f"{path}: empty file")
+    keys = probe_keys(path, data)
+    fmt = format
+    if format == "auto":
+        fmt = detect_format("{", path.name, dict.fromkeys(keys))
+        if fmt is None:
+            raise UnsupportedFormatError(f"{path}: not a recognised recording; supported: "
+                                         f"{', '.join(FORMATS)} (use --format to force one)")
+    if fmt == "azure-json":
+        return readers.read_azure_json(path, data)
+    if fmt in _JSON_READERS:
+        return getattr(readers, _JSON_READERS[fmt])(path, load_json(path, data))
+    raise InputFormatError(f"{path}: {fmt} is a text format, this is a JSON document")

@@ -287,6 +287,8 @@ def _body_rows(path: Path, frames: list, body_key: str, pos_key: str, conf_key: 
             raise InputFormatError(f"{path}: frame {f}: not an object")
         t = time_of(frame, f)
         blist = frame.get(body_key) or []
+        if not isinstance(blist, list) or not all(isinstance(b, dict) for b in blist):
+            raise InputFormatError(f"{path}: frame {f}: {body_key!r} must be a list of objects")
         if not blist:
             pos_rows.append(np.full((J, 3), np.nan))
             conf_rows.append(np.zeros(J))
@@ -298,7 +300,7 @@ def _body_rows(path: Path, frames: list, body_key: str, pos_key: str, conf_key: 
             try:
                 p = np.array([[np.nan] * 3 if q is None else q for q in body[pos_key]],
                              dtype=float)
-            except (KeyError, TypeError, ValueError):
+            except (KeyError, TypeError, ValueError, OverflowError):
                 raise InputFormatError(f"{path}: frame {f}: body {b}: bad {pos_key!r}") from None
             if p.shape != (J, 3):
                 raise InputFormatError(f"{path}: frame {f}: body {b}: {pos_key} must be "
@@ -310,9 +312,12 @@ def _body_rows(path: Path, frames: list, body_key: str, pos_key: str, conf_key: 
                 if isinstance(bid, float) and not bid.is_integer():
                     raise ValueError(bid)
                 bid = int(bid)
+                if not 0 <= bid < 2**63:
+                    raise ValueError(bid)
             except (TypeError, ValueError, OverflowError):
                 raise InputFormatError(f"{path}: frame {f}: body {b}: bad {conf_key!r} or "
-                                       f"{id_key!r} (need {J} numbers and an integer id)") from None
+                                       f"{id_key!r} (need {J} numbers and an integer id "
+                                       f"in [0, 2^63))") from None
             pos_rows.append(p)
             conf_rows.append(c)
             times.append(t)
@@ -322,36 +327,73 @@ def _body_rows(path: Path, frames: list, body_key: str, pos_key: str, conf_key: 
             np.array(times, dtype=float), np.array(bodies), np.array(fidx))
 
 
-def read_azure_json(path: Path, doc: dict) -> Recording:
+def read_azure_json(path: Path, doc) -> Recording:
     """Azure Kinect Body Tracking JSON (offline_processor layout).
 
     Millimetres, depth-camera axes (+X right, +Y down, +Z forward): turned half a turn
     about X to Y up (a proper rotation). ``bone_list`` gives the hierarchy, rooted at
     PELVIS. A ``joint_confidence`` list per body, when present, uses the SDK levels
     (0 none, 1 low, 2 medium, 3 high): 0 -> missing, 1 -> inferred, ≥2 -> tracked.
+
+    ``doc`` is the file's bytes (parsed by :func:`.jsonio.read_azure_arrays`, the fast
+    path: positions as one flat array, orientations skipped) or an already parsed dict;
+    bytes that need the exact checks (nulls, odd types) are parsed again as a dict.
     """
-    names = [str(n) for n in doc.get("joint_names") or []]
-    if not names:
-        raise InputFormatError(f"{path}: no joint_names")
-    frames = doc.get("frames")
-    if not isinstance(frames, list):
-        raise InputFormatError(f"{path}: no frames list")
+    fast = None
+    if not isinstance(doc, dict):
+        from .jsonio import load_json, read_azure_arrays
 
-    def time_of(frame, f):
-        t = frame.get("timestamp_usec")
-        return f / 30.0 if t is None else float(t) * 1e-6
+        fast = read_azure_arrays(path, doc)
+        if fast is None:
+            doc = load_json(path, doc)
+    if fast is not None:
+        names, edges, pos, c, ts, bodies, fidx = fast
+        names = [str(n) for n in names]
+    else:
+        names = [str(n) for n in doc.get("joint_names") or []]
+        if not names:
+            raise InputFormatError(f"{path}: no joint_names")
+        frames = doc.get("frames")
+        if not isinstance(frames, list):
+            raise InputFormatError(f"{path}: no frames list")
 
-    pos, c, ts, bodies, fidx = _body_rows(path, frames, "bodies", "joint_positions",
-                                          "joint_confidence", len(names), time_of, "body_id")
+        def time_of(frame, f):
+            t = frame.get("timestamp_usec")
+            try:
+                return f / 30.0 if t is None else float(t) * 1e-6
+            except (TypeError, ValueError):
+                raise InputFormatError(f"{path}: frame {f}: timestamp_usec must be a number, "
+                                       f"got {t!r:.40}") from None
+
+        pos, c, ts, bodies, fidx = _body_rows(path, frames, "bodies", "joint_positions",
+                                              "joint_confidence", len(names), time_of,
+                                              "body_id")
+        edges = [tuple(map(str, e)) for e in doc.get("bone_list") or []
+                 if isinstance(e, list | tuple) and len(e) == 2]
+    _check_finite(path, pos, fidx, "joint position")
+    _check_finite(path, np.where(np.isinf(c), 0.0, c), fidx, "joint confidence")
+    _check_finite(path, ts, fidx, "timestamp")
     conf = np.where(c >= 2, TRACKED, np.where(c >= 1, INFERRED, MISSING)).astype(np.uint8)
     pos = pos * 1e-3 @ _up_rotation("-y").T
     _zero_rows_missing(pos, conf)
-    edges = [tuple(map(str, e)) for e in doc.get("bone_list") or [] if len(e) == 2]
     root = "PELVIS" if "PELVIS" in names else names[0]
-    parents = parents_from_edges(names, edges, root)
+    parents = parents_from_edges(names, [tuple(map(str, e)) for e in edges], root)
     t0 = ts[0] if len(ts) else 0.0
     return Recording(pos, conf, ts - t0, _renamed(names), parents, bodies, fidx,
                      "azure-json", str(path), 30.0, names)
+
+
+def _check_finite(path: Path, values: np.ndarray, frame_of_row: np.ndarray, what: str,
+                  limit: float = 1e9) -> None:
+    """InputFormatError naming the first frame whose ``what`` is infinite or beyond
+    ``limit`` in magnitude (1e9 m, mm or s is no body; NaN means missing and passes)."""
+    v = values.reshape(len(values), -1) if values.ndim > 1 else values[:, None]
+    with np.errstate(invalid="ignore"):
+        bad = np.any(np.isinf(v) | (np.abs(np.nan_to_num(v)) > limit), axis=1)
+    if bad.any():
+        r = int(np.flatnonzero(bad)[0])
+        raise InputFormatError(f"{path}: frame {int(frame_of_row[r])}: {what} is not a finite "
+                               f"number of plausible size")
 
 
 # -- NTU RGB+D .skeleton ---------------------------------------------------------------------

@@ -38,17 +38,35 @@ def dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.sum(a * b, axis=-1)
 
 
+def mat_mul(A: np.ndarray, B: np.ndarray, transpose_a: bool = False) -> np.ndarray:
+    """``A @ B`` (or ``Aᵀ @ B``) for stacks of 3×3 matrices (F, 3, 3), either may be a
+    single (3, 3). Written out over the 27 products: numpy's batched matmul runs a generic
+    loop per 3×3 block and is about twice as slow on long takes."""
+    A = np.asarray(A)
+    B = np.asarray(B)
+    if transpose_a:
+        A = np.swapaxes(A, -1, -2)
+    shape = np.broadcast_shapes(A.shape, B.shape)
+    out = np.empty(shape)
+    for i in range(3):
+        a0, a1, a2 = A[..., i, 0, None], A[..., i, 1, None], A[..., i, 2, None]
+        out[..., i, :] = a0 * B[..., 0, :] + a1 * B[..., 1, :] + a2 * B[..., 2, :]
+    return out
+
+
 def apply(R: np.ndarray, v: np.ndarray) -> np.ndarray:
     """R @ v for stacks R (F, 3, 3) and v (F, 3) or (F, n, 3)."""
     if v.ndim == 2:
-        return np.matmul(R, v[:, :, None])[:, :, 0]
+        return (R[:, :, 0] * v[:, 0, None] + R[:, :, 1] * v[:, 1, None]
+                + R[:, :, 2] * v[:, 2, None])
     return np.matmul(v, np.swapaxes(R, -1, -2))
 
 
 def apply_t(R: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Rᵀ @ v for stacks R (F, 3, 3) and v (F, 3) or (F, n, 3)."""
     if v.ndim == 2:
-        return np.matmul(v[:, None, :], R)[:, 0]
+        return (R[:, 0, :] * v[:, 0, None] + R[:, 1, :] * v[:, 1, None]
+                + R[:, 2, :] * v[:, 2, None])
     return np.matmul(v, R)
 
 
@@ -59,7 +77,7 @@ def det3(M: np.ndarray) -> np.ndarray:
 
 def normalize(v: np.ndarray) -> np.ndarray:
     """Unit vectors along the last axis (zero vectors stay zero)."""
-    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    n = np.sqrt(np.einsum("...i,...i->...", v, v))[..., None]
     return v / np.where(n > _EPS, n, 1.0)
 
 
@@ -80,7 +98,7 @@ def kabsch(rest: np.ndarray, obs: np.ndarray, weights: np.ndarray | None = None)
     d = np.sign(det3(U) * det3(Vt))
     d = np.where(d == 0, 1.0, d)
     U[:, :, 2] *= d[:, None]
-    return U @ Vt
+    return mat_mul(U, Vt)
 
 
 def axis_angle(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
@@ -135,6 +153,20 @@ def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
                      aw * bw - ax * bx - ay * by - az * bz], axis=-1)
 
 
+def quat_rotate_inv(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``q⁻¹`` applied to vectors ``v`` (F, 3), for unit quaternions ``q`` (F, 4)."""
+    x, y, z, w = -q[:, 0, None], -q[:, 1, None], -q[:, 2, None], q[:, 3, None]
+    u = np.concatenate([x, y, z], axis=1)
+    t = 2.0 * cross(u, v)
+    return v + w * t + cross(u, t)
+
+
+def quat_about(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """(F, 4) quaternions of ``angle`` radians (F,) about the unit ``axis`` (3,)."""
+    h = 0.5 * np.asarray(angle, dtype=float)
+    return np.concatenate([np.sin(h)[:, None] * axis, np.cos(h)[:, None]], axis=1)
+
+
 def quat_arc(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """(…, 4) minimal rotations (x, y, z, w) taking unit ``a`` onto unit ``b``; for
     ``b = -a`` the half turn about a fixed perpendicular of ``a``."""
@@ -166,37 +198,32 @@ def quat_to_matrix(q: np.ndarray) -> np.ndarray:
 
 
 def transported_swing(r: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Rotations (F, 4) taking the rest bone ``r`` (3,) onto the directions ``d`` (F, 3)
-    with no twist of their own from frame to frame, and the twist (F,) of the minimal swing
-    relative to them.
+    """The minimal swings (F, 4) (quaternions) taking the rest bone ``r`` (3,) onto the directions
+    ``d`` (F, 3), and the twist ``φ`` (F,) that makes them continuous in time:
+    ``minimal · twist(-φ)`` (twist about ``r``) turns the bone with no twist of its own
+    from frame to frame.
 
-    The minimal swing from ``r`` (``quat_arc(r, d)``) is singular where ``d`` passes near
-    ``-r`` (an upper arm reaching across the chest): its axis turns half a turn between two
-    frames, and so would everything hung from it. Here frame 0 is the minimal swing and each
-    next frame adds the minimal rotation from the previous direction to the new one
-    (parallel transport of the bone's frame along its path), composed by a prefix scan of
-    quaternion products (log₂ F vectorized steps): continuous whatever the path. The
-    returned angle ``φ`` (radians about ``r``) is such that the minimal swing equals
-    ``transported · twist(φ)``; the caller may steer toward it where it is well defined.
+    The minimal swing from ``r`` is singular where ``d`` passes near ``-r`` (an upper arm
+    reaching across the chest): its axis turns half a turn between two frames, and so
+    would everything hung from it. The continuous frame is the parallel transport of the
+    bone's frame along its path: frame 0 is the minimal swing, each next frame adds the
+    minimal rotation from the previous direction to the new one. Its difference to the
+    minimal swing is a twist about ``r``, whose increments ``δ_f`` (the twist of
+    ``M_f⁻¹ · arc(d_{f-1}, d_f) · M_{f-1}``, which fixes ``r``) are computed for all frames
+    at once, so ``φ = cumsum(δ)``: no sequential product of rotations.
     """
     F = len(d)
-    inc = np.empty((F, 4))
-    inc[0] = quat_arc(r, d[0])
-    inc[1:] = quat_arc(d[:-1], d[1:])
-    Q = inc
-    k = 1
-    while k < F:  # Q_f = inc_f ⊗ … ⊗ inc_0 (later steps on the left)
-        Q = Q.copy()
-        Q[k:] = quat_mul(Q[k:], Q[:-k])
-        Q /= np.linalg.norm(Q, axis=-1, keepdims=True)
-        k *= 2
-    # rounding drift over a long take: one more minimal step onto d exactly
-    got = apply(quat_to_matrix(Q), np.broadcast_to(r, d.shape))
-    Q = quat_mul(quat_arc(got, d), Q)
-    minimal = quat_arc(np.broadcast_to(r, d.shape), d)
-    rel = quat_mul(Q * np.array([-1.0, -1.0, -1.0, 1.0]), minimal)  # Q⁻¹ ⊗ minimal
-    phi = 2.0 * np.arctan2(rel[:, :3] @ r, rel[:, 3])
-    return Q, phi
+    rb = np.broadcast_to(r, d.shape)
+    M = quat_arc(rb, d)  # (F, 4)
+    phi = np.zeros(F)
+    if F > 1:
+        arc = quat_arc(d[:-1], d[1:])
+        conj = M[1:] * np.array([-1.0, -1.0, -1.0, 1.0])
+        rel = quat_mul(conj, quat_mul(arc, M[:-1]))  # a twist about r: T(-δ)
+        delta = -2.0 * np.arctan2(rel[:, :3] @ r, rel[:, 3])
+        delta = np.angle(np.exp(1j * delta))  # the same twist, in (-π, π]
+        phi[1:] = np.cumsum(delta)
+    return M, phi
 
 
 def perpendicular_part(v: np.ndarray, axis: np.ndarray) -> np.ndarray:
@@ -309,7 +336,7 @@ def fit_branch(rest: np.ndarray, obs: np.ndarray, weights: np.ndarray | None = N
     ad = dot(a[:, None], obs)
     num = np.sum(w * dot(cross(a[:, None], u), obs), axis=1)
     den = np.sum(w * (dot(u, obs) - au * ad), axis=1)
-    return axis_angle(a, np.arctan2(num, den)) @ S
+    return mat_mul(axis_angle(a, np.arctan2(num, den)), S)
 
 
 def steady_angle(raw: np.ndarray, trust: np.ndarray, fps: float,
@@ -392,18 +419,29 @@ def rate_limited(theta: np.ndarray, step: float) -> np.ndarray:
     """``theta`` (F,) with consecutive changes clipped to ``step``: the mean of a forward
     and a backward pass (each a running clamp), so neither end is privileged.
 
-    A Python loop over frames, but only over the stretches where a step exceeds the limit
-    (elsewhere the series is returned as it is)."""
+    Python loops only over the stretches that follow a too large step, until the clamped
+    series has caught up with ``theta`` (elsewhere both passes are ``theta`` itself)."""
     d = np.diff(theta)
     if len(d) == 0 or np.abs(d).max() <= step:
         return theta
-    fwd = theta.copy()
-    bwd = theta.copy()
-    for i in range(1, len(theta)):
-        fwd[i] = fwd[i - 1] + min(max(theta[i] - fwd[i - 1], -step), step)
-    for i in range(len(theta) - 2, -1, -1):
-        bwd[i] = bwd[i + 1] + min(max(theta[i] - bwd[i + 1], -step), step)
-    return 0.5 * (fwd + bwd)
+
+    def one_pass(x: np.ndarray) -> np.ndarray:
+        out = x.copy()
+        caught = 0
+        for i in (np.flatnonzero(np.abs(np.diff(x)) > step) + 1).tolist():
+            if i < caught:
+                continue
+            f = i
+            while f < len(x):
+                gap = x[f] - out[f - 1]
+                if abs(gap) <= step:
+                    break
+                out[f] = out[f - 1] + (step if gap > 0 else -step)
+                f += 1
+            caught = f
+        return out
+
+    return 0.5 * (one_pass(theta) + one_pass(theta[::-1])[::-1])
 
 
 def _toward(a: np.ndarray, b: np.ndarray, step: float) -> tuple[np.ndarray, bool]:

@@ -17,12 +17,15 @@ import numpy as np
 from .rig import Rig, flex_direction, primary_child, side_of
 from .rotations import (
     apply_t,
-    axis_angle,
     fit_branch,
     limit_rotation_rate,
+    mat_mul,
     matrix_to_quat,
     normalize,
     perpendicular_part,
+    quat_about,
+    quat_mul,
+    quat_rotate_inv,
     quat_to_matrix,
     steady_angle,
     swing,
@@ -89,28 +92,33 @@ def _twist_reference(rig: Rig, j: int, c: int, track: np.ndarray, r: np.ndarray)
     return _next_bone(rig, c, r, track, g, rest)
 
 
-def _twist(G0: np.ndarray, r: np.ndarray, ref: np.ndarray | None, s_obs: np.ndarray | None,
+def _twist(s_m: np.ndarray | None, r: np.ndarray, ref: np.ndarray | None,
            phi: np.ndarray, d_local: np.ndarray, fps: float, smooth: bool) -> np.ndarray:
-    """Twist angles (F,) about the rest bone ``r``, relative to the transported swing
-    ``G0`` (global, F × 3 × 3), turning ``ref`` toward ``s_obs``.
+    """Twist angles (F,) about the rest bone ``r``, applied after the minimal swing ``M``
+    (``local = M · twist``), turning ``ref`` toward the observed reference.
 
-    Where the reference is weak (a nearly straight limb, whose bend direction is mostly
-    sensor noise) or missing (the child is a leaf), the angle is bridged from the frames
-    around and pulled gently toward ``phi``, the minimal swing's twist, except near the
-    swing's singularity (``d_local`` opposite ``r``); :func:`steady_angle` limits the
-    twist's rate (and, with ``smooth``, rejects references that jump), so no joint flips.
+    s_m: the observed reference vector in the minimal swing's frame (``Mᵀ Pᵀ s``), None for
+    no reference; phi: the twist that makes the minimal swing continuous
+    (:func:`transported_swing`). Where the reference is weak (a nearly straight limb,
+    whose bend direction is mostly sensor noise) or missing (the child is a leaf), the
+    angle is bridged from the frames around and pulled gently toward the minimal swing's
+    own (0), except near its singularity (``d_local`` opposite ``r``), where the transported
+    frame carries it; :func:`steady_angle` works on angles relative to the transported
+    frame (continuous), limits the twist's rate and, with ``smooth``, rejects references
+    that jump, so no joint flips.
     """
-    near = np.clip(0.5 * (1.0 + d_local @ r), 0.0, 1.0) ** 2  # 0 at the antipode
-    if ref is None:  # the minimal swing's twist, bridged across its singularity
-        cos = d_local @ r
+    cos = d_local @ r
+    if s_m is None:  # the minimal swing's twist, bridged across its singularity
         trust = np.clip((cos - SINGULAR_COS) / (WELL_DEFINED_COS - SINGULAR_COS), 0.0, 1.0)
-        return steady_angle(phi, trust, fps, smooth=smooth)
-    s_local = apply_t(G0, s_obs)  # (P S)ᵀ s
-    n_obs = np.maximum(np.linalg.norm(s_obs, axis=-1), 1e-12)
-    sine = np.linalg.norm(perpendicular_part(s_local, r), axis=-1) / n_obs
+        return steady_angle(phi, trust, fps, smooth=smooth) - phi
+    near = np.clip(0.5 * (1.0 + cos), 0.0, 1.0) ** 2  # 0 at the antipode
+    n_obs = np.maximum(np.sqrt(np.einsum("fi,fi->f", s_m, s_m)), 1e-12)
+    perp = perpendicular_part(s_m, r)
+    sine = np.sqrt(np.einsum("fi,fi->f", perp, perp)) / n_obs
     trust = np.clip((sine - MIN_BEND_SINE) / (FULL_BEND_SINE - MIN_BEND_SINE), 0.0, 1.0)
-    return steady_angle(twist_angle(ref, s_local, r), trust, fps, prior=phi,
-                        prior_strength=near, smooth=smooth)
+    # angles relative to the transported frame: minimal · twist(a) = transported · twist(a + φ)
+    raw = twist_angle(ref, s_m, r) + phi
+    return steady_angle(raw, trust, fps, prior=phi, prior_strength=near, smooth=smooth) - phi
 
 
 def _hand_twist_reference(rig: Rig, j: int, kids: list[int], prim: int, r: np.ndarray,
@@ -140,18 +148,20 @@ def _bone_directions(P: np.ndarray, bone: np.ndarray, r: np.ndarray) -> np.ndarr
 
 def _single_child(rig: Rig, j: int, c: int, P: np.ndarray, track: np.ndarray, fps: float,
                   smooth: bool, twist_ref=None) -> np.ndarray:
-    """Global rotation (F, 3, 3) of joint ``j`` whose bone to ``c`` is reproduced exactly."""
+    """Local rotation (F, 4) (x, y, z, w) of joint ``j`` whose bone to ``c`` is
+    reproduced exactly (relative to its parent's global rotation ``P``)."""
     r = normalize(rig.offsets[c])
     d_local = _bone_directions(P, track[:, c] - track[:, j], r)
-    Q, phi = transported_swing(r, d_local)
-    G0 = P @ quat_to_matrix(Q)
+    M, phi = transported_swing(r, d_local)
     if twist_ref is not None:
         ref, s_obs = twist_ref
     elif j in rig.branch_joints:
         ref, s_obs = None, None
     else:
         ref, s_obs = _twist_reference(rig, j, c, track, r)
-    return G0 @ axis_angle(r, _twist(G0, r, ref, s_obs, phi, d_local, fps, smooth))
+    s_m = None if ref is None else quat_rotate_inv(M, apply_t(P, s_obs))
+    theta = _twist(s_m, r, ref, phi, d_local, fps, smooth)
+    return quat_mul(M, quat_about(r, theta))
 
 
 def solve_rotations(rig: Rig, track: np.ndarray, weight: np.ndarray, fps: float,
@@ -177,18 +187,19 @@ def solve_rotations(rig: Rig, track: np.ndarray, weight: np.ndarray, fps: float,
         P = glob[p] if p >= 0 else eye
         kids = rig.children(j)
         prim = primary_child(rig.names, kids) if len(kids) >= 2 else None
+        q = None  # the local rotation, when solved as a quaternion
         if j in rig.girdles:  # left side exactly, right side opposite; no twist
             c = kids[0] if rig.names[kids[0]].startswith("Left") else kids[1]
             r = normalize(rig.offsets[c])
             d_local = normalize(apply_t(P, track[:, c] - track[:, j]))
-            G = P @ swing(r, d_local)
+            G = mat_mul(P, swing(r, d_local))
         elif prim is not None and side_of(rig.names[kids[prim]])[1] == "Hand" and p >= 0:
             # a wrist: the hand bone exactly, the twist from the thumb (steadied: the
             # Kinect's thumb and hand jump from frame to frame), the thumb's own zero-length
             # joint carries the rest
             c = kids[prim]
             r = normalize(rig.offsets[c])
-            G = _single_child(rig, j, c, P, track, fps, smooth,
+            q = _single_child(rig, j, c, P, track, fps, smooth,
                               twist_ref=_hand_twist_reference(rig, j, kids, prim, r, track))
         elif len(kids) >= 2:
             ends, first = [], []
@@ -201,17 +212,22 @@ def solve_rotations(rig: Rig, track: np.ndarray, weight: np.ndarray, fps: float,
             w = np.minimum(weight[:, idx], weight[:, j, None])
             G = fit_branch(rest, obs, w, None if prim is None else first[prim])
         elif len(kids) == 1:
-            G = _single_child(rig, j, kids[0], P, track, fps, smooth)
+            q = _single_child(rig, j, kids[0], P, track, fps, smooth)
         else:
             G = P
-        local_R = G if p < 0 else np.matmul(np.swapaxes(P, 1, 2), G)  # Pᵀ G
-        local[:, j] = matrix_to_quat(local_R)
+        if q is None:
+            local[:, j] = matrix_to_quat(G if p < 0 else mat_mul(P, G, transpose_a=True))
+        else:
+            local[:, j] = q
+        n = 0
         if max_turn_rate is not None:
             local[:, j], n = limit_rotation_rate(local[:, j], max_turn_rate / fps)
-            if n:
-                G = quat_to_matrix(local[:, j]) if p < 0 else P @ quat_to_matrix(local[:, j])
-                if limited is not None:
-                    limited[rig.names[j]] = n
+            if n and limited is not None:
+                limited[rig.names[j]] = n
+        if kids and (q is not None or n):
+            G = quat_to_matrix(local[:, j])
+            if p >= 0:
+                G = mat_mul(P, G)
         if kids:
             glob[j] = G
         if p >= 0:
