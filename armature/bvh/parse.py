@@ -60,6 +60,17 @@ class BVHWarning(UserWarning):
 _FAST_MIN_BYTES = 4 << 20
 _FAST_MIN_JOINT_FRAMES = 200_000
 _MAX_EMPTY_FRAMES = 10_000_000  # Frames: N believed for a skeleton without channels
+# Largest magnitudes accepted: lengths (OFFSET and position channels, in any unit: 1e8
+# is 100 km in millimetres) and rotation channels (degrees: a million is ~2,800 turns,
+# far beyond any unwrapped angle a tool writes, and still exact to 1e-10 degrees).
+# Beyond them a number is corruption or an attack (1e308 offsets overflow every product
+# to inf), refused with the line like a malformed one.
+MAX_ABS_LENGTH = 1e8
+MAX_ABS_DEGREES = 1e6
+# Hierarchy limits: real rigs have at most a few hundred joints (MakeHuman's 173) and
+# chains a few dozen deep (a finger chain under the spine); 10x the largest seen.
+MAX_DEPTH = 512
+MAX_JOINTS = 10_000
 _NUMBER_RE = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?\Z", re.ASCII)
 _COUNT_RE = re.compile(r"\d+\Z", re.ASCII)
 _ALL_CHANNELS = POSITION_CHANNELS + ROTATION_CHANNELS
@@ -166,6 +177,11 @@ class _HierarchyParser:
             if pending is not None:
                 if word != "{":
                     self.fail(line, f"expected '{{' after {pending[2]}, found {word!r}")
+                if len(stack) >= MAX_DEPTH:
+                    self.fail(line, f"{pending[2]} is nested more than {MAX_DEPTH} levels deep "
+                                    f"(no skeleton has such a chain)")
+                if len(names) > MAX_JOINTS:
+                    self.fail(line, f"more than {MAX_JOINTS:,} joints (the limit)")
                 stack.append([pending[0], pending[1], None, pending[3], pending[2]])
                 pending = None
                 continue
@@ -280,6 +296,9 @@ class _HierarchyParser:
         v = _number(tok)
         if v is None:
             self.fail(line, f"expected a number after {after}, found {tok!r}")
+        if abs(v) > MAX_ABS_LENGTH:
+            self.fail(line, f"{after} value {tok[:30]} is beyond ±{MAX_ABS_LENGTH:g} "
+                            f"(no skeleton is that large in any unit)")
         return v
 
 
@@ -336,6 +355,7 @@ def _parse_motion(
         raise LimitExceededError(
             f"{source}: {values.shape[0]} frames, more than the limit of {max_frames}"
         )
+    _check_magnitudes(values, skeleton, block[pos:], first_data_line, source)
     rows = values.shape[0]
     if rows != frames_hdr:
         warnings.warn(
@@ -344,6 +364,30 @@ def _parse_motion(
             stacklevel=stacklevel,
         )
     return _motion_from_channels(skeleton, frame_time, values)
+
+
+def _check_magnitudes(values: np.ndarray, skeleton: Skeleton, data: bytes, first_line: int,
+                      source: str) -> None:
+    """BVHParseError naming the line of the first row whose rotation channel is beyond
+    ±MAX_ABS_DEGREES or position channel beyond ±MAX_ABS_LENGTH."""
+    if not values.size:
+        return
+    kinds = [c in ROTATION_CHANNELS for chans in skeleton.channels for c in chans]
+    limit = np.where(np.array(kinds), MAX_ABS_DEGREES, MAX_ABS_LENGTH)
+    over = np.abs(values) > limit
+    if not over.any():
+        return
+    r, c = (int(v[0]) for v in np.nonzero(over))
+    row = -1
+    for k, raw in enumerate(data.split(b"\n")):  # the r-th non-blank line (error path)
+        if raw.strip():
+            row += 1
+            if row == r:
+                what = "degrees" if kinds[c] else "length"
+                raise BVHParseError(
+                    f"{source}: line {first_line + k}: value {c + 1} of frame {r} "
+                    f"({values[r, c]:g} {what}) is beyond ±{limit[c]:g}")
+    raise BVHParseError(f"{source}: frame {r}: value {c + 1} is beyond ±{limit[c]:g}")
 
 
 def _number(tok: str | bytes) -> float | None:

@@ -46,6 +46,44 @@ def _load_table(path: Path, text: str, delimiter: str | None, ncols: int | None)
         raise InputFormatError(_first_bad_line(path, text, delimiter, ncols)) from None
 
 
+#: Largest magnitude a coordinate may have, in the file's unit (1e9 is a million km in
+#: metres, 1,000 km in millimetres): beyond it a number is corruption, not a body.
+MAX_ABS_COORD = 1e9
+
+
+def _line_of_row(text: str, row: int) -> int:
+    """1-based line number of the ``row``-th data row of a table (blank lines and ``#``
+    comments are not rows, as for loadtxt)."""
+    r = -1
+    for n, line in enumerate(text.split("\n"), 1):
+        if line.split("#", 1)[0].strip():
+            r += 1
+            if r == row:
+                return n
+    return n
+
+
+def _check_table(path: Path, text: str, arr: np.ndarray, rows_per_frame: int = 1,
+                 coords: slice = slice(None), first: str | None = None) -> None:
+    """InputFormatError naming the line (and frame) of the first value that is not a finite
+    number (``nan``, ``inf``, ``1e400``) or a coordinate (columns ``coords``) beyond
+    :data:`MAX_ABS_COORD`: sensors write neither, and downstream they would only become
+    silent gaps or overflow."""
+    if arr.size == 0:
+        return
+    bad = ~np.isfinite(arr)
+    with np.errstate(invalid="ignore"):
+        bad[:, coords] |= np.abs(arr[:, coords]) > MAX_ABS_COORD
+    if not bad.any():
+        return
+    r = int(np.flatnonzero(bad.any(axis=1))[0])
+    c = int(np.flatnonzero(bad[r])[0])
+    frame = r // rows_per_frame
+    what = first if (c == 0 and first) else f"value {c + 1}"
+    raise InputFormatError(f"{path}: line {_line_of_row(text, r)}: frame {frame}: {what} "
+                           f"({arr[r, c]:g}) is not a finite number of plausible size")
+
+
 def _first_bad_line(path: Path, text: str, delimiter: str | None, ncols: int | None) -> str:
     """One-line message for the first line of a table that does not parse (slow path)."""
     width = None
@@ -112,6 +150,7 @@ def read_kinect_v2_csv(path: Path, text: str) -> Recording:
     arr = _load_table(path, text, ",", 1 + 4 * 25)
     if len(arr) == 0:
         raise InputFormatError(f"{path}: no frames")
+    _check_table(path, text, arr, coords=slice(1, None), first="timestamp")
     ticks = arr[:, 0]
     frames, frame_of_row = np.unique(ticks, return_inverse=True)
     data = arr[:, 1:].reshape(len(arr), 25, 4)
@@ -134,6 +173,7 @@ def read_kinect_v1_text(path: Path, text: str) -> Recording:
     if arr.shape[1] != 61:
         raise InputFormatError(f"{path}: line 1: expected 61 values (frame + 20 × xyz), "
                                f"got {arr.shape[1]}")
+    _check_table(path, text, arr, coords=slice(1, None), first="frame number")
     fn = np.rint(arr[:, 0]).astype(np.int64)
     if np.any(np.diff(fn) < 0):
         bad = int(np.flatnonzero(np.diff(fn) < 0)[0]) + 2
@@ -162,6 +202,7 @@ def read_msrc12(path: Path, text: str) -> Recording:
     if arr.shape[1] != 81:
         raise InputFormatError(f"{path}: line 1: expected 81 values (timestamp + 20 × x y z w), "
                                f"got {arr.shape[1]}")
+    _check_table(path, text, arr, coords=slice(1, None), first="timestamp")
     us = arr[:, 0]
     if np.any(np.diff(us) <= 0):
         bad = int(np.flatnonzero(np.diff(us) <= 0)[0]) + 2
@@ -188,6 +229,7 @@ def read_keraal(path: Path, text: str) -> Recording:
     if arr.shape[1] != 175:
         raise InputFormatError(f"{path}: line 1: expected 175 values (25 × x y z qx qy qz qw), "
                                f"got {arr.shape[1]}")
+    _check_table(path, text, arr)
     pos = arr.reshape(len(arr), 25, 7)[:, :, :3].copy()
     conf = np.full(pos.shape[:2], TRACKED, dtype=np.uint8)
     _zero_rows_missing(pos, conf)
@@ -260,6 +302,7 @@ def read_msr_action3d(path: Path, text: str) -> Recording:
     if len(arr) % 20:
         raise InputFormatError(f"{path}: {len(arr)} lines is not a whole number of 20-joint "
                                f"frames (frame {len(arr) // 20} is cut short)")
+    _check_table(path, text, arr, rows_per_frame=20)
     data = arr.reshape(-1, 20, 4)
     pos = data[:, :, :3].copy()
     conf = np.where(data[:, :, 3] > 0, TRACKED, INFERRED).astype(np.uint8)
@@ -453,6 +496,11 @@ def read_ntu_skeleton(path: Path, text: str) -> Recording:
             except ValueError:
                 raise InputFormatError(f"{path}: line {line_no()}: frame {f}: malformed "
                                        f"joint lines (12 numbers each expected)") from None
+            bad = ~np.isfinite(vals).all(axis=1) | (np.abs(vals[:, :3]) > MAX_ABS_COORD).any(axis=1)
+            if bad.any():
+                k = int(np.flatnonzero(bad)[0])
+                raise InputFormatError(f"{path}: line {p + k + 1}: frame {f}: joint {k}: a value "
+                                       f"is not a finite number of plausible size")
             p += nj
             pos_rows.append(vals[None, :, :3])
             state_rows.append(vals[None, :, 11])
@@ -761,6 +809,15 @@ def read_generic_csv(path: Path, text: str) -> Recording:
     if rows is None:
         rows = _generic_rows_slow(path, lines, start, header, col)
     names, parent_of, fr, rec_t, ji, bd, rec_xyz, rec_c = rows
+    with np.errstate(invalid="ignore"):
+        bad = (np.isinf(rec_xyz).any(axis=1) | (np.abs(np.nan_to_num(rec_xyz)) > MAX_ABS_COORD).any(axis=1)
+               | np.isinf(rec_t) | np.isinf(rec_c))
+    if bad.any():
+        k = int(np.flatnonzero(bad)[0])
+        data = [n for n, ln in enumerate(lines[start + 1:], start + 2)
+                if ln.strip() and not ln.lstrip().startswith("#")]
+        raise InputFormatError(f"{path}: line {data[k] if k < len(data) else '?'}: a coordinate, "
+                               f"time or confidence is not a finite number of plausible size")
     if not len(fr):
         raise InputFormatError(f"{path}: no data rows")
     # rows grouped by (frame, body) in lexicographic order, as np.unique(axis=0) of the
@@ -833,6 +890,8 @@ def read_generic_json(path: Path, doc: dict) -> Recording:
         raise InputFormatError(f"{path}: every frame must be an object")
     pos, c, ts, bodies, fidx = _body_rows(path, wrapped, "bodies", "positions", "confidence",
                                           len(names), time_of, "id")
+    _check_finite(path, pos, fidx, "joint position", MAX_ABS_COORD)
+    _check_finite(path, ts, fidx, "time")
     c = np.where(np.isinf(c), 1.0, c)
     pos = _apply_frame(pos, doc.get("units", "m"), doc.get("up", "+y"),
                        doc.get("handedness", "right"), path)
