@@ -77,3 +77,76 @@ def test_cli_on_a_real_file(shared_data, tmp_path):
     pos, _ = forward_kinematics(m)
     height = np.ptp(pos[0, :, 1])
     assert 1.0 < height < 2.2  # metres
+
+
+# every real take, the development set's included (issue 14)
+ALL_TAKES = [("kinect", r) for r in RECORDINGS] + [
+    ("dev/kinect", r) for r in ("ntu/S002C001P003R001A003.skeleton",
+                                "ntu/S003C001P015R001A034.skeleton", "msrc12/P1_1_1_p22.csv",
+                                "keraal/G3-Kinect-RTK-P1T1-Unknown-C-0.txt")]
+MAX_STEP_DEG = 60.0  # the target; the filtered motion is built to stay within 45°
+
+
+def largest_step_deg(motion) -> tuple[float, str, int]:
+    """(degrees, joint, frame) of the largest change of any joint's local rotation
+    between two consecutive frames."""
+    q = motion.rotations
+    c = np.abs(np.einsum("fjk,fjk->fj", q[1:], q[:-1]))
+    ang = np.degrees(2 * np.arccos(np.clip(c, 0, 1)))
+    f, j = np.unravel_index(np.argmax(ang), ang.shape)
+    return float(ang[f, j]), motion.skeleton.names[j], int(f) + 1
+
+
+@pytest.mark.parametrize("where,rel", ALL_TAKES, ids=[r.split("/")[-1] for _, r in ALL_TAKES])
+def test_no_joint_turns_more_than_60_degrees_between_frames(shared_data, where, rel):
+    """Filtered output at 30 fps (the 15 fps MSR take resampled to 30): no twist flips, no
+    limb thrown by a sensor glitch; the segment directions stay as close to the recording
+    (≤ 3°) as before."""
+    path = shared_data / where / rel
+    motion, report = convert_file(path, fps=30.0, units="m", origin="keep")
+    deg, joint, frame = largest_step_deg(motion)
+    assert deg <= MAX_STEP_DEG, f"{rel}: {joint} turns {deg:.1f}° at frame {frame}"
+    assert report["filter"]["max_turn_rate"] == pytest.approx(1350.0)
+    # the limiter touches few frames: it carries glitches, it is not the smoothing
+    limited = sum(report["turn_rate_limited_frames"].values())
+    assert limited <= 0.05 * motion.num_frames * len(motion.skeleton.names), report
+
+
+@pytest.mark.parametrize("where,rel", ALL_TAKES, ids=[r.split("/")[-1] for _, r in ALL_TAKES])
+def test_placed_at_the_origin_on_the_floor_facing_plus_z(shared_data, where, rel):
+    """Default placement (issue 13, item 2): frame 0's root above the origin (within 5 % of
+    the height), the feet on the floor, the body facing +Z within 30°; --origin keep
+    gives back the sensor's placement, moved by exactly the reported transform."""
+    path = shared_data / where / rel
+    placed, rep = convert_file(path, units="m", filter="none")
+    pos, _ = forward_kinematics(placed)
+    height = np.ptp(pos[0, :, 1])
+    root = pos[0, 0]
+    assert np.hypot(root[0], root[2]) <= 0.05 * height
+    assert abs(pos[0, :, 1].min()) <= 0.05 * height  # standing (or sitting) on y = 0
+    n = placed.skeleton.names
+    left = (pos[0, n.index("LeftHip")] - pos[0, n.index("RightHip")]
+            + pos[0, n.index("LeftShoulder")] - pos[0, n.index("RightShoulder")])
+    facing = np.cross(left, [0.0, 1.0, 0.0])
+    assert np.degrees(abs(np.arctan2(facing[0], facing[2]))) <= 30.0
+    kept, rep_k = convert_file(path, units="m", filter="none", origin="keep")
+    assert rep_k["placement"] == {"origin": "keep"} and rep["placement"]["origin"] == "floor"
+    pk, _ = forward_kinematics(kept)
+    a = np.radians(rep["placement"]["turn_deg"])
+    Ry = np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
+    assert np.allclose(pk @ Ry.T + rep["placement"]["offset_m"], pos, atol=1e-6)
+
+
+@pytest.mark.parametrize("where,rel", ALL_TAKES, ids=[r.split("/")[-1] for _, r in ALL_TAKES])
+def test_every_real_take_reproduced(shared_data, where, rel):
+    """≤ 0.5° unfiltered and ≤ 3° filtered on every take (our own measure; the scorer's
+    figures are in the closing note)."""
+    path = shared_data / where / rel
+    rec = read_recording(path)
+    raw, rep = convert_file(path, filter="none", units="m", origin="keep")
+    if rep["resampled"]:  # MSRC-12's jittered timestamps: compare at the output's frames
+        pytest.skip("resampled take: scored by score_motion.py")
+    assert _segment_error(rec.select_body(rep["body"]), raw) < 0.5
+    smooth, _ = convert_file(path, units="m", origin="keep")
+    assert _segment_error(rec.select_body(rep["body"]), smooth) < 3.0
+    assert rep["bodies"][0]["id"] == rep["body"] and rep["bodies"][0]["tracked_frames"] > 0

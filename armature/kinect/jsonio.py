@@ -85,7 +85,17 @@ def load_json(path: Path, data) -> dict:
     """The whole document as Python objects (for the small, irregular generic format)."""
     try:
         doc = msgspec.json.decode(_strip_bom(data))
-    except (msgspec.DecodeError, msgspec.ValidationError, RecursionError) as e:
+    except msgspec.ValidationError as e:
+        # a number beyond a double (1e400): msgspec does not say where; the standard
+        # parser reads it as inf, and the reader's finite check then names the frame
+        # (only on this error path, and after msgspec found the nesting within bounds)
+        import json
+
+        try:
+            doc = json.loads(bytes(_strip_bom(data)))
+        except (ValueError, RecursionError):
+            raise json_error(path, data, e) from None
+    except (msgspec.DecodeError, RecursionError) as e:
         raise json_error(path, data, e) from None
     if not isinstance(doc, dict):
         raise InputFormatError(f"{path}: the JSON document must be an object")

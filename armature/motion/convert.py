@@ -109,7 +109,7 @@ def convert_recording(recording: Recording, *, body: int | None = None,
 
     root_pos = tr[:, 0]
     if origin == "floor":
-        local[:, 0], root_pos, placement = place_on_floor(local[:, 0], root_pos, tr)
+        local[:, 0], root_pos, placement = place_on_floor(local[:, 0], root_pos, tr, rate)
     else:
         placement = {"origin": "keep"}
     scale = UNITS[units]

@@ -126,7 +126,8 @@ def _one_euro_block(x: np.ndarray, fps: float, params: OneEuroParams) -> np.ndar
     vel = np.zeros_like(x)
     vel[1:] = np.diff(x, axis=0) * fps
     vel_hat = affine_scan(np.full(len(x), 1.0 - ad)[:, None, None], ad * vel)
-    tau = params.time_constant / (1.0 + np.linalg.norm(vel_hat, axis=-1) / params.speed)
+    speed = np.sqrt(np.einsum("...i,...i->...", vel_hat, vel_hat))
+    tau = params.time_constant / (1.0 + speed / params.speed)
     a = _alpha(tau, fps)[..., None]  # (F, J, 1)
     b = a * x
     b[0] = x[0]  # the filter starts on the first sample

@@ -15,9 +15,10 @@ import numpy as np
 from armature.bvh.fk import quat_multiply
 
 ORIGINS = ("floor", "keep")
-#: Share of frames below the estimated floor (the feet's lowest points, robust to a
-#: sensor glitch that puts a foot through the ground for a frame).
-FLOOR_PERCENTILE = 5.0
+#: Seconds at the start of the take whose lowest joints give the floor (the median of
+#: each frame's lowest joint: robust to a foot glitching through the ground, and taken at
+#: the start because a tilted sensor's floor is not level over a walk).
+FLOOR_WINDOW_S = 0.5
 
 
 def facing_yaw(root_rotation: np.ndarray) -> float:
@@ -36,20 +37,22 @@ def facing_yaw(root_rotation: np.ndarray) -> float:
     return float(np.arctan2(f[0], f[2]))
 
 
-def floor_height(track: np.ndarray) -> float:
-    """Floor height (metres) from joint positions (F, J, 3), Y up: a low percentile of the
-    lowest joint of each frame (the feet when tracked, the lowest joint otherwise)."""
-    low = np.nanmin(track[..., 1], axis=1)
+def floor_height(track: np.ndarray, fps: float) -> float:
+    """Floor height (metres) at the start of a take, from joint positions (F, J, 3), Y up:
+    the median over the first :data:`FLOOR_WINDOW_S` seconds of each frame's lowest joint
+    (the feet when tracked, the lowest joint otherwise)."""
+    n = max(1, int(round(FLOOR_WINDOW_S * fps)))
+    low = np.nanmin(track[:n, :, 1], axis=1)
     low = low[np.isfinite(low)]
-    return float(np.percentile(low, FLOOR_PERCENTILE)) if len(low) else 0.0
+    return float(np.median(low)) if len(low) else 0.0
 
 
-def place_on_floor(root_rot: np.ndarray, root_pos: np.ndarray, track: np.ndarray
+def place_on_floor(root_rot: np.ndarray, root_pos: np.ndarray, track: np.ndarray, fps: float
                    ) -> tuple[np.ndarray, np.ndarray, dict]:
     """Turn and move a take so frame 0's root is above the origin and faces +Z.
 
     root_rot: (F, 4) root rotations (x, y, z, w), global; root_pos: (F, 3) root positions,
-    metres; track: (F, J, 3) joint positions (for the floor). Returns the new
+    metres; track: (F, J, 3) joint positions (for the floor), sampled at ``fps``. Returns the new
     (root_rot, root_pos) and a report ``{"origin": "floor", "turn_deg", "offset_m"}``:
     new = Ry(turn) · old + offset, so the sensor's placement can be restored.
     """
@@ -59,8 +62,8 @@ def place_on_floor(root_rot: np.ndarray, root_pos: np.ndarray, track: np.ndarray
     c, s = np.cos(-yaw), np.sin(-yaw)
     Ry = np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
     turned = root_pos @ Ry.T
-    offset = np.array([-turned[0, 0], -floor_height(track), -turned[0, 2]])
+    offset = np.array([-turned[0, 0], -floor_height(track, fps), -turned[0, 2]])
     new_rot = quat_multiply(np.broadcast_to(qy, root_rot.shape), root_rot)
-    report = {"origin": "floor", "turn_deg": round(float(np.degrees(-yaw)), 3),
-              "offset_m": [round(float(v), 5) for v in offset]}
+    report = {"origin": "floor", "turn_deg": float(np.degrees(-yaw)),
+              "offset_m": [float(v) for v in offset]}
     return new_rot, turned + offset, report

@@ -35,7 +35,7 @@ def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Dot product along the last axis."""
-    return np.sum(a * b, axis=-1)
+    return np.einsum("...i,...i->...", a, b)
 
 
 def mat_mul(A: np.ndarray, B: np.ndarray, transpose_a: bool = False) -> np.ndarray:
@@ -136,7 +136,7 @@ def swing(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     b = np.asarray(b, dtype=float)
     a = np.broadcast_to(a, b.shape)
     axis = cross(a, b)
-    s = np.linalg.norm(axis, axis=-1)
+    s = np.sqrt(dot(axis, axis))
     c = dot(a, b)
     axis = np.where((s > 1e-9)[:, None], axis / np.maximum(s, 1e-300)[:, None],
                     any_perpendicular(a))
@@ -172,7 +172,7 @@ def quat_arc(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     ``b = -a`` the half turn about a fixed perpendicular of ``a``."""
     a, b = np.broadcast_arrays(np.asarray(a, dtype=float), np.asarray(b, dtype=float))
     q = np.concatenate([cross(a, b), 1.0 + dot(a, b)[..., None]], axis=-1)
-    n = np.linalg.norm(q, axis=-1, keepdims=True)
+    n = np.sqrt(dot(q, q))[..., None]
     flat = n[..., 0] < 1e-9
     if np.any(flat):
         q[flat] = np.concatenate([any_perpendicular(a[flat]), np.zeros((int(flat.sum()), 1))],
@@ -293,7 +293,7 @@ def matrix_to_quat(R: np.ndarray) -> np.ndarray:
             f = 0.25 / z
             q[i] = np.stack([(a[:, 0, 2] + a[:, 2, 0]) * f, (a[:, 1, 2] + a[:, 2, 1]) * f, z,
                              (a[:, 1, 0] - a[:, 0, 1]) * f], axis=1)
-    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    q /= np.sqrt(dot(q, q))[:, None]
     return q.reshape(shape + (4,))
 
 
