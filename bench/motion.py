@@ -1,10 +1,13 @@
-"""Bench: Kinect v2 recording -> BVH motion, 10 minutes and 1 hour at 30 fps, 25 joints.
+"""Bench: Kinect recording -> BVH motion, 10 minutes and 1 hour at 30 fps.
 
-    OMP_NUM_THREADS=1 .venv/bin/python bench/motion.py [--minutes 10 60] [--repeat 3] [--no-stages]
+    OMP_NUM_THREADS=1 .venv/bin/python bench/motion.py [--minutes 10 60] [--repeat 3]
+        [--formats json csv] [--no-stages]
 
-Generates a synthetic take (a 25-joint Kinect v2 skeleton driven by smooth random joint
-rotations, plus 5 mm sensor noise and a few tracking drop-outs) and writes it as a Kinect
-v2 CSV. Then, per length:
+Two takes per length: an Azure Kinect Body Tracking JSON (32 joints with orientations, in
+the SDK sample's layout: the real 1,000-frame take of ../shared/data played back and forth,
+80 MB for 10 minutes; a synthetic one without the shared data) and a Kinect v2 CSV (a
+synthetic 25-joint skeleton driven by smooth random joint rotations, plus 5 mm sensor
+noise and a few tracking drop-outs). Then, per take:
 
 * end to end, as a user runs it: ``armature motion take.csv -o take.bvh`` in a fresh
   process (read + convert + write, process start and imports included), with the default
@@ -12,8 +15,8 @@ v2 CSV. Then, per length:
   peak resident memory of that process (``os.wait4``), best of ``--repeat`` runs;
 * the stages in this process (read CSV, ``convert_recording``, ``write_bvh``), CPU time.
 
-Target (issue 3): 10 minutes (18,000 frames) converts in ≤ 2 s on one core; 1 hour
-without running out of memory. The machine is shared: CPU time (single-threaded BLAS) is
+Targets: 10 minutes (18,000 frames) converts in ≤ 2 s on one core (issue 3 for the CSV,
+issue 14 for the Azure JSON, whole command); 1 hour in bounded memory. The machine is shared: CPU time (single-threaded BLAS) is
 the figure to compare with the target; the load average printed first says how noisy it
 is (CPU time also grows on a loaded machine: shared caches, page zeroing).
 """
@@ -105,14 +108,55 @@ def cli_run(args: list[str]) -> tuple[float, float, float]:
 
 
 def write_take(minutes: float, path: Path) -> None:
+    if path.suffix == ".json":
+        write_azure_take(int(round(minutes * 60 * 30)), path)
+        return
     write_recording(synthetic_v2(int(round(minutes * 60 * 30))), path, "kinect-v2-csv")
 
 
-def run(minutes: float, repeat: int, stages: bool) -> None:
+def write_azure_take(frames: int, path: Path) -> None:
+    """An Azure Kinect Body Tracking JSON take of ``frames`` frames in the SDK sample's
+    layout, positions and orientations: the real 1,000-frame take of ../shared/data
+    played forward and backward (timestamps continuing at 30 fps) when it is there, else
+    the synthetic Kinect v2 take written as Azure JSON with identity orientations."""
+    import json
+
+    from armature.shared_data import shared_data_dir
+
+    base = shared_data_dir()
+    real = None if base is None else base / "kinect" / "azure_json" / "azure_dychair1.json"
+    if real is not None and real.exists():
+        doc = json.loads(real.read_text())
+        src = doc["frames"]
+    else:
+        from armature.kinect.writers import format_recording
+
+        doc = json.loads(format_recording(synthetic_v2(min(frames, 2000)), "azure-json"))
+        src = doc["frames"]
+        for fr in src:
+            for b in fr["bodies"]:
+                b["joint_orientations"] = [[1.0, 0.0, 0.0, 0.0]] * len(b["joint_positions"])
+    out = []
+    k = 0
+    while len(out) < frames:
+        seq = src if k % 2 == 0 else src[::-1]
+        for fr in seq[: frames - len(out)]:
+            g = dict(fr)
+            g["frame_id"] = len(out)
+            g["timestamp_usec"] = int(round(len(out) * 1e6 / 30))
+            out.append(g)
+        k += 1
+    doc["frames"] = out
+    with open(path, "w") as f:
+        json.dump(doc, f, separators=(", ", ": "))
+
+
+def run(minutes: float, repeat: int, stages: bool, fmt: str = "csv") -> None:
     frames = int(round(minutes * 60 * 30))
-    print(f"\n{minutes:g} min: {frames} frames × {len(KINECT_V2)} joints")
+    what = "Azure Kinect JSON, 32 joints" if fmt == "json" else f"Kinect v2 CSV, {len(KINECT_V2)} joints"
+    print(f"\n{minutes:g} min: {frames} frames, {what}")
     with tempfile.TemporaryDirectory() as d:
-        csv = Path(d) / "take.csv"
+        csv = Path(d) / f"take.{fmt}"
         out = Path(d) / "take.bvh"
         subprocess.run([sys.executable, __file__, "--write-take", str(minutes), str(csv)], check=True)
         for filt in ("one-euro", "none") if repeat else ():
@@ -120,7 +164,7 @@ def run(minutes: float, repeat: int, stages: bool) -> None:
                     for _ in range(repeat)]
             wall, cpu, rss = (min(r[i] for r in runs) for i in range(3))
             print(f"  armature motion --filter {filt:8s} {wall:6.2f} s wall  {cpu:5.2f} s CPU  "
-                  f"peak {rss:5.0f} MB   ({csv.stat().st_size / 1e6:.0f} MB CSV -> "
+                  f"peak {rss:5.0f} MB   ({csv.stat().st_size / 1e6:.0f} MB {fmt.upper()} -> "
                   f"{out.stat().st_size / 1e6:.0f} MB BVH, best of {repeat})")
         if stages:  # in this process, last: it grows to the conversion's size
             from armature.bvh import write_bvh
@@ -143,6 +187,8 @@ def main() -> None:
     ap.add_argument("--minutes", type=float, nargs="+", default=[10, 60])
     ap.add_argument("--repeat", type=int, default=3, help="end-to-end runs per setting (best kept)")
     ap.add_argument("--no-stages", action="store_true", help="end to end only")
+    ap.add_argument("--formats", nargs="+", default=["json", "csv"], choices=("json", "csv"),
+                    help="take formats: Azure Kinect JSON and/or Kinect v2 CSV")
     ap.add_argument("--write-take", nargs=2, metavar=("MINUTES", "PATH"), help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a.write_take:
@@ -150,12 +196,14 @@ def main() -> None:
         return
     print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores; "
           f"OMP_NUM_THREADS={os.environ['OMP_NUM_THREADS']}")
-    for m in a.minutes:
-        run(m, a.repeat, False)
+    for fmt in a.formats:
+        for m in a.minutes:
+            run(m, a.repeat, False, fmt)
     if not a.no_stages:
         print("\nstages, longest first (this process keeps its peak):")
-        for m in sorted(a.minutes, reverse=True):
-            run(m, 0, True)
+        for fmt in a.formats:
+            for m in sorted(a.minutes, reverse=True):
+                run(m, 0, True, fmt)
 
 
 if __name__ == "__main__":

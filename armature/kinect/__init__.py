@@ -152,11 +152,19 @@ def _looks_like_json(path: Path) -> bool:
 def _read_json_recording(path: Path, format: str) -> Recording:
     """A JSON recording: the top-level keys tell the format (msgspec, :mod:`.jsonio`)."""
     from . import readers
+    from .jsonio import NotAzure as _NotAzure
     from .jsonio import load_json, open_bytes, probe_keys
 
     data = open_bytes(path)
     if not data:
         raise InputFormatError(f"{path}: empty file")
+    if format in ("auto", "azure-json") and b'"joint_names"' in data[:65536]:
+        # the SDK writes joint_names first: decode as Azure straight away (the typed
+        # decoder checks the layout; a document that is not Azure-shaped takes the probe)
+        try:
+            return readers.read_azure_json(path, data, strict=format == "azure-json")
+        except _NotAzure:
+            pass
     keys = probe_keys(path, data)
     fmt = format
     if format == "auto":

@@ -29,6 +29,11 @@ _BYTE = re.compile(r"\(byte (\d+)\)")
 _BODIES_PER_CHUNK = 8192
 
 
+class NotAzure(Exception):
+    """The document is not in the Azure layout (raised only when the caller asked to
+    try it first, see :func:`read_azure_arrays`)."""
+
+
 class _Probe(msgspec.Struct):
     """The top-level keys that tell the JSON formats apart (values skipped, not parsed)."""
 
@@ -142,14 +147,19 @@ def _flat_numbers(raws: list, per: int) -> np.ndarray | None:
     return out
 
 
-def read_azure_arrays(path: Path, data):
+def read_azure_arrays(path: Path, data, strict: bool = True):
     """Azure JSON -> (joint names, bone pairs, positions (R, J, 3) as in the file (mm,
     +Y down), confidence (R, J) (inf when absent), times (R,) s, body ids (R,), frame
     index (R,)), one row per (frame, body), a frame with no body giving one NaN row with
-    id -1. None when a value needs the exact, slower path (``_body_rows``)."""
+    id -1. None when a value needs the exact, slower path (``_body_rows``); with
+    ``strict`` False, :class:`NotAzure` when the top level is not Azure-shaped at all."""
     try:
         doc = msgspec.json.decode(_strip_bom(data), type=_AzureDoc)
-    except msgspec.ValidationError:
+    except msgspec.ValidationError as e:
+        if not strict and ("`$.joint_names`" in str(e) or "`$.frames`" in str(e)
+                           or "Object missing required field" in str(e)
+                           or "Expected `object`" in str(e)):
+            raise NotAzure(str(e)) from None
         return None  # a field of another type than the SDK writes: the slow path names it
     except (msgspec.DecodeError, RecursionError) as e:
         raise json_error(path, data, e) from None

@@ -370,7 +370,7 @@ def _body_rows(path: Path, frames: list, body_key: str, pos_key: str, conf_key: 
             np.array(times, dtype=float), np.array(bodies), np.array(fidx))
 
 
-def read_azure_json(path: Path, doc) -> Recording:
+def read_azure_json(path: Path, doc, strict: bool = True) -> Recording:
     """Azure Kinect Body Tracking JSON (offline_processor layout).
 
     Millimetres, depth-camera axes (+X right, +Y down, +Z forward): turned half a turn
@@ -386,7 +386,7 @@ def read_azure_json(path: Path, doc) -> Recording:
     if not isinstance(doc, dict):
         from .jsonio import load_json, read_azure_arrays
 
-        fast = read_azure_arrays(path, doc)
+        fast = read_azure_arrays(path, doc, strict)
         if fast is None:
             doc = load_json(path, doc)
     if fast is not None:

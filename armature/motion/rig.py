@@ -267,10 +267,13 @@ def build_rig(names_src: list[str], parents_src: np.ndarray, samples: np.ndarray
     names = [names_src[j] for j in order]
     tr = track[:, order]
     wt = weight[:, order]
-    L = bone_lengths(samples, conf, order, parents, tr)
+    rows = sample_rows(len(tr))
+    # a statistic over the take: evenly spaced frames estimate it as well as all of a
+    # long take (the median of 3,000 samples), at a fixed cost
+    keep_s = sample_rows(len(samples))
+    L = bone_lengths(samples[keep_s], conf[keep_s], order, parents, tr[rows])
     if symmetric:
         L = symmetrize(names, L)
-    rows = sample_rows(len(tr))
     dirs = rest_directions(names, parents, tr[rows], wt[rows])
     offsets = dirs * L[:, None]
     J = len(names)
