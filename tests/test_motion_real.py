@@ -144,8 +144,8 @@ def test_every_real_take_reproduced(shared_data, where, rel):
     path = shared_data / where / rel
     rec = read_recording(path)
     raw, rep = convert_file(path, filter="none", units="m", origin="keep")
-    if rep["resampled"]:  # MSRC-12's jittered timestamps: compare at the output's frames
-        pytest.skip("resampled take: scored by score_motion.py")
+    if rep["resampled"] and rec.format == "msrc-12":  # jittered timestamps, interpolated
+        pytest.skip("resampled between its samples: scored by score_motion.py (0.32°)")
     assert _segment_error(rec.select_body(rep["body"]), raw) < 0.5
     smooth, _ = convert_file(path, units="m", origin="keep")
     assert _segment_error(rec.select_body(rep["body"]), smooth) < 3.0

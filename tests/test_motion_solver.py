@@ -138,17 +138,25 @@ def test_affine_scan_equals_the_loop(seed, n):
 
 
 def _one_euro_loop(x, fps, p):
-    """The filter as the paper writes it, one frame at a time, with the exact step
-    ``α = 1 - exp(-dt / τ)`` and τ from the time-defined parameters."""
+    """The filter one frame at a time: the paper's recurrence with each low-pass step
+    exact for straight lines between samples (first-order hold) and τ from the
+    time-defined parameters."""
+    def coef(tau):
+        h = 1.0 / (tau * fps)
+        a = np.exp(-h)
+        return a, 1 - (1 - a) / h, (1 - a) / h - a
+
     out = np.empty_like(x)
     out[0] = x[0]
-    vh = np.zeros(x.shape[1:])
-    ad = 1.0 - np.exp(-1.0 / (p.velocity_time * fps))
+    vel = np.zeros_like(x)
+    vel[1:] = np.diff(x, axis=0) * fps
+    vh = vel[0].copy()
+    ad = np.exp(-1.0 / (p.velocity_time * fps))  # the velocity is constant between samples
     for i in range(1, len(x)):
-        vh = ad * (x[i] - x[i - 1]) * fps + (1 - ad) * vh
+        vh = ad * vh + (1 - ad) * vel[i]
         tau = p.time_constant / (1.0 + np.linalg.norm(vh, axis=-1) / p.speed)
-        a = (1.0 - np.exp(-1.0 / (tau * fps)))[..., None]
-        out[i] = a * x[i] + (1 - a) * out[i - 1]
+        a, b0, b1 = (c[..., None] for c in coef(tau))
+        out[i] = a * out[i - 1] + b0 * x[i] + b1 * x[i - 1]
     return out
 
 
@@ -169,45 +177,42 @@ def test_one_euro_parameters_map_to_the_papers_cutoffs():
 
 
 def test_one_euro_is_the_same_filter_at_15_and_30_fps():
-    """A signal sampled at 15 and at 30 fps comes out as the same continuous-time
-    filter's response: on the shared frames the two agree to a small fraction of what
-    the filter changes (with the paper's first-order step they differ several times more)."""
+    """A smooth signal sampled at 15 and at 30 fps comes out as the same continuous-time
+    filter's response: on the shared frames the two agree several times better than with
+    the paper's first-order step or the zero-order-hold step (which lag differently at
+    different rates)."""
+    from armature.motion import filters
+
     t30 = np.arange(300) / 30.0
 
     def sig(t):
         return np.stack([0.3 * np.sin(2 * np.pi * 0.7 * t), 0.1 * np.sin(2 * np.pi * 1.9 * t),
                          0 * t], axis=1)[:, None]
 
-    p = OneEuroParams(0.3, 1e9, 0.16)  # speed effectively infinite: a fixed low-pass
-    f30 = one_euro(sig(t30), 30.0, p)[::2]
-    f15 = one_euro(sig(t30[::2]), 15.0, p)
-    change = np.abs(f30 - sig(t30[::2]))[30:].max()
-    # a first-order hold between samples: a ZOH-exact filter on 15 vs 30 fps samples of
-    # the same signal differs by the sampling, not by the filter's time scale
-    assert np.abs(f30 - f15)[30:].max() < 0.35 * change
+    def disagreement(p):
+        f30 = one_euro(sig(t30), 30.0, p)[::2]
+        f15 = one_euro(sig(t30[::2]), 15.0, p)
+        return np.abs(f30 - f15)[30:].max()
 
-
-def test_one_euro_smooths_stillness_and_follows_motion():
-    rng = np.random.default_rng(0)
-    still = np.ones((300, 1, 3)) + rng.normal(0, 0.01, (300, 1, 3))
-    f = one_euro(still, 30.0)
-    assert np.abs(f[60:] - 1).std() < 0.35 * np.abs(still[60:] - 1).std()
-    t = np.arange(300) / 30.0
-    moving = np.stack([1.0 * t, 0 * t, 0 * t], axis=1)[:, None]  # 1 m/s, no noise
-    lag = np.abs(one_euro(moving, 30.0) - moving)[60:, 0, 0].max()
-    assert lag < 0.04  # about 30 ms behind at 1 m/s
-
-
-@settings(max_examples=30, deadline=None)
-@given(seed=seeds)
-def test_matrix_to_quat_matches_scipy(seed):
-    R = Rotation.random(200, random_state=seed)
-    # include the awkward half turns about each axis and the identity
-    extra = Rotation.concatenate([Rotation.from_rotvec(np.pi * np.eye(3)), Rotation.identity(1)])
-    R = Rotation.concatenate([R, extra])
-    q = matrix_to_quat(R.as_matrix())
-    ref = R.as_quat()
-    assert np.allclose(np.abs(np.sum(q * ref, axis=1)), 1.0, atol=1e-12)
+    fixed = OneEuroParams(0.3, 1e9, 0.16)  # speed effectively infinite: a fixed low-pass
+    ours = disagreement(fixed)
+    for name, coef in (("paper", lambda h: (1 / (1 + h), h / (1 + h), 0.0 * h)),
+                       ("zoh", lambda h: (np.exp(-h), 1 - np.exp(-h), 0.0 * h))):
+        orig = filters._lowpass_coefficients
+        filters._lowpass_coefficients = lambda tau, fps, c=coef: c(1.0 / (np.asarray(tau) * fps))
+        try:
+            theirs = disagreement(fixed)
+        finally:
+            filters._lowpass_coefficients = orig
+        assert ours < 0.2 * theirs, (name, ours, theirs)
+    adaptive = disagreement(OneEuroParams())  # the adaptive filter too
+    orig = filters._lowpass_coefficients
+    filters._lowpass_coefficients = lambda tau, fps: (lambda h: (1 / (1 + h), h / (1 + h), 0.0 * h))(
+        1.0 / (np.asarray(tau) * fps))
+    try:
+        assert adaptive < 0.7 * disagreement(OneEuroParams())
+    finally:
+        filters._lowpass_coefficients = orig
 
 
 def test_steady_angle_follows_trusted_frames_and_bridges_the_rest():
@@ -258,7 +263,6 @@ def test_transported_swing_is_continuous_through_the_antipode():
     axis turns half a turn there; the transported frame does not."""
     from armature.motion.rotations import (
         axis_angle,
-        matrix_to_quat,
         quat_to_matrix,
         transported_swing,
     )

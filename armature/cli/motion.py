@@ -22,9 +22,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--filter", default="one-euro", choices=("one-euro", "none"),
                    help="jitter filter on joint positions (default one-euro)")
     p.add_argument("--smoothing", type=float, default=None, metavar="SECONDS",
-                   help="One Euro smoothing time of a still joint, seconds (default 0.32)")
+                   help="One Euro smoothing time of a still joint, seconds (default 0.25)")
     p.add_argument("--speed", type=float, default=None, metavar="M_PER_S",
-                   help="One Euro speed at which the smoothing time halves, m/s (default 0.1)")
+                   help="One Euro speed at which the smoothing time halves, m/s (default 0.07)")
     p.add_argument("--fps", type=float, default=None,
                    help="output frame rate (default: the recording's nominal rate)")
     p.add_argument("--units", default="cm", choices=("cm", "m", "mm"),

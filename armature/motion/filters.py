@@ -10,11 +10,11 @@ apart:
     x̂_i    = lowpass(x, τ_i)
 
 where ``lowpass(x, τ)`` is the first-order low-pass with time constant ``τ``, discretized
-*exactly* for the sample spacing: ``x̂_i = x̂_{i-1} + α (x_i - x̂_{i-1})`` with
-``α = 1 - exp(-dt / τ)``. The paper's ``α = 1 / (1 + τ / dt)`` is that filter's
-first-order approximation, which lags more the coarser the sampling: with it the same
-parameters smoothed a 15 fps take noticeably more than a 30 fps one. With the exact
-step, a take sampled at 15 or 30 fps is filtered as the same continuous-time filter.
+*exactly* for samples joined by straight lines (first-order hold,
+:func:`_lowpass_coefficients`): a ramp lags by ``τ`` whatever the frame rate, and a take
+sampled at 15 or 30 fps is filtered as the same continuous-time filter. The paper's
+``α = 1 / (1 + τ / dt)`` approximates it to first order, more coarsely the coarser the
+sampling.
 
 The paper's parameters map one to one: ``min_cutoff = 1 / (2π time_constant)`` Hz,
 ``beta = min_cutoff / speed`` Hz per m/s, ``d_cutoff = 1 / (2π velocity_time)`` Hz.
@@ -46,13 +46,14 @@ class OneEuroParams:
                    rotation solve, after the position filter).
 
     Defaults chosen on the real Kinect v1/v2/Azure/MSR/NTU/MSRC-12/KERAAL takes (15 and
-    30 fps): a still joint is smoothed over ~0.3 s, a hand moving at 1 m/s over ~30 ms;
-    the mean segment-angle change against the raw recording stays under 3° on every take
-    (``score_motion.py``).
+    30 fps, and the 30 fps ones decimated to 15): a still joint is smoothed over 0.25 s
+    (the paper's min cutoff 0.64 Hz), a hand moving at 1 m/s over 16 ms (beta 9.1 Hz per
+    m/s); the mean segment-angle change against the raw recording is 0.7-1.7° on those
+    takes (``score_motion.py``), and the same at 15 and 30 fps.
     """
 
-    time_constant: float = 0.32
-    speed: float = 0.1
+    time_constant: float = 0.25
+    speed: float = 0.07
     velocity_time: float = 0.16
     #: degrees per second: the fastest a joint's local rotation may turn in the filtered
     #: motion (45° a frame at 30 fps); a sensor glitch that throws a limb or a hand
@@ -72,9 +73,25 @@ class OneEuroParams:
                 if np.isfinite(self.speed) else 0.0}
 
 
-def _alpha(tau: np.ndarray | float, fps: float) -> np.ndarray:
-    """Exact step of a first-order low-pass with time constant ``tau`` (s) at ``fps``."""
-    return -np.expm1(-1.0 / (np.asarray(tau, dtype=float) * fps))
+def _lowpass_coefficients(tau: np.ndarray | float, fps: float):
+    """(a, b0, b1) of the first-order low-pass with time constant ``tau`` (s), discretized
+    exactly for samples ``1 / fps`` apart joined by straight lines (first-order hold):
+    ``y_i = a · y_{i-1} + b0 · x_i + b1 · x_{i-1}``, ``a = e^{-h}``, ``h = dt / τ``,
+    ``b0 = 1 - (1 - a) / h``, ``b1 = (1 - a) / h - a``. Its lag behind a ramp is ``τ`` and
+    its response does not depend on the sampling, unlike the paper's ``α = 1 / (1 + τ/dt)``
+    or the zero-order-hold ``α = 1 - e^{-h}`` (half a sample less lag)."""
+    h = 1.0 / (np.asarray(tau, dtype=float) * fps)
+    a = np.exp(-h)
+    g = -np.expm1(-h) / h  # (1 - a) / h, exact for small h
+    return a, 1.0 - g, g - a
+
+
+def _lowpass(x: np.ndarray, a, b0, b1) -> np.ndarray:
+    """The recurrence of :func:`_lowpass_coefficients` along axis 0, started on x[0]."""
+    b = b0 * x
+    b[1:] += b1[1:] * x[:-1] if np.ndim(b1) else b1 * x[:-1]
+    b[0] = x[0]
+    return affine_scan(a, b)
 
 
 def affine_scan(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -122,13 +139,13 @@ def one_euro(x: np.ndarray, fps: float, params: OneEuroParams = OneEuroParams())
 
 
 def _one_euro_block(x: np.ndarray, fps: float, params: OneEuroParams) -> np.ndarray:
-    ad = float(_alpha(params.velocity_time, fps))
+    # The velocity of straight lines between samples is constant over each interval: a
+    # piecewise-constant signal, whose exact low-pass step is the zero-order-hold one.
+    ad = float(np.exp(-1.0 / (params.velocity_time * fps)))
     vel = np.zeros_like(x)
     vel[1:] = np.diff(x, axis=0) * fps
-    vel_hat = affine_scan(np.full(len(x), 1.0 - ad)[:, None, None], ad * vel)
+    vel_hat = affine_scan(np.full(len(x), ad)[:, None, None], (1.0 - ad) * vel)
     speed = np.sqrt(np.einsum("...i,...i->...", vel_hat, vel_hat))
     tau = params.time_constant / (1.0 + speed / params.speed)
-    a = _alpha(tau, fps)[..., None]  # (F, J, 1)
-    b = a * x
-    b[0] = x[0]  # the filter starts on the first sample
-    return affine_scan(1.0 - a, b)
+    a, b0, b1 = (c[..., None] for c in _lowpass_coefficients(tau, fps))  # (F, J, 1)
+    return _lowpass(x, a, b0, b1)
