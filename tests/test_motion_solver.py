@@ -168,6 +168,30 @@ def test_one_euro_equals_the_reference_recurrence(seed, tc, speed):
     assert np.allclose(one_euro(x, 30.0, p), _one_euro_loop(x, 30.0, p), atol=1e-12)
 
 
+def test_one_euro_smooths_stillness_and_follows_motion():
+    rng = np.random.default_rng(0)
+    # a still joint with 3 mm of jitter (a Kinect v2's tracked torso joints; hands more)
+    still = np.ones((300, 1, 3)) + rng.normal(0, 0.003, (300, 1, 3))
+    f = one_euro(still, 30.0)
+    assert np.abs(f[60:] - 1).std() < 0.3 * np.abs(still[60:] - 1).std()
+    t = np.arange(300) / 30.0
+    moving = np.stack([1.0 * t, 0 * t, 0 * t], axis=1)[:, None]  # 1 m/s, no noise
+    lag = np.abs(one_euro(moving, 30.0) - moving)[60:, 0, 0].max()
+    assert lag < 0.04  # a ramp lags by the smoothing time at that speed (16 ms at 1 m/s)
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=seeds)
+def test_matrix_to_quat_matches_scipy(seed):
+    R = Rotation.random(200, random_state=seed)
+    # include the awkward half turns about each axis and the identity
+    extra = Rotation.concatenate([Rotation.from_rotvec(np.pi * np.eye(3)), Rotation.identity(1)])
+    R = Rotation.concatenate([R, extra])
+    q = matrix_to_quat(R.as_matrix())
+    ref = R.as_quat()
+    assert np.allclose(np.abs(np.sum(q * ref, axis=1)), 1.0, atol=1e-12)
+
+
 def test_one_euro_parameters_map_to_the_papers_cutoffs():
     p = OneEuroParams.from_cutoffs(0.5, 5.0, 1.0)
     assert p.time_constant == pytest.approx(1 / np.pi) and p.speed == pytest.approx(0.1)
@@ -261,11 +285,7 @@ def test_steady_angle_never_flips_on_fully_trusted_jumps_when_smoothing():
 def test_transported_swing_is_continuous_through_the_antipode():
     """A bone sweeping through the direction opposite its rest one: the minimal swing's
     axis turns half a turn there; the transported frame does not."""
-    from armature.motion.rotations import (
-        axis_angle,
-        quat_to_matrix,
-        transported_swing,
-    )
+    from armature.motion.rotations import axis_angle, quat_to_matrix, transported_swing
 
     r = np.array([1.0, 0.0, 0.0])
     a = np.linspace(0.2, 2 * np.pi - 0.2, 200)  # in the x-z plane, through -x at a = π
