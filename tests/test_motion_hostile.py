@@ -198,6 +198,7 @@ def test_cli_reports_every_body(tmp_path):
     out, rep = tmp_path / "o.bvh", tmp_path / "r.json"
     rc, _, err = run_cli(["motion", str(p), "-o", str(out), "--report", str(rep)])
     assert rc == 0, err
+    assert "3 bodies: 9 (20 frames), 5 (20 frames), 7 (10 frames); converted body 9" in err
     report = json.loads(rep.read_text())
     assert report["body"] == 9 and [b["id"] for b in report["bodies"]] == [9, 5, 7]
     assert "most frames" in report["body_rule"] or "most" in report["body_rule"]

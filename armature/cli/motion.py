@@ -83,6 +83,16 @@ def run(args: argparse.Namespace) -> int:
                                   filter=args.filter, fps=args.fps, units=args.units,
                                   origin=args.origin, symmetric=args.symmetric, **kw)
     write_bvh(motion, args.output)
+    bodies = report.get("bodies") or []
+    if len(bodies) > 1:  # the performer choice, where a user sees it
+        import sys
+
+        listed = ", ".join(f"{b['id']} ({b['tracked_frames']} frames)" for b in bodies[:5])
+        more = f" and {len(bodies) - 5} more" if len(bodies) > 5 else ""
+        how = "chosen with --body" if args.body is not None else \
+            "most tracked frames, then nearest the sensor's centre line; --body ID picks another"
+        print(f"armature motion: {len(bodies)} bodies: {listed}{more}; converted body "
+              f"{report['body']} ({how})", file=sys.stderr)
     if args.report:
         report["output"] = str(args.output)
         with atomic_output(args.report, "w", encoding="utf-8") as f:
