@@ -204,3 +204,14 @@ def test_cli_reports_every_body(tmp_path):
     assert "most frames" in report["body_rule"] or "most" in report["body_rule"]
     rc, _, err = run_cli(["motion", str(p), "-o", str(out), "--body", "8"])
     assert rc == 2 and "no tracked body with id 8 (bodies: 9, 5, 7)" in err
+
+
+@pytest.mark.parametrize("flag,value", [("--smoothing", "-1"), ("--smoothing", "0"),
+                                        ("--speed", "nan"), ("--smoothing", "inf")])
+def test_cli_refuses_bad_filter_parameters(tmp_path, flag, value):
+    truth, _ = truth_recording("v2", F=10)
+    p = tmp_path / "t.csv"
+    p.write_text(format_recording(truth, "kinect-v2-csv"))
+    out = tmp_path / "o.bvh"
+    rc, _, err = run_cli(["motion", str(p), "-o", str(out), flag, value])
+    assert rc == 2 and "must be a positive number" in err and not out.exists()

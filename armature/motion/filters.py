@@ -60,6 +60,14 @@ class OneEuroParams:
     #: further between two frames is carried over a few frames instead
     max_turn_rate: float = 1350.0
 
+    def __post_init__(self) -> None:
+        from armature.errors import ArmatureError
+
+        for name in ("time_constant", "speed", "velocity_time", "max_turn_rate"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and v > 0 and (np.isfinite(v) or name == "speed")):
+                raise ArmatureError(f"One Euro {name} must be a positive number, got {v!r}")
+
     @classmethod
     def from_cutoffs(cls, min_cutoff: float, beta: float, d_cutoff: float = 1.0) -> OneEuroParams:
         """The parameters from the paper's cutoffs (Hz, Hz per m/s, Hz)."""
