@@ -136,19 +136,21 @@ def write_azure_take(frames: int, path: Path) -> None:
         for fr in src:
             for b in fr["bodies"]:
                 b["joint_orientations"] = [[1.0, 0.0, 0.0, 0.0]] * len(b["joint_positions"])
-    out = []
+    doc["frames"] = []
+    head = json.dumps(doc, separators=(", ", ": "))
+    assert head.endswith('"frames": []}')
+    n = 0
     k = 0
-    while len(out) < frames:
-        seq = src if k % 2 == 0 else src[::-1]
-        for fr in seq[: frames - len(out)]:
-            g = dict(fr)
-            g["frame_id"] = len(out)
-            g["timestamp_usec"] = int(round(len(out) * 1e6 / 30))
-            out.append(g)
-        k += 1
-    doc["frames"] = out
-    with open(path, "w") as f:
-        json.dump(doc, f, separators=(", ", ": "))
+    with open(path, "w") as f:  # streamed frame by frame: an hour is 480 MB of JSON
+        f.write(head[: -len("]}")])
+        while n < frames:
+            seq = src if k % 2 == 0 else src[::-1]
+            for fr in seq[: frames - n]:
+                g = dict(fr, frame_id=n, timestamp_usec=int(round(n * 1e6 / 30)))
+                f.write((", " if n else "") + json.dumps(g, separators=(", ", ": ")))
+                n += 1
+            k += 1
+        f.write("]}")
 
 
 def run(minutes: float, repeat: int, stages: bool, fmt: str = "csv") -> None:

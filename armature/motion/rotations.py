@@ -492,12 +492,11 @@ def limit_rotation_rate(q: np.ndarray, step: float) -> tuple[np.ndarray, int]:
     F = len(q)
     if F < 2:
         return q, 0
-    q = make_continuous(q)
     c = np.abs(np.einsum("fi,fi->f", q[1:], q[:-1]))
-    ang = 2.0 * np.arccos(np.clip(c, -1.0, 1.0))
-    bad = np.flatnonzero(ang > step) + 1
+    bad = np.flatnonzero(c < np.cos(0.5 * step)) + 1  # turn = 2 acos |q_f · q_{f-1}|
     if len(bad) == 0:
         return q, 0
+    q = make_continuous(q)
     fwd = _limited_pass(q, step, bad)
     rev = q[::-1].copy()
     bwd = _limited_pass(rev, step, np.sort(F - bad))[::-1]
