@@ -39,19 +39,9 @@ def dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def mat_mul(A: np.ndarray, B: np.ndarray, transpose_a: bool = False) -> np.ndarray:
-    """``A @ B`` (or ``Aᵀ @ B``) for stacks of 3×3 matrices (F, 3, 3), either may be a
-    single (3, 3). Written out over the 27 products: numpy's batched matmul runs a generic
-    loop per 3×3 block and is about twice as slow on long takes."""
-    A = np.asarray(A)
-    B = np.asarray(B)
-    if transpose_a:
-        A = np.swapaxes(A, -1, -2)
-    shape = np.broadcast_shapes(A.shape, B.shape)
-    out = np.empty(shape)
-    for i in range(3):
-        a0, a1, a2 = A[..., i, 0, None], A[..., i, 1, None], A[..., i, 2, None]
-        out[..., i, :] = a0 * B[..., 0, :] + a1 * B[..., 1, :] + a2 * B[..., 2, :]
-    return out
+    """``A @ B`` (or ``Aᵀ @ B``) for stacks of 3×3 matrices (F, 3, 3); either may be a
+    single (3, 3)."""
+    return np.matmul(np.swapaxes(A, -1, -2) if transpose_a else A, B)
 
 
 def apply(R: np.ndarray, v: np.ndarray) -> np.ndarray:

@@ -213,8 +213,13 @@ def solve_rotations(rig: Rig, track: np.ndarray, weight: np.ndarray, fps: float,
             G = fit_branch(rest, obs, w, None if prim is None else first[prim])
         elif len(kids) == 1:
             q = _single_child(rig, j, kids[0], P, track, fps, smooth)
-        else:
-            G = P
+        else:  # a leaf: no rotation of its own
+            local[:, j] = (0.0, 0.0, 0.0, 1.0)
+            if p >= 0:
+                pending[p] -= 1
+                if pending[p] == 0:
+                    glob.pop(p, None)
+            continue
         if q is None:
             local[:, j] = matrix_to_quat(G if p < 0 else mat_mul(P, G, transpose_a=True))
         else:
