@@ -211,7 +211,7 @@ def transported_swing(r: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndar
         conj = M[1:] * np.array([-1.0, -1.0, -1.0, 1.0])
         rel = quat_mul(conj, quat_mul(arc, M[:-1]))  # a twist about r: T(-δ)
         delta = -2.0 * np.arctan2(rel[:, :3] @ r, rel[:, 3])
-        delta = np.angle(np.exp(1j * delta))  # the same twist, in (-π, π]
+        delta = (delta + np.pi) % (2.0 * np.pi) - np.pi  # the same twist, in [-π, π)
         phi[1:] = np.cumsum(delta)
     return M, phi
 
@@ -366,18 +366,15 @@ def steady_angle(raw: np.ndarray, trust: np.ndarray, fps: float,
     lam = float(TWIST_TIME_CONSTANT * fps) ** 2
     if prior is None:
         wp = np.zeros(F)
-        pz = np.zeros(F, dtype=complex)
     else:
         wp = np.broadcast_to(np.asarray(prior_strength, dtype=float), (F,)) \
             * lam / (TWIST_PRIOR_TIME * fps) ** 2
-        pz = wp * np.exp(1j * prior)
     if not np.any(w0 > 0) and not np.any(wp > 0):
         return np.zeros(F)
     if F == 1:
         return np.array([raw[0] if w0[0] >= wp[0] else prior[0]])
-    data = np.exp(1j * raw)
     off = np.full(F - 1, -lam)
-    ab = np.zeros((3, F), dtype=complex)
+    ab = np.zeros((3, F))
     ab[0, 1:] = off
     ab[2, :-1] = off
     smooth_diag = lam * np.r_[1.0, np.full(F - 2, 2.0), 1.0]
@@ -385,8 +382,13 @@ def steady_angle(raw: np.ndarray, trust: np.ndarray, fps: float,
     if smooth and np.any(w0 > 0):
         w = w0 / (1.0 + (_residual_to_neighbours(raw, trust, fps) / TWIST_OUTLIER) ** 2)
     ab[1] = w + wp + 1e-9 * (1.0 + w0.max()) + smooth_diag
-    z = solve_banded((1, 1), ab, w * data + pz)
-    theta = np.unwrap(np.angle(z))
+    # the phasor's real and imaginary parts: one real system, two right-hand sides
+    rhs = np.stack([w * np.cos(raw), w * np.sin(raw)], axis=1)
+    if prior is not None:
+        rhs[:, 0] += wp * np.cos(prior)
+        rhs[:, 1] += wp * np.sin(prior)
+    z = solve_banded((1, 1), ab, rhs)
+    theta = np.unwrap(np.arctan2(z[:, 1], z[:, 0]))
     return rate_limited(theta, max_rate / fps)
 
 
