@@ -22,16 +22,19 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="body id to convert (default: the body tracked in most frames)")
     p.add_argument("--filter", default="one-euro", choices=("one-euro", "none"),
                    help="jitter filter on joint positions (default one-euro)")
-    p.add_argument("--min-cutoff", type=float, default=None,
-                   help="One Euro min cutoff, Hz (default 0.5)")
-    p.add_argument("--beta", type=float, default=None,
-                   help="One Euro speed coefficient, Hz per m/s (default 5.0)")
+    p.add_argument("--smoothing", type=float, default=None, metavar="SECONDS",
+                   help="One Euro smoothing time of a still joint, seconds (default 0.25)")
+    p.add_argument("--speed", type=float, default=None, metavar="M_PER_S",
+                   help="One Euro speed at which the smoothing time halves, m/s (default 0.07)")
     p.add_argument("--fps", type=float, default=None,
                    help="output frame rate (default: the recording's nominal rate)")
     p.add_argument("--units", default="cm", choices=("cm", "m", "mm"),
                    help="output length unit (default cm)")
     p.add_argument("--max-gap", type=float, default=None,
                    help="longest gap in seconds that is interpolated; longer ones hold (default 0.5)")
+    p.add_argument("--origin", default="floor", choices=("floor", "keep"),
+                   help="floor (default): at frame 0 the root stands above the origin on the "
+                        "floor (y = 0), facing +Z; keep: the sensor's own placement")
     p.add_argument("--symmetric", action="store_true",
                    help="make left and right bone lengths equal")
     p.add_argument("--take", default=None,
@@ -81,19 +84,29 @@ def run(args: argparse.Namespace) -> int:
     kw = {}
     if args.max_gap is not None:
         kw["max_gap"] = args.max_gap
-    if args.min_cutoff is not None or args.beta is not None:
+    if args.smoothing is not None or args.speed is not None:
         d = OneEuroParams()
         kw["one_euro_params"] = OneEuroParams(
-            min_cutoff=d.min_cutoff if args.min_cutoff is None else args.min_cutoff,
-            beta=d.beta if args.beta is None else args.beta)
+            time_constant=d.time_constant if args.smoothing is None else args.smoothing,
+            speed=d.speed if args.speed is None else args.speed)
     motion, report = convert_file(args.recording, format=args.format, body=args.body,
                                   filter=args.filter, fps=args.fps, units=args.units,
-                                  symmetric=args.symmetric, **kw)
+                                  origin=args.origin, symmetric=args.symmetric, **kw)
     return _write(motion, report, args, write_bvh, atomic_output)
 
 
 def _write(motion, report, args, write_bvh, atomic_output) -> int:
     write_bvh(motion, args.output)
+    bodies = report.get("bodies") or []
+    if len(bodies) > 1:  # the performer choice, where a user sees it
+        import sys
+
+        listed = ", ".join(f"{b['id']} ({b['tracked_frames']} frames)" for b in bodies[:5])
+        more = f" and {len(bodies) - 5} more" if len(bodies) > 5 else ""
+        how = "chosen with --body" if args.body is not None else \
+            "most tracked frames, then nearest the sensor's centre line; --body ID picks another"
+        print(f"armature motion: {len(bodies)} bodies: {listed}{more}; converted body "
+              f"{report['body']} ({how})", file=sys.stderr)
     if args.report:
         report["output"] = str(args.output)
         with atomic_output(args.report, "w", encoding="utf-8") as f:

@@ -46,6 +46,44 @@ def _load_table(path: Path, text: str, delimiter: str | None, ncols: int | None)
         raise InputFormatError(_first_bad_line(path, text, delimiter, ncols)) from None
 
 
+#: Largest magnitude a coordinate may have, in the file's unit (1e9 is a million km in
+#: metres, 1,000 km in millimetres): beyond it a number is corruption, not a body.
+MAX_ABS_COORD = 1e9
+
+
+def _line_of_row(text: str, row: int) -> int:
+    """1-based line number of the ``row``-th data row of a table (blank lines and ``#``
+    comments are not rows, as for loadtxt)."""
+    r = -1
+    for n, line in enumerate(text.split("\n"), 1):
+        if line.split("#", 1)[0].strip():
+            r += 1
+            if r == row:
+                return n
+    return n
+
+
+def _check_table(path: Path, text: str, arr: np.ndarray, rows_per_frame: int = 1,
+                 coords: slice = slice(None), first: str | None = None) -> None:
+    """InputFormatError naming the line (and frame) of the first value that is not a finite
+    number (``nan``, ``inf``, ``1e400``) or a coordinate (columns ``coords``) beyond
+    :data:`MAX_ABS_COORD`: sensors write neither, and downstream they would only become
+    silent gaps or overflow."""
+    if arr.size == 0:
+        return
+    bad = ~np.isfinite(arr)
+    with np.errstate(invalid="ignore"):
+        bad[:, coords] |= np.abs(arr[:, coords]) > MAX_ABS_COORD
+    if not bad.any():
+        return
+    r = int(np.flatnonzero(bad.any(axis=1))[0])
+    c = int(np.flatnonzero(bad[r])[0])
+    frame = r // rows_per_frame
+    what = first if (c == 0 and first) else f"value {c + 1}"
+    raise InputFormatError(f"{path}: line {_line_of_row(text, r)}: frame {frame}: {what} "
+                           f"({arr[r, c]:g}) is not a finite number of plausible size")
+
+
 def _first_bad_line(path: Path, text: str, delimiter: str | None, ncols: int | None) -> str:
     """One-line message for the first line of a table that does not parse (slow path)."""
     width = None
@@ -112,6 +150,7 @@ def read_kinect_v2_csv(path: Path, text: str) -> Recording:
     arr = _load_table(path, text, ",", 1 + 4 * 25)
     if len(arr) == 0:
         raise InputFormatError(f"{path}: no frames")
+    _check_table(path, text, arr, coords=slice(1, None), first="timestamp")
     ticks = arr[:, 0]
     frames, frame_of_row = np.unique(ticks, return_inverse=True)
     data = arr[:, 1:].reshape(len(arr), 25, 4)
@@ -134,6 +173,7 @@ def read_kinect_v1_text(path: Path, text: str) -> Recording:
     if arr.shape[1] != 61:
         raise InputFormatError(f"{path}: line 1: expected 61 values (frame + 20 × xyz), "
                                f"got {arr.shape[1]}")
+    _check_table(path, text, arr, coords=slice(1, None), first="frame number")
     fn = np.rint(arr[:, 0]).astype(np.int64)
     if np.any(np.diff(fn) < 0):
         bad = int(np.flatnonzero(np.diff(fn) < 0)[0]) + 2
@@ -146,6 +186,58 @@ def read_kinect_v1_text(path: Path, text: str) -> Recording:
     return Recording(pos, conf, (fn - fn[0]) / 30.0, _renamed(KINECT_V1),
                      parents_from_map(KINECT_V1, KINECT_V1_PARENT), np.zeros(len(fn)), fn,
                      "kinect-v1-text", str(path), 30.0, list(KINECT_V1))
+
+
+# -- MSRC-12 and KERAAL (whitespace tables, one body per line) -----------------------------
+def read_msrc12(path: Path, text: str) -> Recording:
+    """MSRC-12 ``.csv`` (space-separated despite the name): ``timestamp x0 y0 z0 w0 … x19
+    y19 z19 w19`` per line, 81 values, Kinect v1 joint order, metres, camera space.
+
+    The timestamp is in microseconds (about 33,000 a row at 30 Hz). Rows whose 80 joint
+    values are all zero come before tracking starts: no body (they are trimmed). The
+    fourth value per joint is 1 throughout and undocumented, so it is not read as a
+    tracking state; every joint of a non-empty row is tracked, an all-zero joint missing.
+    """
+    arr = _load_table(path, text, None, None)
+    if arr.shape[1] != 81:
+        raise InputFormatError(f"{path}: line 1: expected 81 values (timestamp + 20 × x y z w), "
+                               f"got {arr.shape[1]}")
+    _check_table(path, text, arr, coords=slice(1, None), first="timestamp")
+    us = arr[:, 0]
+    if np.any(np.diff(us) <= 0):
+        bad = int(np.flatnonzero(np.diff(us) <= 0)[0]) + 2
+        raise InputFormatError(f"{path}: line {bad}: timestamps do not increase")
+    data = arr[:, 1:].reshape(len(arr), 20, 4)
+    pos = data[:, :, :3].copy()
+    conf = np.full(pos.shape[:2], TRACKED, dtype=np.uint8)
+    _zero_rows_missing(pos, conf)
+    empty = np.all(conf == MISSING, axis=1)
+    F = len(arr)
+    return Recording(pos, conf, (us - us[0]) * 1e-6, _renamed(KINECT_V1),
+                     parents_from_map(KINECT_V1, KINECT_V1_PARENT), np.where(empty, -1, 0),
+                     np.arange(F), "msrc-12", str(path), 30.0, list(KINECT_V1))
+
+
+def read_keraal(path: Path, text: str) -> Recording:
+    """KERAAL Kinect ``.txt``: ``x y z qx qy qz qw`` × 25 per line (175 values), Kinect v2
+    joint order, metres, camera space, 30 Hz, no timestamps (the line is the time base).
+
+    The orientation quaternions (w last; 0 0 0 0 on leaf joints) are not used: the motion
+    is solved from the positions, as for every format. An all-zero position is missing.
+    """
+    arr = _load_table(path, text, None, None)
+    if arr.shape[1] != 175:
+        raise InputFormatError(f"{path}: line 1: expected 175 values (25 × x y z qx qy qz qw), "
+                               f"got {arr.shape[1]}")
+    _check_table(path, text, arr)
+    pos = arr.reshape(len(arr), 25, 7)[:, :, :3].copy()
+    conf = np.full(pos.shape[:2], TRACKED, dtype=np.uint8)
+    _zero_rows_missing(pos, conf)
+    F = len(arr)
+    empty = np.all(conf == MISSING, axis=1)
+    return Recording(pos, conf, np.arange(F) / 30.0, _renamed(KINECT_V2),
+                     parents_from_map(KINECT_V2, KINECT_V2_PARENT), np.where(empty, -1, 0),
+                     np.arange(F), "keraal", str(path), 30.0, list(KINECT_V2))
 
 
 # -- MSR Action3D --------------------------------------------------------------------------
@@ -210,6 +302,7 @@ def read_msr_action3d(path: Path, text: str) -> Recording:
     if len(arr) % 20:
         raise InputFormatError(f"{path}: {len(arr)} lines is not a whole number of 20-joint "
                                f"frames (frame {len(arr) // 20} is cut short)")
+    _check_table(path, text, arr, rows_per_frame=20)
     data = arr.reshape(-1, 20, 4)
     pos = data[:, :, :3].copy()
     conf = np.where(data[:, :, 3] > 0, TRACKED, INFERRED).astype(np.uint8)
@@ -237,6 +330,8 @@ def _body_rows(path: Path, frames: list, body_key: str, pos_key: str, conf_key: 
             raise InputFormatError(f"{path}: frame {f}: not an object")
         t = time_of(frame, f)
         blist = frame.get(body_key) or []
+        if not isinstance(blist, list) or not all(isinstance(b, dict) for b in blist):
+            raise InputFormatError(f"{path}: frame {f}: {body_key!r} must be a list of objects")
         if not blist:
             pos_rows.append(np.full((J, 3), np.nan))
             conf_rows.append(np.zeros(J))
@@ -248,7 +343,7 @@ def _body_rows(path: Path, frames: list, body_key: str, pos_key: str, conf_key: 
             try:
                 p = np.array([[np.nan] * 3 if q is None else q for q in body[pos_key]],
                              dtype=float)
-            except (KeyError, TypeError, ValueError):
+            except (KeyError, TypeError, ValueError, OverflowError):
                 raise InputFormatError(f"{path}: frame {f}: body {b}: bad {pos_key!r}") from None
             if p.shape != (J, 3):
                 raise InputFormatError(f"{path}: frame {f}: body {b}: {pos_key} must be "
@@ -260,9 +355,12 @@ def _body_rows(path: Path, frames: list, body_key: str, pos_key: str, conf_key: 
                 if isinstance(bid, float) and not bid.is_integer():
                     raise ValueError(bid)
                 bid = int(bid)
+                if not 0 <= bid < 2**63:
+                    raise ValueError(bid)
             except (TypeError, ValueError, OverflowError):
                 raise InputFormatError(f"{path}: frame {f}: body {b}: bad {conf_key!r} or "
-                                       f"{id_key!r} (need {J} numbers and an integer id)") from None
+                                       f"{id_key!r} (need {J} numbers and an integer id "
+                                       f"in [0, 2^63))") from None
             pos_rows.append(p)
             conf_rows.append(c)
             times.append(t)
@@ -272,36 +370,73 @@ def _body_rows(path: Path, frames: list, body_key: str, pos_key: str, conf_key: 
             np.array(times, dtype=float), np.array(bodies), np.array(fidx))
 
 
-def read_azure_json(path: Path, doc: dict) -> Recording:
+def read_azure_json(path: Path, doc, strict: bool = True) -> Recording:
     """Azure Kinect Body Tracking JSON (offline_processor layout).
 
     Millimetres, depth-camera axes (+X right, +Y down, +Z forward): turned half a turn
     about X to Y up (a proper rotation). ``bone_list`` gives the hierarchy, rooted at
     PELVIS. A ``joint_confidence`` list per body, when present, uses the SDK levels
     (0 none, 1 low, 2 medium, 3 high): 0 -> missing, 1 -> inferred, ≥2 -> tracked.
+
+    ``doc`` is the file's bytes (parsed by :func:`.jsonio.read_azure_arrays`, the fast
+    path: positions as one flat array, orientations skipped) or an already parsed dict;
+    bytes that need the exact checks (nulls, odd types) are parsed again as a dict.
     """
-    names = [str(n) for n in doc.get("joint_names") or []]
-    if not names:
-        raise InputFormatError(f"{path}: no joint_names")
-    frames = doc.get("frames")
-    if not isinstance(frames, list):
-        raise InputFormatError(f"{path}: no frames list")
+    fast = None
+    if not isinstance(doc, dict):
+        from .jsonio import load_json, read_azure_arrays
 
-    def time_of(frame, f):
-        t = frame.get("timestamp_usec")
-        return f / 30.0 if t is None else float(t) * 1e-6
+        fast = read_azure_arrays(path, doc, strict)
+        if fast is None:
+            doc = load_json(path, doc)
+    if fast is not None:
+        names, edges, pos, c, ts, bodies, fidx = fast
+        names = [str(n) for n in names]
+    else:
+        names = [str(n) for n in doc.get("joint_names") or []]
+        if not names:
+            raise InputFormatError(f"{path}: no joint_names")
+        frames = doc.get("frames")
+        if not isinstance(frames, list):
+            raise InputFormatError(f"{path}: no frames list")
 
-    pos, c, ts, bodies, fidx = _body_rows(path, frames, "bodies", "joint_positions",
-                                          "joint_confidence", len(names), time_of, "body_id")
+        def time_of(frame, f):
+            t = frame.get("timestamp_usec")
+            try:
+                return f / 30.0 if t is None else float(t) * 1e-6
+            except (TypeError, ValueError):
+                raise InputFormatError(f"{path}: frame {f}: timestamp_usec must be a number, "
+                                       f"got {t!r:.40}") from None
+
+        pos, c, ts, bodies, fidx = _body_rows(path, frames, "bodies", "joint_positions",
+                                              "joint_confidence", len(names), time_of,
+                                              "body_id")
+        edges = [tuple(map(str, e)) for e in doc.get("bone_list") or []
+                 if isinstance(e, list | tuple) and len(e) == 2]
+    _check_finite(path, pos, fidx, "joint position")
+    _check_finite(path, np.where(np.isinf(c), 0.0, c), fidx, "joint confidence")
+    _check_finite(path, ts, fidx, "timestamp")
     conf = np.where(c >= 2, TRACKED, np.where(c >= 1, INFERRED, MISSING)).astype(np.uint8)
     pos = pos * 1e-3 @ _up_rotation("-y").T
     _zero_rows_missing(pos, conf)
-    edges = [tuple(map(str, e)) for e in doc.get("bone_list") or [] if len(e) == 2]
     root = "PELVIS" if "PELVIS" in names else names[0]
-    parents = parents_from_edges(names, edges, root)
+    parents = parents_from_edges(names, [tuple(map(str, e)) for e in edges], root)
     t0 = ts[0] if len(ts) else 0.0
     return Recording(pos, conf, ts - t0, _renamed(names), parents, bodies, fidx,
                      "azure-json", str(path), 30.0, names)
+
+
+def _check_finite(path: Path, values: np.ndarray, frame_of_row: np.ndarray, what: str,
+                  limit: float = 1e9) -> None:
+    """InputFormatError naming the first frame whose ``what`` is infinite or beyond
+    ``limit`` in magnitude (1e9 m, mm or s is no body; NaN means missing and passes)."""
+    v = values.reshape(len(values), -1) if values.ndim > 1 else values[:, None]
+    with np.errstate(invalid="ignore"):
+        bad = np.any(np.isinf(v) | (np.abs(np.nan_to_num(v)) > limit), axis=1)
+    if bad.any():
+        r = int(np.flatnonzero(bad)[0])
+        raise InputFormatError(f"{path}: frame {int(frame_of_row[r])}: {what} is not a finite "
+                               f"number of plausible size")
 
 
 # -- NTU RGB+D .skeleton ---------------------------------------------------------------------
@@ -361,6 +496,11 @@ def read_ntu_skeleton(path: Path, text: str) -> Recording:
             except ValueError:
                 raise InputFormatError(f"{path}: line {line_no()}: frame {f}: malformed "
                                        f"joint lines (12 numbers each expected)") from None
+            bad = ~np.isfinite(vals).all(axis=1) | (np.abs(vals[:, :3]) > MAX_ABS_COORD).any(axis=1)
+            if bad.any():
+                k = int(np.flatnonzero(bad)[0])
+                raise InputFormatError(f"{path}: line {p + k + 1}: frame {f}: joint {k}: a value "
+                                       f"is not a finite number of plausible size")
             p += nj
             pos_rows.append(vals[None, :, :3])
             state_rows.append(vals[None, :, 11])
@@ -669,6 +809,15 @@ def read_generic_csv(path: Path, text: str) -> Recording:
     if rows is None:
         rows = _generic_rows_slow(path, lines, start, header, col)
     names, parent_of, fr, rec_t, ji, bd, rec_xyz, rec_c = rows
+    with np.errstate(invalid="ignore"):
+        bad = (np.isinf(rec_xyz).any(axis=1) | (np.abs(np.nan_to_num(rec_xyz)) > MAX_ABS_COORD).any(axis=1)
+               | np.isinf(rec_t) | np.isinf(rec_c))
+    if bad.any():
+        k = int(np.flatnonzero(bad)[0])
+        data = [n for n, ln in enumerate(lines[start + 1:], start + 2)
+                if ln.strip() and not ln.lstrip().startswith("#")]
+        raise InputFormatError(f"{path}: line {data[k] if k < len(data) else '?'}: a coordinate, "
+                               f"time or confidence is not a finite number of plausible size")
     if not len(fr):
         raise InputFormatError(f"{path}: no data rows")
     # rows grouped by (frame, body) in lexicographic order, as np.unique(axis=0) of the
@@ -741,6 +890,8 @@ def read_generic_json(path: Path, doc: dict) -> Recording:
         raise InputFormatError(f"{path}: every frame must be an object")
     pos, c, ts, bodies, fidx = _body_rows(path, wrapped, "bodies", "positions", "confidence",
                                           len(names), time_of, "id")
+    _check_finite(path, pos, fidx, "joint position", MAX_ABS_COORD)
+    _check_finite(path, ts, fidx, "time")
     c = np.where(np.isinf(c), 1.0, c)
     pos = _apply_frame(pos, doc.get("units", "m"), doc.get("up", "+y"),
                        doc.get("handedness", "right"), path)

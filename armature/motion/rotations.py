@@ -11,9 +11,16 @@ from __future__ import annotations
 import numpy as np
 
 _EPS = 1e-12
-# λ of the twist smoother (steady_angle), in frames²: about one frame of smoothing where
-# the reference is trusted; frames without one are bridged whatever λ.
-TWIST_SMOOTHING = 1.0
+# The twist smoother (steady_angle): its time constant (s; one frame at 30 fps), the
+# residual (radians) at which a frame's reference counts half in the filtered motion (an
+# outlier beyond it), and the fastest twist (rad/s; 720°/s is a quick forearm roll, 24°
+# a frame at 30 fps).
+TWIST_TIME_CONSTANT = 1.0 / 30.0
+TWIST_OUTLIER = np.radians(30.0)
+TWIST_OUTLIER_WINDOW = 0.2  # s, the neighbourhood that tells an outlier
+TWIST_MAX_RATE = np.radians(720.0)
+# Time (s) over which a twist no frame tells drifts back to the minimal swing's.
+TWIST_PRIOR_TIME = 0.5
 
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -28,20 +35,28 @@ def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Dot product along the last axis."""
-    return np.sum(a * b, axis=-1)
+    return np.einsum("...i,...i->...", a, b)
+
+
+def mat_mul(A: np.ndarray, B: np.ndarray, transpose_a: bool = False) -> np.ndarray:
+    """``A @ B`` (or ``Aᵀ @ B``) for stacks of 3×3 matrices (F, 3, 3); either may be a
+    single (3, 3)."""
+    return np.matmul(np.swapaxes(A, -1, -2) if transpose_a else A, B)
 
 
 def apply(R: np.ndarray, v: np.ndarray) -> np.ndarray:
     """R @ v for stacks R (F, 3, 3) and v (F, 3) or (F, n, 3)."""
     if v.ndim == 2:
-        return np.matmul(R, v[:, :, None])[:, :, 0]
+        return (R[:, :, 0] * v[:, 0, None] + R[:, :, 1] * v[:, 1, None]
+                + R[:, :, 2] * v[:, 2, None])
     return np.matmul(v, np.swapaxes(R, -1, -2))
 
 
 def apply_t(R: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Rᵀ @ v for stacks R (F, 3, 3) and v (F, 3) or (F, n, 3)."""
     if v.ndim == 2:
-        return np.matmul(v[:, None, :], R)[:, 0]
+        return (R[:, 0, :] * v[:, 0, None] + R[:, 1, :] * v[:, 1, None]
+                + R[:, 2, :] * v[:, 2, None])
     return np.matmul(v, R)
 
 
@@ -52,7 +67,7 @@ def det3(M: np.ndarray) -> np.ndarray:
 
 def normalize(v: np.ndarray) -> np.ndarray:
     """Unit vectors along the last axis (zero vectors stay zero)."""
-    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    n = np.sqrt(np.einsum("...i,...i->...", v, v))[..., None]
     return v / np.where(n > _EPS, n, 1.0)
 
 
@@ -73,7 +88,7 @@ def kabsch(rest: np.ndarray, obs: np.ndarray, weights: np.ndarray | None = None)
     d = np.sign(det3(U) * det3(Vt))
     d = np.where(d == 0, 1.0, d)
     U[:, :, 2] *= d[:, None]
-    return U @ Vt
+    return mat_mul(U, Vt)
 
 
 def axis_angle(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
@@ -111,11 +126,94 @@ def swing(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     b = np.asarray(b, dtype=float)
     a = np.broadcast_to(a, b.shape)
     axis = cross(a, b)
-    s = np.linalg.norm(axis, axis=-1)
+    s = np.sqrt(dot(axis, axis))
     c = dot(a, b)
     axis = np.where((s > 1e-9)[:, None], axis / np.maximum(s, 1e-300)[:, None],
                     any_perpendicular(a))
     return axis_angle(axis, np.arctan2(s, c))
+
+
+def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product ``a ⊗ b`` of (…, 4) quaternions (x, y, z, w): apply b, then a."""
+    ax, ay, az, aw = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
+    bx, by, bz, bw = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
+    return np.stack([aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx,
+                     aw * bz + ax * by - ay * bx + az * bw,
+                     aw * bw - ax * bx - ay * by - az * bz], axis=-1)
+
+
+def quat_rotate_inv(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``q⁻¹`` applied to vectors ``v`` (F, 3), for unit quaternions ``q`` (F, 4)."""
+    x, y, z, w = -q[:, 0, None], -q[:, 1, None], -q[:, 2, None], q[:, 3, None]
+    u = np.concatenate([x, y, z], axis=1)
+    t = 2.0 * cross(u, v)
+    return v + w * t + cross(u, t)
+
+
+def quat_about(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """(F, 4) quaternions of ``angle`` radians (F,) about the unit ``axis`` (3,)."""
+    h = 0.5 * np.asarray(angle, dtype=float)
+    return np.concatenate([np.sin(h)[:, None] * axis, np.cos(h)[:, None]], axis=1)
+
+
+def quat_arc(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(…, 4) minimal rotations (x, y, z, w) taking unit ``a`` onto unit ``b``; for
+    ``b = -a`` the half turn about a fixed perpendicular of ``a``."""
+    a, b = np.broadcast_arrays(np.asarray(a, dtype=float), np.asarray(b, dtype=float))
+    q = np.concatenate([cross(a, b), 1.0 + dot(a, b)[..., None]], axis=-1)
+    n = np.sqrt(dot(q, q))[..., None]
+    flat = n[..., 0] < 1e-9
+    if np.any(flat):
+        q[flat] = np.concatenate([any_perpendicular(a[flat]), np.zeros((int(flat.sum()), 1))],
+                                 axis=-1)
+        n = np.linalg.norm(q, axis=-1, keepdims=True)
+    return q / n
+
+
+def quat_to_matrix(q: np.ndarray) -> np.ndarray:
+    """(…, 3, 3) rotation matrices of unit quaternions (…, 4) (x, y, z, w)."""
+    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    R = np.empty(q.shape[:-1] + (3, 3))
+    R[..., 0, 0] = 1 - 2 * (y * y + z * z)
+    R[..., 0, 1] = 2 * (x * y - z * w)
+    R[..., 0, 2] = 2 * (x * z + y * w)
+    R[..., 1, 0] = 2 * (x * y + z * w)
+    R[..., 1, 1] = 1 - 2 * (x * x + z * z)
+    R[..., 1, 2] = 2 * (y * z - x * w)
+    R[..., 2, 0] = 2 * (x * z - y * w)
+    R[..., 2, 1] = 2 * (y * z + x * w)
+    R[..., 2, 2] = 1 - 2 * (x * x + y * y)
+    return R
+
+
+def transported_swing(r: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The minimal swings (F, 4) (quaternions) taking the rest bone ``r`` (3,) onto the directions
+    ``d`` (F, 3), and the twist ``φ`` (F,) that makes them continuous in time:
+    ``minimal · twist(-φ)`` (twist about ``r``) turns the bone with no twist of its own
+    from frame to frame.
+
+    The minimal swing from ``r`` is singular where ``d`` passes near ``-r`` (an upper arm
+    reaching across the chest): its axis turns half a turn between two frames, and so
+    would everything hung from it. The continuous frame is the parallel transport of the
+    bone's frame along its path: frame 0 is the minimal swing, each next frame adds the
+    minimal rotation from the previous direction to the new one. Its difference to the
+    minimal swing is a twist about ``r``, whose increments ``δ_f`` (the twist of
+    ``M_f⁻¹ · arc(d_{f-1}, d_f) · M_{f-1}``, which fixes ``r``) are computed for all frames
+    at once, so ``φ = cumsum(δ)``: no sequential product of rotations.
+    """
+    F = len(d)
+    rb = np.broadcast_to(r, d.shape)
+    M = quat_arc(rb, d)  # (F, 4)
+    phi = np.zeros(F)
+    if F > 1:
+        arc = quat_arc(d[:-1], d[1:])
+        conj = M[1:] * np.array([-1.0, -1.0, -1.0, 1.0])
+        rel = quat_mul(conj, quat_mul(arc, M[:-1]))  # a twist about r: T(-δ)
+        delta = -2.0 * np.arctan2(rel[:, :3] @ r, rel[:, 3])
+        delta = (delta + np.pi) % (2.0 * np.pi) - np.pi  # the same twist, in [-π, π)
+        phi[1:] = np.cumsum(delta)
+    return M, phi
 
 
 def perpendicular_part(v: np.ndarray, axis: np.ndarray) -> np.ndarray:
@@ -185,7 +283,7 @@ def matrix_to_quat(R: np.ndarray) -> np.ndarray:
             f = 0.25 / z
             q[i] = np.stack([(a[:, 0, 2] + a[:, 2, 0]) * f, (a[:, 1, 2] + a[:, 2, 1]) * f, z,
                              (a[:, 1, 0] - a[:, 0, 1]) * f], axis=1)
-    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    q /= np.sqrt(dot(q, q))[:, None]
     return q.reshape(shape + (4,))
 
 
@@ -228,21 +326,35 @@ def fit_branch(rest: np.ndarray, obs: np.ndarray, weights: np.ndarray | None = N
     ad = dot(a[:, None], obs)
     num = np.sum(w * dot(cross(a[:, None], u), obs), axis=1)
     den = np.sum(w * (dot(u, obs) - au * ad), axis=1)
-    return axis_angle(a, np.arctan2(num, den)) @ S
+    return mat_mul(axis_angle(a, np.arctan2(num, den)), S)
 
 
-def steady_angle(raw: np.ndarray, trust: np.ndarray, t: np.ndarray,
-                 smoothing: float = TWIST_SMOOTHING) -> np.ndarray:
+def steady_angle(raw: np.ndarray, trust: np.ndarray, fps: float,
+                 prior: np.ndarray | None = None, prior_strength: np.ndarray | float = 1.0,
+                 smooth: bool = False, max_rate: float = TWIST_MAX_RATE) -> np.ndarray:
     """A twist angle series (F,) made robust to a weak or noisy reference, unwrapped.
 
-    trust (F,) in [0, 1] says how well each frame's reference defines the angle. The
-    angle's phasor ``z = e^{iθ}`` is fitted by a weighted Whittaker smoother,
-    ``min Σ w_f |z_f - e^{iθ_f}|² + λ Σ |z_{f+1} - z_f|²`` with
-    ``w = trust² / (1 - trust)`` and ``λ = smoothing`` (a tridiagonal solve, O(F)):
-    fully trusted frames are followed exactly, frames without a usable reference are
-    bridged from their neighbours (a straight limb keeps its twist, never flips), and a
-    barely trusted, noisy frame in between is smoothed instead of jumping.
-    ``t`` is unused (frames are uniform) but kept for the signature's clarity.
+    raw: (F,) angles (radians) read from a reference direction; trust (F,) in [0, 1]: how
+    well each frame's reference defines the angle (0 = not at all, a straight limb).
+    The angle's phasor ``z = e^{iθ}`` is fitted by a weighted Whittaker smoother,
+    ``min Σ w_f |z_f - e^{iθ_f}|² + λ Σ |z_{f+1} - z_f|² + Σ p_f |z_f - e^{iφ_f}|²``:
+
+    * ``w = trust² / (1 - trust + ε)``: fully trusted frames are followed exactly
+      (``ε = 1e-6``), or, with ``smooth`` (the filtered motion), with a weight of 1
+      times ``1 / (1 + (r / 30°)²)`` of their residual ``r`` against their neighbours
+      within 0.1 s (:func:`_residual_to_neighbours`): a reference that jumps for a few frames (a Kinect hand or foot) is an
+      outlier, not a twist;
+    * ``λ = (TWIST_TIME_CONSTANT · fps)²``: the smoothing is a time, so 15 and 30 fps
+      agree; frames without a usable reference are bridged from their neighbours (a
+      straight limb keeps its twist, never flips);
+    * when ``prior`` is given, a weak pull toward it (the minimal swing's twist, so a
+      twist nothing tells returns there over about ``TWIST_PRIOR_TIME`` instead of keeping
+      what an old frame said), ``p = prior_strength · λ / (TWIST_PRIOR_TIME · fps)²``;
+
+    then the angle changes by at most ``max_rate`` radians per second (a forward and a
+    backward pass of a rate limiter, averaged): where the two sides of a long bridge
+    disagree by half a turn, the twist is carried across at that rate, never in one frame.
+    A tridiagonal solve per pass, O(F).
     """
     from scipy.linalg import solve_banded
 
@@ -250,17 +362,138 @@ def steady_angle(raw: np.ndarray, trust: np.ndarray, t: np.ndarray,
     if F == 0:
         return raw
     trust = np.clip(trust, 0.0, 1.0)
-    w = trust**2 / np.maximum(1.0 - trust, 1e-6)
-    if not np.any(w > 0):
+    w0 = trust**2 / (1.0 - trust + (1.0 if smooth else 1e-6))
+    lam = float(TWIST_TIME_CONSTANT * fps) ** 2
+    if prior is None:
+        wp = np.zeros(F)
+    else:
+        wp = np.broadcast_to(np.asarray(prior_strength, dtype=float), (F,)) \
+            * lam / (TWIST_PRIOR_TIME * fps) ** 2
+    if not np.any(w0 > 0) and not np.any(wp > 0):
         return np.zeros(F)
     if F == 1:
-        return raw.copy()
-    lam = float(smoothing)
-    main = w + 1e-9 * (1.0 + w.max()) + lam * np.r_[1.0, np.full(F - 2, 2.0), 1.0]
+        return np.array([raw[0] if w0[0] >= wp[0] else prior[0]])
     off = np.full(F - 1, -lam)
     ab = np.zeros((3, F))
     ab[0, 1:] = off
-    ab[1] = main
     ab[2, :-1] = off
-    z = solve_banded((1, 1), ab.astype(complex), w * np.exp(1j * raw))
-    return np.unwrap(np.angle(z))
+    smooth_diag = lam * np.r_[1.0, np.full(F - 2, 2.0), 1.0]
+    w = w0
+    if smooth and np.any(w0 > 0):
+        w = w0 / (1.0 + (_residual_to_neighbours(raw, trust, fps) / TWIST_OUTLIER) ** 2)
+    ab[1] = w + wp + 1e-9 * (1.0 + w0.max()) + smooth_diag
+    # the phasor's real and imaginary parts: one real system, two right-hand sides
+    rhs = np.stack([w * np.cos(raw), w * np.sin(raw)], axis=1)
+    if prior is not None:
+        rhs[:, 0] += wp * np.cos(prior)
+        rhs[:, 1] += wp * np.sin(prior)
+    z = solve_banded((1, 1), ab, rhs)
+    theta = np.unwrap(np.arctan2(z[:, 1], z[:, 0]))
+    return rate_limited(theta, max_rate / fps)
+
+
+def _residual_to_neighbours(raw: np.ndarray, trust: np.ndarray, fps: float) -> np.ndarray:
+    """|angle − direction of its neighbours' mean phasor| (radians, (F,)), the neighbours
+    being the trusted frames (trust ≥ 0.5) within ``TWIST_OUTLIER_WINDOW / 2`` seconds on
+    either side, the frame itself left out. A phasor mean keeps its direction while less
+    than half of the neighbours disagree, so a reference that jumps for a few frames
+    stands out (no unwrapping involved, which a half-turn jump would confuse)."""
+    half = max(1, int(round(0.5 * TWIST_OUTLIER_WINDOW * fps)))
+    z = np.where(trust >= 0.5, np.exp(1j * raw), 0.0)
+    kernel = np.ones(2 * half + 1)
+    kernel[half] = 0.0
+    ref = np.convolve(z, kernel, mode="same")
+    resid = np.abs(np.angle(np.exp(1j * raw) * np.conj(ref)))
+    return np.where(np.abs(ref) > 1e-9, resid, 0.0)
+
+
+def rate_limited(theta: np.ndarray, step: float) -> np.ndarray:
+    """``theta`` (F,) with consecutive changes clipped to ``step``: the mean of a forward
+    and a backward pass (each a running clamp), so neither end is privileged.
+
+    Python loops only over the stretches that follow a too large step, until the clamped
+    series has caught up with ``theta`` (elsewhere both passes are ``theta`` itself)."""
+    d = np.diff(theta)
+    if len(d) == 0 or np.abs(d).max() <= step:
+        return theta
+
+    def one_pass(x: np.ndarray) -> np.ndarray:
+        out = x.copy()
+        caught = 0
+        for i in (np.flatnonzero(np.abs(np.diff(x)) > step) + 1).tolist():
+            if i < caught:
+                continue
+            f = i
+            while f < len(x):
+                gap = x[f] - out[f - 1]
+                if abs(gap) <= step:
+                    break
+                out[f] = out[f - 1] + (step if gap > 0 else -step)
+                f += 1
+            caught = f
+        return out
+
+    return 0.5 * (one_pass(theta) + one_pass(theta[::-1])[::-1])
+
+
+def _toward(a: np.ndarray, b: np.ndarray, step: float) -> tuple[np.ndarray, bool]:
+    """(unit quaternion ``a`` turned toward ``b`` by at most ``step`` radians (slerp),
+    whether it reached ``b``)."""
+    c = float(a @ b)
+    if c < 0.0:
+        b, c = -b, -c
+    ang = 2.0 * np.arccos(min(c, 1.0))
+    if ang <= step:
+        return b, True
+    t = step / ang
+    half = 0.5 * ang
+    out = (np.sin((1.0 - t) * half) * a + np.sin(t * half) * b) / np.sin(half)
+    return out / np.linalg.norm(out), False
+
+
+def _limited_pass(q: np.ndarray, step: float, start: np.ndarray) -> np.ndarray:
+    """One direction of :func:`limit_rotation_rate`: from each frame in ``start`` (whose
+    step from the previous one is too large) the output turns toward the input at
+    ``step`` a frame until it has caught up; elsewhere it is the input."""
+    out = q.copy()
+    F = len(q)
+    caught = 0
+    for i in start.tolist():
+        if i < caught:
+            continue
+        f = i
+        while f < F:
+            out[f], reached = _toward(out[f - 1], q[f], step)
+            if reached:
+                break
+            f += 1
+        caught = f + 1
+    return out
+
+
+def limit_rotation_rate(q: np.ndarray, step: float) -> tuple[np.ndarray, int]:
+    """Rotations (F, 4) (x, y, z, w) that change by at most ``step`` radians a frame, and
+    the number of frames changed.
+
+    Where the input turns faster (a sensor glitch that throws a limb or a hand half a
+    turn between two frames, more than a body can move), the output is carried toward it
+    at ``step`` a frame: the mean (normalized sum) of a forward and a backward pass, so
+    the transition is centred on the jump instead of lagging behind it. Frames where the
+    input turns slower are returned unchanged. Python loops only over those stretches.
+    """
+    F = len(q)
+    if F < 2:
+        return q, 0
+    c = np.abs(np.einsum("fi,fi->f", q[1:], q[:-1]))
+    bad = np.flatnonzero(c < np.cos(0.5 * step)) + 1  # turn = 2 acos |q_f · q_{f-1}|
+    if len(bad) == 0:
+        return q, 0
+    q = make_continuous(q)
+    fwd = _limited_pass(q, step, bad)
+    rev = q[::-1].copy()
+    bwd = _limited_pass(rev, step, np.sort(F - bad))[::-1]
+    s = np.where((np.einsum("fi,fi->f", fwd, bwd) < 0)[:, None], -bwd, bwd)
+    out = fwd + s
+    out /= np.linalg.norm(out, axis=-1, keepdims=True)
+    changed = int(np.count_nonzero(np.abs(np.einsum("fi,fi->f", out, q)) < 1.0 - 1e-12))
+    return out, changed
