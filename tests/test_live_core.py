@@ -182,7 +182,7 @@ def test_streamed_frames_read_as_the_file_reader_reads_them(tmp_path, target, fm
     assert got.joint_names == rec.joint_names
     assert np.allclose(got.positions, rec.positions, atol=2e-5, equal_nan=True)
     motion, report, out, _ = take.finish()
-    ref, _ = convert_recording(rec, filter="none", fps=report["fps"])
+    ref, _ = convert_recording(rec, filter="none", fps=report["fps"], origin="keep")
     assert motion.skeleton.names == ref.skeleton.names
     assert np.allclose(motion.skeleton.offsets, ref.skeleton.offsets, atol=1e-2)
     assert out.skeleton.names == target.names and out.num_frames == ref.num_frames
@@ -222,7 +222,7 @@ def test_rig_rebuilt_from_the_take_so_far_matches_the_offline_rig(shared_data):
     for i, f in enumerate(doc["frames"]):
         take.push(f["t"], f["positions"], f["confidence"])
         poses.append(take.pose_message(i))
-    offline, _ = convert_recording(read_recording(path), filter="none")
+    offline, _ = convert_recording(read_recording(path), filter="none", origin="keep")
     assert take.poser.rig.names == offline.skeleton.names
     assert "ShoulderGirdle" in offline.skeleton.names
     out, _ = retarget(target, offline)

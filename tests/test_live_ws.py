@@ -222,7 +222,8 @@ def test_real_take_agrees_with_offline_motion_and_retarget(service, shared_data,
     cli = [sys.executable, "-c",
            "import sys; from armature.cli import main; sys.exit(main(sys.argv[1:]))"]
     subprocess.run(cli + ["skeleton", str(mesh), "-o", str(skel_path)], check=True)
-    subprocess.run(cli + ["motion", str(take), "-o", str(off_path), "--filter", "none"], check=True)
+    subprocess.run(cli + ["motion", str(take), "-o", str(off_path), "--filter", "none",
+                          "--origin", "keep"], check=True)
     subprocess.run(cli + ["retarget", "--skeleton", str(skel_path), "--motion", str(off_path),
                           "-o", str(rt_path)], check=True)
     add_skeleton_job(service.app, service.settings, "skel-mh", skel_path.read_text(), KEY1)

@@ -355,3 +355,24 @@ def test_degenerate_inputs_give_a_motion_or_a_clear_error(tmp_path):
     p.write_text(json.dumps(doc))
     with pytest.raises(ArmatureError, match="timestamps do not increase"):
         convert_file(p)
+
+
+@pytest.mark.parametrize("frames", [1, 2, 5, 12, 40])
+def test_twist_outlier_residual_on_takes_shorter_than_its_window(frames):
+    """The twist outlier test's neighbour mean on any take length (a take shorter than the
+    window once came back with the window's length and broke the broadcast)."""
+    from armature.motion.rotations import TWIST_OUTLIER_WINDOW, _residual_to_neighbours
+
+    rng = np.random.default_rng(frames)
+    raw = rng.uniform(-np.pi, np.pi, frames)
+    trust = rng.uniform(0, 1, frames)
+    fps = 30.0
+    got = _residual_to_neighbours(raw, trust, fps)
+    assert got.shape == (frames,)
+    half = max(1, int(round(0.5 * TWIST_OUTLIER_WINDOW * fps)))
+    for i in range(frames):  # brute force: the trusted neighbours' mean phasor
+        nb = [j for j in range(max(0, i - half), min(frames, i + half + 1))
+              if j != i and trust[j] >= 0.5]
+        ref = sum(np.exp(1j * raw[j]) for j in nb)
+        want = abs(np.angle(np.exp(1j * raw[i]) * np.conj(ref))) if abs(ref) > 1e-9 else 0.0
+        assert got[i] == pytest.approx(want, abs=1e-9)

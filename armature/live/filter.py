@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from armature.motion.filters import OneEuroParams
+from armature.motion.filters import OneEuroParams, _lowpass_coefficients
 
 
 class OnlineOneEuro:
@@ -23,23 +23,22 @@ class OnlineOneEuro:
     def __init__(self, fps: float, params: OneEuroParams | None = None):
         self.fps = float(fps)
         self.params = params or OneEuroParams()
-        self.ad = self._alpha(self.params.d_cutoff)
+        # the velocity's low-pass: zero-order hold, as offline (_one_euro_block)
+        self.ad = math.exp(-1.0 / (self.params.velocity_time * self.fps))
         self.x_prev: np.ndarray | None = None
         self.x_hat: np.ndarray | None = None
         self.v_hat: np.ndarray | None = None
-
-    def _alpha(self, cutoff):
-        return 1.0 / (1.0 + self.fps / (2.0 * math.pi * cutoff))
 
     def _step(self, x: np.ndarray) -> np.ndarray:
         if self.x_hat is None:
             self.x_prev, self.x_hat, self.v_hat = x.copy(), x.copy(), np.zeros_like(x)
             return self.x_hat
         vel = (x - self.x_prev) * self.fps
-        self.v_hat = self.ad * vel + (1.0 - self.ad) * self.v_hat
-        cutoff = self.params.min_cutoff + self.params.beta * np.linalg.norm(self.v_hat, axis=-1)
-        a = self._alpha(cutoff)[..., None]
-        self.x_hat = a * x + (1.0 - a) * self.x_hat
+        self.v_hat = self.ad * self.v_hat + (1.0 - self.ad) * vel
+        speed = np.linalg.norm(self.v_hat, axis=-1)
+        tau = self.params.time_constant / (1.0 + speed / self.params.speed)
+        a, b0, b1 = (c[..., None] for c in _lowpass_coefficients(tau, self.fps))
+        self.x_hat = a * self.x_hat + b0 * x + b1 * self.x_prev
         self.x_prev = x.copy()
         return self.x_hat
 

@@ -299,12 +299,15 @@ def finish_recording(target: Skeleton, recording, filter: str, fps: float,
                      params: OneEuroParams, feet: str, live_lengths: dict | None = None
                      ) -> tuple[Motion, dict, Motion, dict]:
     """The offline pipeline on a live take's recording: ``convert_recording`` (same filter
-    and grid) then ``retarget`` onto ``target``."""
+    and grid) then ``retarget`` onto ``target``. The take keeps the sensor's placement
+    (``origin="keep"``), as the poses streamed during the session did, so the saved BVHs
+    replay exactly what the client saw (docs/live.md)."""
     from armature.motion import convert_recording
     from armature.retarget import retarget
 
     motion, report = convert_recording(recording, filter=filter, fps=fps,
-                                       one_euro_params=params, source="live stream")
+                                       one_euro_params=params, source="live stream",
+                                       origin="keep")
     out, rt_report = retarget(target, motion, feet=feet)
     if live_lengths is not None:
         report["live_bone_lengths_m"] = live_lengths

@@ -402,7 +402,9 @@ def _residual_to_neighbours(raw: np.ndarray, trust: np.ndarray, fps: float) -> n
     z = np.where(trust >= 0.5, np.exp(1j * raw), 0.0)
     kernel = np.ones(2 * half + 1)
     kernel[half] = 0.0
-    ref = np.convolve(z, kernel, mode="same")
+    # the centred part of the full convolution: mode="same" returns the kernel's length
+    # when the take is shorter than the window (a few frames, a live session's start)
+    ref = np.convolve(z, kernel)[half: half + len(z)]
     resid = np.abs(np.angle(np.exp(1j * raw) * np.conj(ref)))
     return np.where(np.abs(ref) > 1e-9, resid, 0.0)
 
