@@ -186,3 +186,33 @@ def test_rig_arrays_glb_is_placed(mannequin):
     pos = acc(g.meshes[0].primitives[0].attributes.POSITION)
     np.testing.assert_allclose(np.ptp(pos, axis=0)[1], extent(mannequin), rtol=1e-5)
     assert rig.report["gltf"]["unit"] == "cm"
+
+
+def test_a_file_scale_is_applied_unless_it_gives_an_implausible_height(mannequin):
+    """The file's own scale (FBX units and bind matrices) comes first; a file that
+    misstates it (a 1-unit figure in a 'centimetre' file) is sized by inference."""
+    m = moved(mannequin, Z_UP, 100.0)  # 175 units, as a file in centimetres would store it
+    skel = skeleton_of_mannequin(m)
+    p = gltf_placement(m.vertices, skel, up="+z", forward="-y", file_scale=0.01)
+    assert p.report["height_m"] == pytest.approx(extent(mannequin), rel=1e-6)
+    assert p.report["scale_source"] == "file+inferred"
+    one = moved(mannequin, Z_UP, 1.0 / extent(mannequin))  # 1 unit tall, file says cm
+    p = gltf_placement(one.vertices, skeleton_of_mannequin(one), up="+z", forward="-y",
+                       file_scale=0.01)
+    assert p.report["height_m"] == pytest.approx(1.0, rel=1e-6)
+    assert p.report["scale_source"].startswith("inferred")
+
+
+@pytest.mark.shared
+def test_fbx_characters_are_scaled_by_their_file(shared_data, tmp_path):
+    from armature.rig import rig_file
+
+    fbx = shared_data / "dev" / "fbx"
+    for name, height in [("Unity_DefaultMale_Maya2017.fbx", 1.770),
+                         ("Mixamo_minicris_character.fbx", 1.000)]:
+        if not (fbx / name).exists():
+            pytest.skip("development FBX absent")
+        rig = rig_file(fbx / name)
+        g = rig.report["gltf"]
+        assert g["height_m"] == pytest.approx(height, abs=0.01), (name, g)
+        assert rig.report["source_frame"]["unit_meters"] == pytest.approx(0.01)

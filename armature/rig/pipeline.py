@@ -261,6 +261,15 @@ def rig_file(mesh_path, *, skeleton=None, motion=None, part=None, up="auto", for
         file_scale = scene_scale(path)  # the file was read already: no new failure here
         if part is None:
             surface = _gltf_surface(path, mesh)
+    if mesh.frame is not None:
+        # the file's own scale to metres (FBX: its unit and the bind/node matrices over
+        # the stored vertices); the inference from the size then only corrects a file
+        # that misstates it
+        M = np.asarray(mesh.frame.to_metres_y_up, dtype=float)[:3, :3]
+        file_scale = float(abs(np.linalg.det(M)) ** (1.0 / 3.0)) or None
+        if gl_up is None:
+            gl_up, axes_source = mesh.frame.up, "file"
+        report["source_frame"] = mesh.frame.as_report()
     textured = _textured_load(path, mesh.vertices) if part is None else None
     if textured is not None:
         vertices, faces, uvs, texture = textured

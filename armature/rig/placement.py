@@ -35,6 +35,10 @@ UNITS = {"m": 1.0, "dm": 0.1, "cm": 0.01, "mm": 0.001, "inch": 0.0254}
 TYPICAL_HEIGHT_M = 1.7
 #: Heights a character may be asked to have (metres).
 MIN_HEIGHT_M, MAX_HEIGHT_M = 0.05, 100.0
+#: A file's own scale (FBX units and bind matrices, a glTF scene's scaled node) is kept when
+#: it gives a character between these heights (metres); the unit inference can only scale
+#: down, so a file claiming centimetres for a 1-unit figure would make it 1 cm tall.
+FILE_SCALE_PLAUSIBLE = (0.2, 5.0)
 
 #: glTF's body frame as columns (right, up, forward): a Y-up character facing +Z has its
 #: left at +X, so its right at -X.
@@ -153,6 +157,12 @@ def gltf_placement(vertices, skeleton, *, up=None, forward=None, height: float |
         unit, scale = infer_unit(extent * base)
         scale *= base
         scale_source = "inferred" if base == 1.0 else "file+inferred"
+        lo, hi = FILE_SCALE_PLAUSIBLE
+        if base != 1.0 and not lo <= extent * scale <= hi:
+            # a file that misstates its unit (a 1-unit figure in a "centimetre" file):
+            # the size alone decides
+            unit, scale = infer_unit(extent)
+            scale_source = "inferred (the file's scale gave an implausible height)"
     placed = scale * (V @ rotation.T)
     root = int(np.flatnonzero(np.asarray(skeleton.parents) < 0)[0])
     root_pos = scale * (rotation @ rest_joint_positions(skeleton)[root])
