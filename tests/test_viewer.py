@@ -33,11 +33,14 @@ needs_browser = pytest.mark.skipif(
 )
 SCREENSHOTS = Path(os.environ.get("ARMATURE_SCREENSHOTS", "var/screenshots"))
 
-DRIVER = r"""
+#: The start of every headless-Chromium driver: playwright-core from our node_modules,
+#: Debian's chromium with software WebGL; ``errors`` collects page errors, ``out`` the result.
+BROWSER_REQUIRE = r"""
 import { createRequire } from 'module';
 const require = createRequire(process.env.ARMATURE_NODE_MODULES + '/');
 const { chromium } = require('playwright-core');
-const [url, shot] = process.argv.slice(1);
+"""
+BROWSER_LAUNCH = r"""
 const errors = [];
 const browser = await chromium.launch({
   executablePath: process.env.CHROMIUM, headless: true,
@@ -46,6 +49,9 @@ const browser = await chromium.launch({
          '--use-angle=swiftshader', '--enable-unsafe-swiftshader'],
 });
 const out = { errors };
+"""
+
+DRIVER = BROWSER_REQUIRE + "const [url, shot] = process.argv.slice(1);\n" + BROWSER_LAUNCH + r"""
 try {
   const page = await browser.newPage({ viewport: { width: 960, height: 720 } });
   page.on('pageerror', (e) => errors.push('pageerror: ' + e.message));

@@ -17,21 +17,9 @@ from app.main import create_app
 from app.settings import Settings
 from armature.rig.validate import node_modules_dir
 from tests.live_support import KEY1, Server
-from tests.test_viewer import CHROMIUM, SCREENSHOTS, needs_browser
+from tests.test_viewer import BROWSER_LAUNCH, BROWSER_REQUIRE, CHROMIUM, SCREENSHOTS, needs_browser
 
-DRIVER = r"""
-import { createRequire } from 'module';
-const require = createRequire(process.env.ARMATURE_NODE_MODULES + '/');
-const { chromium } = require('playwright-core');
-const [url, shot, midShot] = process.argv.slice(1);
-const errors = [];
-const browser = await chromium.launch({
-  executablePath: process.env.CHROMIUM, headless: true,
-  args: ['--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run',
-         '--disable-background-networking', '--disable-component-update', '--disable-sync',
-         '--use-angle=swiftshader', '--enable-unsafe-swiftshader'],
-});
-const out = { errors };
+DRIVER = BROWSER_REQUIRE + "const [url, shot, midShot] = process.argv.slice(1);\n" + BROWSER_LAUNCH + r"""
 try {
   const page = await browser.newPage({ viewport: { width: 960, height: 720 } });
   page.on('pageerror', (e) => errors.push('pageerror: ' + e.message));
@@ -114,7 +102,9 @@ def test_viewer_replays_a_recording_live_and_poses_the_character(shared_data, tm
     from PIL import Image
 
     img = np.asarray(Image.open(mid).convert("L"), dtype=np.int16)[:-56]
-    assert (img > 140).mean() > 0.03, "the character is on screen"
+    # the lit character: 2.9-4 % of a 960x720 frame with the arms down (the background,
+    # the grid and the label stay under 140); none at all when it fails to load
+    assert (img > 140).mean() > 0.015, "the character is on screen"
 
 
 def test_live_view_poses_a_skeleton_rig_and_is_ignored_without_one():

@@ -30,6 +30,7 @@ from armature.errors import NotHumanError
 from armature.motion.rig import build_rig
 from armature.retarget import align, axes
 from armature.retarget import feet as footlock
+from armature.retarget.core import _subtree
 from armature.retarget.mapping import map_joints
 from armature.retarget.names import SIDES
 
@@ -54,15 +55,6 @@ def _lowest_feet(skel: Skeleton, P: np.ndarray, G: np.ndarray | None, joints: li
             e = skel.end_sites[j] if G is None else G[j] @ skel.end_sites[j]
             h.append(float((P[j] + e) @ up))
     return min(h)
-
-
-def _subtree(skel: Skeleton, j: int) -> list[int]:
-    out, stack = [], [j]
-    while stack:
-        k = stack.pop()
-        out.append(k)
-        stack.extend(skel.children(k))
-    return out
 
 
 class LivePoser:
