@@ -190,10 +190,16 @@ def _add_artifact_route(router, kind: JobKind, name: str, key: str, default_stem
         return artifact(job, name, storage, download_name=f"{stem}.{name}")
 
     media = "application/json" if name.endswith(".json") else "application/octet-stream"
-    schema = {"type": "object"} if media == "application/json" else {"type": "string",
-                                                                     "format": "binary"}
     router.add_api_route(
         f"/{{job_id}}/{name}", download, methods=["GET"], name=f"get_{kind}_{key}",
         summary=f"Download {name}", response_class=Response,
-        responses={200: {"content": {media: {"schema": schema}}, "description": name},
-                   **problem_responses(404, 409)})
+        responses=download_responses(name, media, 404, 409))
+
+
+def download_responses(name: str, media: str, *problems: int) -> dict:
+    """OpenAPI responses of a file download: 200 with ``media`` (a JSON object or a
+    binary string) and the problem+json ``problems``."""
+    schema = {"type": "object"} if media == "application/json" else {"type": "string",
+                                                                     "format": "binary"}
+    return {200: {"content": {media: {"schema": schema}}, "description": name},
+            **problem_responses(*problems)}

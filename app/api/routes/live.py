@@ -391,13 +391,10 @@ def _artifact_route(name: str, media: str) -> None:
         return jobviews.serve_blob(storage, a["key"], a["sha256"], media,
                                    f"live-{session_id[:8]}-{name}")
 
-    schema = {"type": "object"} if media == "application/json" else {"type": "string",
-                                                                     "format": "binary"}
     http_router.add_api_route(
         f"/{{session_id}}/{name}", download, methods=["GET"], summary=f"Download {name}",
         name=f"get_live_{name.replace('.', '_')}", response_class=Response,
-        responses={200: {"content": {media: {"schema": schema}}, "description": name},
-                   **problem_responses(404)})
+        responses=jobviews.download_responses(name, media, 404))
 
 
 for _name, _media in ARTIFACTS.items():
