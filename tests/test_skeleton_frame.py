@@ -17,17 +17,10 @@ from armature.skeleton.frame import decide_facing, surface_frame
 from armature.skeleton.markers import parse_markers
 from armature.skeleton.placement import sample_surface
 from armature.synthetic.mannequin import make_mannequin, transform
+from tests.test_skeleton_stress import _mirror as swap
 from tests.test_skeleton_synth import bone_curve
 
 LIMBS = [j for j in JOINTS if j.startswith(("Left", "Right"))]
-
-
-def swap(name: str) -> str:
-    if name.startswith("Left"):
-        return "Right" + name[4:]
-    if name.startswith("Right"):
-        return "Left" + name[5:]
-    return name
 
 
 @pytest.fixture(scope="module")

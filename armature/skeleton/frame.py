@@ -103,12 +103,6 @@ class SurfaceFrame:
     up_contested: bool = False
 
 
-def _axis(i: int, sign: float) -> np.ndarray:
-    v = np.zeros(3)
-    v[i] = 1.0 if sign >= 0 else -1.0
-    return v
-
-
 def _name(v: np.ndarray) -> str:
     i = int(np.argmax(np.abs(v)))
     return ("+" if v[i] > 0 else "-") + AXIS_NAMES[i]

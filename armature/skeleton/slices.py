@@ -174,7 +174,7 @@ def _section_centre(lx, lh, lz, at_h, band):
                                                   np.percentile(lz[m], 97))
 
 
-def _depth_mid(P3, xs, hs, zs, at_x, at_h, radius):
+def _depth_mid(xs, hs, zs, at_x, at_h, radius):
     """Middle of the surface's depth around front-view point (at_x, at_h)."""
     sel = (np.abs(xs - at_x) < radius) & (np.abs(hs - at_h) < radius)
     if sel.sum() < 3:
@@ -290,7 +290,7 @@ def read_joints(points: np.ndarray, up: np.ndarray, forward: np.ndarray) -> Slic
         near = A[d < 0.35 * d.max()]
         top = float(np.percentile(near[:, 1], 95)) if len(near) else armpit_h
         sh = np.array([sgn * 0.85 * torso_hw, 0.5 * (armpit_h + max(top, armpit_h)), 0.0])
-        sh[2] = _depth_mid(P, xs, hs, zs, sh[0], sh[1], rad)
+        sh[2] = _depth_mid(xs, hs, zs, sh[0], sh[1], rad)
         axis = tip - sh
         L = float(np.linalg.norm(axis[:2]))
         u2 = axis[:2] / max(L, 1e-12)
@@ -308,7 +308,7 @@ def read_joints(points: np.ndarray, up: np.ndarray, forward: np.ndarray) -> Slic
         wr2 = sh[:2] + tw * L * u2
         el2 = sh[:2] + ELBOW_FRACTION * tw * L * u2
         for name, q in (("Shoulder", sh[:2]), ("Elbow", el2), ("Wrist", wr2)):
-            z = _depth_mid(P, xs, hs, zs, q[0], q[1], rad)
+            z = _depth_mid(xs, hs, zs, q[0], q[1], rad)
             J[side + name] = point(q[0], q[1], z)
         ends[side + "HandTip"] = point(tip[0], tip[1], tip[2])
         shoulder_h.append(sh[1])
@@ -323,7 +323,7 @@ def read_joints(points: np.ndarray, up: np.ndarray, forward: np.ndarray) -> Slic
     neck_h = 0.5 * (sh_h + narrow_h)
     head_h = narrow_h + 0.25 * (narrow_h - sh_h)
     for name, hh in (("Neck", neck_h), ("Head", head_h)):
-        J[name] = point(0.0, hh, _depth_mid(P, xs, hs, zs, 0.0, hh, rad))
+        J[name] = point(0.0, hh, _depth_mid(xs, hs, zs, 0.0, hh, rad))
 
     # --- legs ---------------------------------------------------------------------------
     hip_h = crotch_h * (1 + HIP_ABOVE_CROTCH)
@@ -378,8 +378,8 @@ def read_joints(points: np.ndarray, up: np.ndarray, forward: np.ndarray) -> Slic
     for name, f in (("Spine", SPINE_FRACTION), ("Chest", CHEST_FRACTION)):
         q = hip_mid + f * (J["Neck"] - hip_mid)
         hh = float((q @ up) - base)
-        J[name] = point(0.0, hh, _depth_mid(P, xs, hs, zs, 0.0, hh, rad))
-    ends["HeadTop"] = point(0.0, height, _depth_mid(P, xs, hs, zs, 0.0, height, rad))
+        J[name] = point(0.0, hh, _depth_mid(xs, hs, zs, 0.0, hh, rad))
+    ends["HeadTop"] = point(0.0, height, _depth_mid(xs, hs, zs, 0.0, height, rad))
     feats.update({"neck": neck_h / height, "shoulder": sh_h / height})
     for name, (lo, hi) in PLAUSIBLE.items():
         v = feats["left_arm"] if name == "arm" else feats[name]
