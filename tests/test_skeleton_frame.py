@@ -95,6 +95,23 @@ def test_ambiguous_facing_has_low_confidence_and_a_warning(mannequin):
     assert any("facing" in w and "uncertain" in w for w in res.report["warnings"])
 
 
+def test_stilt_tips_are_no_feet(mannequin):
+    """Legs ending in thin pointed tips (stilts, a mech's legs) have no foot whose slant
+    tells the facing: tips slanted backwards must not vote the character round (before
+    the foot-length rule this read -z at confidence 0.69: a silent mirror)."""
+    V = mannequin.vertices.copy()
+    h = mannequin.height
+    for side in ("Left", "Right"):
+        a = mannequin.joints[f"{side}Ankle"]
+        low = (V[:, 1] < a[1] + 0.01 * h) & (np.abs(V[:, 0] - a[0]) < 0.08 * h)
+        V[low, 2] = a[2] - 0.02 * h + 0.1 * (V[low, 2] - a[2])
+        V[low, 0] = a[0] + 0.1 * (V[low, 0] - a[0])
+    fr = frame_of(SimpleNamespace(vertices=V, faces=mannequin.faces))
+    cues = {c.name: c for c in fr.cues["forward"]}
+    assert cues["toes"].value < 0 and cues["toes"].vote == 0 and cues["heels"].vote == 0
+    assert fr.forward_axis == "+z" and fr.forward_confidence < 0.5
+
+
 # --- markers -------------------------------------------------------------------------
 
 def test_parse_markers_names_and_errors():

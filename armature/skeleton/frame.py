@@ -47,6 +47,11 @@ HEAD_BAND = 0.12
 #: without toes (cut at the ankle, round cartoon feet, boots) measure under 0.5 % and
 #: 1 %; real characters' toes 1.5-11 %, their foot-slab asymmetry 1.7-23 %.
 TOES_DEAD, HEELS_DEAD = 0.0075, 0.01
+#: A foot slab shorter than this front to back (fraction of the height, 5-95 % extent, mean
+#: of the sides) is no foot — the pointed tip of a stilt or a mech's leg, whose slant
+#: says nothing about the facing: real characters' feet measure 6.3-25 %, the tips of the
+#: mech's legs 0.6 %. Toes and heels then read nothing.
+FOOT_MIN_LENGTH = 0.03
 #: Weights of the cues (the toes are the strongest single cue; the convention only
 #: breaks ties).
 W_TOES, W_HEELS, W_FACE, W_CONVENTION = 3.0, 1.0, 0.5, 0.5
@@ -196,21 +201,24 @@ def _forward_cues(P: np.ndarray, up: np.ndarray, depth: np.ndarray, lat: np.ndar
         # raised leg (no foot on the floor on its side) is left out: toes minus shin,
         # mean of the sides
         xc = 0.5 * sum(np.percentile(x, [1, 99]))
-        diffs = []
+        diffs, lengths = [], []
         for side in (x < xc, x >= xc):
             f, s = foot & side, shin & side
             if f.sum() > 5 and s.sum() > 5:
                 diffs.append(np.mean(z[f]) - np.mean(z[s]))
+                lengths.append(np.ptp(np.percentile(z[f], [5, 95])))
         if diffs:
+            has_feet = float(np.mean(lengths)) >= FOOT_MIN_LENGTH * height
             d = float(np.mean(diffs)) / height
-            cues.append(Cue("toes", _vote(d, 2 * TOES_DEAD, TOES_DEAD), W_TOES, 100 * d))
+            vote = _vote(d, 2 * TOES_DEAD, TOES_DEAD) if has_feet else 0.0
+            cues.append(Cue("toes", vote, W_TOES, 100 * d))
             # heels: the foot slab reaches further ahead of the shins than behind them
             zs = np.median(z[shin])
             ahead = np.percentile(z[foot], 95) - zs
             behind = zs - np.percentile(z[foot], 5)
             hv = (ahead - behind) / height
-            cues.append(Cue("heels", _vote(hv, 2 * HEELS_DEAD, HEELS_DEAD), W_HEELS,
-                            100 * hv))
+            vote = _vote(hv, 2 * HEELS_DEAD, HEELS_DEAD) if has_feet else 0.0
+            cues.append(Cue("heels", vote, W_HEELS, 100 * hv))
     head = h > (1 - HEAD_BAND) * height
     neck_band = (h > (1 - 1.6 * HEAD_BAND) * height) & (h <= (1 - HEAD_BAND) * height)
     if head.sum() > 10 and neck_band.sum() > 10:

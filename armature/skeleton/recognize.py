@@ -40,6 +40,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from armature.errors import NotHumanError
+from armature.skeleton.frame import FOOT_MIN_LENGTH
 from armature.skeleton.graph import Tree
 
 AXES = {"+x": (1, 0, 0), "-x": (-1, 0, 0), "+y": (0, 1, 0), "-y": (0, -1, 0),
@@ -398,6 +399,8 @@ def csg_pred(tree: Tree, source: int) -> np.ndarray:
 def _facing(points, owner_of_vertex, leg_paths, nodes, up, hand_line):
     """Facing direction perpendicular to ``up``; (unit vector, source description)."""
     height = float(np.ptp(points @ up))
+    side = hand_line - np.dot(hand_line, up) * up
+    depth = np.cross(up, _unit(side))  # front-back, either way: the feet's length
     votes = []
     knee_votes = []
     for path in leg_paths.values():
@@ -414,8 +417,10 @@ def _facing(points, owner_of_vertex, leg_paths, nodes, up, hand_line):
         shin = p[(y > sole + 0.17 * leg_h) & (y < sole + 0.34 * leg_h)]
         if len(foot) < 3 or len(shin) < 3:
             continue
-        v = foot.mean(0) - shin.mean(0)
-        votes.append(v - np.dot(v, up) * up)
+        if np.ptp(np.percentile(foot @ depth, [5, 95])) >= FOOT_MIN_LENGTH * height:
+            # a foot (not a stilt's pointed tip): the surface below the ankle sticks out
+            v = foot.mean(0) - shin.mean(0)
+            votes.append(v - np.dot(v, up) * up)
         # knee: the middle of the leg sits forward of the hip–ankle line when bent
         seg = nodes[path]
         mid = seg[len(seg) // 2] - 0.5 * (seg[0] + seg[-1])
@@ -436,6 +441,4 @@ def _facing(points, owner_of_vertex, leg_paths, nodes, up, hand_line):
         return np.array([0.0, 0.0, 1.0]), "convention"
     if name in ("+z", "-z"):
         return np.array([0.0, -1.0, 0.0]), "convention"
-    side = hand_line - np.dot(hand_line, up) * up
-    fw = np.cross(up, _unit(side))
-    return _unit(fw), "convention"
+    return _unit(depth), "convention"
