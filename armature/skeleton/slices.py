@@ -13,9 +13,9 @@ soles, ``x`` to the character's left of its centre line, ``z`` forward):
 - each **arm** from the surface outside the torso: its axis (principal direction), the
   hand tip (the farthest point from the armpit), the wrist at the thinnest section of
   the outer arm and the elbow between shoulder and wrist;
-- each **leg** from the surface below the crotch: the ankle at the top of the foot (where
-  the depth of the section drops from the foot's to the shin's), the knee halfway up, the
-  hip joint above the top of the thigh;
+- each **leg** from the surface below the crotch: the ankle at the top of the foot slab
+  (where the section's depth falls halfway from the foot's to the leg's: a shoe's or a
+  boot's top), the knee halfway up, the hip joint above the top of the thigh;
 - every joint's depth from the middle of the surface around it.
 
 Ratios below are anatomical proportions (Drillis & Contini segment lengths: upper arm
@@ -47,8 +47,13 @@ KNEE_FRACTION = 0.5
 HIP_ABOVE_CROTCH = 0.08
 #: Spine and Chest along Hips→Neck (development-set rigs: Spine 0.15-0.35, Chest 0.55-0.8).
 SPINE_FRACTION, CHEST_FRACTION = 0.25, 0.68
-#: The ankle sits this far down from the top of the foot slab, as a fraction of it.
-ANKLE_IN_FOOT = 0.7
+#: Ankle height over the height of the foot slab's top (:func:`_foot_top`): measured
+#: 0.8-1.9 on the development rigs (median 1.07), 0.3 on the five whose ankle joint sits
+#: at the sole (Quaternius); the top of the slab, as the anatomical ankle.
+ANKLE_IN_FOOT = 1.0
+#: The foot's top is looked for in rows FOOT_BIN of the height high, below FOOT_SEARCH
+#: of the crotch height; the foot's own depth is the deepest of the lowest FOOT_BINS rows.
+FOOT_BIN, FOOT_SEARCH, FOOT_BINS = 0.01, 0.6, 3
 #: Hip-joint height over shoulder height on the development characters: 0.38-0.72, and
 #: 0.55-0.72 on all but four (three chibis, one boxman); the clamp holds for heads under
 #: HIP_CLAMP_HEAD of the height (adult proportions: neck-to-top 0.18-0.38).
@@ -160,6 +165,37 @@ def _arm_region(img, px, x0, sgn, torso_hw, crotch_r, armpit_r):
     cand = np.nonzero(lateral >= lateral.max() - 1.5)[0]
     t = int(cand[np.argmax(dist[cand])])
     return rr, cc, (rr[t], cc[t])
+
+
+def _foot_top(lh: np.ndarray, lz: np.ndarray, crotch_h: float, height: float) -> float:
+    """Height of the top of the foot slab of one leg's points (heights ``lh``, depths
+    ``lz``): where the section's depth, going up, falls halfway from the foot's (the
+    deepest of the lowest FOOT_BINS rows) to the thinnest of the leg below FOOT_SEARCH
+    of the crotch — a shoe's or a boot's top alike (a fixed fraction of the shin's depth
+    misses boots that stay deep up the calf)."""
+    w = FOOT_BIN * height
+    nb = max(3, int(FOOT_SEARCH * crotch_h / w))
+    depth = np.full(nb, np.nan)
+    for i in range(nb):
+        m = (lh >= i * w) & (lh < (i + 1) * w)
+        if m.sum() > 4:
+            depth[i] = np.percentile(lz[m], 97) - np.percentile(lz[m], 3)
+    if not np.isfinite(depth[:FOOT_BINS]).any():  # no surface at the sole on this side
+        return w
+    foot = np.nanmax(depth[:FOOT_BINS])
+    k0 = int(np.nanargmax(depth[:FOOT_BINS]))
+    thin = np.nanmin(depth[k0:])
+    if foot - thin < 0.2 * foot:  # no foot sticks out of the leg (a stump, a box)
+        return w
+    thr = 0.5 * (foot + thin)
+    for i in range(k0 + 1, nb):
+        if np.isfinite(depth[i]) and depth[i] <= thr:
+            j = i - 1  # the crossing between the centres of rows j and i
+            while j > k0 and not np.isfinite(depth[j]):
+                j -= 1
+            f = (depth[j] - thr) / max(depth[j] - depth[i], 1e-12)
+            return float((j + 0.5 + f * (i - j)) * w)
+    return w
 
 
 def _section_centre(lx, lh, lz, at_h, band):
@@ -342,19 +378,7 @@ def read_joints(points: np.ndarray, up: np.ndarray, forward: np.ndarray) -> Slic
         if leg.sum() < 20:
             raise NotHumanError(f"not a recognizable human: no {side.lower()} leg found")
         lx, lh, lz = xs[leg], hs[leg], zs[leg]
-        nb = 24
-        edges = np.linspace(0, crotch_h, nb + 1)
-        depth = np.full(nb, np.nan)
-        for i in range(nb):
-            m = (lh >= edges[i]) & (lh < edges[i + 1])
-            if m.sum() > 4:
-                depth[i] = np.percentile(lz[m], 97) - np.percentile(lz[m], 3)
-        shin = np.nanmedian(depth[int(0.25 * nb): int(0.6 * nb)])
-        foot_top = edges[1]
-        for i in range(nb // 2):
-            if np.isfinite(depth[i]) and depth[i] <= 1.25 * shin:
-                foot_top = edges[i]
-                break
+        foot_top = _foot_top(lh, lz, crotch_h, height)
         ankle_h = ANKLE_IN_FOOT * foot_top
         knee_h = ankle_h + KNEE_FRACTION * (hip_h - ankle_h)
 
