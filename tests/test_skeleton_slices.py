@@ -17,12 +17,13 @@ UP, FW = np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0])
 @pytest.mark.parametrize("pose", ["a", "t"])
 def test_reading_of_a_mannequin(pose):
     """The mannequin's joints from its surface alone, in its known frame (measured: limb
-    error 2.4 % of the height in A-pose, 2.5 % in T-pose)."""
+    error 1.9 % of the height in A-pose, 2.3 % in T-pose; 2.4 and 2.5 % before the
+    shoulder was put on the arm's axis)."""
     m = make_mannequin(pose)
     V, F = np.asarray(m.vertices, float), np.asarray(m.faces)
     r = read_joints(np.vstack([V, sample_surface(V, F, 30000, seed=1)]), UP, FW)
     err = {j: np.linalg.norm(r.joints[j] - m.joints[j]) / m.height for j in LIMBS}
-    assert np.mean(list(err.values())) < 0.035, err
+    assert np.mean(list(err.values())) < 0.03, err
     assert r.joints["LeftWrist"][0] > 0 > r.joints["RightWrist"][0]  # +x is its left
 
 
@@ -57,3 +58,28 @@ def test_foot_top_without_a_foot_or_a_sole():
     assert _foot_top(h, z, 0.45, 1.0) == FOOT_BIN
     keep = h > 0.05
     assert _foot_top(h[keep], z[keep], 0.45, 1.0) == FOOT_BIN
+
+
+def test_arms_hidden_by_a_dress_hang_from_the_shoulders():
+    """Arms hanging inside a straight dress show only their forearms and hands (like
+    raylib_girl's): the visible arm is too short for an arm, so the shoulder is put on
+    its axis at the shortest arm length measured (this was refused before: "its arm
+    reads at 0.13 of its height"; measured now: limb error 6.1 %, shoulders 12.8 % —
+    the mannequin's arm is 0.34 of its height, the rule assumes 0.29)."""
+    import trimesh
+
+    m = make_mannequin("down")
+    h, J = m.height, m.joints
+    top, bot = J["LeftShoulder"][1] - 0.02 * h, J["LeftKnee"][1] + 0.05 * h
+    dress = trimesh.creation.cylinder(radius=1.0, height=top - bot, sections=48)
+    V = dress.vertices
+    r = abs(J["LeftElbow"][0]) + 0.02 * h  # the dress reaches out to the elbows
+    dress.vertices = np.c_[V[:, 0] * r, V[:, 2] + 0.5 * (top + bot),
+                           V[:, 1] * 0.6 * r + J["Hips"][2]]
+    both = trimesh.util.concatenate([m.to_trimesh(), dress])
+    V, F = np.asarray(both.vertices, float), np.asarray(both.faces)
+    r = read_joints(np.vstack([V, sample_surface(V, F, 30000, seed=1)]), UP, FW)
+    err = {j: np.linalg.norm(r.joints[j] - J[j]) / h for j in LIMBS}
+    assert np.mean(list(err.values())) < 0.075, err
+    assert max(err["LeftShoulder"], err["RightShoulder"]) < 0.15, err
+    assert r.joints["LeftShoulder"][1] > J["LeftElbow"][1]

@@ -76,6 +76,15 @@ MAX_DEPTH = 0.65
 #: Measured on the development characters: shoulders at 0.37-0.84, armpits 0.29-0.83,
 #: shoulder-to-hand-tip 0.29-0.6.
 PLAUSIBLE = {"shoulder": (0.3, 0.92), "armpit": (0.2, 0.9), "arm": (0.15, 0.75)}
+#: The shortest shoulder-to-hand-tip length of the development characters (0.29-0.6 of
+#: the height); an arm that reads shorter is partly hidden by clothes. A shoulder is at
+#: least SHOULDER_MIN_X of the torso's half-width from the centre line.
+ARM_MIN, SHOULDER_MIN_X = 0.29, 0.5
+#: The shoulder is moved onto the arm's axis when the arm's front view is at least three
+#: times as long as it is wide, by at most half an arm's width (the arm is 0.08-0.1 of
+#: the height thick): measured shifts 0.001-0.04 on the development characters whose
+#: axis is the arm's, 0.15-0.19 on the chibis' stubby arms.
+ARM_AXIS_ELONGATION, ARM_AXIS_MAX_SHIFT = 1 / 3, 0.05
 
 
 @dataclass
@@ -326,6 +335,24 @@ def read_joints(points: np.ndarray, up: np.ndarray, forward: np.ndarray) -> Slic
         near = A[d < 0.35 * d.max()]
         top = float(np.percentile(near[:, 1], 95)) if len(near) else armpit_h
         sh = np.array([sgn * 0.85 * torso_hw, 0.5 * (armpit_h + max(top, armpit_h)), 0.0])
+        # the arm's axis (principal direction of its front-view points, towards the tip)
+        c2 = A[:, :2].mean(0)
+        _, sv, vt = np.linalg.svd(A[:, :2] - c2, full_matrices=False)
+        u = vt[0]
+        u = u if np.dot(u, tip[:2] - c2) > 0 else -u
+        if np.linalg.norm(tip[:2] - sh[:2]) < ARM_MIN * height:
+            # too short for an arm: its top is hidden (a dress, a cape, wide sleeves
+            # cover it down to where it leaves them) — the shoulder is on the visible
+            # arm's axis, the shortest arm length measured from the hand tip
+            sh[:2] = tip[:2] - ARM_MIN * height * u
+            sh[0] = sgn * max(sgn * sh[0], SHOULDER_MIN_X * torso_hw)
+        elif sv[1] < ARM_AXIS_ELONGATION * sv[0]:
+            # the shoulder on the arm's axis (a T-pose's axis at the shoulder's height,
+            # an A-pose's through it), unless that moves it further than half an arm's
+            # width: the axis is then not the arm's (a stubby arm, a fist as big as it)
+            on_axis = c2 + np.dot(sh[:2] - c2, u) * u
+            if np.linalg.norm(on_axis - sh[:2]) < ARM_AXIS_MAX_SHIFT * height:
+                sh[:2] = on_axis
         sh[2] = _depth_mid(xs, hs, zs, sh[0], sh[1], rad)
         axis = tip - sh
         L = float(np.linalg.norm(axis[:2]))
