@@ -201,6 +201,11 @@ WRIST_PRIOR = 0.71
 #: the jump at 25 % more widening
 WRIST_PROFILE = (0.5, 0.92, 43)
 PALM_WIDEN, PALM_FROM, WRIST_ALONG, PALM_TRUST = 1.2, 0.6, (0.62, 0.8), 0.25
+#: a shoulder's depth is kept in the middle half of the surface's depth within 2 % of
+#: the height around it
+INSIDE_DEPTH, SECTION_NEAR = 0.5, 0.02
+#: the upper arm's share of shoulder → elbow → wrist: 0.39-0.61 on the development rigs
+UPPER_ARM_SHARE = (0.38, 0.62)
 #: the upper arm's axis from ring centres at 25-50 % of shoulder → wrist
 UPPER_ARM_RINGS = (0.25, 0.5, 6)
 #: an arm more than 30° below level hangs; its joint is raised (by at most 5 %) to one
@@ -254,6 +259,7 @@ def place_joints(tree: Tree, body: Body, points: np.ndarray, faces: np.ndarray,
     shoulder_h = []
     for side, lab in (("Left", 2), ("Right", 3)):
         shoulder, elbow, wrist, tip = _arm(s, body, side, lab)
+        shoulder = _inside_depth(s, shoulder)
         joints[f"{side}Shoulder"], joints[f"{side}Elbow"] = shoulder, elbow
         joints[f"{side}Wrist"], ends[f"{side}Wrist"] = wrist, tip
         shoulder_h.append(float(shoulder @ s.up))
@@ -261,6 +267,23 @@ def place_joints(tree: Tree, body: Body, points: np.ndarray, faces: np.ndarray,
     joints["Neck"], joints["Head"], ends["Head"], neck_h = _neck_and_head(s, body, sh_h)
     _spine(s, joints, mid_lat, sh_h, neck_h)
     return joints, ends
+
+
+def _inside_depth(s: _Surface, p: np.ndarray) -> np.ndarray:
+    """``p`` with its depth kept in the middle INSIDE_DEPTH of the surface's depth around
+    it (the points within SECTION_NEAR of it across and up): a joint lies inside the
+    body, not on its back or front (an upper-arm axis extrapolated to the shoulder can
+    reach the back's surface)."""
+    f = s.frame(p)
+    P = s.P
+    near = (np.abs(P @ s.lf - f[0]) < SECTION_NEAR * s.H) & \
+        (np.abs(s.y - f[2]) < SECTION_NEAR * s.H)
+    if near.sum() < 10:
+        return p
+    z0, z1 = np.percentile(P[near] @ s.fw, [3, 97])
+    q = 0.5 * (1 - INSIDE_DEPTH) * (z1 - z0)
+    f[1] = float(np.clip(f[1], z0 + q, z1 - q))
+    return s.from_frame(f)
 
 
 def _ankle(s: _Surface, body: Body, side: str, lab: int) -> dict:
@@ -446,6 +469,12 @@ def _arm(s: _Surface, body: Body, side: str, lab: int):
             if lift > 0:
                 shoulder = shoulder + min(lift, SHOULDER_LIFT_MAX * H) * up
     elbow = _limb_middle(line, s_sh, s_w, shoulder, wrist, V)
+    upper = float(np.linalg.norm(elbow - shoulder))
+    frac = upper / max(upper + float(np.linalg.norm(wrist - elbow)), 1e-12)
+    if not UPPER_ARM_SHARE[0] <= frac <= UPPER_ARM_SHARE[1]:
+        # a "bend" that leaves one arm bone far longer than the other is the centre
+        # line's kink near the shoulder, not the elbow
+        elbow = _limb_middle(line, s_sh, s_w, shoulder, wrist, V, bend=False)
     return shoulder, elbow, wrist, tip
 
 
@@ -705,12 +734,12 @@ def _ring_centre(line: Polyline, V: np.ndarray, s_all: np.ndarray, s: float):
 
 
 def _limb_middle(line: Polyline, s0: float, s1: float, p0: np.ndarray, p1: np.ndarray,
-                 V: np.ndarray) -> np.ndarray:
+                 V: np.ndarray, bend: bool = True) -> np.ndarray:
     """The knee/elbow between joints p0 and p1 (at arc lengths s0, s1 of the limb's centre
     line ``line``). A straight limb: the centre of the limb's surface where it crosses the
     plane halfway between p0 and p1 (thigh ≈ shin, upper arm ≈ forearm). A clearly bent
     one: the centre-line point farthest from the p0–p1 chord, blended in as the bend angle
-    p0 → point → p1 grows from 25° to 45°."""
+    p0 → point → p1 grows from 25° to 45° (``bend``; the straight reading without)."""
     L = max(s1 - s0, 1e-12)
     d = p1 - p0
     chord = float(np.linalg.norm(d))
@@ -724,7 +753,7 @@ def _limb_middle(line: Polyline, s0: float, s1: float, p0: np.ndarray, p1: np.nd
             Q = V[near]
             box = np.array([np.min(Q, 0), np.max(Q, 0)])
             straight = 0.5 * (Q.mean(0) + box.mean(0))
-    if chord <= 0:
+    if chord <= 0 or not bend:
         return straight
     cand = np.array([line.at(x) for x in np.linspace(s0 + 0.3 * L, s0 + 0.7 * L, 41)])
     t = (cand - p0) @ d / chord ** 2
