@@ -3,6 +3,8 @@ surfaces and centre lines."""
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 
 from armature.skeleton.placement import (
@@ -10,6 +12,7 @@ from armature.skeleton.placement import (
     Polyline,
     _inside_depth,
     _limb_middle,
+    _neck_and_head,
     _Surface,
 )
 
@@ -23,10 +26,7 @@ def _box_surface(half=(0.2, 0.1, 0.85), n=20000, seed=0) -> _Surface:
     k = rng.integers(0, 3, n)
     P[np.arange(n), k] = np.sign(rng.uniform(-1, 1, n)) * np.asarray(half)[k]
     P = P[:, [0, 2, 1]] + [0, half[2], 0]  # (lat, up, fwd) = (x, y, z)
-    z = np.zeros(0)
-    return _Surface(P=P, part=np.zeros(n, int), y=P @ UP, floor=0.0, H=2 * half[2],
-                    up=UP, fw=FW, lf=LF, verts=P, faces=np.zeros((0, 3), int),
-                    vpart=np.zeros(n, int), nodes=z.reshape(0, 3))
+    return _surface(P, np.zeros(n, int), np.zeros((0, 3)))
 
 
 def test_a_joint_on_the_back_is_moved_inside():
@@ -59,3 +59,35 @@ def test_straight_elbow_reading_ignores_a_kink():
     straight = _limb_middle(line, 0.0, line.length, p0, p1, V, bend=False)
     assert np.linalg.norm(bent - kink) < 0.02
     assert np.linalg.norm(straight - [0.3, 1.4, 0.0]) < 0.02
+
+
+def _surface(P, part, nodes) -> _Surface:
+    return _Surface(P=P, part=part, y=P @ UP, floor=0.0, H=float(np.ptp(P @ UP)), up=UP,
+                    fw=FW, lf=LF, verts=P, faces=np.zeros((0, 3), int),
+                    vpart=part, nodes=nodes)
+
+
+def test_a_head_on_the_shoulders_with_ears():
+    """A bunny-like body: a ball head wider than the torso sitting straight on it (no
+    narrower neck), two long ears on top, and a head branch that ends in one ear (the
+    curve skeleton took it for the head's tip). The neck is at the head's base on the
+    midline, not in the ear (measured before: 43 % of the height too high, 20 % aside)."""
+    rng = np.random.default_rng(2)
+
+    def box(lo, hi, n):
+        return rng.uniform(lo, hi, (n, 3))
+
+    torso = box([-0.14, 0.0, -0.1], [0.14, 0.45, 0.1], 6000)
+    arms = box([-0.45, 0.30, -0.06], [0.45, 0.45, 0.06], 4000)
+    d = rng.normal(size=(8000, 3))
+    ball = 0.19 * d / np.linalg.norm(d, axis=1)[:, None] * [2.0, 1.0, 1.0] + [0, 0.64, 0]
+    ears = np.vstack([box([x - 0.04, 0.78, -0.02], [x + 0.04, 1.0, 0.02], 1500)
+                      for x in (-0.2, 0.2)])
+    P = np.vstack([torso, arms, ball, ears])
+    part = np.r_[np.zeros(len(torso) + len(arms), int), np.ones(len(ball) + len(ears), int)]
+    nodes = np.array([[0.0, 0.45, 0.0], [0.2, 1.0, 0.0]])
+    body = SimpleNamespace(paths={"head": np.array([0, 1])}, neck=0)
+    neck, head, _, neck_h = _neck_and_head(_surface(P, part, nodes), body, 0.39, 0.0)
+    assert 0.38 < neck_h < 0.48, neck_h
+    assert neck_h < head[1] < 0.55, head
+    assert abs(neck[0]) < 0.03 and abs(head[0]) < 0.03, (neck, head)

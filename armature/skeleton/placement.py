@@ -217,6 +217,13 @@ HANGING_SIN, SHOULDER_CAP, SHOULDER_LIFT_MAX, PROXIMAL = 0.5, (0.015, 0.05, 0.15
 #: above the shoulders; Neck and Head joints 2.5 % below and above it
 NECK_COLUMN, NECK_SEARCH, NECK_SLICE, NECK_DEFAULT = 0.12, (0.04, 0.08, 44), 0.007, 0.06
 NECK_HEAD_OFFSET = 0.025
+#: the head is the surface 8 % of the height above the shoulders (over a T-posed arm's
+#: top) within 30 % of the height of the midline (heads up to half the height wide)
+HEAD_ABOVE, HEAD_HALF_WIDTH = 0.08, 0.3
+#: a narrowest section is no neck when it fills 90 % of the column (a head sitting on a
+#: body as wide as the column) or nothing above it is 5 % wider (the gap between ears or
+#: horns): the neck is then NECK_DEFAULT above the shoulders
+NECK_FILL, NECK_NARROWER = 0.9, 0.95
 #: the neck's section at the Neck joint (2 % thick) and the piece of it around the neck
 #: junction (gaps over 2.5 %)
 NECK_SECTION, NECK_PIECE_GAP = 0.01, 0.025
@@ -264,7 +271,7 @@ def place_joints(tree: Tree, body: Body, points: np.ndarray, faces: np.ndarray,
         joints[f"{side}Wrist"], ends[f"{side}Wrist"] = wrist, tip
         shoulder_h.append(float(shoulder @ s.up))
     sh_h = float(np.mean(shoulder_h))
-    joints["Neck"], joints["Head"], ends["Head"], neck_h = _neck_and_head(s, body, sh_h)
+    joints["Neck"], joints["Head"], ends["Head"], neck_h = _neck_and_head(s, body, sh_h, mid_lat)
     _spine(s, joints, mid_lat, sh_h, neck_h)
     return joints, ends
 
@@ -478,7 +485,7 @@ def _arm(s: _Surface, body: Body, side: str, lab: int):
     return shoulder, elbow, wrist, tip
 
 
-def _neck_and_head(s: _Surface, body: Body, sh_h: float):
+def _neck_and_head(s: _Surface, body: Body, sh_h: float, mid_lat: float):
     """(Neck, Head, head top, neck height): the neck's narrowest horizontal section
     between the shoulders and the head top (all the surface within a column around the
     head: arms next to the neck count, so a shoulder is never mistaken for a neck); the
@@ -489,17 +496,22 @@ def _neck_and_head(s: _Surface, body: Body, sh_h: float):
     hcl = _smooth(nodes[body.paths["head"]])
     head_top = (Hd[np.argmax(Hd @ up)] if len(Hd) else hcl[-1])
     top_h = float(head_top @ up)
-    head_lat = float(np.median(Hd[Hd @ up > top_h - 0.05 * H] @ lf)) if len(Hd) else \
-        float(head_top @ lf)
+    # the head's middle: the surface above the shoulders near the body's midline, not
+    # the head branch's tip (an ear, a horn or a hat's tip may end the branch)
+    above = P[(y > sh_h + HEAD_ABOVE * H) & (np.abs(P @ lf - mid_lat) < HEAD_HALF_WIDTH * H)]
+    head_lat = float(np.median(above @ lf)) if len(above) >= 10 else float(head_top @ lf)
     column = np.abs(P @ lf - head_lat) < NECK_COLUMN * H
-    hs = np.linspace(sh_h - NECK_SEARCH[0] * H, top_h - NECK_SEARCH[1] * H, NECK_SEARCH[2])
+    search_top = top_h - NECK_SEARCH[1] * H
+    hs = np.linspace(sh_h - NECK_SEARCH[0] * H, search_top, NECK_SEARCH[2])
     widths = []
     for h0 in hs:
         sl = P[column & (np.abs(y - h0) < NECK_SLICE * H)]
         widths.append(np.ptp(sl @ lf) if len(sl) >= 4 else np.inf)
     widths = np.array(widths)
-    if np.isfinite(widths).any() and len(hs):
-        narrow = float(hs[int(np.argmin(widths))])
+    k = int(np.argmin(widths)) if np.isfinite(widths).any() and len(hs) else -1
+    if k >= 0 and widths[k] < NECK_FILL * 2 * NECK_COLUMN * H and \
+            widths[k] < NECK_NARROWER * np.max(widths[k:][np.isfinite(widths[k:])]):
+        narrow = float(hs[k])
     else:
         narrow = sh_h + NECK_DEFAULT * H
     neck_h = float(np.clip(narrow - NECK_HEAD_OFFSET * H, sh_h + 0.005 * H, top_h - 0.12 * H))
