@@ -175,6 +175,9 @@ def main() -> int:
     print(f"after the first 2 s: round trip p99 {q(steady, 99):.2f} ms, server p99 "
           f"{q(steady_s, 99):.2f} ms ({len(steady)} poses)")
     print(f"load average before {load0[0]:.2f}, after {load1[0]:.2f} (1 min; {os.cpu_count()} CPUs)")
+    where = [(k, r["skipped"][:5]) for k, r in enumerate(res) if r.get("skipped")]
+    if where:
+        print("skipped frames (stream, first numbers):", where[:5])
     if errors:
         print("errors:", errors[:3])
     ok = (not errors and sent == posed and q(rtt, 99) <= 20.0 and q(server, 99) <= 5.0)

@@ -124,6 +124,39 @@ def test_poses_before_a_body_are_the_rest_pose(target):
     assert take.pose_message(3)["tracked"] is True
 
 
+def test_a_recent_frame_is_posed_as_when_it_was_the_newest(target):
+    """A server that fell behind poses the frames it missed afterwards, in order: each
+    pose has the rotations it would have had at once; a frame older than the kept ones
+    is refused, not posed from the wrong state."""
+    from armature.live.take import RECENT_FRAMES
+
+    lay = layout_for("kinect-v2-csv", handedness="right")
+    _, frames = generated_take(frames=12, seed=5)
+    at_once, later = LiveTake(target, lay, filter="one-euro"), LiveTake(target, lay,
+                                                                        filter="one-euro")
+    ref = []
+    for f in frames:
+        at_once.push(f["t"], f["positions"], f["confidence"])
+        ref.append(at_once.pose())
+    later.push(frames[0]["t"], frames[0]["positions"], frames[0]["confidence"])
+    later.pose()  # the rig, built from frame 0 as in at_once
+    for f in frames[1:]:
+        later.push(f["t"], f["positions"], f["confidence"])
+    for k in range(1, len(frames)):
+        assert later.keeps(k)
+        got = later.pose(k)
+        assert np.allclose(got["rotations"], ref[k]["rotations"], atol=1e-9), k
+        # the root's place scales with the running bone-length estimate of when the pose
+        # is made (a later, better one): the body's shape about it is the same
+        assert np.allclose(got["positions"] - got["root"], ref[k]["positions"] - ref[k]["root"],
+                           atol=1e-9), k
+    for f in generated_take(frames=RECENT_FRAMES + 1, seed=6)[1]:
+        later.push(f["t"] + 1.0, f["positions"], f["confidence"])
+    assert not later.keeps(1)
+    with pytest.raises(LiveInputError, match="no longer kept"):
+        later.pose(1)
+
+
 def test_joint_subsets_in_any_order_units_and_errors(target):
     lay = layout_for("kinect-v2-csv")
     start, frames = generated_take(frames=10)

@@ -199,6 +199,17 @@ def test_frames_arriving_faster_than_poses_are_skipped_not_queued(service):
     assert end["frames"] == 150 and end["skipped"] == len(skipped)
 
 
+def test_frames_arriving_while_the_first_rig_is_built_are_all_posed(service):
+    """The first rig takes tens of ms to build from frame 0: the frames sent meanwhile (here
+    at once, as ten sessions starting together make them late) are posed in order once it
+    is ready, not skipped (bench/live.py lost 1-2 of 6000 frames that way)."""
+    start, frames = generated_take(frames=6)
+    with connect(_url(service), additional_headers={"X-API-Key": KEY1}) as ws:
+        poses, end = _stream(ws, start, frames)
+    assert [p["frame"] for p in poses] == list(range(6))
+    assert end["skipped"] == 0 and not any("skipped" in p for p in poses)
+
+
 # -- the real take against the offline pipeline ---------------------------------------------
 
 def _segment_errors(target, P_off, P_live):

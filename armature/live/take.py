@@ -16,6 +16,7 @@ retarget`` makes of it. Frames whose pose was skipped under load are recorded al
 from __future__ import annotations
 
 import math
+from collections import deque
 
 import numpy as np
 
@@ -36,6 +37,10 @@ REBUILD_AT = (15, 60, 300, 900)
 #: Longest sensor gap (s) bridged by interpolating the grid frames in it (as offline);
 #: after a longer one the filter restarts from the new frame.
 MAX_BRIDGE_S = 0.5
+#: The newest frames whose state is kept so that they can still be posed after a newer one
+#: arrived (a server busy building the first rig poses them in order afterwards): 0.5 s
+#: at 30 fps.
+RECENT_FRAMES = 15
 
 
 def build_poser(target, names, parents, track, conf, fps, feet, raw
@@ -78,6 +83,8 @@ class LiveTake:
         self.held = np.full((J, 3), np.nan)
         self.held_conf = np.zeros(J, dtype=np.uint8)
         self.filtered: np.ndarray | None = None
+        # (frame, filtered, held, held_conf) of the newest RECENT_FRAMES frames
+        self.recent: deque[tuple] = deque(maxlen=RECENT_FRAMES)
         self.lengths: RunningBoneLengths | None = None
         self.poser: LivePoser | None = None
         self.slot = -1
@@ -179,7 +186,9 @@ class LiveTake:
         if self.lengths is None:
             self.lengths = RunningBoneLengths(self.layout.parents)
         self.lengths.add(pos, conf)
-        return len(self.times) - 1
+        n = len(self.times) - 1
+        self.recent.append((n, self.filtered, self.held.copy(), self.held_conf))
+        return n
 
     # -- pose out ----------------------------------------------------------------------
     def poser_inputs(self) -> tuple | None:
@@ -233,29 +242,44 @@ class LiveTake:
         poser, error = build_poser(*self.poser_args(inputs))
         self.adopt(poser, error)
 
-    def pose(self) -> dict:
-        """The newest frame's pose on the target: ``{"root", "rotations", "positions",
-        "tracked"}`` (arrays; see :meth:`pose_message` for the JSON form). Before a body
-        is seen: the target's rest pose, ``tracked`` false."""
+    def keeps(self, frame: int) -> bool:
+        """Whether frame number ``frame`` can still be posed (see :meth:`pose`)."""
+        return frame == self.num_frames - 1 or any(r[0] == frame for r in self.recent)
+
+    def pose(self, frame: int | None = None) -> dict:
+        """The pose on the target of frame number ``frame`` (the newest by default; one
+        of the newest RECENT_FRAMES, and poses are asked for in frame order):
+        ``{"root", "rotations", "positions", "tracked"}`` (arrays; see
+        :meth:`pose_message` for the JSON form). Before a body is seen: the target's rest
+        pose, ``tracked`` false. The root's place scales with the bone-length estimate of
+        the call (for an older frame, a newer estimate than it had)."""
         inputs = self.poser_inputs()
         if inputs is not None:
             self.make_poser(inputs)
         if self.poser is None:
             root, q, p = rest_pose(self.target)
             return {"root": root, "rotations": q, "positions": p, "tracked": False}
+        filtered, held, held_conf = self.filtered, self.held, self.held_conf
+        if frame is not None and frame != self.num_frames - 1:
+            state = next((r[1:] for r in self.recent if r[0] == frame), None)
+            if state is None:
+                raise LiveInputError(f"frame {frame} is no longer kept: only the newest "
+                                     f"{RECENT_FRAMES} can be posed")
+            filtered, held, held_conf = state
         rig_src = self.poser.rig.source
-        track = self.filtered.copy()
+        track = filtered.copy()
         missing = ~np.isfinite(track[rig_src]).all(axis=1)
         if missing.any():  # a rig joint unknown since the rig was built: hold its position
-            track[rig_src[missing]] = self.held[rig_src[missing]]
-        weight = np.where(self.held_conf == 2, 1.0, np.where(self.held_conf == 1, 0.5, 0.1))
+            track[rig_src[missing]] = held[rig_src[missing]]
+        weight = np.where(held_conf == 2, 1.0, np.where(held_conf == 1, 0.5, 0.1))
         legs = [c for c, _ in self.poser.leg_bones]
         root, q, p = self.poser.pose(track, weight, self.lengths.lengths(legs))
         return {"root": root, "rotations": q, "positions": p, "tracked": True}
 
     def pose_message(self, frame: int) -> dict:
-        """The ``pose`` message of the protocol for frame number ``frame`` (the newest)."""
-        pose = self.pose()
+        """The ``pose`` message of the protocol for frame number ``frame`` (see
+        :meth:`pose`)."""
+        pose = self.pose(frame)
         names = self.target.names
         rot = np.round(pose["rotations"], 6).tolist()
         pos = np.round(pose["positions"], 5).tolist()

@@ -9,7 +9,10 @@ Drop policy: every frame received is recorded, filtered and kept for the saved B
 order, whatever the load. Poses are computed newest first: while a pose is being computed
 or sent, frames that arrive are recorded but only the newest of them is posed next; the
 others are never queued behind it. The next pose lists the skipped frame numbers in
-``skipped``, so a client knows which frames will get no pose.
+``skipped``, so a client knows which frames will get no pose. One exception, at the start:
+the frames that arrive while the first rig is built (tens of ms, from the first frame that
+shows a body) are posed in order once it is ready, the last ``RECENT_FRAMES`` of them at
+most (a first build slowed by many streams starting at once skips none).
 """
 
 from __future__ import annotations
@@ -78,8 +81,9 @@ def _warm_kernel() -> None:
         from armature.live.selftest import warm
 
         warm()
-        try:  # the builder process, warm too
-            _builder_pool().submit(warm).result(timeout=300)
+        try:  # the builder processes, warm too (each spawned by a task submitted at once)
+            for f in [_builder_pool().submit(warm) for _ in range(BUILDERS)]:
+                f.result(timeout=300)
         except Exception as e:  # no subprocesses here: builds run in threads (slower)
             log.warning("live: builder process not available (%s)", e)
         # A rig rebuild or a take's final conversion runs in the threadpool for tens of ms
@@ -89,23 +93,26 @@ def _warm_kernel() -> None:
         _kernel_ready = True
 
 
+#: Rig-builder processes: ten sessions starting together wait for ten first builds of
+#: ~20 ms each (their first frames' poses wait with them); two halve the wait on 2 cores.
+BUILDERS = 2
 _pool = None
 _pool_guard = threading.Lock()
 
 
 def _builder_pool():
-    """One worker process for rig builds (and the final conversion of a take): a build is
-    tens of ms of Python, and in a thread
-    it would share the GIL with the event loop (sessions started together rebuild
-    together: hundreds of ms of every stream's poses held back). Spawned, so nothing of
-    the server's threads or sockets is inherited."""
+    """BUILDERS worker processes for rig builds (and the final conversion of a take): a
+    build is tens of ms of Python, and in a thread it would share the GIL with the event
+    loop (sessions started together rebuild together: hundreds of ms of every stream's
+    poses held back). Spawned, so nothing of the server's threads or sockets is
+    inherited."""
     global _pool
     with _pool_guard:
         if _pool is None:
             import multiprocessing
             from concurrent.futures import ProcessPoolExecutor
 
-            _pool = ProcessPoolExecutor(max_workers=1,
+            _pool = ProcessPoolExecutor(max_workers=BUILDERS,
                                         mp_context=multiprocessing.get_context("spawn"))
             atexit.register(_pool.shutdown, wait=False, cancel_futures=True)
         return _pool
@@ -214,6 +221,7 @@ async def _session(ws: WebSocket, skeleton_id: str, fmt: str, filter_name: str, 
     from armature.errors import ArmatureError
     from armature.kinect import FORMATS
     from armature.live import LiveInputError, LiveTake, layout_for
+    from armature.live.take import RECENT_FRAMES
 
     settings = ws.app.state.settings
     keys = settings.api_keys
@@ -273,11 +281,20 @@ async def _session(ws: WebSocket, skeleton_id: str, fmt: str, filter_name: str, 
                     except ArmatureError as e:
                         state["error"] = str(e)
                         return
+                    # the frames that arrived while the first rig was built: posed in order
+                    state["catch_up"] = True
                 else:
                     state["building"] = True
                     rebuilds.append(asyncio.create_task(rebuild(inputs)))
-            n = state["newest"]
-            if n > state["posed"]:
+            newest = state["newest"]
+            if state.pop("catch_up", False):
+                todo = list(range(max(state["posed"] + 1, newest + 1 - RECENT_FRAMES),
+                                  newest + 1))
+            else:
+                todo = [newest] if newest > state["posed"] else []
+            for n in todo:
+                if not take.keeps(n):  # newer frames pushed it out while others were sent
+                    continue
                 skipped = list(range(state["posed"] + 1, n))
                 try:
                     msg = take.pose_message(n)
