@@ -83,3 +83,63 @@ def test_arms_hidden_by_a_dress_hang_from_the_shoulders():
     assert np.mean(list(err.values())) < 0.075, err
     assert max(err["LeftShoulder"], err["RightShoulder"]) < 0.15, err
     assert r.joints["LeftShoulder"][1] > J["LeftElbow"][1]
+
+
+def _box_character(knee_gap: bool = False):
+    """A character of separate boxes, like Sketchbook's boxman (height 1.0, +y up, facing
+    +z): torso, head, arms hanging apart beside the torso and legs under it, each a piece
+    of its own (gaps of 2-3 %). ``knee_gap``: the legs joined to the torso instead, each
+    broken at the knee. Returns (mesh, the joints its rig would have)."""
+    import trimesh
+
+    def box(lo, hi):
+        lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+        b = trimesh.creation.box(extents=hi - lo)
+        b.apply_translation(0.5 * (lo + hi))
+        return b
+
+    parts = [box([-0.12, 0.36, -0.07], [0.12, 0.72, 0.07]),
+             box([-0.13, 0.74, -0.13], [0.13, 1.0, 0.13])]
+    for s in (1, -1):
+        parts.append(box([s * 0.15 if s > 0 else -0.24, 0.35, -0.045],
+                         [0.24 if s > 0 else -0.15, 0.68, 0.045]))
+        if knee_gap:
+            parts += [box([s * 0.02 if s > 0 else -0.11, 0.19, -0.045],
+                          [0.11 if s > 0 else -0.02, 0.37, 0.045]),
+                      box([s * 0.02 if s > 0 else -0.11, 0.0, -0.045],
+                          [0.11 if s > 0 else -0.02, 0.17, 0.045])]
+        else:
+            parts.append(box([s * 0.02 if s > 0 else -0.11, 0.0, -0.045],
+                             [0.11 if s > 0 else -0.02, 0.34, 0.045]))
+    J = {}
+    for side, s in (("Left", 1), ("Right", -1)):
+        J[side + "Shoulder"] = np.array([s * 0.195, 0.68, 0.0])
+        J[side + "Elbow"] = np.array([s * 0.195, 0.515, 0.0])
+        J[side + "Hip"] = np.array([s * 0.065, 0.34, 0.0])
+        J[side + "Knee"] = np.array([s * 0.065, 0.17, 0.0])
+    return trimesh.util.concatenate(parts), J
+
+
+def test_a_character_of_separate_boxes_turns_about_the_pieces_tops():
+    """Arms hanging apart beside the torso and legs under it, each a separate piece: the
+    shoulders at the arms' tops on their axes, the hips at the legs' tops (boxman read
+    8.1 % before: shoulders at the torso's edge, hips 11 % high by the proportion clamp;
+    1.6 % now)."""
+    mesh, J = _box_character()
+    V, F = np.asarray(mesh.vertices, float), np.asarray(mesh.faces)
+    r = read_joints(np.vstack([V, sample_surface(V, F, 30000, seed=1)]), UP, FW)
+    assert r.features["legs_apart"] == 1.0
+    for name, want in J.items():
+        # the elbow by the arm's anatomical proportions (0.42 of shoulder to finger tip),
+        # the box rig's at half the box
+        tol = 0.065 if "Elbow" in name else 0.02
+        assert np.linalg.norm(r.joints[name] - want) < tol, (name, r.joints[name], want)
+
+
+def test_legs_broken_at_the_knee_keep_their_hips():
+    """A gap in the legs far below the torso (VRM constraint boxes' knees) is no hip."""
+    mesh, J = _box_character(knee_gap=True)
+    V, F = np.asarray(mesh.vertices, float), np.asarray(mesh.faces)
+    r = read_joints(np.vstack([V, sample_surface(V, F, 30000, seed=1)]), UP, FW)
+    assert r.features["legs_apart"] == 0.0
+    assert r.joints["LeftHip"][1] > 0.3

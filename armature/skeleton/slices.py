@@ -54,6 +54,13 @@ ANKLE_IN_FOOT = 1.0
 #: The foot's top is looked for in rows FOOT_BIN of the height high, below FOOT_SEARCH
 #: of the crotch height; the foot's own depth is the deepest of the lowest FOOT_BINS rows.
 FOOT_BIN, FOOT_SEARCH, FOOT_BINS = 0.01, 0.6, 3
+#: An arm that is a separate piece beside the torso is put on its axis when its front
+#: view is at least twice as long as it is wide.
+DETACHED_ELONGATION = 0.5
+#: Legs that are separate pieces: an empty band at least 1 % of the height high across
+#: the legs within 6 % of the height below the torso's bottom (the box characters' gap is
+#: 1.8 %).
+LEGS_GAP, LEGS_GAP_SEARCH = 0.01, 0.06
 #: Hip-joint height over shoulder height on the development characters: 0.38-0.72, and
 #: 0.55-0.72 on all but four (three chibis, one boxman); the clamp holds for heads under
 #: HIP_CLAMP_HEAD of the height (adult proportions: neck-to-top 0.18-0.38).
@@ -207,6 +214,37 @@ def _foot_top(lh: np.ndarray, lz: np.ndarray, crotch_h: float, height: float) ->
     return w
 
 
+def _inner_half_width(rows: np.ndarray, col: int, px: float) -> float:
+    """How far from column ``col`` the runs nearest to it on either side reach, over the
+    image rows ``rows``: the legs' outer half-width, not an arm or hand hanging beside."""
+    out = 0
+    for row in rows:
+        for step in (1, -1):
+            c = col
+            while 0 <= c < len(row) and not row[c]:
+                c += step
+            while 0 <= c + step < len(row) and row[c + step]:
+                c += step
+            if 0 <= c < len(row) and row[c]:
+                out = max(out, abs(c - col))
+    return (out + 0.5) * px
+
+
+def _legs_top(xs, hs, legs_hw, crotch_h, height) -> float | None:
+    """The legs' top when they are pieces separate from the torso (box and toy
+    characters): the lower edge of an empty band, LEGS_GAP of the height at least, across
+    the legs' columns (``|xs| < legs_hw``) within LEGS_GAP_SEARCH below the crotch (the
+    torso's bottom); None when the legs join the torso."""
+    m = (np.abs(xs) < legs_hw) & (hs > crotch_h - LEGS_GAP_SEARCH * height) & \
+        (hs < crotch_h + 0.01 * height)
+    h = np.sort(hs[m])
+    if len(h) < 2:
+        return None
+    gaps = np.diff(h)
+    k = int(np.argmax(gaps))
+    return float(h[k]) if gaps[k] >= LEGS_GAP * height else None
+
+
 def _section_centre(lx, lh, lz, at_h, band):
     """(median x, middle of the depth range) of a limb's points within ``band`` of the
     height ``at_h`` (three bands if that holds too few)."""
@@ -285,7 +323,7 @@ def read_joints(points: np.ndarray, up: np.ndarray, forward: np.ndarray) -> Slic
                             "front view")
     below = half[max(start, armpit_r - int(0.1 * ROWS)): armpit_r - 1]
     torso_hw = float(np.median(below)) if len(below) else float(torso_w)
-    gap_seen, hem = crotch_r is not None, False
+    gap_seen, hem, legs_top = crotch_r is not None, False, None
     if crotch_r is not None:
         # a hem, not a crotch: the body above the gap is far wider than the two legs
         # below it (a robe or dress flaring over legs that show under it)
@@ -295,6 +333,9 @@ def read_joints(points: np.ndarray, up: np.ndarray, forward: np.ndarray) -> Slic
         above = np.median(half[crotch_r + 2: crotch_r + 7])
         if above > ROBE_FLARE * legs_hw:
             crotch_r, hem = None, True
+        else:
+            legs_top = _legs_top(xs, hs, _inner_half_width(legs, col_c, px),
+                                 crotch_r * px, height)
     if crotch_r is None:
         crotch_r = int(ROBE_CROTCH * armpit_r)
     crotch_h = crotch_r * px
@@ -311,7 +352,7 @@ def read_joints(points: np.ndarray, up: np.ndarray, forward: np.ndarray) -> Slic
     # --- arms ---------------------------------------------------------------------------
     feats = {"crotch": crotch_h / height, "armpit": armpit_h / height,
              "torso_halfwidth": torso_hw / height, "gap_between_legs": float(gap_seen),
-             "hem": float(hem)}
+             "hem": float(hem), "legs_apart": float(legs_top is not None)}
     shoulder_h = []
     for side, sgn in (("Left", 1.0), ("Right", -1.0)):
         region = _arm_region(img, px, x0, sgn, torso_hw, crotch_r, armpit_r)
@@ -340,7 +381,19 @@ def read_joints(points: np.ndarray, up: np.ndarray, forward: np.ndarray) -> Slic
         _, sv, vt = np.linalg.svd(A[:, :2] - c2, full_matrices=False)
         u = vt[0]
         u = u if np.dot(u, tip[:2] - c2) > 0 else -u
-        if np.linalg.norm(tip[:2] - sh[:2]) < ARM_MIN * height:
+        # an arm that never joins the torso's silhouette (a separate piece hanging beside
+        # it: box and toy characters) turns about its own top, on its axis
+        rows = np.unique(rr)
+        joined = False
+        for r in rows:
+            run = _run_at(img[r], col_c)
+            if run is not None:
+                edge = x0 + ((run[1] + 1) if sgn > 0 else run[0]) * px
+                joined = joined or sgn * edge > 1.05 * torso_hw + px
+        detached = not joined and sv[1] < DETACHED_ELONGATION * sv[0]
+        if detached:
+            sh[:2] = c2 + float(np.min((A[:, :2] - c2) @ u)) * u
+        elif np.linalg.norm(tip[:2] - sh[:2]) < ARM_MIN * height:
             # too short for an arm: its top is hidden (a dress, a cape, wide sleeves
             # cover it down to where it leaves them) — the shoulder is on the visible
             # arm's axis, the shortest arm length measured from the hand tip
@@ -396,7 +449,10 @@ def read_joints(points: np.ndarray, up: np.ndarray, forward: np.ndarray) -> Slic
     # legs are read as they are
     head_frac = 1.0 - neck_h / height
     lo, hi = HIP_OF_SHOULDER
-    if head_frac < HIP_CLAMP_HEAD:
+    if legs_top is not None:
+        # separate legs turn about their tops
+        hip_h = legs_top
+    elif head_frac < HIP_CLAMP_HEAD:
         # below the range the reading is no reading (the gap closed low): the median
         hip_h = HIP_MEDIAN * sh_h if hip_h < lo * sh_h else min(hip_h, hi * sh_h)
     feats["head"] = head_frac
