@@ -273,3 +273,24 @@ def test_transformed_copies_of_a_dev_character(shared_data, tmp_path, how):
         want = trimesh.transform_points([base.joints[swap(j) if how == "mirrored" else j]], T)[0]
         assert np.linalg.norm(res.joints[j] - want) / h < 0.02, (how, j)
     assert not res.report["warnings"], res.report["warnings"]
+
+
+def test_agreeing_readings_are_averaged(mannequin):
+    """The curve skeleton's and the surface's readings of the mannequin agree: its limb
+    joints are their weighted average (README), the surface's joints are in the report,
+    and the result stays close to the mannequin's joints."""
+    from armature.skeleton.api import BLEND
+
+    m = mannequin
+    res = skeleton_from_curve(m, bone_curve(m.joints, m.vertices, m.height))
+    sr = res.report["surface_reading"]
+    assert res.report["method"] == "curve skeleton and surface slices"
+    assert sr["blend"] == BLEND and sr["disagreement_pct"] < 10
+    err = [np.linalg.norm(res.joints[j] - m.joints[j]) / m.height for j in sr["limb_joints"]]
+    assert np.mean(err) < 0.02
+    # every limb joint lies BLEND of the way from the curve reading to the surface's:
+    # the remaining part is the curve reading, which lies inside the body
+    for j, q in sr["limb_joints"].items():
+        w = BLEND[j.removeprefix("Left").removeprefix("Right")]
+        curve = (res.joints[j] - w * np.asarray(q)) / (1 - w)
+        assert np.linalg.norm(curve - m.joints[j]) / m.height < 0.05, j

@@ -41,6 +41,18 @@ LOW_CONFIDENCE = 0.5
 #: elephant (trunk and ears, not a human body plan for the surface reading) 20 %.
 DISAGREE = 0.25
 LEGS_MISMATCH = 0.25  # a stride in a relaxed stance stays well under this
+#: Two readings that agree (limb joints within BLEND_MAX of the height on average) are
+#: averaged, joint group by joint group, with these weights of the surface reading: their
+#: errors are largely independent (development set, the 13 characters the curve skeleton
+#: reads, mean error: shoulders 3.18 % curve, 3.12 % surface, 2.63 % half and half;
+#: at a quarter: elbows 2.84 / 2.91 / 2.73, wrists 2.52 / 2.91 / 2.39, thigh joints
+#: 3.05 / 4.58 / 2.89, knees 2.49 / 3.19 / 2.27, ankles 2.43 / 3.10 / 2.37). The
+#: characters' limb means: 2.87 -> 2.75 %, the worst 6.22 -> 4.72 %; the best get worse
+#: by up to 0.45 % (quaternius_adventurer 1.61 -> 2.06).
+BLEND_MAX = 0.1
+BLENDED = "curve skeleton and surface slices"
+BLEND = {"Shoulder": 0.5, "Elbow": 0.25, "Wrist": 0.25, "Hip": 0.25, "Knee": 0.25,
+         "Ankle": 0.25}
 #: Limits of :func:`standing_human_problem` (fractions of the height; the measured
 #: ranges are in its docstring).
 FEET_OFF_FLOOR = 0.2
@@ -236,6 +248,11 @@ def skeleton_from_curve(mesh, curve, *, up="auto", forward="auto", naming="biovi
                 warnings.append(f"the curve skeleton's reading is {100 * disagreement:.0f} % "
                                 "of the height away from the surface's: the surface's was "
                                 "used; check the joints or pass --markers")
+            elif disagreement <= BLEND_MAX:
+                method = BLENDED
+                for j in LIMB_JOINTS:
+                    w = BLEND[j.removeprefix("Left").removeprefix("Right")]
+                    joints[j] = (1 - w) * joints[j] + w * np.asarray(reading.joints[j], float)
     elif reading is not None:
         method = "surface slices"
         warnings.append(f"the curve skeleton was not read as a human ({curve_error}); the "
@@ -298,6 +315,9 @@ def skeleton_from_curve(mesh, curve, *, up="auto", forward="auto", naming="biovi
         } if body is not None else {"refused": str(curve_error)}),
         "surface_reading": ({"disagreement_pct": None if disagreement is None
                              else round(100 * disagreement, 2),
+                             "blend": BLEND if method == BLENDED else None,
+                             "limb_joints": {j: [float(x) for x in reading.joints[j]]
+                                             for j in LIMB_JOINTS},
                              **{k: round(float(v), 4) for k, v in reading.features.items()}}
                             if reading is not None else {"refused": str(slice_error)}),
         "curve_skeleton": {"nodes": int(len(nodes)), "edges": int(len(edges)),
