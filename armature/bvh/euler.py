@@ -134,34 +134,84 @@ def _wrap(d: np.ndarray) -> np.ndarray:
     return (d + 180.0) % 360.0 - 180.0
 
 
-def quat_to_euler_continuous(q: np.ndarray, order: str) -> np.ndarray:
+def quat_to_euler_continuous(q: np.ndarray, order: str, state: dict | None = None) -> np.ndarray:
     """(F, ..., 4) quaternions over frames (axis 0) → (F, ..., k) degrees without jumps.
 
     Frame 0 gets scipy's principal decomposition; each later frame the decomposition
     nearest the previous frame (angles may leave [-180°, 180°] to stay continuous).
+
+    state: for a long motion converted a block of frames at a time, a dict (empty for the
+    first block) that carries what the next block continues from: the last frame's two
+    decompositions, which one was used, its wrapped angles and the sum of the 360°
+    corrections so far. The blocks then give exactly the angles of the whole motion
+    (the same operations in the same order: ``np.unwrap`` is a cumulative sum).
     """
     order = normalize_order(order)
     q = np.asarray(q, dtype=np.float64)
     k = len(order)
     if q.shape[0] == 0:
         return np.zeros(q.shape[:-1] + (k,))
+    prev = state if state else None
     if k < 3:
-        return np.unwrap(quat_to_euler(q, order), axis=0, period=360.0)
+        e = quat_to_euler(q, order)
+        out = _unwrap(e, prev, state)
+        if state is not None:
+            state["wrapped"] = e[-1].copy()
+        return out
     e0 = quat_to_euler(q, order)
     e1 = e0 + np.array([180.0, 0.0, 180.0])
     e1[..., 1] = 180.0 - e0[..., 1]
     # Distances are symmetric under swapping both frames' choices, so "switch to the other
     # decomposition at frame f" does not depend on the earlier choices: a cumulative XOR.
-    d_same = np.sum(_wrap(e0[1:] - e0[:-1]) ** 2, axis=-1)
-    d_cross = np.sum(_wrap(e1[1:] - e0[:-1]) ** 2, axis=-1)
-    flip = np.concatenate([np.zeros((1,) + d_same.shape[1:], dtype=np.int64),
-                           np.cumsum(d_cross < d_same, axis=0)]) % 2
+    p0 = e0 if prev is None else np.concatenate([prev["principal"][None], e0])
+    p1 = e1 if prev is None else np.concatenate([prev["alternative"][None], e1])
+    d_same = np.sum(_wrap(p0[1:] - p0[:-1]) ** 2, axis=-1)
+    d_cross = np.sum(_wrap(p1[1:] - p0[:-1]) ** 2, axis=-1)
+    if prev is None:
+        flip = np.concatenate([np.zeros((1,) + d_same.shape[1:], dtype=np.int64),
+                               np.cumsum(d_cross < d_same, axis=0)]) % 2
+    else:
+        flip = (prev["flip"] + np.cumsum(d_cross < d_same, axis=0)) % 2
     e = np.where(flip[..., None] == 1, e1, e0)
     e[..., 0] = _wrap(e[..., 0])
     e[..., 1] = _wrap(e[..., 1])
     e[..., 2] = _wrap(e[..., 2])
-    _fix_gimbal(e, q, order)
-    return np.unwrap(e, axis=0, period=360.0)
+    if prev is None:
+        _fix_gimbal(e, q, order)
+    else:  # the previous block's last frame (fixed) goes first: frame 1 may copy from it
+        ext = np.concatenate([prev["wrapped"][None], e])
+        _fix_gimbal(ext, np.concatenate([q[:1], q]), order)
+        e = ext[1:]
+    out = _unwrap(e, prev, state)
+    if state is not None:
+        state.update(principal=e0[-1].copy(), alternative=e1[-1].copy(), flip=flip[-1].copy(),
+                     wrapped=e[-1].copy())
+    return out
+
+
+def _unwrap(e: np.ndarray, prev: dict | None, state: dict | None = None) -> np.ndarray:
+    """``np.unwrap(e, axis=0, period=360)``, continuing the previous block's (``prev``:
+    its last wrapped angles and summed corrections) when given; the corrections summed up
+    to the last frame go to ``state["correction"]``. The same arithmetic as numpy's
+    (whose source this follows): the corrections' running sum is added to the angles."""
+    p = e if prev is None else np.concatenate([prev["wrapped"][None], e])
+    dd = np.diff(p, axis=0)
+    ddmod = np.mod(dd + 180.0, 360.0) - 180.0
+    np.copyto(ddmod, 180.0, where=(ddmod == -180.0) & (dd > 0))
+    corr = ddmod - dd
+    np.copyto(corr, 0, where=np.abs(dd) < 180.0)
+    if prev is None:
+        out = e.copy()
+        cum = np.cumsum(corr, axis=0)
+        out[1:] = e[1:] + cum
+        last = cum[-1] if len(cum) else np.zeros(e.shape[1:])
+    else:
+        cum = np.cumsum(np.concatenate([prev["correction"][None], corr]), axis=0)[1:]
+        out = e + cum
+        last = cum[-1]
+    if state is not None:
+        state["correction"] = last.copy()
+    return out
 
 
 def _fix_gimbal(e: np.ndarray, q: np.ndarray, order: str) -> None:
@@ -224,19 +274,25 @@ def joint_quats_cm(angles: np.ndarray, orders) -> np.ndarray:
     return out
 
 
-def motion_euler(motion: Motion) -> np.ndarray:
+def motion_euler(motion: Motion, state: dict | None = None) -> np.ndarray:
     """(F, J, 3) degrees: each joint's rotation in its own channel order (see
     ``Skeleton.rotation_order``), continuous over frames; zeros where a joint has no
     rotation channel (or beyond its 1 or 2 axes). Reuses the angles read from the file
     (``motion.source_euler``) for every joint where they still reproduce the rotations
-    (to 1e-12 in every quaternion component)."""
+    (to 1e-12 in every quaternion component).
+
+    state: for a long motion given a block of frames at a time (an empty dict for the
+    first block, then the same dict), continues each joint's angles from the previous
+    block (:func:`quat_to_euler_continuous`); the angles read from a file are not used.
+    """
     skel = motion.skeleton
     F, J = motion.num_frames, skel.num_joints
     out = np.zeros((F, J, 3))
     orders = [skel.rotation_order(j) for j in range(J)]
     valid = np.zeros(J, dtype=bool)
     cache = motion.source_euler
-    if cache is not None and cache.num_frames == F and len(cache.orders) == J and F:
+    if state is None and cache is not None and cache.num_frames == F and len(cache.orders) == J \
+            and F:
         cand = np.array([j for j in range(J) if orders[j] and cache.orders[j] == orders[j]], dtype=np.int64)
         if len(cand):
             angles = cache.angles
@@ -266,10 +322,13 @@ def motion_euler(motion: Motion) -> np.ndarray:
     # for 30 joints at once), with the same values.
     step = max(1, _JOINT_FRAMES_PER_PASS // max(F, 1))
     for order, group in groups.items():
+        if state is not None:  # one pass per order, so the state is the same group's
+            step = len(group)
         for s in range(0, len(group), step):
             joints = group[s : s + step]
             q = motion.rotations[:, joints]
-            e = quat_to_euler_continuous(q, order)
+            e = quat_to_euler_continuous(q, order, None if state is None else
+                                         state.setdefault((order, tuple(joints)), {}))
             if len(order) < 3:  # fewer channels than a general rotation needs: check they suffice
                 back = euler_to_quat(e, order)
                 err = np.minimum(np.abs(back - q).max(axis=-1), np.abs(back + q).max(axis=-1))

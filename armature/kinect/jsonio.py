@@ -167,9 +167,20 @@ def read_azure_arrays(path: Path, data, strict: bool = True):
     J = len(names)
     if J == 0:
         raise InputFormatError(f"{path}: no joint_names")
+    rows = frames_to_rows(doc.frames, J)
+    if rows is None:
+        return None
+    edges = [tuple(e) for e in doc.bone_list or [] if len(e) == 2]
+    return (names, edges) + rows
+
+
+def frames_to_rows(frames: list, J: int, first: int = 0):
+    """(positions (R, J, 3) as in the file, confidence (R, J) (inf when absent), times
+    (R,) s, body ids (R,), frame index (R,)) of decoded :class:`_AzureFrame` s, the first
+    being frame ``first`` of the take; None when a value needs the exact, slower path."""
     raws, craws, times, bodies, fidx = [], [], [], [], []
     empty = []
-    for f, frame in enumerate(doc.frames):
+    for f, frame in enumerate(frames, first):
         t = f / 30.0 if frame.timestamp_usec is None else frame.timestamp_usec * 1e-6
         if not frame.bodies:
             empty.append(len(times))
@@ -209,6 +220,5 @@ def read_azure_arrays(path: Path, data, strict: bool = True):
     ids = np.array(bodies, dtype=object)
     if any(not (-1 <= int(i) < 2**63) for i in ids.tolist()):
         return None
-    edges = [tuple(e) for e in doc.bone_list or [] if len(e) == 2]
-    return (names, edges, pos, conf, np.array(times, dtype=float), ids.astype(np.int64),
+    return (pos, conf, np.array(times, dtype=float), ids.astype(np.int64),
             np.array(fidx, dtype=np.int64))

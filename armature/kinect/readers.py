@@ -413,17 +413,32 @@ def read_azure_json(path: Path, doc, strict: bool = True) -> Recording:
                                               "body_id")
         edges = [tuple(map(str, e)) for e in doc.get("bone_list") or []
                  if isinstance(e, list | tuple) and len(e) == 2]
+    pos, conf = azure_rows(path, pos, c, ts, fidx)
+    parents = azure_parents(names, edges)
+    t0 = ts[0] if len(ts) else 0.0
+    return Recording(pos, conf, ts - t0, _renamed(names), parents, bodies, fidx,
+                     "azure-json", str(path), 30.0, names)
+
+
+def azure_parents(names: list[str], edges) -> np.ndarray:
+    """Parent index of each Azure joint from ``bone_list`` pairs, rooted at PELVIS."""
+    root = "PELVIS" if "PELVIS" in names else names[0]
+    return parents_from_edges(names, [tuple(map(str, e)) for e in edges], root)
+
+
+def azure_rows(path: Path, pos: np.ndarray, c: np.ndarray, ts: np.ndarray, fidx: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """Rows of an Azure take as in the file (mm, +Y down; SDK confidence levels, inf when
+    absent) -> (positions (R, J, 3) metres Y up, confidence (R, J) levels), after the
+    checks that name the frame of an implausible value. Row by row: a take read in
+    chunks gives the same rows (:mod:`.stream`)."""
     _check_finite(path, pos, fidx, "joint position")
     _check_finite(path, np.where(np.isinf(c), 0.0, c), fidx, "joint confidence")
     _check_finite(path, ts, fidx, "timestamp")
     conf = np.where(c >= 2, TRACKED, np.where(c >= 1, INFERRED, MISSING)).astype(np.uint8)
     pos = pos * 1e-3 @ _up_rotation("-y").T
     _zero_rows_missing(pos, conf)
-    root = "PELVIS" if "PELVIS" in names else names[0]
-    parents = parents_from_edges(names, [tuple(map(str, e)) for e in edges], root)
-    t0 = ts[0] if len(ts) else 0.0
-    return Recording(pos, conf, ts - t0, _renamed(names), parents, bodies, fidx,
-                     "azure-json", str(path), 30.0, names)
+    return pos, conf
 
 
 def _check_finite(path: Path, values: np.ndarray, frame_of_row: np.ndarray, what: str,

@@ -157,3 +157,64 @@ def _one_euro_block(x: np.ndarray, fps: float, params: OneEuroParams) -> np.ndar
     tau = params.time_constant / (1.0 + speed / params.speed)
     a, b0, b1 = (c[..., None] for c in _lowpass_coefficients(tau, fps))  # (F, J, 1)
     return _lowpass(x, a, b0, b1)
+
+
+class OneEuroStream:
+    """:func:`one_euro` a block of frames at a time, carrying the filter's state (the
+    last raw sample, its smoothed velocity and the last output) from block to block.
+
+    The recurrences are those of the whole-take filter, so the values agree with it to
+    rounding (the parallel scan adds in another order: a few units in the last place).
+    """
+
+    def __init__(self, fps: float, params: OneEuroParams = OneEuroParams()):
+        self.fps, self.params = float(fps), params
+        self.ad = float(np.exp(-1.0 / (params.velocity_time * fps)))
+        self._last: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+
+    #: frames per scan: the prefix scans do log2(frames) passes over their arrays, and
+    #: 512 frames of 32 joints stay in the CPU's caches
+    frames_per_scan = 512
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        """The filtered (B, J, 3) block that follows the previous one."""
+        x = np.asarray(x, dtype=float)
+        if len(x) > self.frames_per_scan:
+            return np.concatenate([self(x[s:s + self.frames_per_scan])
+                                   for s in range(0, len(x), self.frames_per_scan)])
+        if len(x) == 0:
+            return x.copy()
+        step = max(1, _JOINT_FRAMES_PER_PASS // len(x))
+        out = np.empty_like(x)
+        last = self._last
+        new = [np.empty_like(x[0]) for _ in range(3)]
+        for s in range(0, x.shape[1], step):
+            js = slice(s, s + step)
+            prev = None if last is None else tuple(v[js] for v in last)
+            out[:, js], (new[0][js], new[1][js], new[2][js]) = self._block(x[:, js], prev)
+        self._last = tuple(new)
+        return out
+
+    def _block(self, x: np.ndarray, prev: tuple | None):
+        """:func:`_one_euro_block` of ``x`` (B, j, 3) continuing from ``prev`` (the last
+        raw sample, smoothed velocity and output), and the state after it."""
+        fps, params, ad = self.fps, self.params, self.ad
+        vel = np.zeros_like(x)
+        vel[1:] = np.diff(x, axis=0) * fps
+        b = (1.0 - ad) * vel
+        if prev is not None:
+            x_prev, v_prev, y_prev = prev
+            vel[0] = (x[0] - x_prev) * fps
+            b[0] = ad * v_prev + (1.0 - ad) * vel[0]
+        vel_hat = affine_scan(np.full(len(x), ad)[:, None, None], b)
+        speed = np.sqrt(np.einsum("...i,...i->...", vel_hat, vel_hat))
+        tau = params.time_constant / (1.0 + speed / params.speed)
+        a, b0, b1 = (c[..., None] for c in _lowpass_coefficients(tau, fps))
+        bb = b0 * x
+        bb[1:] += b1[1:] * x[:-1]
+        if prev is None:
+            bb[0] = x[0]
+        else:  # the whole take's y_f = a_f y_{f-1} + (b0_f x_f + b1_f x_{f-1}), at f = 0
+            bb[0] = a[0] * y_prev + (bb[0] + b1[0] * x_prev)
+        y = affine_scan(a, bb)
+        return y, (x[-1].copy(), vel_hat[-1].copy(), y[-1].copy())

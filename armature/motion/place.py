@@ -56,14 +56,30 @@ def place_on_floor(root_rot: np.ndarray, root_pos: np.ndarray, track: np.ndarray
     (root_rot, root_pos) and a report ``{"origin": "floor", "turn_deg", "offset_m"}``:
     new = Ry(turn) · old + offset, so the sensor's placement can be restored.
     """
-    yaw = facing_yaw(root_rot[0])
-    half = -0.5 * yaw  # a turn by -yaw brings the facing onto +Z
-    qy = np.array([0.0, np.sin(half), 0.0, np.cos(half)])
-    c, s = np.cos(-yaw), np.sin(-yaw)
-    Ry = np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
-    turned = root_pos @ Ry.T
-    offset = np.array([-turned[0, 0], -floor_height(track, fps), -turned[0, 2]])
-    new_rot = quat_multiply(np.broadcast_to(qy, root_rot.shape), root_rot)
-    report = {"origin": "floor", "turn_deg": float(np.degrees(-yaw)),
-              "offset_m": [float(v) for v in offset]}
-    return new_rot, turned + offset, report
+    place = FloorPlacement(root_rot, root_pos, track, fps)
+    new_rot, new_pos = place.apply(root_rot, root_pos)
+    return new_rot, new_pos, place.report
+
+
+class FloorPlacement:
+    """The rigid transform of :func:`place_on_floor`, from the start of a take (its first
+    frames suffice: frame 0 and :data:`FLOOR_WINDOW_S` seconds), applied by :meth:`apply`
+    to the whole take or to one block of its frames after another (frame by frame: the
+    same values)."""
+
+    def __init__(self, root_rot: np.ndarray, root_pos: np.ndarray, track: np.ndarray,
+                 fps: float):
+        yaw = facing_yaw(root_rot[0])
+        half = -0.5 * yaw  # a turn by -yaw brings the facing onto +Z
+        self.qy = np.array([0.0, np.sin(half), 0.0, np.cos(half)])
+        c, s = np.cos(-yaw), np.sin(-yaw)
+        self.Ry = np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+        turned = root_pos @ self.Ry.T
+        self.offset = np.array([-turned[0, 0], -floor_height(track, fps), -turned[0, 2]])
+        self.report = {"origin": "floor", "turn_deg": float(np.degrees(-yaw)),
+                       "offset_m": [float(v) for v in self.offset]}
+
+    def apply(self, root_rot: np.ndarray, root_pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(root rotations, root positions) of frames of the take, placed."""
+        new_rot = quat_multiply(np.broadcast_to(self.qy, root_rot.shape), root_rot)
+        return new_rot, root_pos @ self.Ry.T + self.offset

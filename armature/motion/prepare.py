@@ -43,15 +43,30 @@ def list_bodies(rec: Recording) -> list[dict]:
     mean_offset_m: mean |x| (metres) of its known joints, the distance across the sensor's
     centre line (x is lateral in every Kinect camera space, and Y-up turns keep it).
     """
-    counts = rec.body_frame_counts()
+    return bodies_from_rows(rec.body_ids, *body_row_stats(rec.positions, rec.confidence))
+
+
+def body_row_stats(positions: np.ndarray, confidence: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per row (frame, body) of a recording, what :func:`list_bodies` needs: (any joint
+    tracked (R,), sum of |x| over the known joints (R,), number of known joints (R,)).
+    Row by row, so the rows of a take read in chunks give the same values."""
+    known = confidence != MISSING
+    absx = np.where(known, np.abs(np.nan_to_num(positions[..., 0])), 0.0).sum(axis=1)
+    return np.any(confidence == TRACKED, axis=1), absx, known.sum(axis=1)
+
+
+def bodies_from_rows(body_ids: np.ndarray, tracked: np.ndarray, absx: np.ndarray,
+                     nknown: np.ndarray) -> list[dict]:
+    """:func:`list_bodies` from the rows' body ids and :func:`body_row_stats`."""
+    seen = tracked & (body_ids >= 0)  # as Recording.body_frame_counts
+    ids, n_seen = np.unique(body_ids[seen], return_counts=True)
+    counts = {int(i): int(c) for i, c in zip(ids, n_seen, strict=True)}
     if not counts:
         return []
-    known = rec.confidence != MISSING
-    absx = np.where(known, np.abs(np.nan_to_num(rec.positions[..., 0])), 0.0).sum(axis=1)
-    nknown = known.sum(axis=1)
     out = []
     for bid, frames in counts.items():  # a handful of bodies: one pass over the rows each
-        rows = rec.body_ids == bid
+        rows = body_ids == bid
         n = int(nknown[rows].sum())
         offset = float(absx[rows].sum() / n) if n else float("inf")
         out.append({"id": bid, "tracked_frames": frames, "mean_offset_m": round(offset, 4)})
@@ -62,7 +77,11 @@ def list_bodies(rec: Recording) -> list[dict]:
 def choose_body(rec: Recording, body: int | None, source: str) -> tuple[int, list[dict]]:
     """(body id, :func:`list_bodies`): the performer by :data:`BODY_RULE`, or ``body``;
     ArmatureError when there is none, or no body with that id."""
-    bodies = list_bodies(rec)
+    return pick_body(list_bodies(rec), body, source)
+
+
+def pick_body(bodies: list[dict], body: int | None, source: str) -> tuple[int, list[dict]]:
+    """:func:`choose_body` from the :func:`list_bodies` list."""
     if not bodies:
         raise ArmatureError(f"no tracked body in {source}")
     if body is None:
@@ -158,10 +177,22 @@ def to_grid(pos: np.ndarray, weight: np.ndarray, t: np.ndarray, fps: float
     kept exactly (the frames between them, dropped by the sensor, are interpolated);
     otherwise positions are interpolated linearly at ``t0 + k / fps``.
     """
+    plan = grid_plan(t, fps)
+    if plan is None:
+        return pos, weight, False
+    i, w = plan
+    out, wout = apply_grid(pos, weight, i, w)
+    return out, wout, True
+
+
+def grid_plan(t: np.ndarray, fps: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """How :func:`to_grid` makes each grid frame: (i, w), frame k being sample ``i[k] - 1``
+    weighted ``1 - w[k]`` plus sample ``i[k]`` weighted ``w[k]``; None when the samples
+    are the grid already (every slot filled)."""
     slots = grid_slots(t, fps)
     if slots is not None:
         if slots[-1] + 1 == len(t):
-            return pos, weight, False
+            return None
         grid_t = slots.astype(float)
         sample_t = np.arange(slots[-1] + 1, dtype=float)
         src_t = grid_t
@@ -172,12 +203,20 @@ def to_grid(pos: np.ndarray, weight: np.ndarray, t: np.ndarray, fps: float
     i = np.clip(np.searchsorted(src_t, sample_t, side="right"), 1, len(src_t) - 1)
     t0, t1 = src_t[i - 1], src_t[i]
     w = np.clip((sample_t - t0) / np.where(t1 > t0, t1 - t0, 1.0), 0.0, 1.0)
+    return i, w
+
+
+def apply_grid(pos: np.ndarray, weight: np.ndarray, i: np.ndarray, w: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """Grid frames (positions, weights) from samples ``pos`` / ``weight`` by the
+    :func:`grid_plan` ``(i, w)`` (``i`` indexing ``pos``). Frame by frame, so a block of
+    frames gives the values of the whole take."""
     out = pos[i - 1] * (1.0 - w)[:, None, None] + pos[i] * w[:, None, None]
     wout = np.minimum(weight[i - 1], weight[i])
     exact = np.isclose(w, 0.0) | np.isclose(w, 1.0)
     wout = np.where(exact[:, None], np.where(np.isclose(w, 0.0)[:, None], weight[i - 1],
                                              weight[i]), np.minimum(wout, 0.5))
-    return out, wout, True
+    return out, wout
 
 
 def sample_weights(conf: np.ndarray, filled: np.ndarray) -> np.ndarray:

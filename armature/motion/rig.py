@@ -108,6 +108,9 @@ class Rig:
     dropped: list[str] = field(default_factory=list)
     branch_joints: set[int] = field(default_factory=set)
     girdles: set[int] = field(default_factory=set)
+    #: per rig joint, the recording joints whose mean is its position: one, or the
+    #: left/right pair of a girdle (:func:`rig_track`)
+    columns: list[tuple[int, ...]] = field(default_factory=list)
 
     def children(self, j: int) -> list[int]:
         return [int(c) for c in np.flatnonzero(self.parents == j)]
@@ -282,8 +285,26 @@ def build_rig(names_src: list[str], parents_src: np.ndarray, samples: np.ndarray
         if not np.any(parents == j) and j > 0:
             end_sites[j] = dirs[j] * max(0.5 * L[j], 0.03)
     rig = Rig(names, np.array(order), parents, offsets, L, end_sites,
-              [names_src[j] for j in range(len(names_src)) if not keep[j]])
+              [names_src[j] for j in range(len(names_src)) if not keep[j]],
+              columns=[(j,) for j in order])
     return insert_branch_joints(rig, tr, wt)
+
+
+def rig_track(rig: Rig, track: np.ndarray, weight: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(positions (F, J, 3), weights (F, J)) in rig order from the recording's track and
+    weights (F, Jsrc, ·): the values :func:`build_rig` returns, for any block of frames."""
+    if all(len(c) == 1 for c in rig.columns):
+        idx = [c[0] for c in rig.columns]
+        return track[:, idx], weight[:, idx]
+    tr = np.empty((len(track), len(rig.columns), 3))
+    wt = np.empty((len(track), len(rig.columns)))
+    for j, c in enumerate(rig.columns):
+        if len(c) == 1:
+            tr[:, j], wt[:, j] = track[:, c[0]], weight[:, c[0]]
+        else:  # as insert_branch_joints computes a girdle's
+            tr[:, j] = 0.5 * (track[:, c[0]] + track[:, c[1]])
+            wt[:, j] = np.minimum(weight[:, c[0]], weight[:, c[1]])
+    return tr, wt
 
 
 def branch_joint_name(names: list[str], child: str) -> str:
@@ -369,6 +390,7 @@ def insert_branch_joints(rig: Rig, track: np.ndarray, weight: np.ndarray,
     offsets = list(rig.offsets)
     lengths = list(rig.lengths)
     source = list(rig.source)
+    columns = list(rig.columns)
     cols = [track[:, j] for j in range(J)]
     wcols = [weight[:, j] for j in range(J)]
     kind: dict[int, str] = {}
@@ -381,6 +403,7 @@ def insert_branch_joints(rig: Rig, track: np.ndarray, weight: np.ndarray,
         offsets.append(np.zeros(3))
         lengths.append(0.0)
         source.append(rig.source[p])
+        columns.append(rig.columns[p])
         cols.append(track[:, p])
         wcols.append(weight[:, p])
         kind[n] = "collar"
@@ -404,6 +427,7 @@ def insert_branch_joints(rig: Rig, track: np.ndarray, weight: np.ndarray,
         offsets[lft], offsets[rgt] = lateral * half, -lateral * half
         lengths[lft] = lengths[rgt] = half
         source.append(rig.source[p])
+        columns.append(rig.columns[lft] + rig.columns[rgt])
         cols.append(mid)
         wcols.append(wmid)
         kind[n] = "girdle"
@@ -413,6 +437,7 @@ def insert_branch_joints(rig: Rig, track: np.ndarray, weight: np.ndarray,
               np.array([offsets[j] for j in order]), np.array([lengths[j] for j in order]),
               {pos[j]: v for j, v in rig.end_sites.items()}, rig.dropped,
               {pos[j] for j, k in kind.items() if k == "collar"},
-              {pos[j] for j, k in kind.items() if k == "girdle"})
+              {pos[j] for j, k in kind.items() if k == "girdle"},
+              [columns[j] for j in order])
     return out, np.stack([cols[j] for j in order], axis=1), np.stack([wcols[j] for j in order],
                                                                       axis=1)

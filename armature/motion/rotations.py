@@ -483,13 +483,19 @@ def limit_rotation_rate(q: np.ndarray, step: float) -> tuple[np.ndarray, int]:
     the transition is centred on the jump instead of lagging behind it. Frames where the
     input turns slower are returned unchanged. Python loops only over those stretches.
     """
+    out, changed = limited_rotations(q, step)
+    return out, int(np.count_nonzero(changed))
+
+
+def limited_rotations(q: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`limit_rotation_rate` with the mask (F,) of the frames it changed."""
     F = len(q)
     if F < 2:
-        return q, 0
+        return q, np.zeros(F, dtype=bool)
     c = np.abs(np.einsum("fi,fi->f", q[1:], q[:-1]))
     bad = np.flatnonzero(c < np.cos(0.5 * step)) + 1  # turn = 2 acos |q_f · q_{f-1}|
     if len(bad) == 0:
-        return q, 0
+        return q, np.zeros(F, dtype=bool)
     q = make_continuous(q)
     fwd = _limited_pass(q, step, bad)
     rev = q[::-1].copy()
@@ -497,5 +503,4 @@ def limit_rotation_rate(q: np.ndarray, step: float) -> tuple[np.ndarray, int]:
     s = np.where((np.einsum("fi,fi->f", fwd, bwd) < 0)[:, None], -bwd, bwd)
     out = fwd + s
     out /= np.linalg.norm(out, axis=-1, keepdims=True)
-    changed = int(np.count_nonzero(np.abs(np.einsum("fi,fi->f", out, q)) < 1.0 - 1e-12))
-    return out, changed
+    return out, np.abs(np.einsum("fi,fi->f", out, q)) < 1.0 - 1e-12

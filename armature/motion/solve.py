@@ -18,7 +18,7 @@ from .rig import Rig, flex_direction, primary_child, side_of
 from .rotations import (
     apply_t,
     fit_branch,
-    limit_rotation_rate,
+    limited_rotations,
     mat_mul,
     matrix_to_quat,
     normalize,
@@ -165,16 +165,17 @@ def _single_child(rig: Rig, j: int, c: int, P: np.ndarray, track: np.ndarray, fp
 
 
 def solve_rotations(rig: Rig, track: np.ndarray, weight: np.ndarray, fps: float,
-                    max_turn_rate: float | None = None, limited: dict | None = None
-                    ) -> np.ndarray:
+                    max_turn_rate: float | None = None, limited: dict | None = None,
+                    count: slice = slice(None)) -> np.ndarray:
     """(F, J, 4) local rotations (x, y, z, w) of every rig joint.
 
     track: (F, J, 3) positions in rig order (metres); weight: (F, J) sample trust.
     max_turn_rate: radians per second; when given (the filtered motion), twists are
     also smoothed in time (:func:`steady_angle` ``smooth``) and no joint's local rotation turns
-    faster (:func:`limit_rotation_rate`, applied joint by joint down the tree, so each
+    faster (:func:`~.rotations.limit_rotation_rate`, applied joint by joint down the tree, so each
     child is solved against its parent as written and still follows its own data);
-    ``limited`` (a dict) then receives joint name -> number of frames it changed.
+    ``limited`` (a dict) then receives joint name -> number of frames it changed among
+    the frames ``count`` (all by default).
     """
     F, J = track.shape[:2]
     smooth = max_turn_rate is not None
@@ -226,9 +227,11 @@ def solve_rotations(rig: Rig, track: np.ndarray, weight: np.ndarray, fps: float,
             local[:, j] = q
         n = 0
         if max_turn_rate is not None:
-            local[:, j], n = limit_rotation_rate(local[:, j], max_turn_rate / fps)
-            if n and limited is not None:
-                limited[rig.names[j]] = n
+            local[:, j], changed = limited_rotations(local[:, j], max_turn_rate / fps)
+            n = int(np.count_nonzero(changed))
+            kept = n if count == slice(None) else int(np.count_nonzero(changed[count]))
+            if kept and limited is not None:
+                limited[rig.names[j]] = kept
         if kids and (q is not None or n):
             G = quat_to_matrix(local[:, j])
             if p >= 0:
