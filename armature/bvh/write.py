@@ -25,7 +25,7 @@ from armature.bvh.model import POSITION_CHANNELS, Motion, Skeleton
 from armature.bvh.ops import set_rotation_order
 from armature.fileio import atomic_output
 
-__all__ = ["format_bvh", "write_bvh", "channel_values"]
+__all__ = ["format_bvh", "write_bvh", "write_bvh_blocks", "channel_values"]
 
 # Values formatted per block: bounds the formatter's scratch memory (~20 bytes a value).
 _BLOCK_VALUES = 1 << 17
@@ -79,14 +79,48 @@ def _format_parts(motion: Motion, order, decimals: int) -> tuple[str, np.ndarray
     return header, values
 
 
-def channel_values(motion: Motion) -> np.ndarray:
+def write_bvh_blocks(path: str | os.PathLike, skeleton: Skeleton, frame_time: float,
+                     num_frames: int, blocks, decimals: int = 6) -> None:
+    """Write a BVH motion given as successive blocks of frames, atomically: ``blocks``
+    yields ``(rotations (B, J, 4), translations (B, J, 3))`` for ``num_frames`` frames in
+    all. The same text as :func:`write_bvh` of the whole motion (Euler angles continued
+    from block to block, :func:`~armature.bvh.euler.motion_euler` ``state``), with one
+    block's arrays in memory at a time. Nothing is left at ``path`` if a block fails."""
+    decimals = int(decimals)
+    if not 0 <= decimals <= 15:
+        raise ValueError(f"decimals must be between 0 and 15, got {decimals}")
+    header = "".join([
+        "HIERARCHY\n",
+        _format_hierarchy(skeleton, decimals),
+        f"MOTION\nFrames: {int(num_frames)}\nFrame Time: {_short(frame_time)}\n",
+    ])
+    state: dict = {}
+    n = 0
+    # a formatter block of frames at a time (~1,000): the Euler conversion's temporaries
+    # then stay in the CPU's caches (twice as fast as 4,000 frames at once)
+    rows = max(1, _BLOCK_VALUES // max(1, sum(len(c) for c in skeleton.channels)))
+    with atomic_output(path, "wb") as f:
+        f.write(header.encode("utf-8"))
+        for rotations, translations in blocks:
+            for s in range(0, len(rotations), rows):
+                m = Motion(skeleton, frame_time, rotations[s:s + rows], translations[s:s + rows])
+                values = channel_values(m, state)
+                for text in _row_blocks(values, decimals, compiled=False):
+                    f.write(text)
+                n += len(values)
+        if n != num_frames:
+            raise ValueError(f"{n} frames written, the header says {num_frames}")
+
+
+def channel_values(motion: Motion, euler_state: dict | None = None) -> np.ndarray:
     """(F, C) channel values in the skeleton's channel layout: positions in file units,
-    rotations in degrees (continuous). Raises ValueError when the motion holds what its
+    rotations in degrees (continuous; ``euler_state``: see :func:`write_bvh_blocks`).
+    Raises ValueError when the motion holds what its
     channels cannot express (a rotation on a joint without rotation channels, or a
     translation other than the OFFSET on an axis without a position channel)."""
     skel = motion.skeleton
     F = motion.num_frames
-    angles = motion_euler(motion)
+    angles = motion_euler(motion, euler_state)
     cols: list[np.ndarray] = []
     for j, chans in enumerate(skel.channels):
         _check_expressible(motion, j)
@@ -174,7 +208,7 @@ def _format_hierarchy(skel: Skeleton, decimals: int) -> str:
     return "".join(out)
 
 
-def _row_blocks(values: np.ndarray, decimals: int):
+def _row_blocks(values: np.ndarray, decimals: int, compiled: bool | None = None):
     """The MOTION rows of ``values`` (F, C) as successive ``bytes`` blocks of whole rows:
     ``decimals`` digits after the point, one space between values, ``\n`` after each row,
     never ``-0``; the same characters as ``"%.{d}f" % (np.round(v, d) + 0.0)``."""
@@ -184,7 +218,8 @@ def _row_blocks(values: np.ndarray, decimals: int):
     if C == 0:
         yield b"\n" * F
         return
-    compiled = values.size >= _COMPILED_MIN_VALUES and _compiled.available()
+    if compiled is None:
+        compiled = values.size >= _COMPILED_MIN_VALUES and _compiled.available()
     rows = max(1, (_COMPILED_BLOCK_VALUES if compiled else _BLOCK_VALUES) // C)
     for s in range(0, F, rows):
         block = values[s : s + rows]

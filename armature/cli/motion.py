@@ -79,7 +79,7 @@ def run(args: argparse.Namespace) -> int:
         motion, report = read_fbx_motion(args.recording, take=args.take, fps=args.fps,
                                          units=args.units)
         return _write(motion, report, args, write_bvh, atomic_output)
-    from armature.motion import OneEuroParams, convert_file
+    from armature.motion import OneEuroParams, convert_file_to_bvh
 
     kw = {}
     if args.max_gap is not None:
@@ -89,14 +89,20 @@ def run(args: argparse.Namespace) -> int:
         kw["one_euro_params"] = OneEuroParams(
             time_constant=d.time_constant if args.smoothing is None else args.smoothing,
             speed=d.speed if args.speed is None else args.speed)
-    motion, report = convert_file(args.recording, format=args.format, body=args.body,
-                                  filter=args.filter, fps=args.fps, units=args.units,
-                                  origin=args.origin, symmetric=args.symmetric, **kw)
-    return _write(motion, report, args, write_bvh, atomic_output)
+    # a long Azure JSON take is converted and written a block of frames at a time
+    report = convert_file_to_bvh(args.recording, args.output, format=args.format,
+                                 body=args.body, filter=args.filter, fps=args.fps,
+                                 units=args.units, origin=args.origin,
+                                 symmetric=args.symmetric, **kw)
+    return _finish(report, args, atomic_output)
 
 
 def _write(motion, report, args, write_bvh, atomic_output) -> int:
     write_bvh(motion, args.output)
+    return _finish(report, args, atomic_output)
+
+
+def _finish(report, args, atomic_output) -> int:
     bodies = report.get("bodies") or []
     if len(bodies) > 1:  # the performer choice, where a user sees it
         import sys

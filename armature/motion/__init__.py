@@ -7,7 +7,8 @@ See :mod:`.convert` for the pipeline, :mod:`.rig` for the rest pose, :mod:`.solv
 the rotation solve and :mod:`.filters` for the One Euro filter.
 """
 
-from .convert import convert_file, convert_recording
+from .convert import convert_file, convert_file_to_bvh, convert_recording
 from .filters import OneEuroParams, one_euro
 
-__all__ = ["OneEuroParams", "convert_file", "convert_recording", "one_euro"]
+__all__ = ["OneEuroParams", "convert_file", "convert_file_to_bvh", "convert_recording",
+           "one_euro"]

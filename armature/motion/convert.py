@@ -55,14 +55,7 @@ def convert_recording(recording: Recording, *, body: int | None = None,
     LimitExceededError when the output would exceed ``max_frames`` frames.
     """
     src = source or recording.source or "<recording>"
-    if filter not in ("one-euro", "none"):
-        raise ArmatureError(f"unknown filter {filter!r} (one-euro or none)")
-    if units not in UNITS:
-        raise ArmatureError(f"unknown units {units!r} ({', '.join(UNITS)})")
-    if origin not in ORIGINS:
-        raise ArmatureError(f"unknown origin {origin!r} ({' or '.join(ORIGINS)})")
-    if fps is not None and not (0 < fps <= 1000):
-        raise ArmatureError(f"fps must be in (0, 1000], got {fps}")
+    check_options(filter, units, origin, fps)
     body_id, bodies = choose_body(recording, body, src)
     rec = recording.select_body(body_id)
     frames_read = rec.num_rows
@@ -74,20 +67,10 @@ def convert_recording(recording: Recording, *, body: int | None = None,
         raise ArmatureError(f"no tracked body in {src}")
 
     t = rec.timestamps
-    if not np.isfinite(t).all():
-        bad = int(np.flatnonzero(~np.isfinite(t))[0])
-        raise ArmatureError(f"{src}: frame {bad + cut_start}: timestamp is not a finite number")
-    if max_frames is not None and rec.num_rows > max_frames:
-        raise LimitExceededError(f"{src}: {rec.num_rows:,} frames exceed the limit of {max_frames:,}")
-    if np.any(np.diff(t) <= 0):
-        bad = int(np.flatnonzero(np.diff(t) <= 0)[0]) + 1
-        raise ArmatureError(f"{src}: frame {bad + cut_start}: timestamps do not increase")
+    check_times(src, t, cut_start, max_frames)
     filled_pos, filled = fill_gaps(rec.positions, known, t, max_gap)
     rate = nominal_fps(rec, fps)
-    span = (t[-1] - t[0]) * rate + 1 if len(t) else 0
-    if max_frames is not None and span > max_frames:
-        raise LimitExceededError(f"{src}: {t[-1] - t[0]:.6g} s at {rate:g} fps is {span:,.0f} frames, "
-                                 f"above the limit of {max_frames:,}")
+    check_span(src, t, rate, max_frames)
     weight = sample_weights(rec.confidence, filled)
     track, weight, resampled = to_grid(filled_pos, weight, t, rate)
     params = one_euro_params or OneEuroParams()
@@ -121,21 +104,68 @@ def convert_recording(recording: Recording, *, body: int | None = None,
     translations[:, 0] = root_pos * scale
     motion = Motion(skel, 1.0 / rate, local, translations)
 
-    gaps = {rec.joint_names[j]: int(filled[:, j].sum()) for j in range(rec.num_joints)
-            if filled[:, j].any()}
-    report = {
+    report = make_report(
+        src, recording.format, body_id, bodies, body, frames_read, cut_start, cut_end,
+        motion.num_frames, rate, resampled, rec.joint_names, filled.sum(axis=0), max_gap,
+        rig, symmetric, filter_report, limited, units, placement)
+    return motion, report
+
+
+def check_options(filter: str, units: str, origin: str, fps: float | None) -> None:
+    """ArmatureError for an unknown filter, units or origin, or an fps out of range."""
+    if filter not in ("one-euro", "none"):
+        raise ArmatureError(f"unknown filter {filter!r} (one-euro or none)")
+    if units not in UNITS:
+        raise ArmatureError(f"unknown units {units!r} ({', '.join(UNITS)})")
+    if origin not in ORIGINS:
+        raise ArmatureError(f"unknown origin {origin!r} ({' or '.join(ORIGINS)})")
+    if fps is not None and not (0 < fps <= 1000):
+        raise ArmatureError(f"fps must be in (0, 1000], got {fps}")
+
+
+def check_times(src: str, t: np.ndarray, cut_start: int, max_frames: int | None) -> None:
+    """The body's timestamps (after the trim of ``cut_start`` frames) are finite and
+    increase, and their number is within ``max_frames``; else the error naming the frame."""
+    if not np.isfinite(t).all():
+        bad = int(np.flatnonzero(~np.isfinite(t))[0])
+        raise ArmatureError(f"{src}: frame {bad + cut_start}: timestamp is not a finite number")
+    if max_frames is not None and len(t) > max_frames:
+        raise LimitExceededError(f"{src}: {len(t):,} frames exceed the limit of {max_frames:,}")
+    if np.any(np.diff(t) <= 0):
+        bad = int(np.flatnonzero(np.diff(t) <= 0)[0]) + 1
+        raise ArmatureError(f"{src}: frame {bad + cut_start}: timestamps do not increase")
+
+
+def check_span(src: str, t: np.ndarray, rate: float, max_frames: int | None) -> None:
+    """LimitExceededError when the take's duration at ``rate`` exceeds ``max_frames``."""
+    span = (t[-1] - t[0]) * rate + 1 if len(t) else 0
+    if max_frames is not None and span > max_frames:
+        raise LimitExceededError(f"{src}: {t[-1] - t[0]:.6g} s at {rate:g} fps is {span:,.0f} frames, "
+                                 f"above the limit of {max_frames:,}")
+
+
+def make_report(src, fmt: str, body_id: int, bodies: list[dict], body: int | None,
+                frames_read: int, cut_start: int, cut_end: int, frames_out: int, rate: float,
+                resampled: bool, joint_names: list[str], filled: np.ndarray, max_gap: float,
+                rig, symmetric: bool, filter_report: dict, limited: dict, units: str,
+                placement: dict) -> dict:
+    """The conversion report (``filled``: samples filled in per recording joint)."""
+    J = len(rig.names)
+    gaps = {joint_names[j]: int(filled[j]) for j in range(len(joint_names)) if filled[j]}
+    limited = {n: limited[n] for n in rig.names if n in limited}  # in joint order
+    return {
         "source": str(src),
-        "format": recording.format,
+        "format": fmt,
         "body": body_id,
         "bodies": bodies,
         "body_rule": BODY_RULE if body is None else "chosen by the caller",
         "frames_in": int(frames_read),
         "frames_trimmed": {"start": cut_start, "end": cut_end},
-        "frames_out": int(motion.num_frames),
+        "frames_out": int(frames_out),
         "fps": rate,
-        "frame_time": motion.frame_time,
+        "frame_time": 1.0 / rate,
         "resampled": bool(resampled),
-        "duration_s": float((motion.num_frames - 1) / rate),
+        "duration_s": float((frames_out - 1) / rate),
         "gaps_filled": gaps,
         "max_gap_s": max_gap,
         "joints": rig.names,
@@ -149,7 +179,6 @@ def convert_recording(recording: Recording, *, body: int | None = None,
         "axes": "Y up, right-handed, rest pose facing +Z",
         "placement": placement,
     }
-    return motion, report
 
 
 def convert_file(path: str | os.PathLike, *, format: str = "auto", body: int | None = None,
@@ -159,3 +188,47 @@ def convert_file(path: str | os.PathLike, *, format: str = "auto", body: int | N
     rec = read_recording(path, format=format)
     return convert_recording(rec, body=body, filter=filter, fps=fps, units=units,
                              origin=origin, source=str(Path(path)), **kw)
+
+
+def convert_file_to_bvh(path: str | os.PathLike, output: str | os.PathLike, *,
+                        format: str = "auto", body: int | None = None,
+                        filter: str = "one-euro", fps: float | None = None, units: str = "cm",
+                        origin: str = "floor", chunked: bool | None = None, **kw) -> dict:
+    """Convert a recording file to the BVH file ``output`` (written atomically); returns
+    the report. An Azure Kinect JSON take of :data:`.chunked.STREAM_MIN_BYTES` or more
+    (``chunked`` None), or any Azure take with ``chunked=True``, is converted a block of
+    frames at a time in bounded memory (:mod:`.chunked`: the same values); one the
+    block reader cannot take exactly as the whole-file reader would is converted whole,
+    as is everything with ``chunked=False``."""
+    from armature.bvh import write_bvh
+
+    if chunked is not False and format in ("auto", "azure-json"):
+        from .chunked import STREAM_MIN_BYTES, NotStreamable, convert_azure_chunked
+
+        try:
+            big = os.path.getsize(path) >= STREAM_MIN_BYTES
+        except OSError:
+            big = False
+        if (chunked or big) and _azure_head(path):
+            try:
+                return convert_azure_chunked(path, output, body=body, filter=filter, fps=fps,
+                                             units=units, origin=origin, **kw)
+            except NotStreamable:
+                pass  # the whole take below: it reads what the block reader cannot
+    motion, report = convert_file(path, format=format, body=body, filter=filter, fps=fps,
+                                  units=units, origin=origin, **kw)
+    write_bvh(motion, output)
+    return report
+
+
+def _azure_head(path: str | os.PathLike) -> bool:
+    """The file opens as a JSON object naming ``joint_names`` early, as the whole-file
+    reader's Azure detection wants (``armature.kinect``)."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(65536)
+    except OSError:
+        return False
+    if head.startswith(b"\xef\xbb\xbf"):
+        head = head[3:]
+    return head.lstrip()[:1] == b"{" and b'"joint_names"' in head
