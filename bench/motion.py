@@ -12,7 +12,8 @@ noise and a few tracking drop-outs). Then, per take:
 * end to end, as a user runs it: ``armature motion take.csv -o take.bvh`` in a fresh
   process (read + convert + write, process start and imports included), with the default
   One Euro filter and with ``--filter none``: wall time, CPU time (user + system) and
-  peak resident memory of that process (``os.wait4``), best of ``--repeat`` runs;
+  peak resident memory of that process (``os.wait4``), best of ``--repeat`` runs (and
+  the median times, the largest peak);
 * the stages in this process (read CSV, ``convert_recording``, ``write_bvh``), CPU time.
 
 Targets: 10 minutes (18,000 frames) converts in ≤ 2 s on one core (issue 3 for the CSV,
@@ -165,9 +166,12 @@ def run(minutes: float, repeat: int, stages: bool, fmt: str = "csv") -> None:
             runs = [cli_run(["motion", str(csv), "-o", str(out), "--filter", filt])
                     for _ in range(repeat)]
             wall, cpu, rss = (min(r[i] for r in runs) for i in range(3))
+            wall_med, cpu_med = (float(np.median([r[i] for r in runs])) for i in range(2))
+            rss_max = max(r[2] for r in runs)
             print(f"  armature motion --filter {filt:8s} {wall:6.2f} s wall  {cpu:5.2f} s CPU  "
                   f"peak {rss:5.0f} MB   ({csv.stat().st_size / 1e6:.0f} MB {fmt.upper()} -> "
-                  f"{out.stat().st_size / 1e6:.0f} MB BVH, best of {repeat})")
+                  f"{out.stat().st_size / 1e6:.0f} MB BVH, best of {repeat}; median "
+                  f"{wall_med:.2f} s wall {cpu_med:.2f} s CPU, peak RSS at most {rss_max:.0f} MB)")
         if stages:  # in this process, last: it grows to the conversion's size
             from armature.bvh import write_bvh
 

@@ -108,6 +108,8 @@ def write_bvh_blocks(path: str | os.PathLike, skeleton: Skeleton, frame_time: fl
                 for text in _row_blocks(values, decimals, compiled=False):
                     f.write(text)
                 n += len(values)
+            # not held while the next block is made
+            rotations = translations = m = values = None
         if n != num_frames:
             raise ValueError(f"{n} frames written, the header says {num_frames}")
 

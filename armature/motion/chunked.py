@@ -250,24 +250,28 @@ class _Grid:
 
 @dataclass
 class _Solved:
-    """The rotations solved on a window of grid frames ``w0 ..`` around a block
-    ``k0 .. k1``: local (W, J, 4) for the whole window, and the block's own rig-ordered
-    track (B, J, 3) and turn-rate limited frame counts."""
+    """The rotations solved on a window of grid frames around a block ``k0 .. k1``, kept
+    on the block and :data:`SEAM_FRAMES` either side of it: local (n, J, 4) from frame
+    ``f0``; the block's root positions (B, 3) in rig order, and for the first block its
+    track (B, J, 3) (the floor is found on it); its turn-rate limited frame counts;
+    ``whole``: the window was the whole take."""
 
     k0: int
     k1: int
-    w0: int
     margin: int
+    f0: int
     local: np.ndarray
-    track: np.ndarray
+    root: np.ndarray
+    track: np.ndarray | None
     limited: dict
+    whole: bool
 
     def own(self) -> np.ndarray:
-        return self.local[self.k0 - self.w0:self.k1 - self.w0]
+        return self.at(self.k0, self.k1)
 
     def at(self, f0: int, f1: int) -> np.ndarray:
-        """local rotations of grid frames f0 .. f1 (within the window)."""
-        return self.local[f0 - self.w0:f1 - self.w0]
+        """local rotations of grid frames f0 .. f1 (within those kept)."""
+        return self.local[f0 - self.f0:f1 - self.f0]
 
 
 def _agree(a: _Solved, b: _Solved, seam: int) -> bool:
@@ -276,7 +280,7 @@ def _agree(a: _Solved, b: _Solved, seam: int) -> bool:
     side, where each window is the shortest). Each is then as the whole take's there:
     a window's edge moves the solution by what its reach leaves at the seam, and the two
     edges are on opposite sides of it."""
-    f0, f1 = max(a.w0, seam - SEAM_FRAMES), min(seam + SEAM_FRAMES, b.w0 + len(b.local))
+    f0, f1 = max(a.f0, seam - SEAM_FRAMES), min(seam + SEAM_FRAMES, b.f0 + len(b.local))
     qa, qb = a.at(f0, f1), b.at(f0, f1)
     # q and -q are the same rotation
     d = np.minimum(np.abs(qa - qb).max(axis=-1), np.abs(qa + qb).max(axis=-1))
@@ -295,7 +299,7 @@ def _agreed_blocks(solve, G: int, step: int, margin: int, max_margin: int):
         m = margin
         nxt = solve(k0, k1, m)
         while not _agree(cur, nxt, k0):
-            if all(b.w0 == 0 and len(b.local) == G for b in (cur, nxt)):
+            if cur.whole and nxt.whole:
                 break  # both windows are the whole take: nothing is cut (never: they agree)
             if m >= max_margin:
                 raise NotStreamable("the solve's reach is longer than the margin allowed")
@@ -519,7 +523,11 @@ def _convert(stream, spill, scan, output, src, body, filter, fps, units, max_gap
             tr, wt = rig_track(rig, *track_spill.read(w0, w1))
             lim: dict[str, int] = {}
             local = solve_rotations(rig, tr, wt, rate, turn, lim, slice(k0 - w0, k1 - w0))
-            return _Solved(k0, k1, w0, margin, local, tr[k0 - w0:k1 - w0].copy(), lim)
+            f0, f1 = max(w0, k0 - SEAM_FRAMES), min(w1, k1 + SEAM_FRAMES)
+            own = slice(k0 - w0, k1 - w0)
+            return _Solved(k0, k1, margin, f0, local[f0 - w0:f1 - w0].copy(),
+                           tr[own, 0].copy(), tr[own].copy() if k0 == 0 else None, lim,
+                           w0 == 0 and w1 == G)
 
         def motion_blocks():
             last = None
@@ -533,7 +541,7 @@ def _convert(stream, spill, scan, output, src, body, filter, fps, units, max_gap
                 else:
                     local = make_continuous(local, inplace=True)
                 last = local[-1].copy()
-                root_pos = b.track[:, 0]
+                root_pos = b.root
                 if origin == "floor":
                     if "place" not in state:  # frame 0 and the floor window: the first block
                         state["place"] = FloorPlacement(local[:, 0], root_pos, b.track, rate)
@@ -541,6 +549,7 @@ def _convert(stream, spill, scan, output, src, body, filter, fps, units, max_gap
                 translations = np.broadcast_to(skel.offsets, (len(local), R, 3)).copy()
                 translations[:, 0] = root_pos * scale
                 yield local, translations
+                del b, local, translations, root_pos  # not held while the next is solved
 
         write_bvh_blocks(output, skel, 1.0 / rate, G, motion_blocks())
     finally:
