@@ -14,7 +14,10 @@ noise and a few tracking drop-outs). Then, per take:
   One Euro filter and with ``--filter none``: wall time, CPU time (user + system) and
   peak resident memory of that process (``os.wait4``), best of ``--repeat`` runs (and
   the median times, the largest peak);
-* the stages in this process (read CSV, ``convert_recording``, ``write_bvh``), CPU time.
+* the stages in this process, CPU time: for the Azure JSON take those of the block path
+  ``armature motion`` takes (:func:`armature.motion.chunked.convert_azure_chunked`: read,
+  track, rig, solve, write), then the whole-take ones (read, ``convert_recording``,
+  ``write_bvh``).
 
 Targets: 10 minutes (18,000 frames) converts in ≤ 2 s on one core (issue 3 for the CSV,
 issue 14 for the Azure JSON, whole command); 1 hour in bounded memory. The machine is shared: CPU time (single-threaded BLAS) is
@@ -172,6 +175,15 @@ def run(minutes: float, repeat: int, stages: bool, fmt: str = "csv") -> None:
                   f"peak {rss:5.0f} MB   ({csv.stat().st_size / 1e6:.0f} MB {fmt.upper()} -> "
                   f"{out.stat().st_size / 1e6:.0f} MB BVH, best of {repeat}; median "
                   f"{wall_med:.2f} s wall {cpu_med:.2f} s CPU, peak RSS at most {rss_max:.0f} MB)")
+        if stages and fmt == "json":  # the path armature motion takes for a long Azure take
+            from armature.motion.chunked import convert_azure_chunked
+
+            cpu: dict = {}
+            c0 = time.process_time()
+            convert_azure_chunked(csv, out, cpu=cpu)
+            print("  block stages (CPU, in this process): "
+                  + ", ".join(f"{k} {v:.2f} s" for k, v in cpu.items())
+                  + f"; total {time.process_time() - c0:.2f} s; peak so far {peak_mb():.0f} MB")
         if stages:  # in this process, last: it grows to the conversion's size
             from armature.bvh import write_bvh
 

@@ -263,3 +263,11 @@ def test_hostile_json_through_the_block_path_gives_the_same_line(tmp_path, monke
     check_refused(rc_p, err_p, case, p, [tmp_path / "out.bvh"])
     if b'"joint_names"' in case.data:  # an Azure take: the block path was tried first
         assert tried
+
+
+def test_stage_times_for_the_bench(tmp_path):
+    path = _write(tmp_path, _take(F=300, seed=10))
+    cpu: dict = {}
+    convert_azure_chunked(path, tmp_path / "o.bvh", cpu=cpu, **SMALL)
+    assert set(cpu) == {"read", "track", "rig", "solve", "write"}
+    assert all(v >= 0 for v in cpu.values()) and cpu["solve"] > 0

@@ -312,6 +312,23 @@ def _agreed_blocks(solve, G: int, step: int, margin: int, max_margin: int):
     yield cur
 
 
+class _Stages:
+    """Adds the CPU time since its last call to ``cpu[stage]`` (nothing when ``cpu`` is
+    None)."""
+
+    def __init__(self, cpu: dict | None):
+        import time
+
+        self.cpu, self._clock = cpu, time.process_time
+        self.last = self._clock()
+
+    def __call__(self, stage: str) -> None:
+        if self.cpu is not None:
+            now = self._clock()
+            self.cpu[stage] = self.cpu.get(stage, 0.0) + now - self.last
+            self.last = now
+
+
 def convert_azure_chunked(path: str | os.PathLike, output: str | os.PathLike, *,
                           body: int | None = None, filter: str = "one-euro",
                           fps: float | None = None, units: str = "cm",
@@ -319,9 +336,13 @@ def convert_azure_chunked(path: str | os.PathLike, output: str | os.PathLike, *,
                           one_euro_params: OneEuroParams | None = None,
                           origin: str = "floor", max_frames: int | None = MAX_FRAMES,
                           chunk_bytes: int | None = None, block_frames: int | None = None,
-                          margin_s: float | None = None) -> dict:
+                          margin_s: float | None = None, cpu: dict | None = None) -> dict:
     """Convert an Azure Kinect JSON take to the BVH file ``output`` in blocks; returns the
     report of :func:`.convert.convert_recording` (same options, same values).
+
+    cpu: a dict that receives the CPU seconds (this process) of each stage: ``read`` (the
+    scan), ``track`` (gaps, grid, filter), ``rig``, ``solve`` and ``write`` (the rest of
+    the last pass: blocks read back, Euler angles, text, file), for bench/motion.py.
 
     chunk_bytes (JSON bytes decoded at a time), block_frames (grid frames solved at a time)
     and margin_s (seconds of context solved around a block) default to
@@ -339,12 +360,15 @@ def convert_azure_chunked(path: str | os.PathLike, output: str | os.PathLike, *,
     check_options(filter, units, origin, fps)
     if not (max_gap <= _MAX_STREAM_GAP_S):
         raise NotStreamable(f"max_gap above {_MAX_STREAM_GAP_S} s")
+    clock = _Stages(cpu)
     stream = AzureStream(path, chunk_bytes)
     spill = None
     try:
         spill, scan = _scan(stream)
+        clock("read")
         return _convert(stream, spill, scan, output, src, body, filter, fps, units, max_gap,
-                        symmetric, one_euro_params, origin, max_frames, block_frames, margin_s)
+                        symmetric, one_euro_params, origin, max_frames, block_frames, margin_s,
+                        clock)
     finally:
         stream.close()
         if spill is not None:
@@ -419,7 +443,7 @@ def _body_frames(spill: _Spill, scan: dict, bid: int, lo: int, hi: int, J: int, 
 
 
 def _convert(stream, spill, scan, output, src, body, filter, fps, units, max_gap, symmetric,
-             one_euro_params, origin, max_frames, block_frames, margin_s) -> dict:
+             one_euro_params, origin, max_frames, block_frames, margin_s, clock) -> dict:
     from armature.bvh.model import Skeleton
     from armature.bvh.write import write_bvh_blocks
 
@@ -504,6 +528,7 @@ def _convert(stream, spill, scan, output, src, body, filter, fps, units, max_gap
             raise AssertionError(f"{done} grid frames made, {G} planned")
         spill.close()
 
+        clock("track")
         rig, fit_tr, fit_wt = build_rig(names, parents, samples, samples_conf, fit_tr, fit_wt,
                                         symmetric=symmetric)
         del samples, samples_conf
@@ -522,7 +547,9 @@ def _convert(stream, spill, scan, output, src, body, filter, fps, units, max_gap
             w0, w1 = max(0, k0 - margin), min(G, k1 + margin)
             tr, wt = rig_track(rig, *track_spill.read(w0, w1))
             lim: dict[str, int] = {}
+            clock("write")  # what the writer did since the last solve
             local = solve_rotations(rig, tr, wt, rate, turn, lim, slice(k0 - w0, k1 - w0))
+            clock("solve")
             f0, f1 = max(w0, k0 - SEAM_FRAMES), min(w1, k1 + SEAM_FRAMES)
             own = slice(k0 - w0, k1 - w0)
             return _Solved(k0, k1, margin, f0, local[f0 - w0:f1 - w0].copy(),
@@ -551,7 +578,9 @@ def _convert(stream, spill, scan, output, src, body, filter, fps, units, max_gap
                 yield local, translations
                 del b, local, translations, root_pos  # not held while the next is solved
 
+        clock("rig")
         write_bvh_blocks(output, skel, 1.0 / rate, G, motion_blocks())
+        clock("write")
     finally:
         track_spill.close()
 
