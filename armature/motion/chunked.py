@@ -344,8 +344,8 @@ def convert_azure_chunked(path: str | os.PathLike, output: str | os.PathLike, *,
     scan), ``track`` (gaps, grid, filter), ``rig``, ``solve`` and ``write`` (the rest of
     the last pass: blocks read back, Euler angles, text, file), for bench/motion.py.
 
-    chunk_bytes (JSON bytes decoded at a time), block_frames (grid frames solved at a time)
-    and margin_s (seconds of context solved around a block) default to
+    chunk_bytes (JSON bytes decoded at a time), block_frames (grid frames solved at a time;
+    at least the floor's window and the seam's frames) and margin_s (seconds of context solved around a block) default to
     :data:`~armature.kinect.stream.CHUNK_BYTES`, :data:`BLOCK_FRAMES` and
     :data:`SOLVE_MARGIN_S`. Raises :class:`NotStreamable` (nothing written) where the
     whole take must be converted instead, and the whole take's ArmatureError for what it
@@ -354,7 +354,7 @@ def convert_azure_chunked(path: str | os.PathLike, output: str | os.PathLike, *,
     from armature.kinect import stream as _stream
 
     chunk_bytes = _stream.CHUNK_BYTES if chunk_bytes is None else chunk_bytes
-    block_frames = BLOCK_FRAMES if block_frames is None else block_frames
+    block_frames = BLOCK_FRAMES if block_frames is None else int(block_frames)
     margin_s = SOLVE_MARGIN_S if margin_s is None else margin_s
     src = str(Path(path))
     check_options(filter, units, origin, fps)
@@ -447,7 +447,7 @@ def _convert(stream, spill, scan, output, src, body, filter, fps, units, max_gap
     from armature.bvh.model import Skeleton
     from armature.bvh.write import write_bvh_blocks
 
-    from .place import FloorPlacement
+    from .place import FLOOR_WINDOW_S, FloorPlacement
     from .rig import build_rig, rig_track, sample_rows
     from .rotations import make_continuous
     from .solve import solve_rotations
@@ -499,7 +499,8 @@ def _convert(stream, spill, scan, output, src, body, filter, fps, units, max_gap
         filler = _GapFiller(first_known, ever, max_gap)
         grid = _Grid(plan)
         smooth = OneEuroStream(rate, params) if filter == "one-euro" else None
-        step = max(1, block_frames)
+        # the first block holds the floor's window (FloorPlacement), each block a seam
+        step = max(block_frames, 2 * SEAM_FRAMES, int(np.ceil(FLOOR_WINDOW_S * rate)))
         done = 0
         frames_in = _body_frames(spill, scan, body_id, lo, hi, J, step)
         ahead = next(frames_in, None)
