@@ -277,9 +277,12 @@ class _Solved:
 def _agree(a: _Solved, b: _Solved, seam: int) -> bool:
     """Blocks ``a`` and ``b`` (following it) give the same rotations, to well below the
     BVH's printed precision, on the frames around their seam (:data:`SEAM_FRAMES` either
-    side, where each window is the shortest). Each is then as the whole take's there:
-    a window's edge moves the solution by what its reach leaves at the seam, and the two
-    edges are on opposite sides of it."""
+    side, where each window is the shortest). Both are then taken as the whole take's
+    there: at the seam ``a`` has a block more context on the left than ``b`` and ``b`` a
+    block more on the right, so a window edge whose effect reaches the seam shows as a
+    difference. What it cannot see is a reach longer than a block and the margin
+    together (a twist nothing defines, carried unchanged for minutes at 8192 frames a
+    block)."""
     f0, f1 = max(a.f0, seam - SEAM_FRAMES), min(seam + SEAM_FRAMES, b.f0 + len(b.local))
     qa, qb = a.at(f0, f1), b.at(f0, f1)
     # q and -q are the same rotation
