@@ -44,14 +44,17 @@ LEGS_MISMATCH = 0.25  # a stride in a relaxed stance stays well under this
 #: Two readings that agree (limb joints within BLEND_MAX of the height on average) are
 #: averaged, joint group by joint group, with these weights of the surface reading: their
 #: errors are largely independent (development set, the 13 characters the curve skeleton
-#: reads, mean error: shoulders 3.18 % curve, 3.12 % surface, 2.63 % half and half;
-#: at a quarter: elbows 2.84 / 2.91 / 2.73, wrists 2.52 / 2.91 / 2.39, thigh joints
-#: 3.05 / 4.58 / 2.89, knees 2.49 / 3.19 / 2.27, ankles 2.43 / 3.10 / 2.37). The
-#: characters' limb means: 2.87 -> 2.75 %, the worst 6.22 -> 4.72 %; the best get worse
-#: by up to 0.45 % (quaternius_adventurer 1.61 -> 2.06).
+#: reads, mean error curve / surface / a quarter of the surface's: elbows 2.84 / 2.91 /
+#: 2.73, wrists 2.52 / 2.91 / 2.39, thigh joints 3.05 / 4.58 / 2.89, knees 2.49 / 3.19 /
+#: 2.27, ankles 2.43 / 3.10 / 2.37; shoulders 3.18 / 3.12, half and half 2.63). One weight
+#: for every group: half for the shoulders was no better on the characters' mean (2.75
+#: vs 2.77 %) and moved the shoulder line off both readings (the live poses' chest then
+#: lagged the offline retarget's by up to 1.03 deg on a real take, 0.86 at a quarter).
+#: The characters' limb means: 2.87 -> 2.77 %, the worst 6.22 -> 4.94 %; the best get
+#: worse by up to 0.3 % (quaternius_adventurer 1.61 -> 1.92).
 BLEND_MAX = 0.1
 BLENDED = "curve skeleton and surface slices"
-BLEND = {"Shoulder": 0.5, "Elbow": 0.25, "Wrist": 0.25, "Hip": 0.25, "Knee": 0.25,
+BLEND = {"Shoulder": 0.25, "Elbow": 0.25, "Wrist": 0.25, "Hip": 0.25, "Knee": 0.25,
          "Ankle": 0.25}
 #: Limits of :func:`standing_human_problem` (fractions of the height; the measured
 #: ranges are in its docstring).
