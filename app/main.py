@@ -29,6 +29,8 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
+        if settings.live_warm:
+            app.state.live_warm = live.warm_in_background()
         yield
 
     app = FastAPI(title="Armature", version=__version__, description=DESCRIPTION,

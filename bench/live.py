@@ -63,8 +63,8 @@ def looped(frames: list[dict], seconds: float, fps: float) -> list[dict]:
     return out
 
 
-async def stream(ws_url: str, start: dict, frames: list[dict], fps: float, delay: float,
-                 res: dict) -> None:
+async def stream(ws_url: str, start: dict, frames: list[dict], encoded: list[str], fps: float,
+                 delay: float, res: dict) -> None:
     from websockets.asyncio.client import connect
 
     await asyncio.sleep(delay)
@@ -90,7 +90,6 @@ async def stream(ws_url: str, start: dict, frames: list[dict], fps: float, delay
                     return
 
         task = asyncio.create_task(reader())
-        encoded = [json.dumps(f) for f in frames]  # the client's own cost kept out of the loop
         t0 = t_first[0] = time.perf_counter()
         for i, f in enumerate(frames):
             due = t0 + f["t"] - frames[0]["t"]
@@ -117,8 +116,13 @@ async def run(url: str, skeleton: str, n: int, seconds: float, take: Path) -> di
     frames = looped(doc["frames"], seconds, fps)
     ws_url = url.replace("http", "ws", 1) + f"/v1/live?skeleton={skeleton}&format={doc['format']}"
     results = [dict() for _ in range(n)]
+    # encoded once, before any stream starts: encoding 600 frames takes the client's one
+    # event loop ~20 ms per stream, which would hold back the replies of the streams
+    # already running and count as their round trip
+    encoded = [json.dumps(f) for f in frames]
     t0 = time.perf_counter()
-    await asyncio.gather(*(stream(ws_url, doc["start"], frames, fps, k / (n * fps), results[k])
+    await asyncio.gather(*(stream(ws_url, doc["start"], frames, encoded, fps, k / (n * fps),
+                                  results[k])
                            for k in range(n)))
     return {"results": results, "wall": time.perf_counter() - t0, "fps": fps,
             "frames_per_stream": len(frames)}

@@ -5,6 +5,9 @@ import pytest
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+# every test app would start the live path's builder processes; the live tests start them
+# on their first stream (as a service with ARMATURE_LIVE_WARM=0 does)
+os.environ.setdefault("ARMATURE_LIVE_WARM", "0")
 
 from armature.shared_data import shared_data_dir  # noqa: E402
 

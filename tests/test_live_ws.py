@@ -271,3 +271,20 @@ def test_real_take_agrees_with_offline_motion_and_retarget(service, shared_data,
     P_saved, _ = forward_kinematics(saved_rt)
     errs = _segment_errors(target, P_off, P_saved)
     assert max(float(e.max()) for e in errs.values()) < 0.05
+
+
+def test_the_service_makes_the_live_path_ready_while_it_starts(tmp_path, monkeypatch):
+    """ARMATURE_LIVE_WARM (on by default): the compiled solve and the rig-builder processes
+    are made ready at start-up, so streams opened at once on a fresh server do not all wait
+    for it; off, the first stream does it."""
+    from app.api.routes import live
+
+    monkeypatch.setattr(live, "_kernel_ready", False)
+    off = create_app(Settings(data_dir=tmp_path / "off", live_warm=False))
+    with Server(off):
+        assert getattr(off.state, "live_warm", None) is None
+    assert not live._kernel_ready
+    app = create_app(Settings(data_dir=tmp_path / "on", live_warm=True))
+    with Server(app):
+        app.state.live_warm.join(timeout=300)
+        assert live._kernel_ready

@@ -22,6 +22,7 @@ import atexit
 import contextlib
 import json
 import logging
+import os
 import threading
 import time
 import uuid
@@ -62,6 +63,7 @@ START_TIMEOUT_S = 30.0  # the start message must come within this
 IDLE_TIMEOUT_S = 60.0  # and then a frame (or the end) at least this often
 
 _kernel_ready = False
+_kernel_guard = threading.Lock()  # one warm-up: the service's start-up or the first stream
 
 
 class Refused(Exception):
@@ -73,9 +75,14 @@ class Refused(Exception):
 
 
 def _warm_kernel() -> None:
-    """Load (compile on a cold cache) the compiled live solve, off the event loop."""
+    """Load (compile on a cold cache) the compiled live solve and start the rig-builder
+    processes, off the event loop. Called at the service's start (``live_warm``) and by
+    every stream before its first frame; the streams that come during the start-up's
+    warm-up wait for it, not for a second one."""
     global _kernel_ready
-    if not _kernel_ready:
+    with _kernel_guard:
+        if _kernel_ready:
+            return
         import sys
 
         from armature.live.selftest import warm
@@ -91,6 +98,21 @@ def _warm_kernel() -> None:
         # meanwhile waits up to 5 ms for the event loop. 1 ms keeps live poses prompt.
         sys.setswitchinterval(min(sys.getswitchinterval(), 0.001))
         _kernel_ready = True
+
+
+def warm_in_background() -> threading.Thread:
+    """Start :func:`_warm_kernel` in a daemon thread (the service's start-up: ten streams
+    opening at once on a fresh server would otherwise all wait for it, a second or more of
+    every first pose). A failure is logged; the first stream then tries again."""
+    def run():
+        try:
+            _warm_kernel()
+        except Exception:
+            log.exception("live: warm-up at start-up failed")
+
+    t = threading.Thread(target=run, name="live-warm", daemon=True)
+    t.start()
+    return t
 
 
 #: Rig-builder processes: ten sessions starting together wait for ten first builds of
@@ -112,10 +134,22 @@ def _builder_pool():
             import multiprocessing
             from concurrent.futures import ProcessPoolExecutor
 
-            _pool = ProcessPoolExecutor(max_workers=BUILDERS,
+            _pool = ProcessPoolExecutor(max_workers=BUILDERS, initializer=_lower_priority,
                                         mp_context=multiprocessing.get_context("spawn"))
             atexit.register(_pool.shutdown, wait=False, cancel_futures=True)
         return _pool
+
+
+#: Scheduling niceness of the builder processes: ten sessions rebuilding together (at the
+#: same frame counts) keep both cores busy for a second; at the server's own priority the
+#: event loop then waits for the CPU and every stream's poses lag (bench/live.py: round
+#: trip p99 up to 19 ms after the first 2 s). Niced, a build takes the CPU the poses leave.
+BUILDER_NICE = 10
+
+
+def _lower_priority() -> None:
+    with contextlib.suppress(OSError, AttributeError):  # not on every platform
+        os.nice(BUILDER_NICE)
 
 
 async def _in_builder(name: str, args: tuple):
