@@ -18,6 +18,7 @@ from armature.skeleton.frame import ALIGNED_ASYMMETRY, decide_facing, surface_fr
 from armature.skeleton.graph import build_tree, graft_missing_head, surface_radius
 from armature.skeleton.markers import apply_markers, sides_flipped
 from armature.skeleton.naming import joint_name
+from armature.skeleton.pieces import snap_to_joint_pieces
 from armature.skeleton.placement import END_SITES, JOINTS, PARENTS, place_joints, sample_surface
 from armature.skeleton.recognize import axis_name, parse_axis, recognize
 from armature.skeleton.slices import read_joints
@@ -268,6 +269,8 @@ def skeleton_from_curve(mesh, curve, *, up="auto", forward="auto", naming="biovi
         joints = {j: np.asarray(reading.joints[j], float) for j in JOINTS}
         ends = {j: np.asarray(reading.end_sites[site], float)
                 for j, site in END_SITES.items()}
+    # on a character of rigid pieces, the pivots' own pieces (armature.skeleton.pieces)
+    pieces = snap_to_joint_pieces(joints, V, F)
     marked = apply_markers(joints, markers, up_vec) if markers else []
     t2 = time.perf_counter()
     timings["place_joints_s"] = round(t2 - t1, 4)
@@ -305,6 +308,7 @@ def skeleton_from_curve(mesh, curve, *, up="auto", forward="auto", naming="biovi
         "lateral_asymmetry_pct": round(frame.lateral_asymmetry, 3),
         "warnings": warnings,
         "markers": marked,
+        "joint_pieces": pieces,
         "left": [float(x) for x in np.cross(up_vec, fw_vec)],
         "recognition": ({
             "extremities_found": int(found),

@@ -1,0 +1,167 @@
+"""Joint pieces: on characters built of separate rigid pieces, the pivot a joint turns about.
+
+Robots, mannequins and VRoid-style parts put a small separate piece at each pivot — a ball,
+a cylinder or a box around the limb at the elbow, the knee, the wrist or the shoulder —
+and the artist's joint is its centre (development set: the Godot mannequin's elbows,
+wrists and knees, a Quaternius mech's elbows, VRM boxes' shoulders and elbows, VRoid
+shoulder-to-wrist parts: 0.0-0.4 % of the height from the rig's joint once snapped, from
+2.4-6.5 % placed from the surface). :func:`snap_to_joint_pieces` moves a placed joint to
+such a piece's centre when the piece is unmistakably one:
+
+- a separate piece (connected surface, coincident vertices merged) of at least
+  :data:`MIN_VERTICES` vertices, no longer than :data:`MAX_SIZE` of the limb
+  (shoulder-wrist or hip-ankle) in any direction: a pivot, not a segment or a hand;
+- centred within :data:`NEAR` of the limb's length from the placed joint, and on the
+  limb's axis (its centre within half its cross width of the line);
+- compact along the limb (no longer along it than it is wide) and closed around the axis
+  (its surface seen in all :data:`SECTORS` sectors around its centre): a ring, a ball, a
+  sleeve — not a knee pad, a plate or a strap on one side;
+- mirrored: the same joint of the other side snaps too, to a piece of about the same size
+  and vertex count (decorations are rarely symmetric, a rigid body's pivots are).
+
+One piece serves one joint (the nearest). Hips and ankles are left alone: what wraps the
+thigh's top or the ankle there is a belt, a skirt or a boot far more often than a pivot
+(a quaternius adventurer's belt pouches, the mannequin's feet: 2-3 % worse snapped).
+Single-piece meshes are untouched. The rule moved the development set's mean limb error
+from 2.77 to 2.59 % of the height, and no character got worse.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import sparse
+from scipy.sparse.csgraph import connected_components
+
+#: Joint groups a piece may carry, with the limb (first, last joint) that measures them.
+GROUPS = {"Shoulder": ("Shoulder", "Wrist"), "Elbow": ("Shoulder", "Wrist"),
+          "Wrist": ("Shoulder", "Wrist"), "Knee": ("Hip", "Ankle")}
+MIN_VERTICES = 8
+#: Largest extent of a joint piece / the limb's length (pivots measured 0.07-0.18; a
+#: mech's hand, the next larger piece near a wrist, 0.24).
+MAX_SIZE = 0.25
+#: Largest distance from the placed joint to the piece's centre / the limb's length (the
+#: placed joints measured up to 0.23 away on the pieced characters).
+NEAR = 0.25
+#: Longest extent along the limb / the piece's cross width.
+COMPACT = 1.0
+#: The piece's surface must be seen in every one of these sectors around its centre.
+SECTORS = 12
+#: Mirrored pieces: sizes within this fraction, vertex counts within MIRROR_VERTICES.
+MIRROR_SIZE = 0.25
+MIRROR_VERTICES = 0.5
+#: Points sampled (area-uniform, fixed seed) on a candidate piece for the sector test:
+#: a low-poly box has only its 8 corners as vertices.
+_SAMPLES = 300
+
+
+def mesh_pieces(V: np.ndarray, F: np.ndarray) -> tuple[int, np.ndarray]:
+    """(number of pieces, piece label per vertex): connected surfaces, vertices at the same
+    place (within 1e-5 of the mesh's size) merged first (glTF splits vertices at UV seams)."""
+    if len(F) == 0:
+        return 1, np.zeros(len(V), dtype=np.int64)
+    size = float(np.ptp(V, axis=0).max()) or 1.0
+    _, inv = np.unique(np.round(V / (size * 1e-5)).astype(np.int64), axis=0,
+                       return_inverse=True)
+    inv = inv.reshape(-1)
+    f = inv[F]
+    n = int(inv.max()) + 1
+    adj = sparse.coo_matrix((np.ones(2 * len(f)), (np.r_[f[:, 0], f[:, 1]], np.r_[f[:, 1], f[:, 2]])),
+                            shape=(n, n))
+    count, lab = connected_components(adj, directed=False)
+    return int(count), lab[inv]
+
+
+def _closed_around(V, F, faces_of_piece, centre, axis) -> bool:
+    """Whether the piece's surface is seen in all SECTORS sectors around ``centre`` about
+    ``axis`` (area-uniform samples of its faces)."""
+    tri = V[F[faces_of_piece]]
+    area = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    if not area.sum() > 0:
+        return False
+    rng = np.random.default_rng(0)
+    k = rng.choice(len(tri), _SAMPLES, p=area / area.sum())
+    r1, r2 = rng.random((2, _SAMPLES))
+    flip = r1 + r2 > 1
+    r1[flip], r2[flip] = 1 - r1[flip], 1 - r2[flip]
+    t = tri[k]
+    pts = t[:, 0] + r1[:, None] * (t[:, 1] - t[:, 0]) + r2[:, None] * (t[:, 2] - t[:, 0])
+    e1 = np.cross(axis, [1.0, 0.0, 0.0])
+    if np.linalg.norm(e1) < 0.1:
+        e1 = np.cross(axis, [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(axis, e1)
+    d = pts - centre
+    ang = np.arctan2(d @ e2, d @ e1)
+    sector = np.floor((ang + np.pi) / (2 * np.pi / SECTORS)).astype(np.int64) % SECTORS
+    return len(np.unique(sector)) == SECTORS
+
+
+def snap_to_joint_pieces(joints: dict, V: np.ndarray, F: np.ndarray) -> list[dict]:
+    """Move the joints of :data:`GROUPS` in ``joints`` (canonical name → (3,) position,
+    changed in place) to the centre of their joint piece (module docstring); returns one
+    entry per moved joint for the report: ``joint``, ``piece_vertices``, ``moved`` (the
+    distance, mesh units)."""
+    V = np.asarray(V, dtype=np.float64)
+    F = np.asarray(F, dtype=np.int64)
+    count, lab = mesh_pieces(V, F)
+    if count < 2:
+        return []
+    order = np.argsort(lab, kind="stable")
+    starts = np.r_[0, np.flatnonzero(np.diff(lab[order])) + 1]
+    lo = np.minimum.reduceat(V[order], starts, axis=0)
+    hi = np.maximum.reduceat(V[order], starts, axis=0)
+    nv = np.diff(np.r_[starts, len(V)])
+    ids = lab[order][starts]
+    face_lab = lab[F[:, 0]]
+    centre, ext = 0.5 * (lo + hi), hi - lo
+
+    found: dict[str, tuple[float, int, float]] = {}  # joint -> (distance, piece, size)
+    for side in ("Left", "Right"):
+        for group, (first, last) in GROUPS.items():
+            name = side + group
+            a, b = np.asarray(joints[side + first], float), np.asarray(joints[side + last], float)
+            L = float(np.linalg.norm(b - a))
+            if L <= 0:
+                continue
+            u = (b - a) / L
+            j = np.asarray(joints[name], float)
+            dist = np.linalg.norm(centre - j, axis=1)
+            rel = centre - a
+            off = np.linalg.norm(rel - np.outer(rel @ u, u), axis=1)
+            ok = ((nv >= MIN_VERTICES) & (ext.max(axis=1) <= MAX_SIZE * L)
+                  & (dist <= NEAR * L) & (off <= 0.5 * np.sort(ext, axis=1)[:, 1]))
+            best = None
+            for i in np.flatnonzero(ok)[np.argsort(dist[ok])]:
+                Q = V[lab == ids[i]]
+                along = (Q - centre[i]) @ u
+                across = np.linalg.norm((Q - centre[i]) - np.outer(along, u), axis=1)
+                if np.ptp(along) > COMPACT * 2 * across.max():
+                    continue
+                if not _closed_around(V, F, np.flatnonzero(face_lab == ids[i]), centre[i], u):
+                    continue
+                best = (float(dist[i]), int(i), float(ext[i].max() / L))
+                break
+            if best is not None:
+                found[name] = best
+    # one piece, one joint: the nearest keeps it
+    by_piece: dict[int, str] = {}
+    for name, (_, i, _) in sorted(found.items(), key=lambda kv: kv[1][0]):
+        if i in by_piece:
+            continue
+        by_piece[i] = name
+    found = {n: found[n] for n in by_piece.values()}
+    moved = []
+    for group in GROUPS:
+        left, right = found.get("Left" + group), found.get("Right" + group)
+        if left is None or right is None:
+            continue
+        if abs(left[2] - right[2]) > MIRROR_SIZE * max(left[2], right[2]):
+            continue
+        if abs(int(nv[left[1]]) - int(nv[right[1]])) > MIRROR_VERTICES * max(nv[left[1]], nv[right[1]]):
+            continue
+        for name, (_, i, _) in (("Left" + group, left), ("Right" + group, right)):
+            new = centre[i].copy()
+            moved.append({"joint": name, "piece_vertices": int(nv[i]),
+                          "moved": float(np.linalg.norm(new - np.asarray(joints[name], float)))})
+            joints[name] = new
+    return moved

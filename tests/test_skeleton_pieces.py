@@ -1,0 +1,116 @@
+"""Joint pieces (armature.skeleton.pieces): on a body of rigid pieces the placed elbows,
+wrists, knees and shoulders move to the centres of their pivot pieces, and nothing else
+does (generated bodies: capsule segments with a ball at each pivot)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+from armature.skeleton.pieces import mesh_pieces, snap_to_joint_pieces
+from armature.synthetic.mannequin import SEGMENTS, make_mannequin
+
+PIVOTS = ["LeftShoulder", "LeftElbow", "LeftWrist", "RightShoulder", "RightElbow",
+          "RightWrist", "LeftKnee", "RightKnee"]
+
+
+@pytest.fixture(scope="module")
+def truth():
+    return {k: np.asarray(v, float) for k, v in make_mannequin().joints.items()}
+
+
+def _segment(a, b, radius, gap):
+    d = b - a
+    L = float(np.linalg.norm(d))
+    u = d / L
+    seg = np.array([a + gap * u, b - gap * u])
+    return trimesh.creation.cylinder(radius=radius, segment=seg, sections=16)
+
+
+def robot(joints, *, balls=PIVOTS, ball=None, pad=None):
+    """Capsule-free robot: a cylinder per bone, separated from its neighbours by a gap, and
+    a ball (an icosphere) at each joint of ``balls``; ``pad``: a half shell in front of the
+    left knee instead of a ball."""
+    parts = []
+    for a, b in SEGMENTS:
+        if a in joints and b in joints:
+            parts.append(_segment(joints[a], joints[b], 0.03, 0.045))
+    for name in balls:
+        s = trimesh.creation.icosphere(subdivisions=2, radius=ball or 0.04)
+        s.apply_translation(joints[name])
+        parts.append(s)
+    if pad is not None:
+        s = trimesh.creation.icosphere(subdivisions=2, radius=0.05)
+        keep = s.vertices[s.faces].mean(axis=1)[:, 2] > 0.01  # the front half only
+        s.update_faces(keep)
+        s.remove_unreferenced_vertices()
+        s.apply_translation(joints[pad] + [0.0, 0.0, 0.04])
+        parts.append(s)
+    m = trimesh.util.concatenate(parts)
+    return np.asarray(m.vertices), np.asarray(m.faces)
+
+
+def _misplaced(truth, shift=0.05):
+    """The placed joints: each pivot moved along its limb (as a surface reading errs)."""
+    j = {k: v.copy() for k, v in truth.items()}
+    for name in PIVOTS:
+        side = name[:4] if name.startswith("Left") else name[:5]
+        a, b = (("Shoulder", "Wrist") if "Knee" not in name else ("Hip", "Ankle"))
+        u = truth[side + b] - truth[side + a]
+        j[name] = j[name] + shift * u
+    return j
+
+
+def test_pieces_are_counted_with_seam_vertices_merged():
+    box = trimesh.creation.box()
+    V, F = np.asarray(box.vertices), np.asarray(box.faces)
+    # split every face's corners into their own vertices, as a glTF UV seam does
+    V2, F2 = V[F].reshape(-1, 3), np.arange(3 * len(F)).reshape(-1, 3)
+    assert mesh_pieces(V2, F2)[0] == 1
+    two = trimesh.util.concatenate([box, box.copy().apply_translation([3.0, 0, 0])])
+    assert mesh_pieces(np.asarray(two.vertices), np.asarray(two.faces))[0] == 2
+
+
+def test_pivots_snap_to_their_balls(truth):
+    V, F = robot(truth)
+    joints = _misplaced(truth)
+    moved = snap_to_joint_pieces(joints, V, F)
+    assert sorted(m["joint"] for m in moved) == sorted(PIVOTS)
+    for name in PIVOTS:
+        assert np.linalg.norm(joints[name] - truth[name]) < 2e-3, name
+    for name in ("Hips", "LeftHip", "LeftAnkle", "Neck"):  # never moved
+        assert np.array_equal(joints[name], truth[name])
+
+
+def test_a_ball_on_one_side_only_is_a_decoration(truth):
+    V, F = robot(truth, balls=[p for p in PIVOTS if p != "RightElbow"])
+    joints = _misplaced(truth)
+    moved = {m["joint"] for m in snap_to_joint_pieces(joints, V, F)}
+    assert "LeftElbow" not in moved and "RightElbow" not in moved
+    assert {"LeftWrist", "RightWrist"} <= moved
+
+
+def test_a_knee_pad_is_not_a_pivot(truth):
+    balls = [p for p in PIVOTS if "Knee" not in p]
+    V, F = robot(truth, balls=balls, pad="LeftKnee")
+    V2, F2 = robot(truth, balls=balls, pad="RightKnee")
+    V = np.vstack([V, V2])
+    F = np.vstack([F, F2 + len(V2)])
+    joints = _misplaced(truth)
+    moved = {m["joint"] for m in snap_to_joint_pieces(joints, V, F)}
+    assert not moved & {"LeftKnee", "RightKnee"}
+
+
+def test_a_piece_as_long_as_a_forearm_is_a_segment_not_a_pivot(truth):
+    V, F = robot(truth, ball=0.2)  # balls of a fifth of the height: larger than a pivot
+    joints = _misplaced(truth)
+    assert snap_to_joint_pieces(joints, V, F) == []
+
+
+def test_one_piece_meshes_are_left_alone(truth):
+    m = make_mannequin()
+    joints = _misplaced(truth)
+    before = {k: v.copy() for k, v in joints.items()}
+    assert snap_to_joint_pieces(joints, m.vertices, m.faces) == []
+    assert all(np.array_equal(joints[k], before[k]) for k in joints)
