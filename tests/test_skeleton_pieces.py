@@ -114,3 +114,16 @@ def test_one_piece_meshes_are_left_alone(truth):
     before = {k: v.copy() for k, v in joints.items()}
     assert snap_to_joint_pieces(joints, m.vertices, m.faces) == []
     assert all(np.array_equal(joints[k], before[k]) for k in joints)
+
+
+def test_rotated_scaled_and_mirrored_robots_snap_alike(truth):
+    from scipy.spatial.transform import Rotation
+
+    V, F = robot(truth)
+    R = Rotation.from_euler("xyz", [31, -47, 112], degrees=True).as_matrix() * 3.7
+    R[:, 0] *= -1  # and mirrored (faces reversed so the surface stays outward)
+    joints = {k: v @ R.T for k, v in _misplaced(truth).items()}
+    moved = snap_to_joint_pieces(joints, V @ R.T, F[:, ::-1])
+    assert sorted(m["joint"] for m in moved) == sorted(PIVOTS)
+    for name in PIVOTS:
+        assert np.linalg.norm(joints[name] - truth[name] @ R.T) < 3.7 * 2e-3, name

@@ -9,8 +9,9 @@ shoulder-to-wrist parts: 0.0-0.4 % of the height from the rig's joint once snapp
 such a piece's centre when the piece is unmistakably one:
 
 - a separate piece (connected surface, coincident vertices merged) of at least
-  :data:`MIN_VERTICES` vertices, no longer than :data:`MAX_SIZE` of the limb
-  (shoulder-wrist or hip-ankle) in any direction: a pivot, not a segment or a hand;
+  :data:`MIN_VERTICES` vertices, its diameter at most :data:`MAX_SIZE` of the limb
+  (shoulder-wrist or hip-ankle): a pivot, not a segment or a hand; its centre is the
+  area-weighted centre of its surface (independent of orientation and tessellation);
 - centred within :data:`NEAR` of the limb's length from the placed joint, and on the
   limb's axis (its centre within half its cross width of the line);
 - compact along the limb (no longer along it than it is wide) and closed around the axis
@@ -23,7 +24,7 @@ One piece serves one joint (the nearest). Hips and ankles are left alone: what w
 thigh's top or the ankle there is a belt, a skirt or a boot far more often than a pivot
 (a quaternius adventurer's belt pouches, the mannequin's feet: 2-3 % worse snapped).
 Single-piece meshes are untouched. The rule moved the development set's mean limb error
-from 2.77 to 2.59 % of the height, and no character got worse.
+from 2.77 to 2.56 % of the height, and no character got worse.
 """
 
 from __future__ import annotations
@@ -35,9 +36,11 @@ from scipy.sparse.csgraph import connected_components
 #: Joint groups a piece may carry, with the limb (first, last joint) that measures them.
 GROUPS = {"Shoulder": ("Shoulder", "Wrist"), "Elbow": ("Shoulder", "Wrist"),
           "Wrist": ("Shoulder", "Wrist"), "Knee": ("Hip", "Ankle")}
-MIN_VERTICES = 8
-#: Largest extent of a joint piece / the limb's length (pivots measured 0.07-0.18; a
-#: mech's hand, the next larger piece near a wrist, 0.24).
+#: Fewest vertices of a pivot piece (the development set's measured 42-182; an 8-vertex
+#: cube beside a round robot's wrist is a button).
+MIN_VERTICES = 16
+#: Largest diameter of a joint piece (twice its farthest vertex from its centre) / the
+#: limb's length: a pivot, not a hand or a segment.
 MAX_SIZE = 0.25
 #: Largest distance from the placed joint to the piece's centre / the limb's length (the
 #: placed joints measured up to 0.23 away on the pieced characters).
@@ -106,14 +109,19 @@ def snap_to_joint_pieces(joints: dict, V: np.ndarray, F: np.ndarray) -> list[dic
     count, lab = mesh_pieces(V, F)
     if count < 2:
         return []
-    order = np.argsort(lab, kind="stable")
-    starts = np.r_[0, np.flatnonzero(np.diff(lab[order])) + 1]
-    lo = np.minimum.reduceat(V[order], starts, axis=0)
-    hi = np.maximum.reduceat(V[order], starts, axis=0)
-    nv = np.diff(np.r_[starts, len(V)])
-    ids = lab[order][starts]
+    # per piece: the area-weighted centre of its surface and its radius about it (both
+    # independent of the mesh's orientation and of how densely it is tessellated)
+    tri = V[F]
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
     face_lab = lab[F[:, 0]]
-    centre, ext = 0.5 * (lo + hi), hi - lo
+    weight = np.bincount(face_lab, weights=area, minlength=count)
+    centre = np.stack([np.bincount(face_lab, weights=area * tri[:, :, k].mean(axis=1),
+                                   minlength=count) for k in range(3)], axis=1)
+    has = weight > 0
+    centre[has] /= weight[has, None]
+    radius = np.zeros(count)
+    np.maximum.at(radius, lab, np.linalg.norm(V - centre[lab], axis=1))
+    nv = np.bincount(lab, minlength=count)
 
     found: dict[str, tuple[float, int, float]] = {}  # joint -> (distance, piece, size)
     for side in ("Left", "Right"):
@@ -126,20 +134,20 @@ def snap_to_joint_pieces(joints: dict, V: np.ndarray, F: np.ndarray) -> list[dic
             u = (b - a) / L
             j = np.asarray(joints[name], float)
             dist = np.linalg.norm(centre - j, axis=1)
-            rel = centre - a
-            off = np.linalg.norm(rel - np.outer(rel @ u, u), axis=1)
-            ok = ((nv >= MIN_VERTICES) & (ext.max(axis=1) <= MAX_SIZE * L)
-                  & (dist <= NEAR * L) & (off <= 0.5 * np.sort(ext, axis=1)[:, 1]))
+            ok = has & (nv >= MIN_VERTICES) & (2 * radius <= MAX_SIZE * L) & (dist <= NEAR * L)
             best = None
             for i in np.flatnonzero(ok)[np.argsort(dist[ok])]:
-                Q = V[lab == ids[i]]
-                along = (Q - centre[i]) @ u
-                across = np.linalg.norm((Q - centre[i]) - np.outer(along, u), axis=1)
-                if np.ptp(along) > COMPACT * 2 * across.max():
+                Q = V[lab == i] - centre[i]
+                along = Q @ u
+                across = np.linalg.norm(Q - np.outer(along, u), axis=1).max()
+                rel = centre[i] - a
+                if np.linalg.norm(rel - (rel @ u) * u) > across:  # off the limb axis
                     continue
-                if not _closed_around(V, F, np.flatnonzero(face_lab == ids[i]), centre[i], u):
+                if np.ptp(along) > COMPACT * 2 * across:
                     continue
-                best = (float(dist[i]), int(i), float(ext[i].max() / L))
+                if not _closed_around(V, F, np.flatnonzero(face_lab == i), centre[i], u):
+                    continue
+                best = (float(dist[i]), int(i), float(2 * radius[i] / L))
                 break
             if best is not None:
                 found[name] = best
