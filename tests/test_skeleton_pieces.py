@@ -127,3 +127,30 @@ def test_rotated_scaled_and_mirrored_robots_snap_alike(truth):
     assert sorted(m["joint"] for m in moved) == sorted(PIVOTS)
     for name in PIVOTS:
         assert np.linalg.norm(joints[name] - truth[name] @ R.T) < 3.7 * 2e-3, name
+
+
+@pytest.mark.parametrize("how", ["as is", "rotated"])
+def test_a_real_mannequin_of_pieces(shared_data, tmp_path, how):
+    """The Godot mannequin (60 pieces, a ball at each elbow, wrist and knee): the pivots
+    snap, and the elbows and wrists land within 0.5 % of the height of the artist's
+    joints (2.5-4.4 % placed from the surface), also turned Z-up."""
+    import json
+
+    from armature.skeleton import build_skeleton
+
+    case = shared_data / "dev" / "cases" / "godot_mannequiny"
+    if not case.exists():
+        pytest.skip("development case absent")
+    gt = json.loads((case / "gt.json").read_text())
+    T = np.eye(3) if how == "as is" else np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]])
+    m = trimesh.load(case / "mesh.ply", process=False)
+    m.vertices = m.vertices @ T.T
+    path = tmp_path / "m.ply"
+    m.export(path)
+    res = build_skeleton(path)
+    snapped = {p["joint"] for p in res.report["joint_pieces"]}
+    assert {"LeftElbow", "RightElbow", "LeftWrist", "RightWrist"} <= snapped
+    for ours, theirs in [("LeftElbow", "LElbow"), ("RightElbow", "RElbow"),
+                         ("LeftWrist", "LWrist"), ("RightWrist", "RWrist")]:
+        err = np.linalg.norm(res.joints[ours] - T @ np.array(gt["joints"][theirs]))
+        assert err / gt["height"] < 0.005, (ours, err / gt["height"])
