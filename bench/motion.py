@@ -48,6 +48,9 @@ from armature.kinect.joints import KINECT_V2, KINECT_V2_PARENT, armature_name, p
 from armature.kinect.writers import write_recording  # noqa: E402
 from armature.motion import convert_recording  # noqa: E402
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from bench import cached_bytecode  # noqa: E402
+
 # rest offsets (m) of the Kinect v2 joints from their parents, left side (right mirrors x)
 _OFF = {"SpineMid": (0, .25, 0), "SpineShoulder": (0, .25, 0), "Neck": (0, .08, 0),
         "Head": (0, .15, 0), "ShoulderLeft": (.17, -.05, 0), "ElbowLeft": (.28, 0, 0),
@@ -209,6 +212,7 @@ def main() -> None:
                     help="take formats: Azure Kinect JSON and/or Kinect v2 CSV")
     ap.add_argument("--write-take", nargs=2, metavar=("MINUTES", "PATH"), help=argparse.SUPPRESS)
     a = ap.parse_args()
+    print(cached_bytecode())
     if a.write_take:
         write_take(float(a.write_take[0]), Path(a.write_take[1]))
         return

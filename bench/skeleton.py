@@ -33,6 +33,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from armature.shared_data import shared_data_dir  # noqa: E402
+from bench import cached_bytecode  # noqa: E402
 
 HUMANS = ["makehuman", "cesiumman", "quaternius_adventurer"]
 DEV = ["rigify_sophia", "quaternius_witch_zup", "godot_platformer_robot"]
@@ -57,6 +58,7 @@ def main() -> None:
                     help="also print the import time per top-level package (one run)")
     a = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="bench_skeleton_"))
+    print(cached_bytecode())
     inputs = []
     data = shared_data_dir()
     if data is not None:
