@@ -105,13 +105,45 @@ def _lowpass(x: np.ndarray, a, b0, b1) -> np.ndarray:
 def affine_scan(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """y with ``y_0 = b_0`` and ``y_i = a_i · y_{i-1} + b_i`` along axis 0.
 
-    ``a`` broadcasts against ``b`` over the trailing axes. Hillis–Steele doubling:
-    composing affine maps is associative, so ``ceil(log2 F)`` whole-array steps suffice.
-    Products of ``a`` that underflow to 0 only mean the distant past is forgotten.
+    ``a`` broadcasts against ``b`` over the trailing axes. Composing affine maps is
+    associative, so the scan is whole-array steps (why not scipy.signal.lfilter: ``a``
+    varies per sample here, which lfilter's fixed coefficients cannot express, and
+    importing scipy.signal alone takes ~0.7 s of a command). Two levels: Hillis–Steele
+    doubling inside runs of :data:`_SCAN_RUN` samples (2 passes), the runs' own maps
+    scanned the same way, then one pass carrying each run's incoming value in — about
+    half the array passes of doubling over the whole length (log2 F). Products of ``a``
+    that underflow to 0 only mean the distant past is forgotten.
     """
     A = np.array(np.broadcast_to(a, b.shape[:1] + np.shape(a)[1:]), dtype=float)
     B = np.array(b, dtype=float)
+    n = B.shape[0]
+    if n == 0:
+        return B
     A[0] = 0.0
+    if n <= 2 * _SCAN_RUN:
+        return _doubling(A, B)
+    c = _SCAN_RUN
+    m = -(-n // c)
+    if m * c != n:  # identity maps (a = 1, b = 0) pad the last run
+        A = np.concatenate([A, np.ones((m * c - n,) + A.shape[1:])])
+        B = np.concatenate([B, np.zeros((m * c - n,) + B.shape[1:])])
+    A = A.reshape((m, c) + A.shape[1:])
+    B = B.reshape((m, c) + B.shape[1:])
+    k = 1
+    while k < c:  # inside each run, as if it started from 0
+        B[:, k:] += A[:, k:] * B[:, :-k]
+        A[:, k:] *= A[:, :-k].copy()
+        k *= 2
+    ends = affine_scan(A[:, -1], B[:, -1])  # each run's last value
+    B[1:] += A[1:] * ends[:-1, None]
+    return B.reshape((m * c,) + B.shape[2:])[:n]
+
+
+#: Samples per run of :func:`affine_scan`'s first level.
+_SCAN_RUN = 4
+
+
+def _doubling(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     k = 1
     n = B.shape[0]
     while k < n:
@@ -172,9 +204,10 @@ class OneEuroStream:
         self.ad = float(np.exp(-1.0 / (params.velocity_time * fps)))
         self._last: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
-    #: frames per scan: the prefix scans do log2(frames) passes over their arrays, and
-    #: 512 frames of 32 joints stay in the CPU's caches
-    frames_per_scan = 512
+    #: frames per scan: fewer calls, while 1,024 frames of 32 joints (0.8 MB an array)
+    #: stay in the CPU's caches (18,000 frames of 32 joints: 512 -> 1,024 and the
+    #: two-level scan, 0.13 -> 0.09 s)
+    frames_per_scan = 1024
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         """The filtered (B, J, 3) block that follows the previous one."""
