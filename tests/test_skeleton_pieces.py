@@ -154,3 +154,28 @@ def test_a_real_mannequin_of_pieces(shared_data, tmp_path, how):
                          ("LeftWrist", "LWrist"), ("RightWrist", "RWrist")]:
         err = np.linalg.norm(res.joints[ours] - T @ np.array(gt["joints"][theirs]))
         assert err / gt["height"] < 0.005, (ours, err / gt["height"])
+
+
+def test_bracelets_threaded_on_the_forearm_are_no_wrists(truth):
+    """A ring round each forearm near the wrist (the forearm runs through it) is jewellery
+    or a cuff, not a pivot: the wrists stay where they were placed."""
+    V, F = robot(truth, balls=[p for p in PIVOTS if "Wrist" not in p])
+    parts = [(V, F)]
+    for side in ("Left", "Right"):
+        e, w = truth[side + "Elbow"], truth[side + "Wrist"]
+        ring = trimesh.creation.torus(major_radius=0.034, minor_radius=0.008)
+        # the torus axis is +Z: turn it onto the forearm, then put it 60 % of the way down
+        ring.apply_transform(trimesh.geometry.align_vectors([0, 0, 1], w - e))
+        ring.apply_translation(e + 0.6 * (w - e))
+        parts.append((np.asarray(ring.vertices), np.asarray(ring.faces)))
+    Vs, Fs, n = [], [], 0
+    for v, f in parts:
+        Vs.append(v)
+        Fs.append(f + n)
+        n += len(v)
+    joints = _misplaced(truth, shift=-0.03)
+    placed = {k: v.copy() for k, v in joints.items()}
+    moved = {m["joint"] for m in snap_to_joint_pieces(joints, np.vstack(Vs), np.vstack(Fs))}
+    assert not moved & {"LeftWrist", "RightWrist"}
+    assert np.array_equal(joints["LeftWrist"], placed["LeftWrist"])
+    assert {"LeftElbow", "RightElbow"} <= moved

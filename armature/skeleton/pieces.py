@@ -17,6 +17,8 @@ such a piece's centre when the piece is unmistakably one:
 - compact along the limb (no longer along it than it is wide) and closed around the axis
   (its surface seen in all :data:`SECTORS` sectors around its centre): a ring, a ball, a
   sleeve — not a knee pad, a plate or a strap on one side;
+- not threaded on the limb: no other piece runs through it from one end to the other
+  (a bracelet, a cuff or a ring on a continuous arm; a pivot's segments end in it);
 - mirrored: the same joint of the other side snaps too, to a piece of about the same size
   and vertex count (decorations are rarely symmetric, a rigid body's pivots are).
 
@@ -52,6 +54,9 @@ SECTORS = 12
 #: Mirrored pieces: sizes within this fraction, vertex counts within MIRROR_VERTICES.
 MIRROR_SIZE = 0.25
 MIRROR_VERTICES = 0.5
+#: A piece another piece enters and leaves, reaching this fraction of its half-length
+#: beyond its centre on both sides, is threaded on the limb (not a pivot).
+THREADED = 0.8
 #: Points sampled (area-uniform, fixed seed) on a candidate piece for the sector test:
 #: a low-poly box has only its 8 corners as vertices.
 _SAMPLES = 300
@@ -97,6 +102,26 @@ def _closed_around(V, F, faces_of_piece, centre, axis) -> bool:
     ang = np.arctan2(d @ e2, d @ e1)
     sector = np.floor((ang + np.pi) / (2 * np.pi / SECTORS)).astype(np.int64) % SECTORS
     return len(np.unique(sector)) == SECTORS
+
+
+def _threaded(V, lab, piece, centre, axis, half_length, radius, span) -> bool:
+    """Whether another piece runs right through ``piece`` along the limb (vertices inside
+    its radius on both sides, within ``span`` of its centre): a bracelet, a cuff or a
+    ring on a continuous arm. A pivot's neighbours end inside it or short of it. Vertices
+    only: a low-poly segment has them at its ends alone."""
+    d = V - centre
+    along = d @ axis
+    across = np.linalg.norm(d - np.outer(along, axis), axis=1)
+    near = (lab != piece) & (across < radius) & (np.abs(along) < span)
+    if not near.any():
+        return False
+    others, at = lab[near], along[near]
+    lo = np.full(int(lab.max()) + 1, np.inf)
+    hi = np.full(int(lab.max()) + 1, -np.inf)
+    np.minimum.at(lo, others, at)
+    np.maximum.at(hi, others, at)
+    reach = THREADED * half_length
+    return bool(np.any((lo <= -reach) & (hi >= reach)))
 
 
 def snap_to_joint_pieces(joints: dict, V: np.ndarray, F: np.ndarray) -> list[dict]:
@@ -146,6 +171,8 @@ def snap_to_joint_pieces(joints: dict, V: np.ndarray, F: np.ndarray) -> list[dic
                 if np.ptp(along) > COMPACT * 2 * across:
                     continue
                 if not _closed_around(V, F, np.flatnonzero(face_lab == i), centre[i], u):
+                    continue
+                if _threaded(V, lab, i, centre[i], u, 0.5 * np.ptp(along), across, 0.5 * L):
                     continue
                 best = (float(dist[i]), int(i), float(2 * radius[i] / L))
                 break
