@@ -432,3 +432,5 @@ def _skeleton_job_result(client, settings, make_mannequin):
     assert res["forward"]["axis"] == "+z" and 0.5 < res["forward"]["confidence"] <= 1.0
     assert {c["cue"] for c in res["forward"]["cues"]} >= {"toes", "heels", "convention"}
     assert res["warnings"] == [] and res["markers"] == ["LeftKnee"]
+    # a one-piece mannequin: read by both methods, no pivot pieces
+    assert res["method"] == "curve skeleton and surface slices" and res["joint_pieces"] == []

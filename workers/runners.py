@@ -69,6 +69,8 @@ def run_skeleton(path: Path, params: dict, workdir: Path, progress: Progress):
     summary = {
         "up": report.get("up"), "forward": report.get("forward"),
         "warnings": report.get("warnings", []), "markers": report.get("markers", []),
+        "method": report.get("method"),
+        "joint_pieces": [p["joint"] for p in report.get("joint_pieces", [])],
         "joints": len(res.skeleton.names), "joint_names": list(res.skeleton.names),
         "timings": report.get("timings"), "seconds": round(t_build, 3),
     }
