@@ -49,15 +49,22 @@ class Proxy:
     stats: dict = field(default_factory=dict)
 
 
-def largest_component(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The connected piece (by face adjacency through shared vertices) with the most faces."""
+def vertex_components(n: int, faces: np.ndarray) -> tuple[int, np.ndarray]:
+    """(count, label per vertex) of the connected pieces of ``n`` vertices joined by the
+    ``faces`` through shared vertices (an unused vertex is a piece of its own)."""
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
 
-    n = len(vertices)
     e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]]])
     g = coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
-    _, label = connected_components(g, directed=False)
+    count, label = connected_components(g, directed=False)
+    return int(count), label
+
+
+def largest_component(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The connected piece (by face adjacency through shared vertices) with the most faces."""
+    n = len(vertices)
+    _, label = vertex_components(n, faces)
     face_label = label[faces[:, 0]]
     best = np.bincount(face_label).argmax()
     keep = faces[face_label == best]

@@ -32,8 +32,8 @@ from 2.77 to 2.56 % of the height, and no character got worse.
 from __future__ import annotations
 
 import numpy as np
-from scipy import sparse
-from scipy.sparse.csgraph import connected_components
+
+from armature.mesh.proxy import vertex_components
 
 #: Joint groups a piece may carry, with the limb (first, last joint) that measures them.
 GROUPS = {"Shoulder": ("Shoulder", "Wrist"), "Elbow": ("Shoulder", "Wrist"),
@@ -71,12 +71,8 @@ def mesh_pieces(V: np.ndarray, F: np.ndarray) -> tuple[int, np.ndarray]:
     _, inv = np.unique(np.round(V / (size * 1e-5)).astype(np.int64), axis=0,
                        return_inverse=True)
     inv = inv.reshape(-1)
-    f = inv[F]
-    n = int(inv.max()) + 1
-    adj = sparse.coo_matrix((np.ones(2 * len(f)), (np.r_[f[:, 0], f[:, 1]], np.r_[f[:, 1], f[:, 2]])),
-                            shape=(n, n))
-    count, lab = connected_components(adj, directed=False)
-    return int(count), lab[inv]
+    count, lab = vertex_components(int(inv.max()) + 1, inv[F])
+    return count, lab[inv]
 
 
 def _closed_around(V, F, faces_of_piece, centre, axis) -> bool:
