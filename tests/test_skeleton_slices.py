@@ -143,3 +143,42 @@ def test_legs_broken_at_the_knee_keep_their_hips():
     r = read_joints(np.vstack([V, sample_surface(V, F, 30000, seed=1)]), UP, FW)
     assert r.features["legs_apart"] == 0.0
     assert r.joints["LeftHip"][1] > 0.3
+
+
+def _arm_profile(widths):
+    """Points of a front-view arm: per 0.01 of shoulder → hand tip, 10 points spread up
+    to ``widths(t)`` from the axis."""
+    t = np.repeat(np.arange(0.0, 1.0, 0.01), 10)
+    perp = np.tile(np.linspace(0.0, 1.0, 10), 100) * np.array([widths(x) for x in t])
+    return t, perp
+
+
+def test_a_big_fist_moves_the_wrist_before_it():
+    from armature.skeleton.slices import _big_hand_wrist
+
+    def fist(x):  # forearm narrowing to 0.45, a fist twice as wide, then fingers
+        if x < 0.45:
+            return 0.06 - 0.03 * x
+        return 0.095 if x < 0.7 else 0.04
+    t, perp = _arm_profile(fist)
+    assert abs(_big_hand_wrist(t, perp, 0.7) - 0.45) <= 0.06  # bins of 4 % of the arm
+    # a hand only a third wider (a palm seen edge-on, a cuff, a sleeve): the usual wrist
+    t, perp = _arm_profile(lambda x: 0.045 if x < 0.5 else 0.06)
+    assert _big_hand_wrist(t, perp, 0.7) == 0.7
+
+
+def test_a_chibi_with_hands_longer_than_her_arms(shared_data):
+    """Rigify Sophia: her fists are 1.9-2.4x her forearms and as long as her arms; the
+    wrists were read 8 % of her height out in the hands, now within 3 %."""
+    import json
+
+    from armature.skeleton import build_skeleton
+
+    case = shared_data / "dev" / "cases" / "rigify_sophia"
+    if not case.exists():
+        pytest.skip("development case absent")
+    gt = json.loads((case / "gt.json").read_text())
+    res = build_skeleton(case / "mesh.ply")
+    for ours, theirs in (("LeftWrist", "LWrist"), ("RightWrist", "RWrist")):
+        err = np.linalg.norm(res.joints[ours] - np.array(gt["joints"][theirs])) / gt["height"]
+        assert err < 0.03, (ours, err)

@@ -40,6 +40,17 @@ ELBOW_FRACTION = 0.54
 #: shoulder→hand-tip distance (the hand is 0.108 of the height, 25 % of the arm; cartoon
 #: fists up to 40 %).
 WRIST_SEARCH = (0.62, 0.76)
+#: A cartoon fist or hand: in an arm held within BIG_HAND_LEVEL_DEG of level (clear of the
+#: body in the front view), the section grows to BIG_HAND times the forearm's narrowest
+#: within BIG_HAND_REACH of the arm after it, before the usual wrist window. The wrist is
+#: then at that narrowest section (development set: a Rigify chibi whose hand is longer
+#: than her arm, wrist at 0.47 of shoulder → fingertip, fist 1.9-2.4x the forearm: 4.43 ->
+#: 2.64 %; other level arms stay under 1.4x, sleeves and cuffs included; hanging arms
+#: meet the torso and dress in the front view, so they are left out).
+BIG_HAND = 1.8
+BIG_HAND_LEVEL_DEG = 25.0
+BIG_HAND_REACH = 0.2
+BIG_HAND_FROM = 0.3
 #: Knee as a fraction of the ankle→hip height (thigh 0.245, shank 0.246 of the height).
 KNEE_FRACTION = 0.5
 #: Hip joints above the crotch, as a fraction of the crotch height (development set:
@@ -245,6 +256,27 @@ def _legs_top(xs, hs, legs_hw, crotch_h, height) -> float | None:
     return float(h[k]) if gaps[k] >= LEGS_GAP * height else None
 
 
+def _big_hand_wrist(t: np.ndarray, perp: np.ndarray, tw: float, step: float = 0.04) -> float:
+    """The wrist (fraction ``t`` of shoulder → hand tip) before a big hand (:data:`BIG_HAND`):
+    the narrowest section between BIG_HAND_FROM and the usual window, when the section
+    within BIG_HAND_REACH after it grows to BIG_HAND times it; else ``tw``. ``perp``: the
+    arm points' distances from the arm's axis in the front view (90th percentile a bin)."""
+    starts = np.arange(BIG_HAND_FROM, WRIST_SEARCH[0] + BIG_HAND_REACH, step)
+    prof = np.full(len(starts), np.nan)
+    for i, a in enumerate(starts):
+        m = (t >= a) & (t < a + step)
+        if m.sum() > 4:
+            prof[i] = np.percentile(perp[m], 90)
+    early = np.flatnonzero(np.isfinite(prof) & (starts + step <= WRIST_SEARCH[0]))
+    if not len(early):
+        return tw
+    k = int(early[np.argmin(prof[early])])
+    after = prof[k + 1:k + 1 + int(round(BIG_HAND_REACH / step))]
+    if np.isfinite(after).any() and np.nanmax(after) >= BIG_HAND * prof[k]:
+        return float(starts[k] + 0.5 * step)
+    return tw
+
+
 def _section_centre(lx, lh, lz, at_h, band):
     """(median x, middle of the depth range) of a limb's points within ``band`` of the
     height ``at_h`` (three bands if that holds too few)."""
@@ -421,6 +453,8 @@ def read_joints(points: np.ndarray, up: np.ndarray, forward: np.ndarray) -> Slic
             thick.append(np.percentile(perp[m], 90) if m.sum() > 4 else np.inf)
         k = int(np.argmin(thick)) if np.isfinite(np.min(thick)) else 7
         tw = 0.5 * (bins[k] + bins[k + 1])
+        if abs(u2[1]) < np.sin(np.radians(BIG_HAND_LEVEL_DEG)):
+            tw = _big_hand_wrist(t, perp, tw)
         wr2 = sh[:2] + tw * L * u2
         el2 = sh[:2] + ELBOW_FRACTION * tw * L * u2
         for name, q in (("Shoulder", sh[:2]), ("Elbow", el2), ("Wrist", wr2)):
