@@ -34,6 +34,7 @@ from __future__ import annotations
 import numpy as np
 
 from armature.mesh.proxy import vertex_components
+from armature.skeleton.placement import sample_surface
 
 #: Joint groups a piece may carry, with the limb (first, last joint) that measures them.
 GROUPS = {"Shoulder": ("Shoulder", "Wrist"), "Elbow": ("Shoulder", "Wrist"),
@@ -78,17 +79,7 @@ def mesh_pieces(V: np.ndarray, F: np.ndarray) -> tuple[int, np.ndarray]:
 def _closed_around(V, F, faces_of_piece, centre, axis) -> bool:
     """Whether the piece's surface is seen in all SECTORS sectors around ``centre`` about
     ``axis`` (area-uniform samples of its faces)."""
-    tri = V[F[faces_of_piece]]
-    area = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-    if not area.sum() > 0:
-        return False
-    rng = np.random.default_rng(0)
-    k = rng.choice(len(tri), _SAMPLES, p=area / area.sum())
-    r1, r2 = rng.random((2, _SAMPLES))
-    flip = r1 + r2 > 1
-    r1[flip], r2[flip] = 1 - r1[flip], 1 - r2[flip]
-    t = tri[k]
-    pts = t[:, 0] + r1[:, None] * (t[:, 1] - t[:, 0]) + r2[:, None] * (t[:, 2] - t[:, 0])
+    pts = sample_surface(V, F[faces_of_piece], _SAMPLES, seed=0)
     e1 = np.cross(axis, [1.0, 0.0, 0.0])
     if np.linalg.norm(e1) < 0.1:
         e1 = np.cross(axis, [0.0, 1.0, 0.0])

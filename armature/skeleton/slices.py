@@ -256,17 +256,24 @@ def _legs_top(xs, hs, legs_hw, crotch_h, height) -> float | None:
     return float(h[k]) if gaps[k] >= LEGS_GAP * height else None
 
 
+def _band_widths(t: np.ndarray, perp: np.ndarray, lo, hi) -> np.ndarray:
+    """The arm's half-width in each band ``lo <= t < hi``: the 90th percentile of ``perp``
+    there (NaN with 4 points or fewer)."""
+    out = np.full(len(lo), np.nan)
+    for i, (a, b) in enumerate(zip(lo, hi, strict=True)):
+        m = (t >= a) & (t < b)
+        if m.sum() > 4:
+            out[i] = np.percentile(perp[m], 90)
+    return out
+
+
 def _big_hand_wrist(t: np.ndarray, perp: np.ndarray, tw: float, step: float = 0.04) -> float:
     """The wrist (fraction ``t`` of shoulder → hand tip) before a big hand (:data:`BIG_HAND`):
     the narrowest section between BIG_HAND_FROM and the usual window, when the section
     within BIG_HAND_REACH after it grows to BIG_HAND times it; else ``tw``. ``perp``: the
     arm points' distances from the arm's axis in the front view (90th percentile a bin)."""
     starts = np.arange(BIG_HAND_FROM, WRIST_SEARCH[0] + BIG_HAND_REACH, step)
-    prof = np.full(len(starts), np.nan)
-    for i, a in enumerate(starts):
-        m = (t >= a) & (t < a + step)
-        if m.sum() > 4:
-            prof[i] = np.percentile(perp[m], 90)
+    prof = _band_widths(t, perp, starts, starts + step)
     early = np.flatnonzero(np.isfinite(prof) & (starts + step <= WRIST_SEARCH[0]))
     if not len(early):
         return tw
@@ -447,10 +454,7 @@ def read_joints(points: np.ndarray, up: np.ndarray, forward: np.ndarray) -> Slic
         # the wrist: thinnest section of the outer arm (the forearm narrows to the
         # wrist, a hand or fist is wider)
         bins = np.linspace(*WRIST_SEARCH, 12)
-        thick = []
-        for a, b in zip(bins[:-1], bins[1:], strict=True):
-            m = (t >= a) & (t < b)
-            thick.append(np.percentile(perp[m], 90) if m.sum() > 4 else np.inf)
+        thick = np.nan_to_num(_band_widths(t, perp, bins[:-1], bins[1:]), nan=np.inf)
         k = int(np.argmin(thick)) if np.isfinite(np.min(thick)) else 7
         tw = 0.5 * (bins[k] + bins[k + 1])
         if abs(u2[1]) < np.sin(np.radians(BIG_HAND_LEVEL_DEG)):
