@@ -63,8 +63,14 @@ FEET_OFF_FLOOR = 0.2
 LEG_MIN = 0.09
 #: A head branch whose tip is above this fraction of the height is no snout or trunk.
 SNOUT_BELOW = 0.9
-#: Surface samples for the frame cues and the surface reading (area-uniform).
-SURFACE_SAMPLES = 30000
+#: Surface samples for the frame cues and the surface reading (area-uniform, the mesh's
+#: vertices left out so that any tessellation of a surface reads alike). Development set:
+#: with the vertices plus 30,000 samples, the characters' limb error moved by 0.67 % of
+#: the height on average between three sample seeds (7.9 % on a 550-vertex character, a
+#: 16 % hip move), and midpoint-subdivided copies of the meshes (same surfaces, 20-70k
+#: vertices) read 4.18 % on average against 2.48 %, one mirrored; now 3.04 %, none
+#: mirrored (the rest is the curve skeleton's own dependence on the tessellation).
+SURFACE_SAMPLES = 40000
 LIMB_JOINTS = [j for j in JOINTS if j.startswith(("Left", "Right"))]
 
 
@@ -148,8 +154,9 @@ def skeleton_from_curve(mesh, curve, *, up="auto", forward="auto", naming="biovi
     samples = sample_surface(V, F, min(20000, 4 * len(V)), seed=0)
     radius = surface_radius(nodes, np.vstack([V, samples]))
     # the surface cues and the surface reading need an even, dense sampling whatever the
-    # vertex count (a 500-vertex low-poly body has few vertices but a whole surface)
-    surface = np.vstack([V, sample_surface(V, F, SURFACE_SAMPLES, seed=1)])
+    # vertex count: area-uniform samples only (a 500-vertex low-poly body has few
+    # vertices but a whole surface; a dense mesh's vertices crowd where it is detailed)
+    surface = sample_surface(V, F, SURFACE_SAMPLES, seed=1)
     frame = surface_frame(surface, up=up_v, vertices=V, faces=F)
     aligned = frame.lateral_asymmetry <= ALIGNED_ASYMMETRY
     if up_v is not None:
@@ -231,7 +238,7 @@ def skeleton_from_curve(mesh, curve, *, up="auto", forward="auto", naming="biovi
     reading, slice_error = None, None
     if up_use is not None:
         try:
-            reading = read_joints(surface, up_vec, fw_vec)
+            reading = read_joints(surface, up_vec, fw_vec, V[F])
         except NotHumanError as e:
             slice_error = e
     method = "curve skeleton"

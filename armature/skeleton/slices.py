@@ -116,12 +116,22 @@ class SliceReading:
     features: dict[str, float]
 
 
-def _silhouette(x: np.ndarray, h: np.ndarray, height: float):
+def _silhouette(x: np.ndarray, h: np.ndarray, height: float,
+                cover: np.ndarray | None = None):
     """Occupancy image of the front view: rows by height, columns by x, both ``px`` wide;
-    gaps of a pixel closed and holes filled. Returns (image, px, x0 column origin)."""
+    gaps of a pixel closed and holes filled. Returns (image, px, x0 column origin).
+
+    With ``cover`` (points (N, 2) in the same (x, h) coordinates no farther apart than
+    half a pixel on the mesh's triangles, :func:`_covering_points`) the image is the
+    pixels the triangles cover: the same for any tessellation of the surface and free of
+    sampling noise. Points alone (``x``, ``h``) leave pixels of a thin or sparsely sampled
+    part empty at random (a 550-vertex character's hips moved by 16 % of its height
+    between two sample seeds)."""
     from scipy import ndimage
 
     px = height / ROWS
+    if cover is not None and len(cover):
+        x, h = np.concatenate([x, cover[:, 0]]), np.concatenate([h, cover[:, 1]])
     xmin = x.min()
     cols = int(np.ceil((x.max() - xmin) / px)) + 3
     r = np.clip((h / px).astype(int), 0, ROWS)
@@ -131,6 +141,34 @@ def _silhouette(x: np.ndarray, h: np.ndarray, height: float):
     img = ndimage.binary_closing(img, structure=np.ones((3, 3)), iterations=1) | img
     img = ndimage.binary_fill_holes(img)
     return img, px, xmin - px
+
+
+def _covering_points(tri: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray]:
+    """Points (N, 2) on the 2D triangles ``tri`` (F, 3, 2) no farther than ``step`` apart
+    along any edge, and each point's share of its triangle's area (N,): each triangle's
+    barycentric lattice with ceil(longest edge / step) divisions (its corners alone when
+    it is smaller than ``step``), so that every pixel of side 2 x ``step`` a triangle
+    covers holds a point. Hand-written: trimesh and scipy rasterise no triangles into an
+    image, and scikit-image's polygon fill would add a dependency for this one loop."""
+    e = np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2).max(1)
+    k = np.maximum(1, np.ceil(e / step)).astype(np.int64)
+    d1, d2 = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
+    area = 0.5 * np.abs(d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0])
+    pts, wts = [], []
+    for kk in np.unique(k):
+        sel = k == kk
+        i, j = np.triu_indices(int(kk) + 1)
+        a, b = i / kk, (j - i) / kk  # every (a, b) with a + b <= 1 on the lattice
+        w = np.stack([1 - a - b, a, b], axis=1)  # (m, 3) barycentric weights
+        pts.append(np.einsum("mk,fkd->fmd", w, tri[sel]).reshape(-1, 2))
+        wts.append(np.repeat(area[sel] / len(w), len(w)))
+    return np.concatenate(pts), np.concatenate(wts)
+
+
+def _weighted_median(x: np.ndarray, w: np.ndarray) -> float:
+    o = np.argsort(x, kind="stable")
+    c = np.cumsum(w[o])
+    return float(x[o][min(int(np.searchsorted(c, 0.5 * c[-1])), len(x) - 1)])
 
 
 def _run_at(row: np.ndarray, col: int) -> tuple[int, int] | None:
@@ -305,20 +343,37 @@ def _depth_mid(xs, hs, zs, at_x, at_h, radius):
     return 0.5 * float(np.percentile(z, 3) + np.percentile(z, 97))
 
 
-def read_joints(points: np.ndarray, up: np.ndarray, forward: np.ndarray) -> SliceReading:
+def read_joints(points: np.ndarray, up: np.ndarray, forward: np.ndarray,
+                triangles: np.ndarray | None = None) -> SliceReading:
     """The 17 joints of the standing character sampled by ``points`` (N, 3), mesh units,
-    whose up and forward are the unit vectors ``up`` / ``forward``. NotHumanError when the
-    silhouette has no torso with two arms."""
+    whose up and forward are the unit vectors ``up`` / ``forward``; ``triangles`` (F, 3, 3),
+    the mesh's own, when known, make the front silhouette exact (:func:`_silhouette`).
+    NotHumanError when the silhouette has no torso with two arms."""
     up = np.asarray(up, float)
     fw = np.asarray(forward, float)
     left = np.cross(up, fw)
     P = np.asarray(points, float)
+    T = None if triangles is None or not len(triangles) else np.asarray(triangles, float)
     hs = P @ up
-    base = hs.min()
+    # floor and height from the mesh itself when it is known (samples fall short of a
+    # rounded head's top by chance)
+    base = float(hs.min() if T is None else min(hs.min(), (T @ up).min()))
     hs = hs - base
-    height = float(hs.max())
+    height = float(hs.max() if T is None else max(hs.max(), (T @ up).max() - base))
     xs_raw = P @ left
-    x_c = 0.5 * float(np.sum(np.percentile(xs_raw, [1, 99])))
+    cover = None
+    if T is not None:
+        # the mesh's triangles in the front view, covered at half a pixel (the silhouette)
+        cover, cw = _covering_points(np.stack([T @ left, T @ up - base], axis=2),
+                                     0.5 * height / ROWS)
+        # the body's centre line: the median of its area from side to side (arms, hands
+        # and props move it little; the midpoint of the extremes' percentiles moved two
+        # pixels with the sample seed on a T-posed character) — from the triangles, so
+        # the same for any sampling
+        x_c = _weighted_median(cover[:, 0], cw)
+        cover[:, 0] -= x_c
+    else:
+        x_c = float(np.median(xs_raw))
     xs = xs_raw - x_c
     zs = P @ fw
     depth = float(np.ptp(np.percentile(zs, [1, 99])))
@@ -326,7 +381,7 @@ def read_joints(points: np.ndarray, up: np.ndarray, forward: np.ndarray) -> Slic
         raise NotHumanError(f"not a recognizable human: it is {depth / height:.2f} of its "
                             "height deep, more than a standing body (an animal on all "
                             "fours, an object)")
-    img, px, x0 = _silhouette(xs, hs, height)
+    img, px, x0 = _silhouette(xs, hs, height, cover)
     col_c = int(round((0.0 - x0) / px))
     col_c = int(np.clip(col_c, 0, img.shape[1] - 1))
 
@@ -449,8 +504,12 @@ def read_joints(points: np.ndarray, up: np.ndarray, forward: np.ndarray) -> Slic
         axis = tip - sh
         L = float(np.linalg.norm(axis[:2]))
         u2 = axis[:2] / max(L, 1e-12)
-        t = (A[:, :2] - sh[:2]) @ u2 / max(L, 1e-12)
-        perp = np.abs((A[:, :2] - sh[:2]) @ np.array([-u2[1], u2[0]]))
+        # the arm's sections are measured on its pixels in the front view (their
+        # centres), not on the surface samples: the same for any sampling or tessellation
+        Q = np.c_[x0 + (cc + 0.5) * px, (rr + 0.5) * px]
+        Q = Q[sgn * Q[:, 0] > 1.05 * torso_hw]
+        t = (Q - sh[:2]) @ u2 / max(L, 1e-12)
+        perp = np.abs((Q - sh[:2]) @ np.array([-u2[1], u2[0]]))
         # the wrist: thinnest section of the outer arm (the forearm narrows to the
         # wrist, a hand or fist is wider)
         bins = np.linspace(*WRIST_SEARCH, 12)
@@ -491,8 +550,14 @@ def read_joints(points: np.ndarray, up: np.ndarray, forward: np.ndarray) -> Slic
         # separate legs turn about their tops
         hip_h = legs_top
     elif head_frac < HIP_CLAMP_HEAD:
-        # below the range the reading is no reading (the gap closed low): the median
-        hip_h = HIP_MEDIAN * sh_h if hip_h < lo * sh_h else min(hip_h, hi * sh_h)
+        if hip_h < lo * sh_h:
+            # below the range the reading is no reading (the gap closed low): the median;
+            # a gap that closed that low (feet apart under legs that touch, a robe's
+            # slit) is no crotch either: the legs are read up to a robe's crotch
+            hip_h = HIP_MEDIAN * sh_h
+            crotch_h = max(crotch_h, ROBE_CROTCH * armpit_h)
+        else:
+            hip_h = min(hip_h, hi * sh_h)
     feats["head"] = head_frac
     for side, sgn in (("Left", 1.0), ("Right", -1.0)):
         leg = (sgn * xs > 0) & (hs < crotch_h) & (sgn * xs < 1.2 * torso_hw)
