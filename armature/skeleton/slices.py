@@ -556,6 +556,7 @@ def read_joints(points: np.ndarray, up: np.ndarray, forward: np.ndarray,
             # slit) is no crotch either: the legs are read up to a robe's crotch
             hip_h = HIP_MEDIAN * sh_h
             crotch_h = max(crotch_h, ROBE_CROTCH * armpit_h)
+            feats["crotch"] = crotch_h / height
         else:
             hip_h = min(hip_h, hi * sh_h)
     feats["head"] = head_frac
