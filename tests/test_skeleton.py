@@ -481,3 +481,53 @@ def test_quadruped_with_a_long_neck_is_still_refused():
     curve = SimpleNamespace(nodes=nodes, edges=edges, vertex_node=vnode, stats={})
     with pytest.raises(NotHumanError, match="not a recognizable human"):
         skeleton_from_curve(mesh, curve)
+
+
+def test_a_reading_far_from_the_surface_is_tried_again_on_a_coarser_proxy():
+    """The second opinion (api._retry_coarser): the reading that agrees better with the
+    surface reading is kept, and the report says what was tried."""
+    from armature.mesh import mesh_from_arrays
+    from armature.skeleton.api import _disagreement, _retry_coarser
+
+    m = make_mannequin("t")
+    mesh = mesh_from_arrays(m.vertices, m.faces)
+    res = run(m)
+    first = _disagreement(res)
+    assert first is not None and first < 0.06  # a good reading is not retried
+    # as if the first reading had been far off: the coarser one is kept
+    kept = _retry_coarser(mesh, res, 0.5, 3000)
+    retry = kept.report["curve_skeleton"]["retry"]
+    assert retry["kept"] == "second" and kept is not res
+    assert retry["second_proxy_vertices"] <= 1500 and retry["second_disagreement_pct"] < 50
+    assert np.mean([errors(kept, m.joints, m.height)[j] for j in LIMBS]) < 4.0
+    # a first reading closer than the coarse one stays
+    same = _retry_coarser(mesh, res, 0.0, 3000)
+    assert same is res and same.report["curve_skeleton"]["retry"]["kept"] == "first"
+
+
+def test_a_subdivided_character_reads_like_the_original(shared_data, tmp_path):
+    """CesiumMan midpoint-subdivided to 37k vertices (the same surface): its 5,000-vertex
+    proxy contracted an arm into the head (left wrist 33 % of the height off, disagreement
+    with the surface reading 7.7 %); the coarser second opinion reads it like the original."""
+    import json
+
+    import trimesh
+
+    case = shared_data / "cases" / "cesiumman"
+    if not case.exists():
+        pytest.skip("shared case absent")
+    src = trimesh.load(case / "mesh.ply", process=False)
+    V, F = np.asarray(src.vertices), np.asarray(src.faces)
+    while len(V) < 20000:
+        V, F = trimesh.remesh.subdivide(V, F)
+    trimesh.Trimesh(V, F, process=False).export(tmp_path / "sub.ply")
+    gt = json.loads((case / "gt.json").read_text())
+    from armature.skeleton import build_skeleton
+
+    res = build_skeleton(tmp_path / "sub.ply")
+    names = {"LShoulder": "LeftShoulder", "LElbow": "LeftElbow", "LWrist": "LeftWrist",
+             "RShoulder": "RightShoulder", "RElbow": "RightElbow", "RWrist": "RightWrist"}
+    err = {k: float(np.linalg.norm(res.joints[v] - np.array(gt["joints"][k]))) / gt["height"]
+           for k, v in names.items()}
+    assert max(err.values()) < 0.05, err
+    assert res.report["curve_skeleton"]["retry"]["kept"] == "second"

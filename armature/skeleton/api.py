@@ -72,6 +72,17 @@ SNOUT_BELOW = 0.9
 #: mirrored (the rest is the curve skeleton's own dependence on the tessellation).
 SURFACE_SAMPLES = 40000
 LIMB_JOINTS = [j for j in JOINTS if j.startswith(("Left", "Right"))]
+#: A curve skeleton read as a human whose limb joints are on average further than this
+#: (fraction of the height) from the surface reading's is computed again on a proxy of
+#: RETRY_PROXY of the vertices, and the reading closer to the surface's is kept: the
+#: contraction of one proxy tessellation can merge an arm into the head (midpoint-
+#: subdivided copies of CesiumMan and the Quaternius cleric, decimated to a 5,000-vertex
+#: proxy: wrists 33-35 % off, disagreement 7.7 and 9.2 %; on a 2,500-vertex proxy 1.2 and
+#: 1.7 %, limb error 1.7-1.8 %). The development characters read well at 1.3-5.8 %, so
+#: none is retried; a coarser proxy is no better in general (24 characters: 2.55 ->
+#: 2.64 %), only as a second opinion.
+RETRY_DISAGREE = 0.06
+RETRY_PROXY = 0.5
 
 
 @dataclass
@@ -445,6 +456,43 @@ def _plain(d: dict) -> dict:
     return out
 
 
+def _disagreement(res: SkeletonResult) -> float | None:
+    """The curve skeleton's limb joints' mean distance from the surface reading's (fraction
+    of the height), None when either reading is missing."""
+    d = (res.report.get("surface_reading") or {}).get("disagreement_pct")
+    return None if d is None else d / 100.0
+
+
+def _retry_coarser(mesh, res: SkeletonResult, first: float, target_vertices: int,
+                   **kw) -> SkeletonResult:
+    """The skeleton from a curve skeleton computed again on a RETRY_PROXY coarser proxy,
+    when it agrees better with the surface reading than ``res`` (whose disagreement is
+    ``first``); else ``res``. Either way the report's ``curve_skeleton.retry`` says what
+    was tried."""
+    from armature.curve_skeleton import compute_curve_skeleton
+
+    t0 = time.perf_counter()
+    coarse = max(500, int(RETRY_PROXY * target_vertices))
+    second, res2 = None, None
+    try:
+        curve2 = compute_curve_skeleton(mesh, target_vertices=coarse, prune_factor=PRUNE_FACTOR)
+        res2 = skeleton_from_curve(mesh, curve2, _timings=dict(res.report["timings"]), **kw)
+        second = _disagreement(res2)
+    except NotHumanError:
+        pass
+    keep = res2 if second is not None and second < first else res
+    keep.report["curve_skeleton"]["retry"] = {
+        "first_proxy_vertices": res.report["curve_skeleton"].get("proxy_vertices"),
+        "first_disagreement_pct": round(100 * first, 2),
+        "second_proxy_vertices": res2.report["curve_skeleton"].get("proxy_vertices")
+        if res2 is not None else None,
+        "second_disagreement_pct": None if second is None else round(100 * second, 2),
+        "kept": "second" if keep is res2 else "first",
+    }
+    keep.report["timings"]["retry_s"] = round(time.perf_counter() - t0, 4)
+    return keep
+
+
 def build_skeleton(path, *, up="auto", forward="auto", part=None, target_vertices=5000,
                    naming="biovision", markers: dict | None = None,
                    progress: Progress | None = None,
@@ -488,6 +536,10 @@ def build_skeleton(path, *, up="auto", forward="auto", part=None, target_vertice
                                   markers=markers, progress=progress, _timings=timings)
     except NotHumanError as e:
         raise NotHumanError(f"{path}: {e}") from None
+    first = _disagreement(res)
+    if first is not None and first > RETRY_DISAGREE:
+        res = _retry_coarser(mesh, res, first, target_vertices, up=up, forward=forward,
+                             naming=naming, markers=markers)
     res.report["timings"]["total_s"] = round(time.perf_counter() - t0, 4)
     res.report["input"] = str(path)
     return res
