@@ -179,3 +179,75 @@ def test_bracelets_threaded_on_the_forearm_are_no_wrists(truth):
     assert not moved & {"LeftWrist", "RightWrist"}
     assert np.array_equal(joints["LeftWrist"], placed["LeftWrist"])
     assert {"LeftElbow", "RightElbow"} <= moved
+
+
+def _clavicle_ball(truth, side):
+    """A point a third of the way from the chest's centre line to the shoulder."""
+    s = truth[side + "Shoulder"]
+    return s + (np.array([0.0, s[1], s[2]]) - s) * 0.35
+
+
+def test_the_outer_of_two_shoulder_pivots_is_the_upper_arms(truth):
+    """A VRM figure's clavicle cube and its upper arm's cube: the shoulder joint is the
+    outer one, even when the placed shoulder is nearer the inner one."""
+    V, F = robot(truth)
+    extra = []
+    for side in ("Left", "Right"):
+        b = trimesh.creation.icosphere(subdivisions=2, radius=0.04)
+        b.apply_translation(_clavicle_ball(truth, side))
+        extra.append(b)
+    m = trimesh.util.concatenate([trimesh.Trimesh(V, F, process=False), *extra])
+    joints = {k: v.copy() for k, v in truth.items()}
+    for side in ("Left", "Right"):  # placed between the two, nearer the inner ball
+        joints[side + "Shoulder"] = 0.4 * truth[side + "Shoulder"] + 0.6 * _clavicle_ball(truth, side)
+    snap_to_joint_pieces(joints, np.asarray(m.vertices), np.asarray(m.faces))
+    for side in ("Left", "Right"):
+        assert np.linalg.norm(joints[side + "Shoulder"] - truth[side + "Shoulder"]) < 2e-3, side
+
+
+def test_a_piece_claimed_by_two_joints_goes_to_the_same_joint_on_both_sides(truth):
+    """Elbow balls only, the placed elbows and wrists about equally far from them — the
+    left a little nearer its elbow, the right a little nearer its wrist: counting both
+    sides' distances, both balls go to the elbows and both snap (nearest per side gave
+    one to each joint, and a joint snaps only with its mirror image)."""
+    V, F = robot(truth, balls=["LeftElbow", "RightElbow"])
+    joints = {k: v.copy() for k, v in truth.items()}
+    for side, (de, dw) in (("Left", (0.050, 0.055)), ("Right", (0.052, 0.051))):
+        e, w = truth[side + "Elbow"], truth[side + "Wrist"]
+        u = (w - e) / np.linalg.norm(w - e)
+        joints[side + "Elbow"] = e - de * u
+        joints[side + "Wrist"] = e + dw * u
+    moved = {m["joint"] for m in snap_to_joint_pieces(joints, V, F)}
+    assert {"LeftElbow", "RightElbow"} <= moved
+    for side in ("Left", "Right"):
+        assert np.linalg.norm(joints[side + "Elbow"] - truth[side + "Elbow"]) < 2e-3
+
+
+def test_a_wrist_follows_its_elbows_pivot_when_the_forearm_became_implausible(truth):
+    """The elbows snap to their balls, the wrists were placed a third of a forearm out:
+    they move to the anthropometric share along their forearms; wrists that leave
+    plausible forearms stay where they were placed."""
+    from armature.skeleton.slices import ELBOW_FRACTION
+
+    V, F = robot(truth, balls=["LeftElbow", "RightElbow"])
+
+    def placed(wrist_at):
+        joints = {k: v.copy() for k, v in truth.items()}
+        for side in ("Left", "Right"):
+            e, w = truth[side + "Elbow"], truth[side + "Wrist"]
+            joints[side + "Elbow"] = e + 0.03 * (w - e) / np.linalg.norm(w - e)
+            joints[side + "Wrist"] = e + wrist_at * (w - e)
+        return joints
+
+    joints = placed(0.35)
+    moved = {m["joint"]: m for m in snap_to_joint_pieces(joints, V, F)}
+    for side in ("Left", "Right"):
+        assert moved[side + "Wrist"]["rule"] == "forearm after the elbow's pivot"
+        upper = np.linalg.norm(truth[side + "Elbow"] - truth[side + "Shoulder"])
+        fore = np.linalg.norm(joints[side + "Wrist"] - joints[side + "Elbow"])
+        assert upper / (upper + fore) == pytest.approx(ELBOW_FRACTION, abs=0.01)
+    joints = placed(0.9)
+    before = {k: v.copy() for k, v in joints.items()}
+    moved = {m["joint"] for m in snap_to_joint_pieces(joints, V, F)}
+    assert {"LeftElbow", "RightElbow"} <= moved and not {"LeftWrist", "RightWrist"} & moved
+    assert np.array_equal(joints["LeftWrist"], before["LeftWrist"])

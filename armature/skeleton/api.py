@@ -74,7 +74,7 @@ SURFACE_SAMPLES = 40000
 LIMB_JOINTS = [j for j in JOINTS if j.startswith(("Left", "Right"))]
 #: A curve skeleton read as a human whose limb joints are on average further than this
 #: (fraction of the height) from the surface reading's is computed again on a proxy of
-#: RETRY_PROXY of the vertices, and the reading closer to the surface's is kept: the
+#: RETRY_PROXY of the vertices, and that reading is kept if it agrees within this: the
 #: contraction of one proxy tessellation can merge an arm into the head (midpoint-
 #: subdivided copies of CesiumMan and the Quaternius cleric, decimated to a 5,000-vertex
 #: proxy: wrists 33-35 % off, disagreement 7.7 and 9.2 %; on a 2,500-vertex proxy 1.2 and
@@ -466,8 +466,8 @@ def _disagreement(res: SkeletonResult) -> float | None:
 def _retry_coarser(mesh, res: SkeletonResult, first: float, target_vertices: int,
                    **kw) -> SkeletonResult:
     """The skeleton from a curve skeleton computed again on a RETRY_PROXY coarser proxy,
-    when it agrees better with the surface reading than ``res`` (whose disagreement is
-    ``first``); else ``res``. Either way the report's ``curve_skeleton.retry`` says what
+    when it agrees with the surface reading within RETRY_DISAGREE and better than ``res``
+    (whose disagreement is ``first``); else ``res``. Either way the report's ``curve_skeleton.retry`` says what
     was tried."""
     from armature.curve_skeleton import compute_curve_skeleton
 
@@ -480,7 +480,10 @@ def _retry_coarser(mesh, res: SkeletonResult, first: float, target_vertices: int
         second = _disagreement(res2)
     except NotHumanError:
         pass
-    keep = res2 if second is not None and second < first else res
+    # the second is kept only when it agrees as well as a good reading does (a body the
+    # surface reading cannot fit — the elephant's trunk and ears: 19.1 and 18.4 % — keeps
+    # its first reading, whose facing the second had turned round)
+    keep = res2 if second is not None and second <= RETRY_DISAGREE and second < first else res
     keep.report["curve_skeleton"]["retry"] = {
         "first_proxy_vertices": res.report["curve_skeleton"].get("proxy_vertices"),
         "first_disagreement_pct": round(100 * first, 2),

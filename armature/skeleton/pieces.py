@@ -22,11 +22,16 @@ such a piece's centre when the piece is unmistakably one:
 - mirrored: the same joint of the other side snaps too, to a piece of about the same size
   and vertex count (decorations are rarely symmetric, a rigid body's pivots are).
 
-One piece serves one joint (the nearest). Hips and ankles are left alone: what wraps the
+One piece serves one joint (the nearest, counting both sides' distances); of two pivots
+at a shoulder the outer one is the upper arm's (VRM figures: the inner is the clavicle's).
+Hips and ankles are left alone: what wraps the
 thigh's top or the ankle there is a belt, a skirt or a boot far more often than a pivot
 (a quaternius adventurer's belt pouches, the mannequin's feet: 2-3 % worse snapped).
 Single-piece meshes are untouched. The rule moved the development set's mean limb error
-from 2.77 to 2.56 % of the height, and no character got worse.
+from 2.77 to 2.56 % of the height, and no character got worse; the two-sided claim, the
+outer shoulder pivot and the wrist after its elbow's pivot then took the VRM box figure
+from 4.60 to 1.86 % (24 characters 2.55 -> 2.43 %; the mech's wrists 0.02 better, no
+other character changed).
 """
 
 from __future__ import annotations
@@ -113,9 +118,11 @@ def _threaded(V, lab, piece, centre, axis, half_length, radius, span) -> bool:
 
 def snap_to_joint_pieces(joints: dict, V: np.ndarray, F: np.ndarray) -> list[dict]:
     """Move the joints of :data:`GROUPS` in ``joints`` (canonical name → (3,) position,
-    changed in place) to the centre of their joint piece (module docstring); returns one
-    entry per moved joint for the report: ``joint``, ``piece_vertices``, ``moved`` (the
-    distance, mesh units)."""
+    changed in place) to the centre of their joint piece (module docstring), then a wrist
+    whose forearm the elbow's move made implausible (:func:`_wrists_after_elbows`);
+    returns one entry per moved joint for the report: ``joint``, ``piece_vertices`` (0 for
+    such a wrist), ``moved`` (the distance, mesh units), ``rule`` ("pivot piece" or
+    "forearm after the elbow's pivot")."""
     V = np.asarray(V, dtype=np.float64)
     F = np.asarray(F, dtype=np.int64)
     count, lab = mesh_pieces(V, F)
@@ -161,13 +168,29 @@ def snap_to_joint_pieces(joints: dict, V: np.ndarray, F: np.ndarray) -> list[dic
                     continue
                 if _threaded(V, lab, i, centre[i], u, 0.5 * np.ptp(along), across, 0.5 * L):
                     continue
-                best = (float(dist[i]), int(i), float(2 * radius[i] / L))
-                break
+                cand = (float(dist[i]), int(i), float(2 * radius[i] / L))
+                if group != "Shoulder":
+                    best = cand
+                    break
+                # two pivots at the shoulder (a VRM figure's clavicle cube, then its upper
+                # arm's): the upper arm turns about the outer one
+                if best is None or (centre[i] - centre[best[1]]) @ u > 0:
+                    best = cand
             if best is not None:
                 found[name] = best
-    # one piece, one joint: the nearest keeps it
+    # one piece, one joint: the nearest keeps it, the distance counted on both sides (a
+    # joint snaps only with its mirror image: VRM boxes' elbow cube is about as near the
+    # placed wrist as the placed elbow, and the nearest on each side alone gave the left
+    # cube to the elbow and the right one to the wrist, so neither snapped)
+    def mirror(name: str) -> str:
+        return ("Right" + name[4:]) if name.startswith("Left") else ("Left" + name[5:])
+
+    def both_sides(item) -> float:
+        name, (d, _, _) = item
+        return d + found.get(mirror(name), (np.inf,))[0]
+
     by_piece: dict[int, str] = {}
-    for name, (_, i, _) in sorted(found.items(), key=lambda kv: kv[1][0]):
+    for name, (_, i, _) in sorted(found.items(), key=both_sides):
         if i in by_piece:
             continue
         by_piece[i] = name
@@ -184,6 +207,34 @@ def snap_to_joint_pieces(joints: dict, V: np.ndarray, F: np.ndarray) -> list[dic
         for name, (_, i, _) in (("Left" + group, left), ("Right" + group, right)):
             new = centre[i].copy()
             moved.append({"joint": name, "piece_vertices": int(nv[i]),
-                          "moved": float(np.linalg.norm(new - np.asarray(joints[name], float)))})
+                          "moved": float(np.linalg.norm(new - np.asarray(joints[name], float))),
+                          "rule": "pivot piece"})
             joints[name] = new
+    moved += _wrists_after_elbows(joints, {m["joint"] for m in moved})
     return moved
+
+
+def _wrists_after_elbows(joints: dict, snapped: set[str]) -> list[dict]:
+    """A wrist left where it was placed when its elbow moved to a pivot piece, now making
+    the upper arm's share of shoulder → elbow → wrist implausible (outside
+    placement.UPPER_ARM_SHARE, the development rigs' 0.39-0.61), moves along its forearm
+    to the share of slices.ELBOW_FRACTION (an anthropometric 0.54): the elbow's pivot is
+    the surer of the two (VRM boxes of uniform width leave the wrist's section nowhere
+    in particular: 8.2 % of the height off, the forearm a third of the upper arm)."""
+    from armature.skeleton.placement import UPPER_ARM_SHARE
+    from armature.skeleton.slices import ELBOW_FRACTION
+
+    out = []
+    for side in ("Left", "Right"):
+        el, wr = side + "Elbow", side + "Wrist"
+        if el not in snapped or wr in snapped:
+            continue
+        s, e, w = (np.asarray(joints[side + k], float) for k in ("Shoulder", "Elbow", "Wrist"))
+        upper, fore = float(np.linalg.norm(e - s)), float(np.linalg.norm(w - e))
+        if fore <= 0 or UPPER_ARM_SHARE[0] <= upper / (upper + fore) <= UPPER_ARM_SHARE[1]:
+            continue
+        new = e + (w - e) / fore * upper * (1 - ELBOW_FRACTION) / ELBOW_FRACTION
+        out.append({"joint": wr, "piece_vertices": 0, "moved": float(np.linalg.norm(new - w)),
+                    "rule": "forearm after the elbow's pivot"})
+        joints[wr] = new
+    return out
