@@ -190,10 +190,12 @@ def test_covering_points_leave_no_pixel_of_a_triangle_empty():
     covers holds a point, a tiny one keeps its corners, and the weights sum to the area."""
     from armature.skeleton.slices import _covering_points
 
-    big = np.array([[[0.0, 0.0], [10.0, 0.0], [0.0, 6.0]]])
-    tiny = np.array([[[3.0, 3.0], [3.1, 3.0], [3.0, 3.1]]])
-    pts, w = _covering_points(np.concatenate([big, tiny]), 0.5)
-    assert np.isclose(w.sum(), 30.0 + 0.005)
+    V = np.array([[0.0, 0.0], [10.0, 0.0], [0.0, 6.0], [3.0, 3.0], [3.1, 3.0], [3.0, 3.1],
+                  [3.0, 3.2]])
+    F = np.array([[0, 1, 2], [3, 4, 5], [4, 5, 6]])  # a big one, two tiny ones sharing an edge
+    pts, w = _covering_points(V, F, 0.5)
+    assert np.isclose(w.sum(), 30.0 + 0.005 + 0.005)
+    assert np.isclose(pts[:4], V[3:]).all()  # the tiny ones' corners, each vertex once
     cells = {(int(x), int(y)) for x, y in pts}
     inside = {(i, j) for i in range(10) for j in range(6)
               if (i + 0.5) / 10 + (j + 0.5) / 6 <= 1.0}  # cell centres inside the big one
@@ -202,12 +204,12 @@ def test_covering_points_leave_no_pixel_of_a_triangle_empty():
 
 
 def test_a_low_poly_character_reads_alike_with_any_sample_seed(shared_data):
-    """Kenney's 550-vertex mini character: the silhouette is drawn from the mesh's triangles
-    and its centre line is the area's median, so the sample seed no longer moves joints
+    """Kenney's 550-vertex mini character: the silhouette is drawn from the mesh's triangles,
+    its centre line is the area's median and the arms' and legs' sections are measured on
+    an area-weighted covering of the triangles, so the sample seed no longer moves joints
     (before: seed 2 put the centre column on a foot, the crotch at 5 % of the height and
-    the hips 17.7 % of the height low; limb error 3.0 -> 10.9 %). The trunk and the hips
-    are checked: the sections along its arms and shins are still read on surface samples
-    and moved up to 10 % on this character with a third seed (left open, issue 12)."""
+    the hips 17.7 % low — limb error 3.0 -> 10.9 % —, seed 3 the right ankle 9.8 % and the
+    right wrist 6.7 % away; now every joint within 0.7 %)."""
     import trimesh
 
     case = shared_data / "dev" / "cases" / "kenney_mini_female"
@@ -216,8 +218,7 @@ def test_a_low_poly_character_reads_alike_with_any_sample_seed(shared_data):
     m = trimesh.load(case / "mesh.ply", process=False)
     V, F = np.asarray(m.vertices, float), np.asarray(m.faces)
     h = float(np.ptp(V[:, 1]))
-    rs = [read_joints(sample_surface(V, F, 40000, seed=s), UP, FW, V[F]) for s in (1, 2, 3)]
+    rs = [read_joints(sample_surface(V, F, 40000, seed=s), UP, FW, (V, F)) for s in (1, 2, 3)]
     for r in rs[1:]:
-        d = {j: float(np.linalg.norm(r.joints[j] - rs[0].joints[j])) / h
-             for j in ("Hips", "Spine", "Chest", "Neck", "Head", "LeftHip", "RightHip")}
-        assert max(d.values()) < 0.02, d
+        d = {j: float(np.linalg.norm(r.joints[j] - rs[0].joints[j])) / h for j in JOINTS}
+        assert max(d.values()) < 0.015, d

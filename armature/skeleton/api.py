@@ -249,7 +249,7 @@ def skeleton_from_curve(mesh, curve, *, up="auto", forward="auto", naming="biovi
     reading, slice_error = None, None
     if up_use is not None:
         try:
-            reading = read_joints(surface, up_vec, fw_vec, V[F])
+            reading = read_joints(surface, up_vec, fw_vec, (V, F))
         except NotHumanError as e:
             slice_error = e
     method = "curve skeleton"

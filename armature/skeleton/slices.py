@@ -33,6 +33,11 @@ from armature.errors import NotHumanError
 
 #: Rows of the front silhouette per character height (0.6 % of the height per pixel).
 ROWS = 160
+#: Spacing (pixels) of the covering of the triangles the front silhouette is drawn from
+#: (every pixel a triangle covers gets a point, up to the one-pixel gaps the silhouette's
+#: closing fills), and of the area-weighted covering of the surface the limbs' sections
+#: are measured on (a few points per pixel of a section); :func:`_covering_points`.
+COVER_PX, LATTICE_PX = 1.0, 1.5
 #: Elbow as a fraction of the shoulder→wrist distance (upper arm 0.186 / (0.186 + 0.146)
 #: of the height, Drillis & Contini).
 ELBOW_FRACTION = 0.54
@@ -121,10 +126,10 @@ def _silhouette(x: np.ndarray, h: np.ndarray, height: float,
     """Occupancy image of the front view: rows by height, columns by x, both ``px`` wide;
     gaps of a pixel closed and holes filled. Returns (image, px, x0 column origin).
 
-    With ``cover`` (points (N, 2) in the same (x, h) coordinates no farther apart than
-    half a pixel on the mesh's triangles, :func:`_covering_points`) the image is the
-    pixels the triangles cover: the same for any tessellation of the surface and free of
-    sampling noise. Points alone (``x``, ``h``) leave pixels of a thin or sparsely sampled
+    With ``cover`` (points (N, 2) in the same (x, h) coordinates at most COVER_PX apart
+    on the mesh's triangles, :func:`_covering_points`) the image is the pixels the
+    triangles cover: the same for any tessellation of the surface and free of sampling
+    noise. Points alone (``x``, ``h``) leave pixels of a thin or sparsely sampled
     part empty at random (a 550-vertex character's hips moved by 16 % of its height
     between two sample seeds)."""
     from scipy import ndimage
@@ -143,32 +148,50 @@ def _silhouette(x: np.ndarray, h: np.ndarray, height: float,
     return img, px, xmin - px
 
 
-def _covering_points(tri: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray]:
-    """Points (N, 2) on the 2D triangles ``tri`` (F, 3, 2) no farther than ``step`` apart
-    along any edge, and each point's share of its triangle's area (N,): each triangle's
-    barycentric lattice with ceil(longest edge / step) divisions (its corners alone when
-    it is smaller than ``step``), so that every pixel of side 2 x ``step`` a triangle
-    covers holds a point. Hand-written: trimesh and scipy rasterise no triangles into an
-    image, and scikit-image's polygon fill would add a dependency for this one loop."""
+def _covering_points(V: np.ndarray, F: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray]:
+    """Points (N, d) on the triangles ``F`` of vertices ``V`` (n, d), d = 2 or 3, no
+    farther than ``step`` apart along any edge, and each point's share of the surface's
+    area (N,) — a deterministic, area-weighted covering: a triangle longer than ``step``
+    gets its barycentric lattice of ceil(longest edge / step) divisions, so that every
+    pixel of side 2 x ``step`` it covers holds a point; the smaller ones (all of a dense
+    mesh's) are covered by their corners, each vertex once with a third of its triangles'
+    area. Hand-written: trimesh and scipy rasterise no triangles into an image, and
+    scikit-image's polygon fill would add a dependency for this one loop."""
+    V = np.asarray(V, float)
+    F = np.asarray(F, np.int64)
+    tri = V[F]
     e = np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2).max(1)
     k = np.maximum(1, np.ceil(e / step)).astype(np.int64)
     d1, d2 = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
-    area = 0.5 * np.abs(d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0])
-    pts, wts = [], []
-    for kk in np.unique(k):
+    if V.shape[1] == 2:
+        area = 0.5 * np.abs(d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0])
+    else:
+        area = 0.5 * np.linalg.norm(np.cross(d1, d2), axis=1)
+    small = k == 1
+    vw = np.bincount(F[small].ravel(), weights=np.repeat(area[small] / 3, 3), minlength=len(V))
+    used = np.bincount(F[small].ravel(), minlength=len(V)) > 0
+    pts, wts = [V[used]], [vw[used]]
+    for kk in np.unique(k[~small]):
         sel = k == kk
         i, j = np.triu_indices(int(kk) + 1)
         a, b = i / kk, (j - i) / kk  # every (a, b) with a + b <= 1 on the lattice
         w = np.stack([1 - a - b, a, b], axis=1)  # (m, 3) barycentric weights
-        pts.append(np.einsum("mk,fkd->fmd", w, tri[sel]).reshape(-1, 2))
+        pts.append(np.matmul(w, tri[sel]).reshape(-1, V.shape[1]))  # (f, m, d)
         wts.append(np.repeat(area[sel] / len(w), len(w)))
     return np.concatenate(pts), np.concatenate(wts)
 
 
-def _weighted_median(x: np.ndarray, w: np.ndarray) -> float:
-    o = np.argsort(x, kind="stable")
-    c = np.cumsum(w[o])
-    return float(x[o][min(int(np.searchsorted(c, 0.5 * c[-1])), len(x) - 1)])
+def _quantile(x: np.ndarray, q, w: np.ndarray | None = None):
+    """The ``q``-quantile(s) (0-1, a number or a sequence) of ``x``, weighted by ``w`` when
+    given (the first value whose cumulative weight reaches q of the total)."""
+    if w is None:
+        r = np.quantile(x, q)
+    else:
+        o = np.argsort(x, kind="stable")
+        c = np.cumsum(w[o])
+        k = np.minimum(np.searchsorted(c, np.asarray(q) * c[-1]), len(x) - 1)
+        r = x[o][k]
+    return float(r) if np.ndim(r) == 0 else np.asarray(r, float)
 
 
 def _run_at(row: np.ndarray, col: int) -> tuple[int, int] | None:
@@ -232,19 +255,21 @@ def _arm_region(img, px, x0, sgn, torso_hw, crotch_r, armpit_r):
     return rr, cc, (rr[t], cc[t])
 
 
-def _foot_top(lh: np.ndarray, lz: np.ndarray, crotch_h: float, height: float) -> float:
+def _foot_top(lh: np.ndarray, lz: np.ndarray, crotch_h: float, height: float,
+              lw: np.ndarray | None = None) -> float:
     """Height of the top of the foot slab of one leg's points (heights ``lh``, depths
     ``lz``): where the section's depth, going up, falls halfway from the foot's (the
     deepest of the lowest FOOT_BINS rows) to the thinnest of the leg below FOOT_SEARCH
     of the crotch — a shoe's or a boot's top alike (a fixed fraction of the shin's depth
-    misses boots that stay deep up the calf)."""
+    misses boots that stay deep up the calf). ``lw``: the points' area weights, if any."""
     w = FOOT_BIN * height
     nb = max(3, int(FOOT_SEARCH * crotch_h / w))
     depth = np.full(nb, np.nan)
     for i in range(nb):
         m = (lh >= i * w) & (lh < (i + 1) * w)
         if m.sum() > 4:
-            depth[i] = np.percentile(lz[m], 97) - np.percentile(lz[m], 3)
+            lo, hi = _quantile(lz[m], (0.03, 0.97), None if lw is None else lw[m])
+            depth[i] = hi - lo
     if not np.isfinite(depth[:FOOT_BINS]).any():  # no surface at the sole on this side
         return w
     foot = np.nanmax(depth[:FOOT_BINS])
@@ -322,16 +347,17 @@ def _big_hand_wrist(t: np.ndarray, perp: np.ndarray, tw: float, step: float = 0.
     return tw
 
 
-def _section_centre(lx, lh, lz, at_h, band):
+def _section_centre(lx, lh, lz, at_h, band, lw=None):
     """(median x, middle of the depth range) of a limb's points within ``band`` of the
-    height ``at_h`` (three bands if that holds too few)."""
+    height ``at_h`` (three bands if that holds too few), weighted by ``lw`` if given."""
     m = np.abs(lh - at_h) < band
     if m.sum() < 3:
         m = np.abs(lh - at_h) < 3 * band
     if m.sum() < 1:
         m = np.ones(len(lh), dtype=bool)
-    return float(np.median(lx[m])), 0.5 * float(np.percentile(lz[m], 3) +
-                                                  np.percentile(lz[m], 97))
+    mw = None if lw is None else lw[m]
+    lo, hi = _quantile(lz[m], (0.03, 0.97), mw)
+    return _quantile(lx[m], 0.5, mw), 0.5 * float(lo + hi)
 
 
 def _depth_mid(xs, hs, zs, at_x, at_h, radius):
@@ -344,34 +370,42 @@ def _depth_mid(xs, hs, zs, at_x, at_h, radius):
 
 
 def read_joints(points: np.ndarray, up: np.ndarray, forward: np.ndarray,
-                triangles: np.ndarray | None = None) -> SliceReading:
+                mesh: tuple[np.ndarray, np.ndarray] | None = None) -> SliceReading:
     """The 17 joints of the standing character sampled by ``points`` (N, 3), mesh units,
-    whose up and forward are the unit vectors ``up`` / ``forward``; ``triangles`` (F, 3, 3),
-    the mesh's own, when known, make the front silhouette exact (:func:`_silhouette`).
+    whose up and forward are the unit vectors ``up`` / ``forward``; ``mesh`` (vertices
+    (V, 3), faces (F, 3)), when known, makes the front silhouette exact
+    (:func:`_silhouette`) and the limbs' sections free of sampling noise.
     NotHumanError when the silhouette has no torso with two arms."""
     up = np.asarray(up, float)
     fw = np.asarray(forward, float)
     left = np.cross(up, fw)
     P = np.asarray(points, float)
-    T = None if triangles is None or not len(triangles) else np.asarray(triangles, float)
+    if mesh is not None and len(mesh[1]):
+        MV, MF = np.asarray(mesh[0], float), np.asarray(mesh[1], np.int64)
+    else:
+        MV = MF = None
     hs = P @ up
     # floor and height from the mesh itself when it is known (samples fall short of a
     # rounded head's top by chance)
-    base = float(hs.min() if T is None else min(hs.min(), (T @ up).min()))
+    used = None if MV is None else MV[np.unique(MF)]
+    base = float(hs.min() if used is None else min(hs.min(), (used @ up).min()))
     hs = hs - base
-    height = float(hs.max() if T is None else max(hs.max(), (T @ up).max() - base))
+    height = float(hs.max() if used is None else max(hs.max(), (used @ up).max() - base))
     xs_raw = P @ left
     cover = None
-    if T is not None:
-        # the mesh's triangles in the front view, covered at half a pixel (the silhouette)
-        cover, cw = _covering_points(np.stack([T @ left, T @ up - base], axis=2),
-                                     0.5 * height / ROWS)
+    if MV is not None:
+        # the mesh's triangles in the front view, covered at COVER_PX (the silhouette)
+        Vf = np.stack([MV @ left, MV @ up - base, MV @ fw], axis=1)  # (x, h, z)
+        cover, cw = _covering_points(Vf[:, :2], MF, COVER_PX * height / ROWS)
         # the body's centre line: the median of its area from side to side (arms, hands
         # and props move it little; the midpoint of the extremes' percentiles moved two
         # pixels with the sample seed on a T-posed character) — from the triangles, so
         # the same for any sampling
-        x_c = _weighted_median(cover[:, 0], cw)
+        x_c = _quantile(cover[:, 0], 0.5, cw)
         cover[:, 0] -= x_c
+        # and a coarser covering of the surface itself, area-weighted, for the sections
+        lattice, lw_all = _covering_points(Vf, MF, LATTICE_PX * height / ROWS)
+        lattice[:, 0] -= x_c
     else:
         x_c = float(np.median(xs_raw))
     xs = xs_raw - x_c
@@ -443,6 +477,14 @@ def read_joints(points: np.ndarray, up: np.ndarray, forward: np.ndarray,
 
     rad = 0.04 * height
 
+    # the arms' and legs' sections on the triangles' weighted covering when the mesh is
+    # known (the same for any sampling: a 550-vertex character's ankle moved 9.8 % of its
+    # height between two sample seeds, its wrist 6.7 %), else on the points
+    if cover is not None:
+        gx, gh, gz, gw = lattice[:, 0], lattice[:, 1], lattice[:, 2], lw_all
+    else:
+        gx, gh, gz, gw = xs, hs, zs, None
+
     # --- arms ---------------------------------------------------------------------------
     feats = {"crotch": crotch_h / height, "armpit": armpit_h / height,
              "torso_halfwidth": torso_hw / height, "gap_between_legs": float(gap_seen),
@@ -453,26 +495,30 @@ def read_joints(points: np.ndarray, up: np.ndarray, forward: np.ndarray,
         if region is None:
             raise NotHumanError(f"not a recognizable human: no {side.lower()} arm found")
         rr, cc, tip_rc = region
-        pc = np.clip(((xs - x0) / px).astype(int), 0, img.shape[1] - 1)
-        pr = np.clip((hs / px).astype(int), 0, ROWS)
+        pc = np.clip(((gx - x0) / px).astype(int), 0, img.shape[1] - 1)
+        pr = np.clip((gh / px).astype(int), 0, ROWS)
         mask = np.zeros(img.shape, dtype=bool)
         mask[rr, cc] = True
-        sel = mask[pr, pc] & (sgn * xs > 1.05 * torso_hw)
+        sel = mask[pr, pc] & (sgn * gx > 1.05 * torso_hw)
         if sel.sum() < 20:
             raise NotHumanError(f"not a recognizable human: no {side.lower()} arm found")
-        A = np.c_[xs[sel], hs[sel], zs[sel]]
+        A = np.c_[gx[sel], gh[sel], gz[sel]]
+        Aw = None if gw is None else gw[sel]
         pit = np.array([sgn * torso_hw, armpit_h, np.median(zs)])
         d = np.linalg.norm(A[:, :2] - pit[:2], axis=1)
         tip_xy = np.array([x0 + (tip_rc[1] + 0.5) * px, (tip_rc[0] + 0.5) * px])
         tip = A[int(np.argmin(np.linalg.norm(A[:, :2] - tip_xy, axis=1)))]
         # the arm's axis: from a shoulder inside the torso edge at the arm's top-to-armpit
         # middle, towards the hand tip
-        near = A[d < 0.35 * d.max()]
-        top = float(np.percentile(near[:, 1], 95)) if len(near) else armpit_h
+        close = d < 0.35 * d.max()
+        top = (_quantile(A[close, 1], 0.95, None if Aw is None else Aw[close])
+               if close.any() else armpit_h)
         sh = np.array([sgn * 0.85 * torso_hw, 0.5 * (armpit_h + max(top, armpit_h)), 0.0])
-        # the arm's axis (principal direction of its front-view points, towards the tip)
-        c2 = A[:, :2].mean(0)
-        _, sv, vt = np.linalg.svd(A[:, :2] - c2, full_matrices=False)
+        # the arm's axis (principal direction of its front-view points, towards the tip;
+        # area-weighted)
+        c2 = np.average(A[:, :2], axis=0, weights=Aw)
+        dev = A[:, :2] - c2 if Aw is None else (A[:, :2] - c2) * np.sqrt(Aw / Aw.mean())[:, None]
+        _, sv, vt = np.linalg.svd(dev, full_matrices=False)
         u = vt[0]
         u = u if np.dot(u, tip[:2] - c2) > 0 else -u
         # an arm that never joins the torso's silhouette (a separate piece hanging beside
@@ -561,20 +607,21 @@ def read_joints(points: np.ndarray, up: np.ndarray, forward: np.ndarray,
             hip_h = min(hip_h, hi * sh_h)
     feats["head"] = head_frac
     for side, sgn in (("Left", 1.0), ("Right", -1.0)):
-        leg = (sgn * xs > 0) & (hs < crotch_h) & (sgn * xs < 1.2 * torso_hw)
+        leg = (sgn * gx > 0) & (gh < crotch_h) & (sgn * gx < 1.2 * torso_hw)
         if leg.sum() < 20:
             raise NotHumanError(f"not a recognizable human: no {side.lower()} leg found")
-        lx, lh, lz = xs[leg], hs[leg], zs[leg]
-        foot_top = _foot_top(lh, lz, crotch_h, height)
+        lx, lh, lz = gx[leg], gh[leg], gz[leg]
+        lw = None if gw is None else gw[leg]
+        foot_top = _foot_top(lh, lz, crotch_h, height, lw)
         ankle_h = ANKLE_IN_FOOT * foot_top
         knee_h = ankle_h + KNEE_FRACTION * (hip_h - ankle_h)
 
         band = 0.03 * height
-        ax, _ = _section_centre(lx, lh, lz, ankle_h, band)
+        ax, _ = _section_centre(lx, lh, lz, ankle_h, band, lw)
         # the ankle's depth above the heel, on the shin's line (not the foot's middle)
-        _, az = _section_centre(lx, lh, lz, foot_top + band, band)
-        kx, kz = _section_centre(lx, lh, lz, knee_h, band)
-        tx, tz = _section_centre(lx, lh, lz, crotch_h - 0.04 * height, band)
+        _, az = _section_centre(lx, lh, lz, foot_top + band, band, lw)
+        kx, kz = _section_centre(lx, lh, lz, knee_h, band, lw)
+        tx, tz = _section_centre(lx, lh, lz, crotch_h - 0.04 * height, band, lw)
         J[side + "Ankle"] = point(ax, ankle_h, az)
         J[side + "Knee"] = point(kx, knee_h, kz)
         J[side + "Hip"] = point(tx, hip_h, tz)
