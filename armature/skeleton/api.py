@@ -68,8 +68,10 @@ SNOUT_BELOW = 0.9
 #: with the vertices plus 30,000 samples, the characters' limb error moved by 0.67 % of
 #: the height on average between three sample seeds (7.9 % on a 550-vertex character, a
 #: 16 % hip move), and midpoint-subdivided copies of the meshes (same surfaces, 20-70k
-#: vertices) read 4.18 % on average against 2.48 %, one mirrored; now 3.04 %, none
-#: mirrored (the rest is the curve skeleton's own dependence on the tessellation).
+#: vertices) read 4.18 % on average against 2.48 %, one mirrored. With area samples
+#: only, and the surface reading on the triangles themselves (armature.skeleton.slices):
+#: 2.42-2.46 % over three seeds (case spread 0.11 %, the rest in the curve skeleton's
+#: placement), subdivided copies 2.54 %, none mirrored.
 SURFACE_SAMPLES = 40000
 LIMB_JOINTS = [j for j in JOINTS if j.startswith(("Left", "Right"))]
 #: A curve skeleton read as a human whose limb joints are on average further than this
