@@ -207,9 +207,10 @@ def test_the_outer_of_two_shoulder_pivots_is_the_upper_arms(truth):
 
 def test_a_piece_claimed_by_two_joints_goes_to_the_same_joint_on_both_sides(truth):
     """Elbow balls only, the placed elbows and wrists about equally far from them — the
-    left a little nearer its elbow, the right a little nearer its wrist: counting both
-    sides' distances, both balls go to the elbows and both snap (nearest per side gave
-    one to each joint, and a joint snaps only with its mirror image)."""
+    left a little nearer its elbow, the right a little nearer its wrist: the limb's more
+    proximal joint keeps a piece both claim, so both balls go to the elbows and both snap
+    (nearest per side gave one to each joint, and a joint snaps only with its mirror
+    image; on a decimated VRM figure both cubes went to the wrists, 15 % off)."""
     V, F = robot(truth, balls=["LeftElbow", "RightElbow"])
     joints = {k: v.copy() for k, v in truth.items()}
     for side, (de, dw) in (("Left", (0.050, 0.055)), ("Right", (0.052, 0.051))):

@@ -22,13 +22,13 @@ such a piece's centre when the piece is unmistakably one:
 - mirrored: the same joint of the other side snaps too, to a piece of about the same size
   and vertex count (decorations are rarely symmetric, a rigid body's pivots are).
 
-One piece serves one joint (the nearest, counting both sides' distances); of two pivots
+One piece serves one joint (the limb's more proximal, then the nearer); of two pivots
 at a shoulder the outer one is the upper arm's (VRM figures: the inner is the clavicle's).
 Hips and ankles are left alone: what wraps the
 thigh's top or the ankle there is a belt, a skirt or a boot far more often than a pivot
 (a quaternius adventurer's belt pouches, the mannequin's feet: 2-3 % worse snapped).
 Single-piece meshes are untouched. The rule moved the development set's mean limb error
-from 2.77 to 2.56 % of the height, and no character got worse; the two-sided claim, the
+from 2.77 to 2.56 % of the height, and no character got worse; the proximal claim, the
 outer shoulder pivot and the wrist after its elbow's pivot then took the VRM box figure
 from 4.60 to 1.86 % (24 characters 2.55 -> 2.43 %; the mech's wrists 0.02 better, no
 other character changed).
@@ -178,19 +178,16 @@ def snap_to_joint_pieces(joints: dict, V: np.ndarray, F: np.ndarray) -> list[dic
                     best = cand
             if best is not None:
                 found[name] = best
-    # one piece, one joint: the nearest keeps it, the distance counted on both sides (a
-    # joint snaps only with its mirror image: VRM boxes' elbow cube is about as near the
-    # placed wrist as the placed elbow, and the nearest on each side alone gave the left
-    # cube to the elbow and the right one to the wrist, so neither snapped)
-    def mirror(name: str) -> str:
-        return ("Right" + name[4:]) if name.startswith("Left") else ("Left" + name[5:])
-
-    def both_sides(item) -> float:
-        name, (d, _, _) = item
-        return d + found.get(mirror(name), (np.inf,))[0]
-
+    # one piece, one joint: the more proximal joint of the limb keeps it (shoulder, elbow,
+    # wrist; the same on both sides, as a joint snaps only with its mirror image), then
+    # the nearer. VRM boxes' elbow cube is about as near the placed wrist as the placed
+    # elbow: by distance alone it went to the elbow on one side and to the wrist on the
+    # other (neither snapped), or to both wrists of a decimated copy (15 % off); a wrist
+    # left without its pivot is then placed from its elbow's (_wrists_after_elbows)
+    order = {g: k for k, g in enumerate(GROUPS)}
     by_piece: dict[int, str] = {}
-    for name, (_, i, _) in sorted(found.items(), key=both_sides):
+    for name, (_, i, _) in sorted(found.items(), key=lambda kv: (
+            order[kv[0].removeprefix("Left").removeprefix("Right")], kv[1][0])):
         if i in by_piece:
             continue
         by_piece[i] = name
