@@ -39,7 +39,8 @@ from __future__ import annotations
 import numpy as np
 
 from armature.mesh.proxy import vertex_components
-from armature.skeleton.placement import sample_surface
+from armature.skeleton.placement import UPPER_ARM_SHARE, sample_surface
+from armature.skeleton.slices import ELBOW_FRACTION
 
 #: Joint groups a piece may carry, with the limb (first, last joint) that measures them.
 GROUPS = {"Shoulder": ("Shoulder", "Wrist"), "Elbow": ("Shoulder", "Wrist"),
@@ -218,9 +219,6 @@ def _wrists_after_elbows(joints: dict, snapped: set[str]) -> list[dict]:
     to the share of slices.ELBOW_FRACTION (an anthropometric 0.54): the elbow's pivot is
     the surer of the two (VRM boxes of uniform width leave the wrist's section nowhere
     in particular: 8.2 % of the height off, the forearm a third of the upper arm)."""
-    from armature.skeleton.placement import UPPER_ARM_SHARE
-    from armature.skeleton.slices import ELBOW_FRACTION
-
     out = []
     for side in ("Left", "Right"):
         el, wr = side + "Elbow", side + "Wrist"
