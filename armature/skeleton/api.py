@@ -469,8 +469,8 @@ def _retry_coarser(mesh, res: SkeletonResult, first: float, target_vertices: int
                    **kw) -> SkeletonResult:
     """The skeleton from a curve skeleton computed again on a RETRY_PROXY coarser proxy,
     when it agrees with the surface reading within RETRY_DISAGREE and better than ``res``
-    (whose disagreement is ``first``); else ``res``. Either way the report's ``curve_skeleton.retry`` says what
-    was tried."""
+    (whose disagreement is ``first``); else ``res``. Either way the report's
+    ``curve_skeleton.retry`` says what was tried (and ``timings.retry_s`` what it cost)."""
     from armature.curve_skeleton import compute_curve_skeleton
 
     t0 = time.perf_counter()
