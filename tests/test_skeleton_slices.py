@@ -222,3 +222,45 @@ def test_a_low_poly_character_reads_alike_with_any_sample_seed(shared_data):
     for r in rs[1:]:
         d = {j: float(np.linalg.norm(r.joints[j] - rs[0].joints[j])) / h for j in JOINTS}
         assert max(d.values()) < 0.015, d
+
+
+def test_a_head_over_the_arms_roots_is_no_part_of_the_arms():
+    """A chibi's big head (a separate sphere) hanging over its T-posed arms' roots in the
+    front view joins the arms' regions there: the arms' axes were read through the head
+    (gdquest_gobot: shoulders and elbows 5-6 % of the height high). The arm's region ends
+    where the way back from its hand passes the armpit (measured here: shoulder, elbow,
+    wrist 6.9 / 5.3 / 4.5 % -> 4.1 / 2.3 / 0.9 % of the mannequin's height)."""
+    import trimesh
+
+    m = make_mannequin("t")
+    head = trimesh.creation.icosphere(subdivisions=3, radius=0.35 * m.height)
+    head.apply_translation([0.0, m.joints["LeftShoulder"][1] + 0.3 * m.height, 0.0])
+    V = np.vstack([m.vertices, head.vertices])
+    F = np.vstack([m.faces, head.faces + len(m.vertices)])
+    r = read_joints(sample_surface(V, F, 40000, seed=1), UP, FW, (V, F))
+    for joint, tol in (("Shoulder", 0.05), ("Elbow", 0.035), ("Wrist", 0.02)):
+        err = [np.linalg.norm(r.joints[s + joint] - m.joints[s + joint]) / m.height
+               for s in ("Left", "Right")]
+        assert np.mean(err) < tol, (joint, err)
+
+
+def test_a_spread_stance_keeps_its_feet():
+    """Legs spread wide (the mannequin's legs sheared outwards below the hips, the ankles
+    0.23 of the height from the centre line): the legs are read whole below the hands, not
+    within a column beside the centre line that cut the feet off (ankles 15 % of the
+    height off, at the sole, and knees 5.8 % before; 2.4 and 3.4 % now)."""
+    m = make_mannequin("a")
+    hip_h = m.joints["LeftHip"][1]
+
+    def spread(P):
+        P = np.array(P, float)
+        low = P[:, 1] < hip_h
+        P[low, 0] += np.sign(P[low, 0]) * 0.35 * (hip_h - P[low, 1])
+        return P
+
+    V, F = spread(m.vertices), np.asarray(m.faces)
+    r = read_joints(sample_surface(V, F, 40000, seed=1), UP, FW, (V, F))
+    for joint, tol in (("Ankle", 0.035), ("Knee", 0.045)):
+        for side in ("Left", "Right"):
+            want = spread(m.joints[side + joint][None])[0]
+            assert np.linalg.norm(r.joints[side + joint] - want) / m.height < tol, (side, joint)

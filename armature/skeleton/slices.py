@@ -83,6 +83,14 @@ LEGS_GAP, LEGS_GAP_SEARCH = 0.01, 0.06
 HIP_OF_SHOULDER = (0.55, 0.72)
 HIP_MEDIAN = 0.65  # the median of the adult-proportioned ones
 HIP_CLAMP_HEAD = 0.4
+#: No hand hangs lower than this fraction of the height below the hand tips (the point of
+#: the hand farthest out, :func:`_arm_region`; a hand is 0.108 of the height, Drillis &
+#: Contini): below it a leg's points are the whole side of the body, above it only those
+#: within 1.2 torso half-widths of the centre line (hanging hands beside the thighs).
+#: Development set, surface reading alone: 3.02 -> 2.86 % mean limb error (a spread
+#: stance's feet had been cut off by the column, its ankles put at the sole: 3.17 -> 1.79;
+#: chunky T-posed legs wider than the column read whole); 0.15 reads alike.
+BELOW_HANDS = 0.1
 #: With no gap between the legs (a robe, a long dress), the crotch is taken at this
 #: fraction of the armpit height (development set: 0.55-0.72 on characters with legs).
 ROBE_CROTCH = 0.62
@@ -103,6 +111,14 @@ PLAUSIBLE = {"shoulder": (0.3, 0.92), "armpit": (0.2, 0.9), "arm": (0.15, 0.75)}
 #: the height); an arm that reads shorter is partly hidden by clothes. A shoulder is at
 #: least SHOULDER_MIN_X of the torso's half-width from the centre line.
 ARM_MIN, SHOULDER_MIN_X = 0.29, 0.5
+#: The arm's region is the pixels no farther from its tip, along the region, than the
+#: armpit is plus this fraction of the height (about half an arm's thickness: the root's
+#: section and the shoulder's top are kept, a head or hair touching the arm's root in the
+#: front view is not). Development set, surface reading alone: 3.13 -> 3.02 % mean limb
+#: error (a chibi robot whose head hangs over its T-posed arms: 3.29 -> 2.32, the arm's
+#: axis had been read near-vertical through the head; 0.05-0.1 read alike, 0.035 cuts
+#: into the arm's root and costs 0.35).
+ARM_ROOT_MARGIN = 0.06
 #: The shoulder is moved onto the arm's axis when the arm's front view is at least three
 #: times as long as it is wide, by at most half an arm's width (the arm is 0.08-0.1 of
 #: the height thick): measured shifts 0.001-0.04 on the development characters whose
@@ -211,7 +227,8 @@ def _arm_region(img, px, x0, sgn, torso_hw, crotch_r, armpit_r):
     """Pixels (rows, cols) of one arm in the front silhouette — the region outside the
     torso's columns on that side, above the crotch, connected to the armpit — and its
     tip: the pixel farthest from the armpit along the region (geodesic, so a chibi's
-    wide head beside the arm's root does not pass for the hand)."""
+    wide head beside the arm's root does not pass for the hand), cut where the way back
+    from the tip passes the armpit (:data:`ARM_ROOT_MARGIN`)."""
     from scipy import ndimage
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import dijkstra
@@ -252,7 +269,11 @@ def _arm_region(img, px, x0, sgn, torso_hw, crotch_r, armpit_r):
     lateral = np.where(reach, sgn * (cc - (0 - x0) / px), -np.inf)
     cand = np.nonzero(lateral >= lateral.max() - 1.5)[0]
     t = int(cand[np.argmax(dist[cand])])
-    return rr, cc, (rr[t], cc[t])
+    # the arm ends where the way back from its tip passes the armpit: a head or hair wider
+    # than the torso touches the arm's root in the front view and would pass for its top
+    from_tip = dijkstra(g, directed=False, indices=t)
+    keep = from_tip <= from_tip[start] + ARM_ROOT_MARGIN * ROWS
+    return rr[keep], cc[keep], (rr[t], cc[t])
 
 
 def _foot_top(lh: np.ndarray, lz: np.ndarray, crotch_h: float, height: float,
@@ -489,7 +510,7 @@ def read_joints(points: np.ndarray, up: np.ndarray, forward: np.ndarray,
     feats = {"crotch": crotch_h / height, "armpit": armpit_h / height,
              "torso_halfwidth": torso_hw / height, "gap_between_legs": float(gap_seen),
              "hem": float(hem), "legs_apart": float(legs_top is not None)}
-    shoulder_h = []
+    shoulder_h, hand_tip_h = [], []
     for side, sgn in (("Left", 1.0), ("Right", -1.0)):
         region = _arm_region(img, px, x0, sgn, torso_hw, crotch_r, armpit_r)
         if region is None:
@@ -571,6 +592,7 @@ def read_joints(points: np.ndarray, up: np.ndarray, forward: np.ndarray,
             J[side + name] = point(q[0], q[1], z)
         ends[side + "HandTip"] = point(tip[0], tip[1], tip[2])
         shoulder_h.append(sh[1])
+        hand_tip_h.append(tip[1])
         feats[f"{side.lower()}_arm"] = L / height
 
     # --- neck and head: the narrowest row between the shoulders and the head top -------
@@ -606,8 +628,12 @@ def read_joints(points: np.ndarray, up: np.ndarray, forward: np.ndarray,
         else:
             hip_h = min(hip_h, hi * sh_h)
     feats["head"] = head_frac
+    # the legs: each side below the crotch, within 1.2 torso half-widths of the centre line
+    # where a hanging hand could be beside the thigh, the whole side below the hands (a
+    # spread stance's feet)
+    free_h = min(hand_tip_h) - BELOW_HANDS * height
     for side, sgn in (("Left", 1.0), ("Right", -1.0)):
-        leg = (sgn * gx > 0) & (gh < crotch_h) & (sgn * gx < 1.2 * torso_hw)
+        leg = (sgn * gx > 0) & (gh < crotch_h) & ((sgn * gx < 1.2 * torso_hw) | (gh < free_h))
         if leg.sum() < 20:
             raise NotHumanError(f"not a recognizable human: no {side.lower()} leg found")
         lx, lh, lz = gx[leg], gh[leg], gz[leg]
