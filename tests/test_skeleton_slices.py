@@ -264,3 +264,30 @@ def test_a_spread_stance_keeps_its_feet():
         for side in ("Left", "Right"):
             want = spread(m.joints[side + joint][None])[0]
             assert np.linalg.norm(r.joints[side + joint] - want) / m.height < tol, (side, joint)
+
+
+def test_hips_do_not_jump_with_the_silhouettes_resolution(shared_data, monkeypatch):
+    """A spacesuit's touching thighs close the gap between its legs a pixel higher or
+    lower with the silhouette's resolution; its hip reading sat at the bottom of the
+    proportions' range, and fell from the range's median to the reading (6 % of the
+    height) between 160 and 170 rows. The two are blended near the bottom: its hips now
+    move under 1 % between 150 and 180 rows."""
+    from armature.skeleton import slices
+
+    case = shared_data / "dev" / "cases" / "quaternius_spacesuit_zup"
+    if not case.exists():
+        pytest.skip("development case absent")
+    from armature.mesh.io import load_mesh
+
+    m = load_mesh(str(case / "mesh.ply"))
+    V, F = np.asarray(m.vertices, float), np.asarray(m.faces)
+    up, fw = np.array([0.0, 0.0, 1.0]), np.array([0.0, -1.0, 0.0])
+    S = sample_surface(V, F, 40000, seed=1)
+    h = float(np.ptp(V @ up))
+    hips = []
+    for rows in (150, 160, 170, 180):
+        monkeypatch.setattr(slices, "ROWS", rows)
+        r = read_joints(S, up, fw, (V, F))
+        hips.append(np.array([r.joints["LeftHip"], r.joints["RightHip"]]))
+    for other in hips[1:]:
+        assert np.linalg.norm(other - hips[0], axis=1).max() / h < 0.01

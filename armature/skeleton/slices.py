@@ -83,6 +83,13 @@ LEGS_GAP, LEGS_GAP_SEARCH = 0.01, 0.06
 HIP_OF_SHOULDER = (0.55, 0.72)
 HIP_MEDIAN = 0.65  # the median of the adult-proportioned ones
 HIP_CLAMP_HEAD = 0.4
+#: Above the range's bottom the reading's weight against the median rises from 0 to 1 over
+#: this much of the shoulder height (it jumped from one to the other: touching thighs
+#: close the gap between the legs a pixel higher or lower with the silhouette's
+#: resolution, and a spacesuit's hips moved 6 % of the height between 160 and 170 rows).
+#: Development set, surface reading alone, mean over 140-180 rows: 2.90 -> 2.83 % (every
+#: resolution gains 0.02-0.15); at the 160 rows used, the whole command reads alike.
+HIP_RAMP = 0.1
 #: No hand hangs lower than this fraction of the height below the hand tips (the point of
 #: the hand farthest out, :func:`_arm_region`; a hand is 0.108 of the height, Drillis &
 #: Contini): below it a leg's points are the whole side of the body, above it only those
@@ -618,12 +625,15 @@ def read_joints(points: np.ndarray, up: np.ndarray, forward: np.ndarray,
         # separate legs turn about their tops
         hip_h = legs_top
     elif head_frac < HIP_CLAMP_HEAD:
-        if hip_h < lo * sh_h:
+        if hip_h < (lo + HIP_RAMP) * sh_h:
             # below the range the reading is no reading (the gap closed low): the median;
             # a gap that closed that low (feet apart under legs that touch, a robe's
-            # slit) is no crotch either: the legs are read up to a robe's crotch
-            hip_h = HIP_MEDIAN * sh_h
-            crotch_h = max(crotch_h, ROBE_CROTCH * armpit_h)
+            # slit) is no crotch either: the legs are read up to a robe's crotch. Near the
+            # range's bottom the two are blended (HIP_RAMP), so that the joints do not
+            # jump as the reading crosses it
+            w = float(np.clip((hip_h / sh_h - lo) / HIP_RAMP, 0.0, 1.0))
+            hip_h = w * hip_h + (1 - w) * HIP_MEDIAN * sh_h
+            crotch_h = w * crotch_h + (1 - w) * max(crotch_h, ROBE_CROTCH * armpit_h)
             feats["crotch"] = crotch_h / height
         else:
             hip_h = min(hip_h, hi * sh_h)
