@@ -85,11 +85,12 @@ def test_arms_hidden_by_a_dress_hang_from_the_shoulders():
     assert r.joints["LeftShoulder"][1] > J["LeftElbow"][1]
 
 
-def _box_character(knee_gap: bool = False):
+def _box_character(knee_gap: bool = False, arm_gap: float = 0.03):
     """A character of separate boxes, like Sketchbook's boxman (height 1.0, +y up, facing
-    +z): torso, head, arms hanging apart beside the torso and legs under it, each a piece
-    of its own (gaps of 2-3 %). ``knee_gap``: the legs joined to the torso instead, each
-    broken at the knee. Returns (mesh, the joints its rig would have)."""
+    +z): torso, head, arms hanging apart beside the torso (``arm_gap`` from it) and legs
+    under it, each a piece of its own (gaps of 2-3 %). ``knee_gap``: the legs joined to
+    the torso instead, each broken at the knee. Returns (mesh, the joints its rig would
+    have)."""
     import trimesh
 
     def box(lo, hi):
@@ -101,8 +102,9 @@ def _box_character(knee_gap: bool = False):
     parts = [box([-0.12, 0.36, -0.07], [0.12, 0.72, 0.07]),
              box([-0.13, 0.74, -0.13], [0.13, 1.0, 0.13])]
     for s in (1, -1):
-        parts.append(box([s * 0.15 if s > 0 else -0.24, 0.35, -0.045],
-                         [0.24 if s > 0 else -0.15, 0.68, 0.045]))
+        a0, a1 = 0.12 + arm_gap, 0.21 + arm_gap
+        parts.append(box([a0 if s > 0 else -a1, 0.35, -0.045],
+                         [a1 if s > 0 else -a0, 0.68, 0.045]))
         if knee_gap:
             parts += [box([s * 0.02 if s > 0 else -0.11, 0.19, -0.045],
                           [0.11 if s > 0 else -0.02, 0.37, 0.045]),
@@ -113,8 +115,8 @@ def _box_character(knee_gap: bool = False):
                              [0.11 if s > 0 else -0.02, 0.34, 0.045]))
     J = {}
     for side, s in (("Left", 1), ("Right", -1)):
-        J[side + "Shoulder"] = np.array([s * 0.195, 0.68, 0.0])
-        J[side + "Elbow"] = np.array([s * 0.195, 0.515, 0.0])
+        J[side + "Shoulder"] = np.array([s * (0.165 + arm_gap), 0.68, 0.0])
+        J[side + "Elbow"] = np.array([s * (0.165 + arm_gap), 0.515, 0.0])
         J[side + "Hip"] = np.array([s * 0.065, 0.34, 0.0])
         J[side + "Knee"] = np.array([s * 0.065, 0.17, 0.0])
     return trimesh.util.concatenate(parts), J
@@ -134,6 +136,36 @@ def test_a_character_of_separate_boxes_turns_about_the_pieces_tops():
         # the box rig's at half the box
         tol = 0.065 if "Elbow" in name else 0.02
         assert np.linalg.norm(r.joints[name] - want) < tol, (name, r.joints[name], want)
+
+
+def test_arms_hanging_a_pixel_beside_the_torso_are_read_at_a_finer_resolution(tmp_path):
+    """Arms hanging 1.7 % of the height beside the torso merge into it in the 160-row
+    silhouette's closing of one-pixel gaps ("no arms leave its torso": Sketchbook's boxman
+    was refused at 140-150 rows); with no curve-skeleton reading either, the silhouette is
+    drawn again at FINE_ROWS. The legs' width is the median of the rows below the torso
+    (an arm hanging lower than the torso's bottom had passed for a leg at 240 rows and
+    lost the legs' tops: hips 9 % high)."""
+    from armature.skeleton import build_skeleton
+    from armature.skeleton.slices import FINE_ROWS, ArmsNotFound
+
+    mesh, J = _box_character(arm_gap=0.017)
+    V, F = np.asarray(mesh.vertices, float), np.asarray(mesh.faces)
+    S = sample_surface(V, F, 40000, seed=1)
+    with pytest.raises(ArmsNotFound, match="no arms leave its torso"):
+        read_joints(S, UP, FW, (V, F))
+    r = read_joints(S, UP, FW, (V, F), rows=FINE_ROWS)
+    assert r.features["legs_apart"] == 1.0
+    for name, want in J.items():
+        tol = 0.065 if "Elbow" in name else 0.02
+        assert np.linalg.norm(r.joints[name] - want) < tol, (name, r.joints[name], want)
+    # the command: the curve skeleton of the boxes is no human, the finer silhouette is
+    path = tmp_path / "boxes.ply"
+    mesh.export(path)
+    res = build_skeleton(path, forward="+z")
+    assert res.report["method"] == "surface slices"
+    for name, want in J.items():
+        tol = 0.065 if "Elbow" in name else 0.03
+        assert np.linalg.norm(res.joints[name] - want) < tol, (name, res.joints[name], want)
 
 
 def test_legs_broken_at_the_knee_keep_their_hips():

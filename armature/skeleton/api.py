@@ -21,7 +21,7 @@ from armature.skeleton.naming import joint_name
 from armature.skeleton.pieces import snap_to_joint_pieces
 from armature.skeleton.placement import END_SITES, JOINTS, PARENTS, place_joints, sample_surface
 from armature.skeleton.recognize import axis_name, parse_axis, recognize
-from armature.skeleton.slices import read_joints
+from armature.skeleton.slices import FINE_ROWS, ArmsNotFound, read_joints
 
 Progress = Callable[[str, float], Any]
 
@@ -262,6 +262,12 @@ def skeleton_from_curve(mesh, curve, *, up="auto", forward="auto", naming="biovi
                                      mirrored=aligned and up_use is not None)
         if why is not None:
             body, curve_error = None, NotHumanError(f"not a recognizable human: {why}")
+    if body is None and isinstance(slice_error, ArmsNotFound):
+        # no reading yet: the arms may hang too close beside the torso for the silhouette
+        try:
+            reading = read_joints(surface, up_vec, fw_vec, (V, F), rows=FINE_ROWS)
+        except NotHumanError:
+            pass
     if body is not None:
         if reading is not None:
             h = float(np.ptp(surface @ up_vec))

@@ -33,6 +33,13 @@ from armature.errors import NotHumanError
 
 #: Rows of the front silhouette per character height (0.6 % of the height per pixel).
 ROWS = 160
+#: When no arms leave the torso at ROWS and the curve skeleton gives no reading either, the
+#: silhouette is drawn again at this resolution (armature.skeleton.api): arms hanging
+#: beside the torso under about two pixels apart merge into it in the closing of one-pixel
+#: gaps (Sketchbook's boxman was refused at 140-150 rows). Only then: where the curve
+#: skeleton reads the body, a finer silhouette of arms glued to the hips is no second
+#: opinion (a mannequin's hanging arms: 2.4 -> 3.9 % blended).
+FINE_ROWS = 3 * ROWS // 2
 #: Spacing (pixels) of the covering of the triangles the front silhouette is drawn from
 #: (every pixel a triangle covers gets a point, up to the one-pixel gaps the silhouette's
 #: closing fills), and of the area-weighted covering of the surface the limbs' sections
@@ -145,7 +152,7 @@ class SliceReading:
 
 
 def _silhouette(x: np.ndarray, h: np.ndarray, height: float,
-                cover: np.ndarray | None = None):
+                cover: np.ndarray | None = None, rows: int = ROWS):
     """Occupancy image of the front view: rows by height, columns by x, both ``px`` wide;
     gaps of a pixel closed and holes filled. Returns (image, px, x0 column origin).
 
@@ -157,14 +164,14 @@ def _silhouette(x: np.ndarray, h: np.ndarray, height: float,
     between two sample seeds)."""
     from scipy import ndimage
 
-    px = height / ROWS
+    px = height / rows
     if cover is not None and len(cover):
         x, h = np.concatenate([x, cover[:, 0]]), np.concatenate([h, cover[:, 1]])
     xmin = x.min()
     cols = int(np.ceil((x.max() - xmin) / px)) + 3
-    r = np.clip((h / px).astype(int), 0, ROWS)
+    r = np.clip((h / px).astype(int), 0, rows)
     c = np.clip(((x - xmin) / px).astype(int) + 1, 0, cols - 1)
-    img = np.zeros((ROWS + 1, cols), dtype=bool)
+    img = np.zeros((rows + 1, cols), dtype=bool)
     img[r, c] = True
     img = ndimage.binary_closing(img, structure=np.ones((3, 3)), iterations=1) | img
     img = ndimage.binary_fill_holes(img)
@@ -279,7 +286,7 @@ def _arm_region(img, px, x0, sgn, torso_hw, crotch_r, armpit_r):
     # the arm ends where the way back from its tip passes the armpit: a head or hair wider
     # than the torso touches the arm's root in the front view and would pass for its top
     from_tip = dijkstra(g, directed=False, indices=t)
-    keep = from_tip <= from_tip[start] + ARM_ROOT_MARGIN * ROWS
+    keep = from_tip <= from_tip[start] + ARM_ROOT_MARGIN * (img.shape[0] - 1)
     return rr[keep], cc[keep], (rr[t], cc[t])
 
 
@@ -318,9 +325,11 @@ def _foot_top(lh: np.ndarray, lz: np.ndarray, crotch_h: float, height: float,
 
 def _inner_half_width(rows: np.ndarray, col: int, px: float) -> float:
     """How far from column ``col`` the runs nearest to it on either side reach, over the
-    image rows ``rows``: the legs' outer half-width, not an arm or hand hanging beside."""
-    out = 0
+    image rows ``rows`` (the median of the rows: an arm hanging down to the lowest of
+    them is not a leg): the legs' outer half-width, not an arm or hand hanging beside."""
+    reach = []
     for row in rows:
+        out = 0
         for step in (1, -1):
             c = col
             while 0 <= c < len(row) and not row[c]:
@@ -329,7 +338,8 @@ def _inner_half_width(rows: np.ndarray, col: int, px: float) -> float:
                 c += step
             if 0 <= c < len(row) and row[c]:
                 out = max(out, abs(c - col))
-    return (out + 0.5) * px
+        reach.append(out)
+    return (float(np.median(reach)) + 0.5) * px if reach else 0.5 * px
 
 
 def _legs_top(xs, hs, legs_hw, crotch_h, height) -> float | None:
@@ -397,13 +407,20 @@ def _depth_mid(xs, hs, zs, at_x, at_h, radius):
     return 0.5 * float(np.percentile(z, 3) + np.percentile(z, 97))
 
 
+class ArmsNotFound(NotHumanError):
+    """No arm leaves the torso in the front silhouette at its resolution (arms hanging
+    beside it under two pixels apart merge into it): worth reading at FINE_ROWS."""
+
+
 def read_joints(points: np.ndarray, up: np.ndarray, forward: np.ndarray,
-                mesh: tuple[np.ndarray, np.ndarray] | None = None) -> SliceReading:
+                mesh: tuple[np.ndarray, np.ndarray] | None = None,
+                rows: int = ROWS) -> SliceReading:
     """The 17 joints of the standing character sampled by ``points`` (N, 3), mesh units,
     whose up and forward are the unit vectors ``up`` / ``forward``; ``mesh`` (vertices
     (V, 3), faces (F, 3)), when known, makes the front silhouette exact
-    (:func:`_silhouette`) and the limbs' sections free of sampling noise.
-    NotHumanError when the silhouette has no torso with two arms."""
+    (:func:`_silhouette`) and the limbs' sections free of sampling noise; ``rows``: the
+    silhouette's rows per height. NotHumanError when the silhouette has no torso with
+    two arms (:class:`ArmsNotFound` when no arm was found beside the torso)."""
     up = np.asarray(up, float)
     fw = np.asarray(forward, float)
     left = np.cross(up, fw)
@@ -424,7 +441,7 @@ def read_joints(points: np.ndarray, up: np.ndarray, forward: np.ndarray,
     if MV is not None:
         # the mesh's triangles in the front view, covered at COVER_PX (the silhouette)
         Vf = np.stack([MV @ left, MV @ up - base, MV @ fw], axis=1)  # (x, h, z)
-        cover, cw = _covering_points(Vf[:, :2], MF, COVER_PX * height / ROWS)
+        cover, cw = _covering_points(Vf[:, :2], MF, COVER_PX * height / rows)
         # the body's centre line: the median of its area from side to side (arms, hands
         # and props move it little; the midpoint of the extremes' percentiles moved two
         # pixels with the sample seed on a T-posed character) — from the triangles, so
@@ -432,7 +449,7 @@ def read_joints(points: np.ndarray, up: np.ndarray, forward: np.ndarray,
         x_c = _quantile(cover[:, 0], 0.5, cw)
         cover[:, 0] -= x_c
         # and a coarser covering of the surface itself, area-weighted, for the sections
-        lattice, lw_all = _covering_points(Vf, MF, LATTICE_PX * height / ROWS)
+        lattice, lw_all = _covering_points(Vf, MF, LATTICE_PX * height / rows)
         lattice[:, 0] -= x_c
     else:
         x_c = float(np.median(xs_raw))
@@ -443,26 +460,29 @@ def read_joints(points: np.ndarray, up: np.ndarray, forward: np.ndarray,
         raise NotHumanError(f"not a recognizable human: it is {depth / height:.2f} of its "
                             "height deep, more than a standing body (an animal on all "
                             "fours, an object)")
-    img, px, x0 = _silhouette(xs, hs, height, cover)
+    img, px, x0 = _silhouette(xs, hs, height, cover, rows)
     col_c = int(round((0.0 - x0) / px))
     col_c = int(np.clip(col_c, 0, img.shape[1] - 1))
 
     # --- central run width per row, the crotch -----------------------------------------
-    half = np.zeros(ROWS + 1)
-    for r in range(ROWS + 1):
+    half = np.zeros(rows + 1)
+    for r in range(rows + 1):
         run = _run_at(img[r], col_c)
         half[r] = 0.0 if run is None else 0.5 * (run[1] - run[0] + 1) * px
     occupied_c = half > 0
     # crotch: the first row from the bottom whose centre is occupied, after the legs
     bottom = int(np.argmax(img.any(1)))
     crotch_r = None
-    if not occupied_c[bottom: bottom + 3].any():
+    def n_px(k: int) -> int:  # k pixels of the ROWS-row silhouette, at this resolution
+        return max(1, int(round(k * rows / ROWS)))
+
+    if not occupied_c[bottom: bottom + n_px(3)].any():
         crotch_r = bottom + int(np.argmax(occupied_c[bottom:]))
     # --- armpits: the torso's silhouette widens suddenly as T-posed arms join it, or
     # arms hanging apart from it (A-pose) merge into it ----------------------------------
-    start = crotch_r if crotch_r is not None else int(0.3 * ROWS)
+    start = crotch_r if crotch_r is not None else int(0.3 * rows)
     top_r = int(np.nonzero(img.any(1))[0].max())
-    torso_w = np.median(half[start: start + max(3, int(0.08 * ROWS))])
+    torso_w = np.median(half[start: start + max(3, int(0.08 * rows))])
     armpit_r = None
     apart = 0
     for r in range(start + 1, top_r):
@@ -470,23 +490,23 @@ def read_joints(points: np.ndarray, up: np.ndarray, forward: np.ndarray,
         if run is None:
             continue
         sides = img[r, :run[0]].any() and img[r, run[1] + 1:].any()
-        if half[r] > 2.2 * max(torso_w, px) or (apart >= 3 and not sides):
+        if half[r] > 2.2 * max(torso_w, px) or (apart >= n_px(3) and not sides):
             armpit_r = r
             break
         apart = apart + 1 if sides else 0
     if armpit_r is None:
-        raise NotHumanError("not a recognizable human: no arms leave its torso in the "
+        raise ArmsNotFound("not a recognizable human: no arms leave its torso in the "
                             "front view")
-    below = half[max(start, armpit_r - int(0.1 * ROWS)): armpit_r - 1]
+    below = half[max(start, armpit_r - int(0.1 * rows)): armpit_r - 1]
     torso_hw = float(np.median(below)) if len(below) else float(torso_w)
     gap_seen, hem, legs_top = crotch_r is not None, False, None
     if crotch_r is not None:
         # a hem, not a crotch: the body above the gap is far wider than the two legs
         # below it (a robe or dress flaring over legs that show under it)
-        legs = img[max(bottom, crotch_r - 5): crotch_r - 1]
+        legs = img[max(bottom, crotch_r - n_px(5)): crotch_r - n_px(1)]
         cols = np.nonzero(legs.any(0))[0]
         legs_hw = 0.5 * (cols.max() - cols.min() + 1) * px if len(cols) else 0.0
-        above = np.median(half[crotch_r + 2: crotch_r + 7])
+        above = np.median(half[crotch_r + n_px(2): crotch_r + n_px(7)])
         if above > ROBE_FLARE * legs_hw:
             crotch_r, hem = None, True
         else:
@@ -521,15 +541,15 @@ def read_joints(points: np.ndarray, up: np.ndarray, forward: np.ndarray,
     for side, sgn in (("Left", 1.0), ("Right", -1.0)):
         region = _arm_region(img, px, x0, sgn, torso_hw, crotch_r, armpit_r)
         if region is None:
-            raise NotHumanError(f"not a recognizable human: no {side.lower()} arm found")
+            raise ArmsNotFound(f"not a recognizable human: no {side.lower()} arm found")
         rr, cc, tip_rc = region
         pc = np.clip(((gx - x0) / px).astype(int), 0, img.shape[1] - 1)
-        pr = np.clip((gh / px).astype(int), 0, ROWS)
+        pr = np.clip((gh / px).astype(int), 0, rows)
         mask = np.zeros(img.shape, dtype=bool)
         mask[rr, cc] = True
         sel = mask[pr, pc] & (sgn * gx > 1.05 * torso_hw)
         if sel.sum() < 20:
-            raise NotHumanError(f"not a recognizable human: no {side.lower()} arm found")
+            raise ArmsNotFound(f"not a recognizable human: no {side.lower()} arm found")
         A = np.c_[gx[sel], gh[sel], gz[sel]]
         Aw = None if gw is None else gw[sel]
         pit = np.array([sgn * torso_hw, armpit_h, np.median(zs)])
@@ -551,9 +571,8 @@ def read_joints(points: np.ndarray, up: np.ndarray, forward: np.ndarray,
         u = u if np.dot(u, tip[:2] - c2) > 0 else -u
         # an arm that never joins the torso's silhouette (a separate piece hanging beside
         # it: box and toy characters) turns about its own top, on its axis
-        rows = np.unique(rr)
         joined = False
-        for r in rows:
+        for r in np.unique(rr):
             run = _run_at(img[r], col_c)
             if run is not None:
                 edge = x0 + ((run[1] + 1) if sgn > 0 else run[0]) * px
