@@ -220,7 +220,7 @@ def test_a_chibi_with_hands_longer_than_her_arms(shared_data):
 def test_covering_points_leave_no_pixel_of_a_triangle_empty():
     """The lattice behind the exact silhouette: every half-pixel cell a big triangle
     covers holds a point, a tiny one keeps its corners, and the weights sum to the area."""
-    from armature.skeleton.slices import _covering_points
+    from armature.skeleton.silhouette import covering_points as _covering_points
 
     V = np.array([[0.0, 0.0], [10.0, 0.0], [0.0, 6.0], [3.0, 3.0], [3.1, 3.0], [3.0, 3.1],
                   [3.0, 3.2]])
@@ -298,14 +298,12 @@ def test_a_spread_stance_keeps_its_feet():
             assert np.linalg.norm(r.joints[side + joint] - want) / m.height < tol, (side, joint)
 
 
-def test_hips_do_not_jump_with_the_silhouettes_resolution(shared_data, monkeypatch):
+def test_hips_do_not_jump_with_the_silhouettes_resolution(shared_data):
     """A spacesuit's touching thighs close the gap between its legs a pixel higher or
     lower with the silhouette's resolution; its hip reading sat at the bottom of the
     proportions' range, and fell from the range's median to the reading (6 % of the
     height) between 160 and 170 rows. The two are blended near the bottom: its hips now
     move under 1 % between 150 and 180 rows."""
-    from armature.skeleton import slices
-
     case = shared_data / "dev" / "cases" / "quaternius_spacesuit_zup"
     if not case.exists():
         pytest.skip("development case absent")
@@ -318,8 +316,7 @@ def test_hips_do_not_jump_with_the_silhouettes_resolution(shared_data, monkeypat
     h = float(np.ptp(V @ up))
     hips = []
     for rows in (150, 160, 170, 180):
-        monkeypatch.setattr(slices, "ROWS", rows)
-        r = read_joints(S, up, fw, (V, F))
+        r = read_joints(S, up, fw, (V, F), rows=rows)
         hips.append(np.array([r.joints["LeftHip"], r.joints["RightHip"]]))
     for other in hips[1:]:
         assert np.linalg.norm(other - hips[0], axis=1).max() / h < 0.01

@@ -7,7 +7,8 @@ reads the body in the frame found by armature.skeleton.frame (``h`` height above
 soles, ``x`` to the character's left of its centre line, ``z`` forward):
 
 - the **front silhouette** (every piece projected onto the frontal plane, so pieces that
-  overlap or float apart are one body): the crotch is where the gap between the legs
+  overlap or float apart are one body; armature.skeleton.silhouette draws it from the
+  triangles): the crotch is where the gap between the legs
   closes; the armpits are where the torso's silhouette widens suddenly as the arms join;
   the neck is the narrowest row between the shoulders and the head top;
 - each **arm** from the surface outside the torso: its axis (principal direction), the
@@ -17,6 +18,10 @@ soles, ``x`` to the character's left of its centre line, ``z`` forward):
   (where the section's depth falls halfway from the foot's to the leg's: a shoe's or a
   boot's top), the knee halfway up, the hip joint above the top of the thigh;
 - every joint's depth from the middle of the surface around it.
+
+:func:`read_joints` reads them group by group (:func:`_torso`, :func:`_arm`,
+:func:`_neck_and_head`, :func:`_hip_height`, :func:`_leg`, :func:`_spine`), each rule in
+its function's docstring.
 
 Ratios below are anatomical proportions (Drillis & Contini segment lengths: upper arm
 0.186, forearm 0.146 of the height) or ranges measured on the 30 real characters of the
@@ -30,6 +35,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from armature.errors import NotHumanError
+from armature.skeleton.silhouette import FrontView, front_view, run_at
+from armature.skeleton.silhouette import weighted_quantile as _quantile
 
 #: Rows of the front silhouette per character height (0.6 % of the height per pixel).
 ROWS = 160
@@ -40,11 +47,6 @@ ROWS = 160
 #: skeleton reads the body, a finer silhouette of arms glued to the hips is no second
 #: opinion (a mannequin's hanging arms: 2.4 -> 3.9 % blended).
 FINE_ROWS = 3 * ROWS // 2
-#: Spacing (pixels) of the covering of the triangles the front silhouette is drawn from
-#: (every pixel a triangle covers gets a point, up to the one-pixel gaps the silhouette's
-#: closing fills), and of the area-weighted covering of the surface the limbs' sections
-#: are measured on (a few points per pixel of a section); :func:`_covering_points`.
-COVER_PX, LATTICE_PX = 1.0, 1.5
 #: Elbow as a fraction of the shoulder→wrist distance (upper arm 0.186 / (0.186 + 0.146)
 #: of the height, Drillis & Contini).
 ELBOW_FRACTION = 0.54
@@ -149,92 +151,6 @@ class SliceReading:
     joints: dict[str, np.ndarray]
     end_sites: dict[str, np.ndarray]
     features: dict[str, float]
-
-
-def _silhouette(x: np.ndarray, h: np.ndarray, height: float,
-                cover: np.ndarray | None = None, rows: int = ROWS):
-    """Occupancy image of the front view: rows by height, columns by x, both ``px`` wide;
-    gaps of a pixel closed and holes filled. Returns (image, px, x0 column origin).
-
-    With ``cover`` (points (N, 2) in the same (x, h) coordinates at most COVER_PX apart
-    on the mesh's triangles, :func:`_covering_points`) the image is the pixels the
-    triangles cover: the same for any tessellation of the surface and free of sampling
-    noise. Points alone (``x``, ``h``) leave pixels of a thin or sparsely sampled
-    part empty at random (a 550-vertex character's hips moved by 16 % of its height
-    between two sample seeds)."""
-    from scipy import ndimage
-
-    px = height / rows
-    if cover is not None and len(cover):
-        x, h = np.concatenate([x, cover[:, 0]]), np.concatenate([h, cover[:, 1]])
-    xmin = x.min()
-    cols = int(np.ceil((x.max() - xmin) / px)) + 3
-    r = np.clip((h / px).astype(int), 0, rows)
-    c = np.clip(((x - xmin) / px).astype(int) + 1, 0, cols - 1)
-    img = np.zeros((rows + 1, cols), dtype=bool)
-    img[r, c] = True
-    img = ndimage.binary_closing(img, structure=np.ones((3, 3)), iterations=1) | img
-    img = ndimage.binary_fill_holes(img)
-    return img, px, xmin - px
-
-
-def _covering_points(V: np.ndarray, F: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray]:
-    """Points (N, d) on the triangles ``F`` of vertices ``V`` (n, d), d = 2 or 3, no
-    farther than ``step`` apart along any edge, and each point's share of the surface's
-    area (N,) — a deterministic, area-weighted covering: a triangle longer than ``step``
-    gets its barycentric lattice of ceil(longest edge / step) divisions, so that every
-    pixel of side 2 x ``step`` it covers holds a point; the smaller ones (all of a dense
-    mesh's) are covered by their corners, each vertex once with a third of its triangles'
-    area. Hand-written: trimesh and scipy rasterise no triangles into an image, and
-    scikit-image's polygon fill would add a dependency for this one loop."""
-    V = np.asarray(V, float)
-    F = np.asarray(F, np.int64)
-    tri = V[F]
-    e = np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2).max(1)
-    k = np.maximum(1, np.ceil(e / step)).astype(np.int64)
-    d1, d2 = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
-    if V.shape[1] == 2:
-        area = 0.5 * np.abs(d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0])
-    else:
-        area = 0.5 * np.linalg.norm(np.cross(d1, d2), axis=1)
-    small = k == 1
-    vw = np.bincount(F[small].ravel(), weights=np.repeat(area[small] / 3, 3), minlength=len(V))
-    used = np.bincount(F[small].ravel(), minlength=len(V)) > 0
-    pts, wts = [V[used]], [vw[used]]
-    for kk in np.unique(k[~small]):
-        sel = k == kk
-        i, j = np.triu_indices(int(kk) + 1)
-        a, b = i / kk, (j - i) / kk  # every (a, b) with a + b <= 1 on the lattice
-        w = np.stack([1 - a - b, a, b], axis=1)  # (m, 3) barycentric weights
-        pts.append(np.matmul(w, tri[sel]).reshape(-1, V.shape[1]))  # (f, m, d)
-        wts.append(np.repeat(area[sel] / len(w), len(w)))
-    return np.concatenate(pts), np.concatenate(wts)
-
-
-def _quantile(x: np.ndarray, q, w: np.ndarray | None = None):
-    """The ``q``-quantile(s) (0-1, a number or a sequence) of ``x``, weighted by ``w`` when
-    given (the first value whose cumulative weight reaches q of the total)."""
-    if w is None:
-        r = np.quantile(x, q)
-    else:
-        o = np.argsort(x, kind="stable")
-        c = np.cumsum(w[o])
-        k = np.minimum(np.searchsorted(c, np.asarray(q) * c[-1]), len(x) - 1)
-        r = x[o][k]
-    return float(r) if np.ndim(r) == 0 else np.asarray(r, float)
-
-
-def _run_at(row: np.ndarray, col: int) -> tuple[int, int] | None:
-    """(first, last) column of the occupied run of ``row`` containing ``col``."""
-    if not row[col]:
-        return None
-    lo = col
-    while lo > 0 and row[lo - 1]:
-        lo -= 1
-    hi = col
-    while hi < len(row) - 1 and row[hi + 1]:
-        hi += 1
-    return lo, hi
 
 
 def _arm_region(img, px, x0, sgn, torso_hw, crotch_r, armpit_r):
@@ -398,15 +314,6 @@ def _section_centre(lx, lh, lz, at_h, band, lw=None):
     return _quantile(lx[m], 0.5, mw), 0.5 * float(lo + hi)
 
 
-def _depth_mid(xs, hs, zs, at_x, at_h, radius):
-    """Middle of the surface's depth around front-view point (at_x, at_h)."""
-    sel = (np.abs(xs - at_x) < radius) & (np.abs(hs - at_h) < radius)
-    if sel.sum() < 3:
-        return float(np.median(zs))
-    z = zs[sel]
-    return 0.5 * float(np.percentile(z, 3) + np.percentile(z, 97))
-
-
 class ArmsNotFound(NotHumanError):
     """No arm leaves the torso in the front silhouette at its resolution (arms hanging
     beside it under two pixels apart merge into it): worth reading at FINE_ROWS."""
@@ -418,232 +325,254 @@ def read_joints(points: np.ndarray, up: np.ndarray, forward: np.ndarray,
     """The 17 joints of the standing character sampled by ``points`` (N, 3), mesh units,
     whose up and forward are the unit vectors ``up`` / ``forward``; ``mesh`` (vertices
     (V, 3), faces (F, 3)), when known, makes the front silhouette exact
-    (:func:`_silhouette`) and the limbs' sections free of sampling noise; ``rows``: the
-    silhouette's rows per height. NotHumanError when the silhouette has no torso with
-    two arms (:class:`ArmsNotFound` when no arm was found beside the torso)."""
-    up = np.asarray(up, float)
-    fw = np.asarray(forward, float)
-    left = np.cross(up, fw)
-    P = np.asarray(points, float)
-    if mesh is not None and len(mesh[1]):
-        MV, MF = np.asarray(mesh[0], float), np.asarray(mesh[1], np.int64)
-    else:
-        MV = MF = None
-    hs = P @ up
-    # floor and height from the mesh itself when it is known (samples fall short of a
-    # rounded head's top by chance)
-    used = None if MV is None else MV[np.unique(MF)]
-    base = float(hs.min() if used is None else min(hs.min(), (used @ up).min()))
-    hs = hs - base
-    height = float(hs.max() if used is None else max(hs.max(), (used @ up).max() - base))
-    xs_raw = P @ left
-    cover = None
-    if MV is not None:
-        # the mesh's triangles in the front view, covered at COVER_PX (the silhouette)
-        Vf = np.stack([MV @ left, MV @ up - base, MV @ fw], axis=1)  # (x, h, z)
-        cover, cw = _covering_points(Vf[:, :2], MF, COVER_PX * height / rows)
-        # the body's centre line: the median of its area from side to side (arms, hands
-        # and props move it little; the midpoint of the extremes' percentiles moved two
-        # pixels with the sample seed on a T-posed character) — from the triangles, so
-        # the same for any sampling
-        x_c = _quantile(cover[:, 0], 0.5, cw)
-        cover[:, 0] -= x_c
-        # and a coarser covering of the surface itself, area-weighted, for the sections
-        lattice, lw_all = _covering_points(Vf, MF, LATTICE_PX * height / rows)
-        lattice[:, 0] -= x_c
-    else:
-        x_c = float(np.median(xs_raw))
-    xs = xs_raw - x_c
-    zs = P @ fw
-    depth = float(np.ptp(np.percentile(zs, [1, 99])))
-    if depth > MAX_DEPTH * height:
-        raise NotHumanError(f"not a recognizable human: it is {depth / height:.2f} of its "
+    (armature.skeleton.silhouette) and the limbs' sections free of sampling noise;
+    ``rows``: the silhouette's rows per height. NotHumanError when the silhouette has no
+    torso with two arms (:class:`ArmsNotFound` when no arm was found beside the torso)."""
+    v = front_view(points, up, forward, mesh, rows)
+    depth = float(np.ptp(np.percentile(v.zs, [1, 99])))
+    if depth > MAX_DEPTH * v.height:
+        raise NotHumanError(f"not a recognizable human: it is {depth / v.height:.2f} of its "
                             "height deep, more than a standing body (an animal on all "
                             "fours, an object)")
-    img, px, x0 = _silhouette(xs, hs, height, cover, rows)
-    col_c = int(round((0.0 - x0) / px))
-    col_c = int(np.clip(col_c, 0, img.shape[1] - 1))
+    t = _torso(v)
+    J: dict[str, np.ndarray] = {}
+    ends: dict[str, np.ndarray] = {}
+    feats = {"crotch": t.crotch_h / v.height, "armpit": t.armpit_h / v.height,
+             "torso_halfwidth": t.torso_hw / v.height, "gap_between_legs": float(t.gap_seen),
+             "hem": float(t.hem), "legs_apart": float(t.legs_top is not None)}
+    shoulder_h, hand_tip_h = [], []
+    for side, sgn in (("Left", 1.0), ("Right", -1.0)):
+        arm, tip, length, arm_sh_h = _arm(v, t, side, sgn)
+        J.update(arm)
+        ends[side + "HandTip"] = v.point(*tip)
+        shoulder_h.append(arm_sh_h)
+        hand_tip_h.append(tip[1])
+        feats[f"{side.lower()}_arm"] = length / v.height
+    sh_h = float(np.mean(shoulder_h))
+    neck_h, head_h = _neck_and_head(v, t, sh_h)
+    for name, hh in (("Neck", neck_h), ("Head", head_h)):
+        J[name] = v.point(0.0, hh, v.depth_mid(0.0, hh, _DEPTH_RADIUS * v.height))
+    head_frac = 1.0 - neck_h / v.height
+    hip_h, crotch_h = _hip_height(t, sh_h, head_frac)
+    feats["crotch"] = crotch_h / v.height
+    feats["head"] = head_frac
+    # the legs: each side below the crotch, within 1.2 torso half-widths of the centre line
+    # where a hanging hand could be beside the thigh, the whole side below the hands (a
+    # spread stance's feet)
+    free_h = min(hand_tip_h) - BELOW_HANDS * v.height
+    for side, sgn in (("Left", 1.0), ("Right", -1.0)):
+        leg, toe = _leg(v, t, side, sgn, crotch_h, hip_h, free_h)
+        J.update(leg)
+        ends[side + "ToeTip"] = toe
+    J.update(_spine(v, J))
+    ends["HeadTop"] = v.point(0.0, v.height, v.depth_mid(0.0, v.height,
+                                                         _DEPTH_RADIUS * v.height))
+    feats.update({"neck": neck_h / v.height, "shoulder": sh_h / v.height})
+    for name, (lo, hi) in PLAUSIBLE.items():
+        val = feats["left_arm"] if name == "arm" else feats[name]
+        if not lo <= val <= hi:
+            raise NotHumanError(f"not a recognizable human: its {name} reads at {val:.2f} "
+                                f"of its height (humans: {lo}-{hi})")
+    return SliceReading(joints=J, end_sites=ends, features=feats)
 
-    # --- central run width per row, the crotch -----------------------------------------
-    half = np.zeros(rows + 1)
-    for r in range(rows + 1):
-        run = _run_at(img[r], col_c)
-        half[r] = 0.0 if run is None else 0.5 * (run[1] - run[0] + 1) * px
+
+#: A joint's depth is the middle of the surface within this fraction of the height of it
+#: in the front view.
+_DEPTH_RADIUS = 0.04
+
+
+def _n_px(v: FrontView, k: int) -> int:
+    """``k`` pixels of the ROWS-row silhouette, at ``v``'s resolution."""
+    return max(1, int(round(k * v.rows / ROWS)))
+
+
+@dataclass
+class _Torso:
+    """What the silhouette's central run says (rows of ``FrontView.img``): the crotch
+    (``gap_seen``: a gap between the legs closes there; ``hem``: the gap was a robe's hem;
+    ``legs_top``: the height the legs turn about when they are separate pieces), the
+    armpits, the silhouette's top row and the torso's half-width below the armpits."""
+
+    crotch_r: int
+    armpit_r: int
+    top_r: int
+    torso_hw: float
+    gap_seen: bool
+    hem: bool
+    legs_top: float | None
+    px: float
+
+    @property
+    def crotch_h(self) -> float:
+        return self.crotch_r * self.px
+
+    @property
+    def armpit_h(self) -> float:
+        return self.armpit_r * self.px
+
+
+def _torso(v: FrontView) -> _Torso:
+    """The crotch: the first row from the bottom whose centre is occupied, after the legs
+    (a hem when the body just above is ROBE_FLARE times wider than the legs below; with
+    no gap, ROBE_CROTCH of the armpit height). The armpits: where the central run widens
+    suddenly as T-posed arms join it, or where arms hanging apart from it (A-pose) merge
+    into it. ArmsNotFound when neither happens."""
+    img, px, half, col_c = v.img, v.px, v.half, v.col_c
     occupied_c = half > 0
-    # crotch: the first row from the bottom whose centre is occupied, after the legs
     bottom = int(np.argmax(img.any(1)))
     crotch_r = None
-    def n_px(k: int) -> int:  # k pixels of the ROWS-row silhouette, at this resolution
-        return max(1, int(round(k * rows / ROWS)))
-
-    if not occupied_c[bottom: bottom + n_px(3)].any():
+    if not occupied_c[bottom: bottom + _n_px(v, 3)].any():
         crotch_r = bottom + int(np.argmax(occupied_c[bottom:]))
-    # --- armpits: the torso's silhouette widens suddenly as T-posed arms join it, or
-    # arms hanging apart from it (A-pose) merge into it ----------------------------------
-    start = crotch_r if crotch_r is not None else int(0.3 * rows)
+    start = crotch_r if crotch_r is not None else int(0.3 * v.rows)
     top_r = int(np.nonzero(img.any(1))[0].max())
-    torso_w = np.median(half[start: start + max(3, int(0.08 * rows))])
+    torso_w = np.median(half[start: start + max(3, int(0.08 * v.rows))])
     armpit_r = None
     apart = 0
     for r in range(start + 1, top_r):
-        run = _run_at(img[r], col_c)
+        run = run_at(img[r], col_c)
         if run is None:
             continue
         sides = img[r, :run[0]].any() and img[r, run[1] + 1:].any()
-        if half[r] > 2.2 * max(torso_w, px) or (apart >= n_px(3) and not sides):
+        if half[r] > 2.2 * max(torso_w, px) or (apart >= _n_px(v, 3) and not sides):
             armpit_r = r
             break
         apart = apart + 1 if sides else 0
     if armpit_r is None:
         raise ArmsNotFound("not a recognizable human: no arms leave its torso in the "
-                            "front view")
-    below = half[max(start, armpit_r - int(0.1 * rows)): armpit_r - 1]
+                           "front view")
+    below = half[max(start, armpit_r - int(0.1 * v.rows)): armpit_r - 1]
     torso_hw = float(np.median(below)) if len(below) else float(torso_w)
     gap_seen, hem, legs_top = crotch_r is not None, False, None
     if crotch_r is not None:
         # a hem, not a crotch: the body above the gap is far wider than the two legs
         # below it (a robe or dress flaring over legs that show under it)
-        legs = img[max(bottom, crotch_r - n_px(5)): crotch_r - n_px(1)]
+        legs = img[max(bottom, crotch_r - _n_px(v, 5)): crotch_r - _n_px(v, 1)]
         cols = np.nonzero(legs.any(0))[0]
         legs_hw = 0.5 * (cols.max() - cols.min() + 1) * px if len(cols) else 0.0
-        above = np.median(half[crotch_r + n_px(2): crotch_r + n_px(7)])
+        above = np.median(half[crotch_r + _n_px(v, 2): crotch_r + _n_px(v, 7)])
         if above > ROBE_FLARE * legs_hw:
             crotch_r, hem = None, True
         else:
-            legs_top = _legs_top(xs, hs, _inner_half_width(legs, col_c, px),
-                                 crotch_r * px, height)
+            legs_top = _legs_top(v.xs, v.hs, _inner_half_width(legs, col_c, px),
+                                 crotch_r * px, v.height)
     if crotch_r is None:
         crotch_r = int(ROBE_CROTCH * armpit_r)
-    crotch_h = crotch_r * px
-    armpit_h = armpit_r * px
+    return _Torso(crotch_r=crotch_r, armpit_r=armpit_r, top_r=top_r, torso_hw=torso_hw,
+                  gap_seen=gap_seen, hem=hem, legs_top=legs_top, px=px)
 
-    J: dict[str, np.ndarray] = {}
-    ends: dict[str, np.ndarray] = {}
 
-    def point(x, h, z):  # frame coordinates -> mesh coordinates
-        return (x_c + x) * left + (h + base) * up + z * fw
+def _arm(v: FrontView, t: _Torso, side: str, sgn: float):
+    """(Shoulder, Elbow, Wrist joints of ``side``, hand tip (x, h, z) in the frame,
+    shoulder-to-tip length, shoulder height) from the surface outside the torso (:func:`_arm_region`):
+    the shoulder inside the torso's edge at the arm's top-to-armpit middle, moved onto
+    the arm's axis (detached arms: their own top; hidden ones: ARM_MIN from the tip); the
+    wrist at the thinnest section in WRIST_SEARCH (or before a big fist); the elbow at
+    ELBOW_FRACTION of shoulder to wrist."""
+    img, px, x0, height = v.img, v.px, v.x0, v.height
+    gx, gh, gz, gw = v.gx, v.gh, v.gz, v.gw
+    torso_hw, armpit_h = t.torso_hw, t.armpit_h
+    region = _arm_region(img, px, x0, sgn, torso_hw, t.crotch_r, t.armpit_r)
+    if region is None:
+        raise ArmsNotFound(f"not a recognizable human: no {side.lower()} arm found")
+    rr, cc, tip_rc = region
+    pc = np.clip(((gx - x0) / px).astype(int), 0, img.shape[1] - 1)
+    pr = np.clip((gh / px).astype(int), 0, v.rows)
+    mask = np.zeros(img.shape, dtype=bool)
+    mask[rr, cc] = True
+    sel = mask[pr, pc] & (sgn * gx > 1.05 * torso_hw)
+    if sel.sum() < 20:
+        raise ArmsNotFound(f"not a recognizable human: no {side.lower()} arm found")
+    A = np.c_[gx[sel], gh[sel], gz[sel]]
+    Aw = None if gw is None else gw[sel]
+    pit = np.array([sgn * torso_hw, armpit_h, np.median(v.zs)])
+    d = np.linalg.norm(A[:, :2] - pit[:2], axis=1)
+    tip_xy = np.array([x0 + (tip_rc[1] + 0.5) * px, (tip_rc[0] + 0.5) * px])
+    tip = A[int(np.argmin(np.linalg.norm(A[:, :2] - tip_xy, axis=1)))]
+    # the arm's axis: from a shoulder inside the torso edge at the arm's top-to-armpit
+    # middle, towards the hand tip
+    close = d < 0.35 * d.max()
+    top = (_quantile(A[close, 1], 0.95, None if Aw is None else Aw[close])
+           if close.any() else armpit_h)
+    sh = np.array([sgn * 0.85 * torso_hw, 0.5 * (armpit_h + max(top, armpit_h)), 0.0])
+    # the arm's axis (principal direction of its front-view points, towards the tip;
+    # area-weighted)
+    c2 = np.average(A[:, :2], axis=0, weights=Aw)
+    dev = A[:, :2] - c2 if Aw is None else (A[:, :2] - c2) * np.sqrt(Aw / Aw.mean())[:, None]
+    _, sv, vt = np.linalg.svd(dev, full_matrices=False)
+    u = vt[0]
+    u = u if np.dot(u, tip[:2] - c2) > 0 else -u
+    # an arm that never joins the torso's silhouette (a separate piece hanging beside
+    # it: box and toy characters) turns about its own top, on its axis
+    joined = False
+    for r in np.unique(rr):
+        run = run_at(img[r], v.col_c)
+        if run is not None:
+            edge = x0 + ((run[1] + 1) if sgn > 0 else run[0]) * px
+            joined = joined or sgn * edge > 1.05 * torso_hw + px
+    detached = not joined and sv[1] < DETACHED_ELONGATION * sv[0]
+    if detached:
+        sh[:2] = c2 + float(np.min((A[:, :2] - c2) @ u)) * u
+    elif np.linalg.norm(tip[:2] - sh[:2]) < ARM_MIN * height:
+        # too short for an arm: its top is hidden (a dress, a cape, wide sleeves
+        # cover it down to where it leaves them) — the shoulder is on the visible
+        # arm's axis, the shortest arm length measured from the hand tip
+        sh[:2] = tip[:2] - ARM_MIN * height * u
+        sh[0] = sgn * max(sgn * sh[0], SHOULDER_MIN_X * torso_hw)
+    elif sv[1] < ARM_AXIS_ELONGATION * sv[0]:
+        # the shoulder on the arm's axis (a T-pose's axis at the shoulder's height,
+        # an A-pose's through it), unless that moves it further than half an arm's
+        # width: the axis is then not the arm's (a stubby arm, a fist as big as it)
+        on_axis = c2 + np.dot(sh[:2] - c2, u) * u
+        if np.linalg.norm(on_axis - sh[:2]) < ARM_AXIS_MAX_SHIFT * height:
+            sh[:2] = on_axis
+    axis = tip[:2] - sh[:2]
+    L = float(np.linalg.norm(axis))
+    u2 = axis / max(L, 1e-12)
+    # the arm's sections are measured on its pixels in the front view (their
+    # centres), not on the surface samples: the same for any sampling or tessellation
+    Q = np.c_[x0 + (cc + 0.5) * px, (rr + 0.5) * px]
+    Q = Q[sgn * Q[:, 0] > 1.05 * torso_hw]
+    tq = (Q - sh[:2]) @ u2 / max(L, 1e-12)
+    perp = np.abs((Q - sh[:2]) @ np.array([-u2[1], u2[0]]))
+    # the wrist: thinnest section of the outer arm (the forearm narrows to the
+    # wrist, a hand or fist is wider)
+    bins = np.linspace(*WRIST_SEARCH, 12)
+    thick = np.nan_to_num(_band_widths(tq, perp, bins[:-1], bins[1:]), nan=np.inf)
+    k = int(np.argmin(thick)) if np.isfinite(np.min(thick)) else 7
+    tw = 0.5 * (bins[k] + bins[k + 1])
+    if abs(u2[1]) < np.sin(np.radians(BIG_HAND_LEVEL_DEG)):
+        tw = _big_hand_wrist(tq, perp, tw)
+    wr2 = sh[:2] + tw * L * u2
+    el2 = sh[:2] + ELBOW_FRACTION * tw * L * u2
+    rad = _DEPTH_RADIUS * height
+    joints = {side + name: v.point(q[0], q[1], v.depth_mid(q[0], q[1], rad))
+              for name, q in (("Shoulder", sh[:2]), ("Elbow", el2), ("Wrist", wr2))}
+    return joints, (tip[0], tip[1], tip[2]), L, sh[1]
 
-    rad = 0.04 * height
 
-    # the arms' and legs' sections on the triangles' weighted covering when the mesh is
-    # known (the same for any sampling: a 550-vertex character's ankle moved 9.8 % of its
-    # height between two sample seeds, its wrist 6.7 %), else on the points
-    if cover is not None:
-        gx, gh, gz, gw = lattice[:, 0], lattice[:, 1], lattice[:, 2], lw_all
-    else:
-        gx, gh, gz, gw = xs, hs, zs, None
-
-    # --- arms ---------------------------------------------------------------------------
-    feats = {"crotch": crotch_h / height, "armpit": armpit_h / height,
-             "torso_halfwidth": torso_hw / height, "gap_between_legs": float(gap_seen),
-             "hem": float(hem), "legs_apart": float(legs_top is not None)}
-    shoulder_h, hand_tip_h = [], []
-    for side, sgn in (("Left", 1.0), ("Right", -1.0)):
-        region = _arm_region(img, px, x0, sgn, torso_hw, crotch_r, armpit_r)
-        if region is None:
-            raise ArmsNotFound(f"not a recognizable human: no {side.lower()} arm found")
-        rr, cc, tip_rc = region
-        pc = np.clip(((gx - x0) / px).astype(int), 0, img.shape[1] - 1)
-        pr = np.clip((gh / px).astype(int), 0, rows)
-        mask = np.zeros(img.shape, dtype=bool)
-        mask[rr, cc] = True
-        sel = mask[pr, pc] & (sgn * gx > 1.05 * torso_hw)
-        if sel.sum() < 20:
-            raise ArmsNotFound(f"not a recognizable human: no {side.lower()} arm found")
-        A = np.c_[gx[sel], gh[sel], gz[sel]]
-        Aw = None if gw is None else gw[sel]
-        pit = np.array([sgn * torso_hw, armpit_h, np.median(zs)])
-        d = np.linalg.norm(A[:, :2] - pit[:2], axis=1)
-        tip_xy = np.array([x0 + (tip_rc[1] + 0.5) * px, (tip_rc[0] + 0.5) * px])
-        tip = A[int(np.argmin(np.linalg.norm(A[:, :2] - tip_xy, axis=1)))]
-        # the arm's axis: from a shoulder inside the torso edge at the arm's top-to-armpit
-        # middle, towards the hand tip
-        close = d < 0.35 * d.max()
-        top = (_quantile(A[close, 1], 0.95, None if Aw is None else Aw[close])
-               if close.any() else armpit_h)
-        sh = np.array([sgn * 0.85 * torso_hw, 0.5 * (armpit_h + max(top, armpit_h)), 0.0])
-        # the arm's axis (principal direction of its front-view points, towards the tip;
-        # area-weighted)
-        c2 = np.average(A[:, :2], axis=0, weights=Aw)
-        dev = A[:, :2] - c2 if Aw is None else (A[:, :2] - c2) * np.sqrt(Aw / Aw.mean())[:, None]
-        _, sv, vt = np.linalg.svd(dev, full_matrices=False)
-        u = vt[0]
-        u = u if np.dot(u, tip[:2] - c2) > 0 else -u
-        # an arm that never joins the torso's silhouette (a separate piece hanging beside
-        # it: box and toy characters) turns about its own top, on its axis
-        joined = False
-        for r in np.unique(rr):
-            run = _run_at(img[r], col_c)
-            if run is not None:
-                edge = x0 + ((run[1] + 1) if sgn > 0 else run[0]) * px
-                joined = joined or sgn * edge > 1.05 * torso_hw + px
-        detached = not joined and sv[1] < DETACHED_ELONGATION * sv[0]
-        if detached:
-            sh[:2] = c2 + float(np.min((A[:, :2] - c2) @ u)) * u
-        elif np.linalg.norm(tip[:2] - sh[:2]) < ARM_MIN * height:
-            # too short for an arm: its top is hidden (a dress, a cape, wide sleeves
-            # cover it down to where it leaves them) — the shoulder is on the visible
-            # arm's axis, the shortest arm length measured from the hand tip
-            sh[:2] = tip[:2] - ARM_MIN * height * u
-            sh[0] = sgn * max(sgn * sh[0], SHOULDER_MIN_X * torso_hw)
-        elif sv[1] < ARM_AXIS_ELONGATION * sv[0]:
-            # the shoulder on the arm's axis (a T-pose's axis at the shoulder's height,
-            # an A-pose's through it), unless that moves it further than half an arm's
-            # width: the axis is then not the arm's (a stubby arm, a fist as big as it)
-            on_axis = c2 + np.dot(sh[:2] - c2, u) * u
-            if np.linalg.norm(on_axis - sh[:2]) < ARM_AXIS_MAX_SHIFT * height:
-                sh[:2] = on_axis
-        sh[2] = _depth_mid(xs, hs, zs, sh[0], sh[1], rad)
-        axis = tip - sh
-        L = float(np.linalg.norm(axis[:2]))
-        u2 = axis[:2] / max(L, 1e-12)
-        # the arm's sections are measured on its pixels in the front view (their
-        # centres), not on the surface samples: the same for any sampling or tessellation
-        Q = np.c_[x0 + (cc + 0.5) * px, (rr + 0.5) * px]
-        Q = Q[sgn * Q[:, 0] > 1.05 * torso_hw]
-        t = (Q - sh[:2]) @ u2 / max(L, 1e-12)
-        perp = np.abs((Q - sh[:2]) @ np.array([-u2[1], u2[0]]))
-        # the wrist: thinnest section of the outer arm (the forearm narrows to the
-        # wrist, a hand or fist is wider)
-        bins = np.linspace(*WRIST_SEARCH, 12)
-        thick = np.nan_to_num(_band_widths(t, perp, bins[:-1], bins[1:]), nan=np.inf)
-        k = int(np.argmin(thick)) if np.isfinite(np.min(thick)) else 7
-        tw = 0.5 * (bins[k] + bins[k + 1])
-        if abs(u2[1]) < np.sin(np.radians(BIG_HAND_LEVEL_DEG)):
-            tw = _big_hand_wrist(t, perp, tw)
-        wr2 = sh[:2] + tw * L * u2
-        el2 = sh[:2] + ELBOW_FRACTION * tw * L * u2
-        for name, q in (("Shoulder", sh[:2]), ("Elbow", el2), ("Wrist", wr2)):
-            z = _depth_mid(xs, hs, zs, q[0], q[1], rad)
-            J[side + name] = point(q[0], q[1], z)
-        ends[side + "HandTip"] = point(tip[0], tip[1], tip[2])
-        shoulder_h.append(sh[1])
-        hand_tip_h.append(tip[1])
-        feats[f"{side.lower()}_arm"] = L / height
-
-    # --- neck and head: the narrowest row between the shoulders and the head top -------
-    sh_h = float(np.mean(shoulder_h))
+def _neck_and_head(v: FrontView, t: _Torso, sh_h: float) -> tuple[float, float]:
+    """(neck, head) heights: the narrowest row between the shoulders and the head top;
+    the neck halfway from the shoulders to it, the head a quarter of that above it."""
+    px, half = v.px, v.half
     lo_r = int(sh_h / px) + 1
-    hi_r = lo_r + max(2, int(0.6 * (top_r - lo_r)))
+    hi_r = lo_r + max(2, int(0.6 * (t.top_r - lo_r)))
     narrow_r = lo_r + int(np.argmin(np.where(half[lo_r:hi_r] > 0, half[lo_r:hi_r], np.inf)))
     narrow_h = narrow_r * px
-    neck_h = 0.5 * (sh_h + narrow_h)
-    head_h = narrow_h + 0.25 * (narrow_h - sh_h)
-    for name, hh in (("Neck", neck_h), ("Head", head_h)):
-        J[name] = point(0.0, hh, _depth_mid(xs, hs, zs, 0.0, hh, rad))
+    return 0.5 * (sh_h + narrow_h), narrow_h + 0.25 * (narrow_h - sh_h)
 
-    # --- legs ---------------------------------------------------------------------------
+
+def _hip_height(t: _Torso, sh_h: float, head_frac: float) -> tuple[float, float]:
+    """(hip-joint height, crotch height the legs are read up to): HIP_ABOVE_CROTCH above
+    the crotch; separate legs turn about their tops. A gap that closes low (thighs that
+    touch, a hem or a robe's slit) puts the crotch below the pelvis: an adult-proportioned
+    body (head under HIP_CLAMP_HEAD of the height) has its hips at HIP_OF_SHOULDER of the
+    shoulder height; a chibi's short legs are read as they are."""
+    crotch_h = t.crotch_h
     hip_h = crotch_h * (1 + HIP_ABOVE_CROTCH)
-    # a gap that closes low (thighs that touch, a hem or a robe's slit) puts the crotch
-    # below the pelvis: an adult-proportioned body (head under HIP_CLAMP_HEAD of the
-    # height) has its hips at HIP_OF_SHOULDER of the shoulder height; a chibi's short
-    # legs are read as they are
-    head_frac = 1.0 - neck_h / height
     lo, hi = HIP_OF_SHOULDER
-    if legs_top is not None:
-        # separate legs turn about their tops
-        hip_h = legs_top
-    elif head_frac < HIP_CLAMP_HEAD:
+    if t.legs_top is not None:
+        return t.legs_top, crotch_h
+    if head_frac < HIP_CLAMP_HEAD:
         if hip_h < (lo + HIP_RAMP) * sh_h:
             # below the range the reading is no reading (the gap closed low): the median;
             # a gap that closed that low (feet apart under legs that touch, a robe's
@@ -652,51 +581,49 @@ def read_joints(points: np.ndarray, up: np.ndarray, forward: np.ndarray,
             # jump as the reading crosses it
             w = float(np.clip((hip_h / sh_h - lo) / HIP_RAMP, 0.0, 1.0))
             hip_h = w * hip_h + (1 - w) * HIP_MEDIAN * sh_h
-            crotch_h = w * crotch_h + (1 - w) * max(crotch_h, ROBE_CROTCH * armpit_h)
-            feats["crotch"] = crotch_h / height
+            crotch_h = w * crotch_h + (1 - w) * max(crotch_h, ROBE_CROTCH * t.armpit_h)
         else:
             hip_h = min(hip_h, hi * sh_h)
-    feats["head"] = head_frac
-    # the legs: each side below the crotch, within 1.2 torso half-widths of the centre line
-    # where a hanging hand could be beside the thigh, the whole side below the hands (a
-    # spread stance's feet)
-    free_h = min(hand_tip_h) - BELOW_HANDS * height
-    for side, sgn in (("Left", 1.0), ("Right", -1.0)):
-        leg = (sgn * gx > 0) & (gh < crotch_h) & ((sgn * gx < 1.2 * torso_hw) | (gh < free_h))
-        if leg.sum() < 20:
-            raise NotHumanError(f"not a recognizable human: no {side.lower()} leg found")
-        lx, lh, lz = gx[leg], gh[leg], gz[leg]
-        lw = None if gw is None else gw[leg]
-        foot_top = _foot_top(lh, lz, crotch_h, height, lw)
-        ankle_h = ANKLE_IN_FOOT * foot_top
-        knee_h = ankle_h + KNEE_FRACTION * (hip_h - ankle_h)
+    return hip_h, crotch_h
 
-        band = 0.03 * height
-        ax, _ = _section_centre(lx, lh, lz, ankle_h, band, lw)
-        # the ankle's depth above the heel, on the shin's line (not the foot's middle)
-        _, az = _section_centre(lx, lh, lz, foot_top + band, band, lw)
-        kx, kz = _section_centre(lx, lh, lz, knee_h, band, lw)
-        tx, tz = _section_centre(lx, lh, lz, crotch_h - 0.04 * height, band, lw)
-        J[side + "Ankle"] = point(ax, ankle_h, az)
-        J[side + "Knee"] = point(kx, knee_h, kz)
-        J[side + "Hip"] = point(tx, hip_h, tz)
-        foot = (lh < foot_top) & np.isfinite(lz)
-        toe = np.argmax(lz[foot]) if foot.any() else 0
-        ends[side + "ToeTip"] = point(lx[foot][toe], lh[foot][toe], lz[foot][toe]) \
-            if foot.any() else point(ax, 0.0, az)
 
-    # --- spine ---------------------------------------------------------------------------
+def _leg(v: FrontView, t: _Torso, side: str, sgn: float, crotch_h: float, hip_h: float,
+         free_h: float):
+    """(Hip, Knee, Ankle joints of ``side``, toe tip) from its side of the body below the
+    crotch (within 1.2 torso half-widths of the centre line above ``free_h``): the ankle
+    at the foot slab's top (:func:`_foot_top`), the knee at KNEE_FRACTION of ankle to hip,
+    each on its section's centre; the hip on the thigh's, at ``hip_h``."""
+    gx, gh, gz, gw, height = v.gx, v.gh, v.gz, v.gw, v.height
+    leg = (sgn * gx > 0) & (gh < crotch_h) & ((sgn * gx < 1.2 * t.torso_hw) | (gh < free_h))
+    if leg.sum() < 20:
+        raise NotHumanError(f"not a recognizable human: no {side.lower()} leg found")
+    lx, lh, lz = gx[leg], gh[leg], gz[leg]
+    lw = None if gw is None else gw[leg]
+    foot_top = _foot_top(lh, lz, crotch_h, height, lw)
+    ankle_h = ANKLE_IN_FOOT * foot_top
+    knee_h = ankle_h + KNEE_FRACTION * (hip_h - ankle_h)
+    band = 0.03 * height
+    ax, _ = _section_centre(lx, lh, lz, ankle_h, band, lw)
+    # the ankle's depth above the heel, on the shin's line (not the foot's middle)
+    _, az = _section_centre(lx, lh, lz, foot_top + band, band, lw)
+    kx, kz = _section_centre(lx, lh, lz, knee_h, band, lw)
+    tx, tz = _section_centre(lx, lh, lz, crotch_h - 0.04 * height, band, lw)
+    joints = {side + "Ankle": v.point(ax, ankle_h, az), side + "Knee": v.point(kx, knee_h, kz),
+              side + "Hip": v.point(tx, hip_h, tz)}
+    foot = (lh < foot_top) & np.isfinite(lz)
+    if foot.any():
+        toe = int(np.argmax(lz[foot]))
+        return joints, v.point(lx[foot][toe], lh[foot][toe], lz[foot][toe])
+    return joints, v.point(ax, 0.0, az)
+
+
+def _spine(v: FrontView, J: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Hips between the hip joints; Spine and Chest at SPINE_FRACTION / CHEST_FRACTION of
+    Hips to Neck, at the body's depth middle there."""
     hip_mid = 0.5 * (J["LeftHip"] + J["RightHip"])
-    J["Hips"] = hip_mid
+    out = {"Hips": hip_mid}
     for name, f in (("Spine", SPINE_FRACTION), ("Chest", CHEST_FRACTION)):
         q = hip_mid + f * (J["Neck"] - hip_mid)
-        hh = float((q @ up) - base)
-        J[name] = point(0.0, hh, _depth_mid(xs, hs, zs, 0.0, hh, rad))
-    ends["HeadTop"] = point(0.0, height, _depth_mid(xs, hs, zs, 0.0, height, rad))
-    feats.update({"neck": neck_h / height, "shoulder": sh_h / height})
-    for name, (lo, hi) in PLAUSIBLE.items():
-        v = feats["left_arm"] if name == "arm" else feats[name]
-        if not lo <= v <= hi:
-            raise NotHumanError(f"not a recognizable human: its {name} reads at {v:.2f} of "
-                                f"its height (humans: {lo}-{hi})")
-    return SliceReading(joints=J, end_sites=ends, features=feats)
+        hh = float((q @ v.up) - v.base)
+        out[name] = v.point(0.0, hh, v.depth_mid(0.0, hh, _DEPTH_RADIUS * v.height))
+    return out
