@@ -48,6 +48,32 @@ def test_surface_frame_of_an_axis_aligned_character(mannequin, angles, up, forwa
     assert toes.vote > 0.5 and fr.forward_confidence > 0.5
 
 
+@pytest.mark.parametrize("axis,deg", [("y", 12.0), ("y", -33.0), ("z", 21.0)])
+def test_a_character_turned_about_its_up_axis_finds_its_mirror_plane(mannequin, axis, deg):
+    """No axis mirrors a character turned about the axis it stands on (a scan, a posed
+    export): its mirror plane is found by turning a normal about each axis, and up stays
+    that axis while left and forward turn with the body (before, the frame was taken off
+    the axes: of the 24 development characters turned 10 degrees, 7 were refused and the
+    rest read 9.8 % off; now none is refused). Standing on +z (the mannequin turned up
+    first) works alike."""
+    first = Rotation.from_euler("x", 90 if axis == "z" else 0, degrees=True)
+    m = transform(mannequin, rotation=Rotation.from_euler(axis, deg, degrees=True) * first)
+    fr = frame_of(m)
+    assert np.allclose(fr.up, m.up)
+    assert np.degrees(np.arccos(min(1.0, float(fr.forward @ m.forward)))) < 1.5
+    assert fr.lateral_asymmetry < 1.5
+
+
+def test_a_turned_character_with_a_known_up_finds_its_mirror_plane(mannequin):
+    """The same when up is given (forced, or the file's convention after the cues read
+    the body upside down): the mirror plane is turned about it."""
+    m = transform(mannequin, rotation=Rotation.from_euler("y", 27, degrees=True))
+    V, F = np.asarray(m.vertices), np.asarray(m.faces)
+    fr = surface_frame(np.vstack([V, sample_surface(V, F, 20000)]), up=np.array(m.up),
+                       vertices=V, faces=F)
+    assert np.degrees(np.arccos(min(1.0, abs(float(fr.forward @ m.forward))))) < 1.5
+
+
 def test_curve_skeleton_facing_is_one_vote(mannequin):
     fr = frame_of(mannequin)
     agree = decide_facing(fr, np.array([0.0, 0.0, 1.0]), "feet")
@@ -294,3 +320,49 @@ def test_agreeing_readings_are_averaged(mannequin):
         w = BLEND[j.removeprefix("Left").removeprefix("Right")]
         curve = (res.joints[j] - w * np.asarray(q)) / (1 - w)
         assert np.linalg.norm(curve - m.joints[j]) / m.height < 0.05, j
+
+
+def test_mirror_mismatch_measures_a_misread_side():
+    """Mirror-image limb joints read 0; one wrist moved by half the height reads 1/12 (half
+    the height over the six pairs)."""
+    from armature.skeleton.api import LIMB_JOINTS, mirror_mismatch
+
+    rng = np.random.default_rng(0)
+    surface = rng.uniform(-0.5, 0.5, (2000, 3)) * [1.0, 2.0, 0.3]  # 2 high, centred
+    J = {}
+    for j in LIMB_JOINTS:
+        if j.startswith("Left"):
+            p = rng.uniform(-0.5, 0.5, 3) * [0.4, 2.0, 0.2] + [0.3, 0.0, 0.0]
+            J[j], J["Right" + j[4:]] = p, p * [-1.0, 1.0, 1.0]
+    up, fw = np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0])
+    h = float(np.ptp(surface[:, 1]))
+    assert mirror_mismatch(J, surface, up, fw) == pytest.approx(0.0, abs=1e-3)
+    J["RightWrist"] = J["RightWrist"] + [0.0, 0.5 * h, 0.0]
+    assert mirror_mismatch(J, surface, up, fw) == pytest.approx(0.5 / 6, rel=0.05)
+
+
+def test_a_curve_reading_that_misread_a_side_gives_way_to_the_surface(shared_data, tmp_path):
+    """Turned 10 degrees about its up axis, a Mixamo chibi's curve skeleton merges its right
+    arm (wrist 55 % of the height off, limb joints 19.6 % from mirror images, 14 % from the
+    surface reading, whose sides mirror within 1.2 %): the surface reading is used, with a
+    warning (limb error 13.6 -> 3.0 %)."""
+    import trimesh
+
+    from armature.skeleton import build_skeleton
+
+    case = shared_data / "dev" / "cases" / "mixamo_custom_chibi_warrior"
+    if not case.exists():
+        pytest.skip("development case absent")
+    gt = json.loads((case / "gt.json").read_text())
+    rot = Rotation.from_euler("y", 10, degrees=True)
+    m = trimesh.load(case / "mesh.ply", process=False)
+    path = tmp_path / "turned.ply"
+    trimesh.Trimesh(rot.apply(np.asarray(m.vertices)), m.faces, process=False).export(path)
+    res = build_skeleton(path)
+    assert res.report["method"] == "surface slices"
+    assert any("no mirror images" in w for w in res.report["warnings"])
+    names = {"L": "Left", "R": "Right"}
+    err = [np.linalg.norm(res.joints[names[k[0]] + k[1:]] - rot.apply(np.array(v)))
+           / gt["height"] for k, v in gt["joints"].items() if k[0] in "LR" and k[1:] in
+           ("Shoulder", "Elbow", "Wrist", "Hip", "Knee", "Ankle")]
+    assert np.mean(err) < 0.04

@@ -42,6 +42,13 @@ LOW_CONFIDENCE = 0.5
 #: elephant (trunk and ears, not a human body plan for the surface reading) 20 %.
 DISAGREE = 0.25
 LEGS_MISMATCH = 0.25  # a stride in a relaxed stance stays well under this
+#: A curve skeleton's reading further than BLEND_MAX from the surface's, whose limb joints
+#: are on average further than this (fraction of the height) from the mirror images of
+#: the other side's while the surface reading's are within half as far, misread a side:
+#: the surface reading is used. Development characters' curve readings: 0.2-1.4 % (4.4 %
+#: turned 10 degrees about up, the surface's as much); a chibi turned 10 degrees 19.6 %
+#: (its surface reading 1.2 %), limb error 13.6 -> 3.0 %.
+MIRROR_MISREAD = 0.1
 #: Two readings that agree (limb joints within BLEND_MAX of the height on average) are
 #: averaged, joint group by joint group, with these weights of the surface reading: their
 #: errors are largely independent (development set, the 13 characters the curve skeleton
@@ -273,11 +280,14 @@ def skeleton_from_curve(mesh, curve, *, up="auto", forward="auto", naming="biovi
             h = float(np.ptp(surface @ up_vec))
             disagreement = float(np.mean([np.linalg.norm(joints[j] - reading.joints[j])
                                           for j in LIMB_JOINTS]) / h)
-            if disagreement > DISAGREE:
+            lopsided = (disagreement > BLEND_MAX and aligned and up_use is not None and
+                        _misread_sides(joints, reading.joints, surface, up_vec, fw_vec))
+            if disagreement > DISAGREE or lopsided:
                 method = "surface slices"
                 warnings.append(f"the curve skeleton's reading is {100 * disagreement:.0f} % "
-                                "of the height away from the surface's: the surface's was "
-                                "used; check the joints or pass --markers")
+                                "of the height away from the surface's"
+                                f"{' and its sides are no mirror images' if lopsided else ''}: "
+                                "the surface's was used; check the joints or pass --markers")
             elif disagreement <= BLEND_MAX:
                 method = BLENDED
                 for j in LIMB_JOINTS:
@@ -437,14 +447,42 @@ def standing_human_problem(joints, surface, up, forward, *, mirrored: bool) -> s
                 "away: an animal on all fours, a tail or a stand?)")
     if mirrored:
         left = np.cross(up, forward)
-        q = surface @ left
-        c = 0.5 * float(np.sum(np.percentile(q, [1, 99])))
+        c = _mid_plane(surface, left)
         la, ra = joints["LeftAnkle"], joints["RightAnkle"]
-        mism = float(np.linalg.norm(la - 2.0 * (float(la @ left) - c) * left - ra) / height)
+        mism = float(np.linalg.norm(_reflect(la, left, c) - ra) / height)
         if mism > LEGS_MISMATCH:
             return (f"its legs are not a mirrored pair ({100 * mism:.0f} % of its height "
                     "apart from mirror images: an animal on all fours, a tail read as a leg?)")
     return None
+
+
+def _mid_plane(surface, left) -> float:
+    """Where the surface's left/right mid-plane crosses the unit vector ``left``."""
+    return 0.5 * float(np.sum(np.percentile(surface @ left, [1, 99])))
+
+
+def _reflect(p, left, c):
+    """The mirror image of point ``p`` across the plane ``x @ left == c``."""
+    return p - 2.0 * (float(p @ left) - c) * left
+
+
+def mirror_mismatch(joints, surface, up, forward) -> float:
+    """Mean distance (fraction of the height) of the left limb joints from the mirror
+    images of the right ones, across the surface's mid-plane along ``up`` x ``forward``."""
+    left = np.cross(up, forward)
+    c = _mid_plane(surface, left)
+    d = [np.linalg.norm(joints[j] - _reflect(joints["Right" + j[4:]], left, c))
+         for j in LIMB_JOINTS if j.startswith("Left")]
+    return float(np.mean(d)) / float(np.ptp(surface @ up))
+
+
+def _misread_sides(curve_joints, surface_joints, surface, up, forward) -> bool:
+    """The curve skeleton misread one side (an arm merged into the head by one
+    contraction: a turned chibi's right wrist 55 % of its height off): its limb joints
+    are further than MIRROR_MISREAD from mirror images while the surface reading's are
+    within half as far."""
+    c = mirror_mismatch(curve_joints, surface, up, forward)
+    return c > MIRROR_MISREAD and mirror_mismatch(surface_joints, surface, up, forward) < 0.5 * c
 
 
 def _plain(d: dict) -> dict:

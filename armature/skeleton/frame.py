@@ -298,6 +298,14 @@ def surface_frame(points: np.ndarray, *, up: np.ndarray | None = None,
         up_i = max((i for i in range(3) if i != lat_i), key=lambda i: ext[i])
         up_v, lat = eye[up_i], eye[lat_i]
         lat_asym = asym[lat_i]
+        height0 = float(np.ptp(P @ up_v))
+        if 100 * lat_asym / height0 > ALIGNED_ASYMMETRY:
+            # no axis is a mirror plane: a character turned about its up axis (a scan, a
+            # posed export) still stands on one; its mirror plane is found by turning
+            # about each axis in turn (:func:`_turned_mirror`)
+            found = _turned_mirror(P, tree)
+            if found is not None and found[2] < lat_asym:
+                up_v, lat, lat_asym = found
     else:
         up_v = np.asarray(up, dtype=np.float64) / np.linalg.norm(up)
         if lateral is None:
@@ -305,6 +313,10 @@ def surface_frame(points: np.ndarray, *, up: np.ndarray | None = None,
             cands = [c / np.linalg.norm(c) for c in cands if np.linalg.norm(c) > 0.3]
             asym = [mirror_asymmetry(P, c, tree) for c in cands]
             lat = cands[int(np.argmin(asym))]
+            if 100 * min(asym) / float(np.ptp(P @ up_v)) > ALIGNED_ASYMMETRY:
+                found = _turned_mirror(P, tree, about=up_v)
+                if found is not None and found[2] < min(asym):
+                    lat = found[1]
         else:
             lat = np.asarray(lateral, dtype=np.float64)
             lat = lat - np.dot(lat, up_v) * up_v
@@ -339,6 +351,57 @@ def surface_frame(points: np.ndarray, *, up: np.ndarray | None = None,
 #: the height) is axis-aligned: real characters measure 0.1-0.7 %; one rotated off the
 #: axes several %.
 ALIGNED_ASYMMETRY = 1.5
+#: Turns about an axis tried for the mirror plane of a character that no axis mirrors
+#: (degrees: a coarse step over half a turn, then a fine one around the best), measured on
+#: TURN_SUBSET points against a TURN_TREE-point subset, distances capped at TURN_CAP of the
+#: height (a far reflection costs the tree search most and says no more).
+TURN_COARSE_DEG, TURN_FINE_DEG = 5.0, 1.0
+TURN_SUBSET, TURN_TREE, TURN_CAP = 1000, 8000, 0.05
+
+
+def _turned_mirror(P: np.ndarray, tree, about: np.ndarray | None = None):
+    """(up, lateral, asymmetry) of a character standing on a coordinate axis but turned
+    about it: the mirror plane containing an axis that maps the surface best (its normal
+    turned about each axis in TURN_COARSE_DEG steps, then in TURN_FINE_DEG ones around
+    the best); up is that axis when it is the taller of the two directions in the plane
+    (a standing body is taller than it is deep), else None. ``about``: turn about this
+    unit vector only (a known up). The asymmetry is :func:`mirror_asymmetry`'s, on all
+    the points."""
+    from scipy.spatial import cKDTree
+
+    eye = np.eye(3)
+    sub = P[np.linspace(0, len(P) - 1, min(TURN_TREE, len(P))).astype(int)]
+    small = cKDTree(sub)
+    pick = sub[np.linspace(0, len(sub) - 1, min(TURN_SUBSET, len(sub))).astype(int)]
+    cap = TURN_CAP * float(np.ptp(sub, axis=0).max())
+
+    axes = [eye[i] for i in range(3)] if about is None else [np.asarray(about, float)]
+
+    def normal(a, deg):
+        u = axes[a]
+        e1 = np.cross(u, eye[int(np.argmin(np.abs(u)))])
+        e1 /= np.linalg.norm(e1)
+        t = np.radians(deg)
+        return np.cos(t) * e1 + np.sin(t) * np.cross(u, e1)
+
+    def asym(n):
+        q = sub @ n
+        lo, hi = np.percentile(q, [1, 99])
+        refl = pick - 2.0 * ((pick @ n) - 0.5 * (lo + hi))[:, None] * n
+        d = small.query(refl, distance_upper_bound=cap)[0]
+        return float(np.minimum(d, cap).mean())
+
+    coarse = np.arange(0.0, 180.0, TURN_COARSE_DEG)
+    vals = np.array([[asym(normal(a, d)) for d in coarse] for a in range(len(axes))])
+    a, k = np.unravel_index(int(np.argmin(vals)), vals.shape)
+    fine = coarse[k] + np.arange(-TURN_COARSE_DEG, TURN_COARSE_DEG + 1e-9, TURN_FINE_DEG)
+    k = int(np.argmin([asym(normal(a, d)) for d in fine]))
+    a, lat = int(a), normal(a, float(fine[k]))
+    up = axes[a]
+    depth = np.cross(lat, up)
+    if float(np.ptp(np.percentile(P @ up, [1, 99]))) < float(np.ptp(np.percentile(P @ depth, [1, 99]))):
+        return None
+    return up, lat, mirror_asymmetry(P, lat, tree)
 
 
 @dataclass
