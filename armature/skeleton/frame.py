@@ -113,10 +113,12 @@ def _name(v: np.ndarray) -> str:
     return ("+" if v[i] > 0 else "-") + AXIS_NAMES[i]
 
 
-def mirror_asymmetry(points: np.ndarray, axis: np.ndarray, tree=None, n: int = 4000) -> float:
+def mirror_asymmetry(points: np.ndarray, axis: np.ndarray, tree=None, n: int = 4000,
+                     cap: float | None = None) -> float:
     """Mean distance from the reflection of ``points`` across the plane normal to the unit
     vector ``axis`` through the middle of their range along it, to the nearest original
-    point, over a fixed subset of ``n`` points (mesh units)."""
+    point, over a fixed subset of ``n`` points (mesh units); each distance at most ``cap``
+    when given (a far reflection costs the tree search most and says no more)."""
     from scipy.spatial import cKDTree
 
     axis = np.asarray(axis, dtype=np.float64)
@@ -127,7 +129,9 @@ def mirror_asymmetry(points: np.ndarray, axis: np.ndarray, tree=None, n: int = 4
     sub = points[pick]
     refl = sub - 2.0 * (q[pick] - mid)[:, None] * axis
     tree = tree if tree is not None else cKDTree(points)
-    return float(tree.query(refl)[0].mean())
+    if cap is None:
+        return float(tree.query(refl)[0].mean())
+    return float(np.minimum(tree.query(refl, distance_upper_bound=cap)[0], cap).mean())
 
 
 def _vote(x: float, scale: float, dead: float = 0.0) -> float:
@@ -354,7 +358,7 @@ ALIGNED_ASYMMETRY = 1.5
 #: Turns about an axis tried for the mirror plane of a character that no axis mirrors
 #: (degrees: a coarse step over half a turn, then a fine one around the best), measured on
 #: TURN_SUBSET points against a TURN_TREE-point subset, distances capped at TURN_CAP of the
-#: height (a far reflection costs the tree search most and says no more).
+#: character's size (:func:`mirror_asymmetry`).
 TURN_COARSE_DEG, TURN_FINE_DEG = 5.0, 1.0
 TURN_SUBSET, TURN_TREE, TURN_CAP = 1000, 8000, 0.05
 
@@ -372,7 +376,6 @@ def _turned_mirror(P: np.ndarray, tree, about: np.ndarray | None = None):
     eye = np.eye(3)
     sub = P[np.linspace(0, len(P) - 1, min(TURN_TREE, len(P))).astype(int)]
     small = cKDTree(sub)
-    pick = sub[np.linspace(0, len(sub) - 1, min(TURN_SUBSET, len(sub))).astype(int)]
     cap = TURN_CAP * float(np.ptp(sub, axis=0).max())
 
     axes = [eye[i] for i in range(3)] if about is None else [np.asarray(about, float)]
@@ -385,11 +388,7 @@ def _turned_mirror(P: np.ndarray, tree, about: np.ndarray | None = None):
         return np.cos(t) * e1 + np.sin(t) * np.cross(u, e1)
 
     def asym(n):
-        q = sub @ n
-        lo, hi = np.percentile(q, [1, 99])
-        refl = pick - 2.0 * ((pick @ n) - 0.5 * (lo + hi))[:, None] * n
-        d = small.query(refl, distance_upper_bound=cap)[0]
-        return float(np.minimum(d, cap).mean())
+        return mirror_asymmetry(sub, n, small, n=TURN_SUBSET, cap=cap)
 
     coarse = np.arange(0.0, 180.0, TURN_COARSE_DEG)
     vals = np.array([[asym(normal(a, d)) for d in coarse] for a in range(len(axes))])
