@@ -154,7 +154,7 @@ def test_arms_hanging_a_pixel_beside_the_torso_are_read_at_a_finer_resolution(tm
     with pytest.raises(ArmsNotFound, match="no arms leave its torso"):
         read_joints(S, UP, FW, (V, F))
     r = read_joints(S, UP, FW, (V, F), rows=FINE_ROWS)
-    assert r.features["legs_apart"] == 1.0
+    assert r.features["legs_apart"] == 1.0 and r.features["silhouette_rows"] == FINE_ROWS
     for name, want in J.items():
         tol = 0.065 if "Elbow" in name else 0.02
         assert np.linalg.norm(r.joints[name] - want) < tol, (name, r.joints[name], want)
@@ -163,6 +163,7 @@ def test_arms_hanging_a_pixel_beside_the_torso_are_read_at_a_finer_resolution(tm
     mesh.export(path)
     res = build_skeleton(path, forward="+z")
     assert res.report["method"] == "surface slices"
+    assert res.report["surface_reading"]["silhouette_rows"] == FINE_ROWS
     for name, want in J.items():
         tol = 0.065 if "Elbow" in name else 0.03
         assert np.linalg.norm(res.joints[name] - want) < tol, (name, res.joints[name], want)

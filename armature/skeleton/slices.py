@@ -146,7 +146,8 @@ ARM_AXIS_ELONGATION, ARM_AXIS_MAX_SHIFT = 1 / 3, 0.05
 class SliceReading:
     """Joints (canonical name → (3,) mesh coordinates), end sites (HeadTop, LeftHandTip,
     RightHandTip, LeftToeTip, RightToeTip) and what was read (heights in fractions of the
-    height; ``gap_between_legs``: a gap was seen, ``hem``: it was taken for a hem)."""
+    height; ``gap_between_legs``: a gap was seen, ``hem``: it was taken for a hem;
+    ``silhouette_rows``: the silhouette's resolution, FINE_ROWS when ROWS found no arms)."""
 
     joints: dict[str, np.ndarray]
     end_sites: dict[str, np.ndarray]
@@ -339,7 +340,8 @@ def read_joints(points: np.ndarray, up: np.ndarray, forward: np.ndarray,
     ends: dict[str, np.ndarray] = {}
     feats = {"crotch": t.crotch_h / v.height, "armpit": t.armpit_h / v.height,
              "torso_halfwidth": t.torso_hw / v.height, "gap_between_legs": float(t.gap_seen),
-             "hem": float(t.hem), "legs_apart": float(t.legs_top is not None)}
+             "hem": float(t.hem), "legs_apart": float(t.legs_top is not None),
+             "silhouette_rows": float(v.rows)}
     shoulder_h, hand_tip_h = [], []
     for side, sgn in (("Left", 1.0), ("Right", -1.0)):
         arm, tip, length, arm_sh_h = _arm(v, t, side, sgn)
