@@ -9,6 +9,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+import trimesh
 from scipy.spatial.transform import Rotation
 
 from armature.errors import InputFormatError
@@ -119,6 +120,34 @@ def test_ambiguous_facing_has_low_confidence_and_a_warning(mannequin):
     fw = res.report["forward"]
     assert fw["confidence"] < 0.5, fw
     assert any("facing" in w and "uncertain" in w for w in res.report["warnings"])
+
+
+@pytest.mark.parametrize("deg", [0.0, 10.0, 25.0])
+def test_a_cap_brim_does_not_turn_a_footless_character_round(mannequin, deg):
+    """Feet that tell nothing (cut back to the shins) and a cap whose brim reaches 10 % of
+    the height forward: the face cue reads the head's bulk behind its extent's middle and
+    votes backwards at full strength. It must not outvote the file's convention, also
+    when a turn about up shrinks the convention's vote (cos 10 deg): before, the copies
+    turned 10 and 25 deg faced backwards, mirrored, as the turned development bunny did."""
+    V = mannequin.vertices.copy()
+    h = mannequin.height
+    for side in ("Left", "Right"):
+        a = mannequin.joints[f"{side}Ankle"]
+        near = (V[:, 1] < a[1] + 0.05 * h) & (np.abs(V[:, 0] - a[0]) < 0.08 * h)
+        V[near, 2] = a[2] + np.clip(V[near, 2] - a[2], -0.01, 0.01) * h
+    top = V[:, 1].max()
+    front = V[V[:, 1] > top - 0.1 * h, 2].max()
+    brim = trimesh.creation.box(extents=[0.1 * h, 0.008 * h, 0.1 * h])
+    brim.apply_translation([0.0, top - 0.05 * h, front + 0.03 * h])
+    V = np.vstack([V, brim.vertices])
+    F = np.vstack([mannequin.faces, brim.faces + len(mannequin.vertices)])
+    R = Rotation.from_euler("y", deg, degrees=True)
+    fr = frame_of(SimpleNamespace(vertices=R.apply(V), faces=F))
+    cues = {c.name: c for c in fr.cues["forward"]}
+    assert cues["toes"].vote == 0 and cues["heels"].vote == 0
+    assert cues["face"].vote == pytest.approx(-1.0)  # against the facing it gave way to
+    assert fr.forward @ R.apply([0.0, 0.0, 1.0]) > 0.99
+    assert fr.forward_confidence < 0.5
 
 
 def test_stilt_tips_are_no_feet(mannequin):

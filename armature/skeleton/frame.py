@@ -53,8 +53,14 @@ TOES_DEAD, HEELS_DEAD = 0.0075, 0.01
 #: mech's legs 0.6 %. Toes and heels then read nothing.
 FOOT_MIN_LENGTH = 0.03
 #: Weights of the cues (the toes are the strongest single cue; the convention only
-#: breaks ties).
-W_TOES, W_HEELS, W_FACE, W_CONVENTION = 3.0, 1.0, 0.5, 0.5
+#: breaks ties). The face cue weighs half the convention: on the development characters
+#: it read 15 facings right and 9 wrong (a cap's brim, a bunny's ears, a fringe reach
+#: forward of a flat face or back of a round one), the file's convention 19 right and 3
+#: wrong. At equal weights a face reading backwards outvoted a convention shrunk by a turn
+#: about up (cos 10 deg = 0.98): the bunny turned 10-25 deg came out mirrored (35 % off).
+#: Where up is no file axis the convention is silent and the face still breaks the tie;
+#: an object's frame (no feet) still falls by it.
+W_TOES, W_HEELS, W_FACE, W_CONVENTION = 3.0, 1.0, 0.25, 0.5
 #: The curve skeleton's own facing (armature.skeleton.recognize), by what it read: a head
 #: branch reaching far out in front of the neck (a trunk, a snout: more than 15 % of the
 #: height) weighs as much as the toes (a misnamed chibi's ear or hair bun reaches out
