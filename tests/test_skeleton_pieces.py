@@ -28,16 +28,28 @@ def _segment(a, b, radius, gap):
     return trimesh.creation.cylinder(radius=radius, segment=seg, sections=16)
 
 
-def robot(joints, *, balls=PIVOTS, ball=None, pad=None):
+def _limb_axis(joints, name):
+    side = "Left" if name.startswith("Left") else "Right"
+    a, b = ("Shoulder", "Wrist") if "Knee" not in name else ("Hip", "Ankle")
+    u = joints[side + b] - joints[side + a]
+    return u / np.linalg.norm(u)
+
+
+def robot(joints, *, balls=PIVOTS, ball=None, pad=None, uv_rings=None):
     """Capsule-free robot: a cylinder per bone, separated from its neighbours by a gap, and
-    a ball (an icosphere) at each joint of ``balls``; ``pad``: a half shell in front of the
-    left knee instead of a ball."""
+    a ball (an icosphere; with ``uv_rings`` a UV sphere of that many rings, poles on the
+    limb) at each joint of ``balls``; ``pad``: a half shell in front of the left knee
+    instead of a ball."""
     parts = []
     for a, b in SEGMENTS:
         if a in joints and b in joints:
             parts.append(_segment(joints[a], joints[b], 0.03, 0.045))
     for name in balls:
-        s = trimesh.creation.icosphere(subdivisions=2, radius=ball or 0.04)
+        if uv_rings is None:
+            s = trimesh.creation.icosphere(subdivisions=2, radius=ball or 0.04)
+        else:
+            s = trimesh.creation.uv_sphere(radius=ball or 0.04, count=[uv_rings, 16])
+            s.apply_transform(trimesh.geometry.align_vectors([0, 0, 1], _limb_axis(joints, name)))
         s.apply_translation(joints[name])
         parts.append(s)
     if pad is not None:
@@ -81,6 +93,20 @@ def test_pivots_snap_to_their_balls(truth):
         assert np.linalg.norm(joints[name] - truth[name]) < 2e-3, name
     for name in ("Hips", "LeftHip", "LeftAnkle", "Neck"):  # never moved
         assert np.array_equal(joints[name], truth[name])
+
+
+@pytest.mark.parametrize("rings", [6, 9, 12, 32])
+def test_uv_sphere_pivots_snap_too(truth, rings):
+    """UV spheres (a modelling tool's default ball) with their poles on the limb are a
+    little longer along it than across their widest ring of vertices (1.001-1.052): they
+    are balls all the same (before, the compactness test at exactly 1.0 refused every one
+    of them, as it did the Godot mannequin's shoulder balls)."""
+    V, F = robot(truth, uv_rings=rings)
+    joints = _misplaced(truth)
+    moved = snap_to_joint_pieces(joints, V, F)
+    assert sorted(m["joint"] for m in moved) == sorted(PIVOTS)
+    for name in PIVOTS:
+        assert np.linalg.norm(joints[name] - truth[name]) < 2e-3, name
 
 
 def test_a_ball_on_one_side_only_is_a_decoration(truth):

@@ -14,7 +14,8 @@ such a piece's centre when the piece is unmistakably one:
   area-weighted centre of its surface (independent of orientation and tessellation);
 - centred within :data:`NEAR` of the limb's length from the placed joint, and on the
   limb's axis (its centre within half its cross width of the line);
-- compact along the limb (no longer along it than it is wide) and closed around the axis
+- compact along the limb (no longer along it than it is wide, up to a tessellated
+  ball's poles: :data:`COMPACT`) and closed around the axis
   (its surface seen in all :data:`SECTORS` sectors around its centre): a ring, a ball, a
   sleeve — not a knee pad, a plate or a strap on one side;
 - not threaded on the limb: no other piece runs through it from one end to the other
@@ -54,8 +55,14 @@ MAX_SIZE = 0.25
 #: Largest distance from the placed joint to the piece's centre / the limb's length (the
 #: placed joints measured up to 0.23 away on the pieced characters).
 NEAR = 0.25
-#: Longest extent along the limb / the piece's cross width.
-COMPACT = 1.0
+#: Longest extent along the limb / the piece's cross width. A ball is as long as it is
+#: wide, but a tessellated one is longer along its poles than across its widest ring of
+#: vertices: UV spheres of 9-32 rings measure 1.001-1.015 with their poles on the limb,
+#: 6 rings 1.052, an icosphere about 1.0; at exactly 1.0 every UV-sphere pivot was refused
+#: (the Godot mannequin's shoulder balls, 1.034: its limb error 0.98 -> 0.76 % once they
+#: snap, no other development character changed). A robot's stubby finger pieces beside
+#: the wrist measure 1.08 (GDBot: wrists 5 -> 9.5 % off at 1.1).
+COMPACT = 1.06
 #: The piece's surface must be seen in every one of these sectors around its centre.
 SECTORS = 12
 #: Mirrored pieces: sizes within this fraction, vertex counts within MIRROR_VERTICES.
