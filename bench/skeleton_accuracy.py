@@ -211,7 +211,7 @@ def main() -> None:
             offsets[g] = np.median(e, axis=0)
             print(f"  {g:9s} {np.abs(e[:, 0]).mean():7.2f} {np.abs(e[:, 1]).mean():8.2f} "
                   f"{np.abs(e[:, 2]).mean():6.2f} {np.linalg.norm(e, axis=1).mean():6.2f} "
-                  f"{np.array2string(offsets[g], precision=2):>32s}")
+                  f"{'':>13s}" + " ".join(f"{x:6.2f}" for x in offsets[g]))
         asread = np.mean([np.mean([np.linalg.norm(v) for v in f.values()]) for f in frames.values()])
         fitted = np.mean([np.mean([np.linalg.norm(v - offsets[k[1:]]) for k, v in f.items()])
                           for f in frames.values()])
