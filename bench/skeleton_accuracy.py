@@ -38,7 +38,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from armature.shared_data import shared_data_dir  # noqa: E402
 from bench import cached_bytecode  # noqa: E402
-from bench.skeleton_variants import VARIANTS, make_variant  # noqa: E402
+from bench.skeleton_variants import VARIANTS, axis_vector, make_variant  # noqa: E402
 
 SETS = {"issue": ("cases", "dev/cases"), "fbx": ("dev/fbx/cases",)}
 GROUPS = ("Shoulder", "Elbow", "Wrist", "Hip", "Knee", "Ankle")
@@ -86,8 +86,7 @@ def body_frame_errors(ss, case: Path, out: Path) -> dict[str, np.ndarray]:
     up = np.asarray(rep["up"]["vector"], float)
     fw = np.asarray(rep["forward"]["vector"], float)
     if gt.get("up") and gt.get("forward"):
-        up, fw = (np.eye(3)["xyz".index(s[-1])] * (-1 if s[0] == "-" else 1)
-                  for s in (gt["up"], gt["forward"]))
+        up, fw = axis_vector(gt["up"]), axis_vector(gt["forward"])
     left = np.cross(up, fw)
     m = ss.bvhfk.read(str(out / "out.bvh"))
     rest = m.rest_positions()

@@ -40,7 +40,8 @@ def swap_side(name: str) -> str:
     return name
 
 
-def _axis(spec: str | None, default: str) -> np.ndarray:
+def axis_vector(spec: str | None, default: str = "+y") -> np.ndarray:
+    """The unit vector of an axis name such as ``"-z"`` (``default`` when None)."""
     spec = spec or default
     v = np.zeros(3)
     v["xyz".index(spec[-1])] = -1.0 if spec.startswith("-") else 1.0
@@ -86,21 +87,21 @@ def make_variant(name: str, V, F, gt):
     the variant does not apply to it (``decimated`` on a small mesh)."""
     V = np.asarray(V, float)
     F = np.asarray(F, dtype=np.int64)
-    up = _axis(gt.get("up"), "+y")
+    up = axis_vector(gt.get("up"), "+y")
     if name == "as-is":
         return V, F, gt
     if name == "mirrored":
         M = np.diag([-1.0, 1.0, 1.0])
         fw = gt.get("forward")
         return _affine(V, F, gt, M, swap=True,
-                       forward=None if fw is None else _name(M @ _axis(fw, "+z")))
+                       forward=None if fw is None else _name(M @ axis_vector(fw, "+z")))
     if name == "up-swapped":
         # +90 degrees about x takes +y to +z (and +z forward to -y); its inverse the reverse
-        M = _rotation(np.array([1.0, 0.0, 0.0]), 90.0 if abs(up[1]) > 0.5 else -90.0)
-        M = np.round(M)
+        M = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+        M = M if abs(up[1]) > 0.5 else M.T
         fw = gt.get("forward")
         return _affine(V, F, gt, M, up=_name(M @ up),
-                       forward=None if fw is None else _name(M @ _axis(fw, "+z")))
+                       forward=None if fw is None else _name(M @ axis_vector(fw, "+z")))
     if name.startswith("turned:"):
         V2, F2, g = _affine(V, F, gt, _rotation(up, float(name.split(":", 1)[1])))
         g.pop("forward", None)  # off the axes: no axis names it

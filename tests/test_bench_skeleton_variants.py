@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from armature.synthetic.mannequin import make_mannequin
-from bench.skeleton_variants import VARIANTS, make_variant, swap_side
+from bench.skeleton_variants import VARIANTS, axis_vector, make_variant, swap_side
 
 NAMES = {"Hips": "Hip", "LeftShoulder": "LShoulder", "RightShoulder": "RShoulder",
          "LeftWrist": "LWrist", "RightWrist": "RWrist", "LeftAnkle": "LAnkle",
@@ -24,9 +24,7 @@ def case():
 
 
 def _frame(gt):
-    eye = np.eye(3)
-    up, fw = (eye["xyz".index(s[-1])] * (-1 if s[0] == "-" else 1)
-              for s in (gt["up"], gt["forward"]))
+    up, fw = axis_vector(gt["up"]), axis_vector(gt["forward"])
     return up, fw, np.cross(up, fw)
 
 
@@ -43,7 +41,7 @@ def test_each_copy_keeps_the_truth_with_the_mesh(case, name):
     V2, F2, g = make_variant(name, V, F, gt)
     _truth_on_the_surface(V2, g)
     # the height scales with the copy (the scorer's errors are per height)
-    ratio = float(np.ptp(V2 @ _axis_up(g))) / float(np.ptp(V[:, 1]))
+    ratio = float(np.ptp(V2 @ axis_vector(g["up"]))) / float(np.ptp(V[:, 1]))
     assert g["height"] / gt["height"] == pytest.approx(ratio, rel=1e-6)
     if "forward" in g:
         up, fw, left = _frame(g)
@@ -52,10 +50,6 @@ def test_each_copy_keeps_the_truth_with_the_mesh(case, name):
         assert np.asarray(g["joints"]["LShoulder"]) @ left > mid
         assert np.asarray(g["joints"]["RShoulder"]) @ left < mid
         assert np.asarray(g["joints"]["Head"]) @ up > np.asarray(g["joints"]["Hip"]) @ up
-
-
-def _axis_up(g):
-    return _frame({"up": g["up"], "forward": "+x" if g["up"][-1] != "x" else "+y"})[0]
 
 
 def test_mirrored_copy_swaps_the_sides(case):
