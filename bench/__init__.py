@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import compileall
 import os
+import shutil
+import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -20,3 +22,10 @@ def cached_bytecode() -> str:
     flag = os.environ.get("PYTHONDONTWRITEBYTECODE")
     return (f"bytecode cached ({'ok' if ok else 'some modules failed to compile'}"
             f"{'; PYTHONDONTWRITEBYTECODE is set here' if flag else ''})")
+
+
+def armature_command() -> list[str]:
+    """The installed ``armature`` command beside this Python (the venv's), else on PATH:
+    benches that time or score whole commands run it as a user does."""
+    exe = Path(sys.executable).with_name("armature")
+    return [str(exe)] if exe.exists() else [shutil.which("armature") or "armature"]

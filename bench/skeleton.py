@@ -33,7 +33,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from armature.shared_data import shared_data_dir  # noqa: E402
-from bench import cached_bytecode  # noqa: E402
+from bench import armature_command, cached_bytecode  # noqa: E402
 
 HUMANS = ["makehuman", "cesiumman", "quaternius_adventurer"]
 DEV = ["rigify_sophia", "quaternius_witch_zup", "godot_platformer_robot"]
@@ -45,10 +45,6 @@ def load() -> str:
     except OSError:
         return "?"
 
-
-def command() -> list[str]:
-    exe = Path(sys.executable).with_name("armature")
-    return [str(exe)] if exe.exists() else [shutil.which("armature") or "armature"]
 
 
 def main() -> None:
@@ -86,7 +82,7 @@ def main() -> None:
             out, rep = tmp / "out.bvh", tmp / "rep.json"
             r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
             t0 = time.perf_counter()
-            r = subprocess.run(command() + ["skeleton", str(path), "-o", str(out),
+            r = subprocess.run(armature_command() + ["skeleton", str(path), "-o", str(out),
                                             "--report", str(rep)],
                                capture_output=True, text=True)
             wall = time.perf_counter() - t0
@@ -114,7 +110,7 @@ def main() -> None:
 def print_imports(name: str, path: Path, tmp: Path) -> None:
     """Import time (s) per top-level package of one ``armature skeleton`` run, largest first
     (``-X importtime`` self times summed per package; they add up to the import total)."""
-    exe = command()[0]
+    exe = armature_command()[0]
     r = subprocess.run([sys.executable, "-X", "importtime", exe, "skeleton", str(path),
                         "-o", str(tmp / "imports.bvh")], capture_output=True, text=True)
     per: dict[str, float] = {}

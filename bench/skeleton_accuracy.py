@@ -37,16 +37,12 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from armature.shared_data import shared_data_dir  # noqa: E402
-from bench import cached_bytecode  # noqa: E402
+from bench import armature_command, cached_bytecode  # noqa: E402
 from bench.skeleton_variants import VARIANTS, axis_vector, make_variant  # noqa: E402
 
 SETS = {"issue": ("cases", "dev/cases"), "fbx": ("dev/fbx/cases",)}
 GROUPS = ("Shoulder", "Elbow", "Wrist", "Hip", "Knee", "Ankle")
 
-
-def command() -> list[str]:
-    exe = Path(sys.executable).with_name("armature")
-    return [str(exe)] if exe.exists() else [shutil.which("armature") or "armature"]
 
 
 def scorer(data: Path):
@@ -71,17 +67,16 @@ def write_case(dest: Path, V, F, gt) -> Path:
 
 def run_one(case: Path, out: Path) -> tuple[int, str, float]:
     t0 = time.perf_counter()
-    r = subprocess.run(command() + ["skeleton", str(case / "mesh.ply"), "-o",
+    r = subprocess.run(armature_command() + ["skeleton", str(case / "mesh.ply"), "-o",
                                     str(out / "out.bvh"), "--report", str(out / "report.json")],
                        capture_output=True, text=True)
     why = (r.stderr or r.stdout).strip().splitlines()
     return r.returncode, why[-1][:140] if why else "", time.perf_counter() - t0
 
 
-def body_frame_errors(ss, case: Path, out: Path) -> dict[str, np.ndarray]:
+def body_frame_errors(ss, gt: dict, out: Path) -> dict[str, np.ndarray]:
     """Limb joint -> (across outwards, forward, up) error in % of the height, in the
     ground truth's frame where it names one, else the report's."""
-    gt = json.loads((case / "gt.json").read_text())
     rep = json.loads((out / "report.json").read_text())
     up = np.asarray(rep["up"]["vector"], float)
     fw = np.asarray(rep["forward"]["vector"], float)
@@ -156,7 +151,7 @@ def main() -> None:
                 row.update(ss.score(case, out / "out.bvh"))
                 row["failed"] = None
                 if "limb" in row:
-                    row["frame"] = body_frame_errors(ss, case, out)
+                    row["frame"] = body_frame_errors(ss, gt, out)
             except Exception as e:  # a failure is a result too
                 row["failed"] = str(e)[:140]
         results.setdefault((set_name, var), {})[name] = row

@@ -63,9 +63,8 @@ def _affine(V, F, gt, M: np.ndarray, t: np.ndarray | None = None, *, swap: bool 
     g = copy.deepcopy(gt)
     joints = {}
     for k, v in gt["joints"].items():
-        p = np.asarray(v, float)
-        q = (p @ M.T + t) if p.ndim == 2 else (M @ p + t)
-        joints[swap_side(k) if swap else k] = q.tolist()
+        # a joint (3,) or a list of points (n, 3), as gt.json's "_all"
+        joints[swap_side(k) if swap else k] = (np.asarray(v, float) @ M.T + t).tolist()
     g["joints"] = joints
     g["height"] = float(gt["height"]) * float(abs(np.linalg.det(M)) ** (1 / 3))
     if up is not None:
