@@ -153,7 +153,7 @@ def test_several_roots_get_a_common_parent():
     f2 = np.vstack([f, f + len(v)])
     sk = Skeleton(["A", "B"], [-1, -1], [[0, 0, 0], [1.0, 0, 0]], [CH6, CH6],
                   {0: [0, 0, 1.0], 1: [0, 0, 1.0]})
-    idx, w = skin_weights(v2, f2, sk, proxy=(v2, f2))
+    idx, w = skin_weights(v2, f2, sk)
     data = build_glb(v2, f2, sk, idx, w, motion=wave_motion(sk, frames=5))
     assert_valid(data)
     g, _ = read_back(data)

@@ -43,6 +43,17 @@ def test_rig_with_skeleton_and_motion(files, capsys):
     if validator_available():
         issues = validate_glb(out)["issues"]
         assert issues["numErrors"] == 0 and issues["numWarnings"] == 0, issues["messages"]
+    # every vertex weighted, at most 4 influences, summing to 1; how they were made is in
+    # the report and travels in the GLB
+    prim = g.meshes[0].primitives[0]
+    w, j = acc(prim.attributes.WEIGHTS_0), acc(prim.attributes.JOINTS_0)
+    assert w.shape[1] == 4 and np.all(w >= 0) and np.all(j < 17)
+    np.testing.assert_allclose(w.sum(axis=1), 1.0, atol=1e-6)
+    assert np.all(w[:, 0] > 0)
+    weights = report["weights"]
+    assert weights["method"] == "geodesic voxel binding" and weights["voxel_size"] > 0
+    assert weights["pieces"] == 1 and weights["warnings"] == [] and weights["seconds"] > 0
+    assert g.skins[0].extras["armature_weights"]["voxel_grid"] == weights["voxel_grid"]
 
 
 def test_rig_retargets_a_motion_from_another_skeleton(files, capsys):

@@ -1,5 +1,5 @@
 """``armature rig MESH [--motion MOTION] -o OUT.glb``: the mesh bound to its skeleton with
-bone-heat skin weights, as a glTF 2.0 binary; with a motion, animated."""
+skin weights (geodesic voxel binding), as a glTF 2.0 binary; with a motion, animated."""
 
 from __future__ import annotations
 
@@ -12,7 +12,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "rig", help="rig and skin a mesh (optionally animated) as a .glb",
         description="Build the 17-joint skeleton of a human mesh (or take --skeleton), compute "
-                    "bone-heat skin weights (at most 4 joints per vertex) and write the skinned "
+                    "skin weights (geodesic voxel binding, at most 4 joints per vertex; the "
+                    "report's \"weights\" entry says how they were made) and write the skinned "
                     "mesh as glTF 2.0 binary. With --motion (a BVH, an FBX take, or a Kinect recording that "
                     "`armature motion` reads) the motion is retargeted onto the skeleton and "
                     "stored as an animation. The GLB follows glTF: Y-up, metres (--height, or the unit "

@@ -1,4 +1,4 @@
-"""Skin weights (bone heat) and rigged / animated glTF 2.0 binary export.
+"""Skin weights (geodesic voxel binding) and rigged / animated glTF 2.0 binary export.
 
 - :func:`skin_weights` — (V, 4) joint indices and weights for a mesh and a skeleton;
 - :func:`export_glb` / :func:`build_glb` — the skinned (animated) mesh as GLB file / bytes;

@@ -155,8 +155,10 @@ def _rest_positions(skeleton):
 
 def build_glb(vertices, faces, skeleton, indices, weights, *, normals=None, uvs=None,
               texture=None, colors=None, motion=None, name="armature", clip=None,
-              placement=None, surface=None):
-    """The GLB file as bytes; see :func:`export_glb`."""
+              placement=None, surface=None, skin_report=None):
+    """The GLB file as bytes; see :func:`export_glb`. skin_report: how the weights were
+    made (:class:`armature.rig.weights.SkinBinding`'s report), kept in the skin's
+    ``extras.armature_weights``."""
     import pygltflib as g
 
     V = np.asarray(vertices, dtype=np.float64)
@@ -300,7 +302,8 @@ def build_glb(vertices, faces, skeleton, indices, weights, *, normals=None, uvs=
     # glTF matrices are column-major: write each matrix transposed.
     ibm_acc = buf.accessor(ibm.transpose(0, 2, 1).reshape(-1, 16).astype(np.float32), "MAT4")
     gltf.skins.append(g.Skin(name=f"{name}_skeleton", joints=joint_nodes, inverseBindMatrices=ibm_acc,
-                             skeleton=top))
+                             skeleton=top,
+                             extras={"armature_weights": skin_report} if skin_report else {}))
     gltf.scenes.append(g.Scene(name=name, nodes=[0, top]))
     if placement is not None:  # how the input was placed, for tools that read extras
         gltf.scenes[0].extras = {"armature_placement": placement.report}

@@ -34,7 +34,7 @@ class RiggedMesh:
     vertices (V, 3), faces (F, 3): the mesh in the skeleton's space and units.
     indices, weights (V, 4): skin influences. uvs (V, 2) or None (origin bottom-left);
     texture: PNG/JPEG bytes or a PIL image, or None. motion: a Motion on ``skeleton`` or
-    None. report: JSON-ready facts (counts, proxy use, retarget report, timings).
+    None. report: JSON-ready facts (counts, how the weights were made, retarget report, timings).
     """
 
     vertices: np.ndarray
@@ -75,7 +75,8 @@ class RiggedMesh:
         return build_glb(self.vertices, self.faces, self.skeleton, self.indices, self.weights,
                          uvs=self.uvs, texture=self.texture, colors=self.colors,
                          motion=self.motion, name=self.name, clip=self.clip,
-                         placement=placement, surface=self.surface)
+                         placement=placement, surface=self.surface,
+                         skin_report=self.report.get("weights"))
 
     def write_glb(self, path: str | os.PathLike) -> None:
         from armature.fileio import atomic_output
@@ -173,19 +174,21 @@ def _gltf_surface(path: Path, mesh):
         return None
 
 
-def rig_arrays(vertices, faces, skeleton, *, motion=None, proxy=None, uvs=None, texture=None,
+def rig_arrays(vertices, faces, skeleton, *, motion=None, uvs=None, texture=None,
                colors=None, in_place: bool = False, feet: str | None = None,
                mapping: dict | None = None, fps: float | None = None):
     """Skin weights for (vertices, faces) on ``skeleton`` and, with ``motion``, the motion
     fitted to the skeleton (:func:`fit_motion`). Returns a :class:`RiggedMesh`."""
     import time
 
-    from armature.rig.weights import skin_weights
+    from armature.rig.weights import bind_skin
 
     t0 = time.perf_counter()
-    idx, w = skin_weights(vertices, faces, skeleton, proxy=proxy)
+    binding = bind_skin(vertices, faces, skeleton)
+    idx, w = binding.indices, binding.weights
     report = {"vertices": int(len(vertices)), "faces": int(len(faces)),
-              "joints": int(skeleton.num_joints), "weights_s": round(time.perf_counter() - t0, 4)}
+              "joints": int(skeleton.num_joints), "weights_s": round(time.perf_counter() - t0, 4),
+              "weights": binding.report}
     if motion is not None:
         motion, mreport = fit_motion(skeleton, motion, in_place=in_place, feet=feet,
                                      mapping=mapping, fps=fps)

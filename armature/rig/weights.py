@@ -1,46 +1,49 @@
-"""Automatic skin weights by bone-heat diffusion (Baran & Popović 2007, "Automatic rigging
-and animation of 3D characters", section 4).
+"""Automatic skin weights for production meshes: geodesic voxel binding.
 
-For every joint ``j`` the weight field ``w_j`` over the surface solves
+The method (Dionne & de Lasa 2013, "Geodesic voxel binding for production character
+meshes", Maya's default bind), as measured on the development characters:
 
-    (L + M·H) w_j = M·H·p_j
-
-with ``L`` the cotangent Laplacian (positive semi-definite, "weak" form; the robust
-intrinsic-Delaunay variant of Sharp & Crane 2020 so that skinny triangles stay well
-behaved), ``M`` the lumped (Voronoi) vertex areas, ``H`` diagonal with
-``H_ii = c / d_i²`` where ``d_i`` is the distance from vertex ``i`` to the nearest *visible*
-bone (0 when no bone is visible), and ``p_j,i = 1`` when that nearest visible bone belongs to
-joint ``j``.  This is the paper's ``-Δw + Hw = Hp`` multiplied by ``M`` so the matrix is
-symmetric positive definite: it is factorized once (LDLᵀ, qdldl) and solved for every
-joint's right-hand side.
+1. The character's solid as voxels (:mod:`armature.rig.voxels`: shell, enclosed cells and
+   the inside of open pieces by their winding number), RESOLUTION cells along its longest
+   side.
+2. The distance of every vertex from each joint's bones measured through that solid
+   (:mod:`armature.rig.geodesic`), so legs and arms do not connect through air.
+3. Each vertex on its nearest joint, blended across a joint with the joint's skeleton
+   neighbours only, over the body's thickness at the joint (:mod:`armature.rig.falloff`).
+4. Separate pieces that one bone or no bone runs through follow one joint rigidly
+   (:mod:`armature.rig.pieces`).
+5. At most ``max_influences`` joints per vertex, renormalized.
 
 Bones: a joint "owns" the segments from its rest position to each child, to its End Site,
 or — for a leaf without End Site — the point where it sits; it is the joint whose rotation
 moves that part of the body, which is also what a glTF skin binds to.
 
-Nearest: bones are ranked by the distance from the vertex to the segment, as in the paper;
-where the closest point of several bones is the joint they share (the outside of an elbow,
-the heel, the flesh beside a hip joint) the tie goes to the bone whose direction from the
-joint is closest to the vertex's (:func:`rank_bones`), not to whichever is listed first.
-
-Visibility: a bone is visible from a vertex when the straight segment from the vertex to
-the closest point of the bone does not cross the surface (tested with Embree rays through
-trimesh, all vertices at once).  Only the few nearest bones of each vertex are tested, in
-rounds, because the nearest bone is visible for the great majority of vertices.
-
-Open or multi-piece meshes (clothes, hair cards, eyes, game characters made of pieces) do
-not support a single diffusion; :func:`skin_weights` computes on a closed proxy surface
-(given, or a volumetric envelope, :func:`envelope_proxy`) and transfers the weights to the
-original vertices through the closest point of the proxy.
+Measured with ``../shared/tools/score_skin.py`` (the surface under 16 random poses of the
+artist's skeleton, against the artist's own weights; % of height, mean / p95) on the 22
+development characters: this method 0.42 / 2.23; the rigid nearest-bone baseline 0.87 /
+5.22; the bone-heat diffusion it replaces (Baran & Popović 2007, on the mesh or, for open
+and multi-piece meshes, on a closed envelope around them) 1.34 / 4.67. Candidates that
+lost: straight-line instead of through-the-solid distances 0.51 / 2.90; a soft minimum
+over all joints' distances instead of the skeleton-neighbour blend (weight leaks across
+the legs) 1.05 / 4.64 before the piece binding; the straight-line distance wherever the
+through-the-solid one is within 10-20 % of it (to take the grid's 26-neighbour
+metrication error out) 0.44 / 2.26-2.30.
 """
 
 from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from armature.errors import ArmatureError
 
 MAX_INFLUENCES = 4
+#: Cells of the voxel solid along the character's longest side. Development set, mean /
+#: p95 % of height (characters worse than rigid): 64 cells 0.47 / 2.54 (2), 80 0.42 / 2.22
+#: (3), 96 0.42 / 2.22 (2), 128 0.44 / 2.33 (2).
+RESOLUTION = 96
 
 
 # -- bones ------------------------------------------------------------------------------
@@ -130,98 +133,7 @@ def rank_bones(points, a, b):
     return np.argsort(key, axis=1, kind="stable"), q, d
 
 
-# -- visibility -------------------------------------------------------------------------
-
-
-def _segments_clear(mesh, origins, targets, scale):
-    """Bool (N,): True where the segment origin→target crosses no triangle of ``mesh``.
-
-    Each ray starts a small step along its direction so that it does not hit the triangles
-    around its own vertex; a hit within that same step of the target counts as clear.
-    """
-    d = targets - origins
-    length = np.linalg.norm(d, axis=1)
-    clear = np.ones(len(origins), dtype=bool)
-    ok = length > 1e-9 * scale
-    if not ok.any():
-        return clear
-    eps = 1e-4 * scale
-    dirs = d[ok] / length[ok, None]
-    starts = origins[ok] + dirs * eps
-    locs, ray_idx, _ = mesh.ray.intersects_location(starts, dirs, multiple_hits=False)
-    hit_t = np.full(len(starts), np.inf)
-    if len(ray_idx):
-        hit_t[ray_idx] = np.linalg.norm(locs - starts[ray_idx], axis=1)
-    clear[np.flatnonzero(ok)] = hit_t >= length[ok] - 2 * eps
-    return clear
-
-
-def nearest_visible_bone(vertices, faces, a, b, *, candidates=3, mesh=None):
-    """For each vertex, the nearest segment that is visible from it.
-
-    As in Baran & Popović, segments are ranked by their distance to the vertex itself
-    (ties at a shared joint broken by angle, :func:`rank_bones`); the first of the
-    ``candidates`` nearest whose closest point is visible (the straight segment
-    vertex → closest point crosses no triangle) is taken.  (An earlier version ranked by
-    the distance to a point half-way through the body behind the vertex; on the mannequin
-    that handed most of the neck to the head and chest, whose fillets tilt the normals.)
-
-    Returns ``(seg, dist, nearest)``: (V,) segment index (-1 when none of the candidates
-    is visible), (V,) distance from the vertex to that segment (inf when none) and (V,) the
-    nearest segment regardless of visibility.
-    """
-    import trimesh
-
-    if mesh is None:
-        mesh = trimesh.Trimesh(vertices, faces, process=False)
-    order, q_all, dist_all = rank_bones(vertices, a, b)
-    scale = float(np.linalg.norm(np.ptp(vertices, axis=0))) or 1.0
-    seg = np.full(len(vertices), -1, dtype=np.int64)
-    todo = np.arange(len(vertices))
-    for r in range(min(candidates, a.shape[0])):
-        if not len(todo):
-            break
-        s = order[todo, r]
-        clear = _segments_clear(mesh, vertices[todo], q_all[todo, s], scale)
-        seg[todo[clear]] = s[clear]
-        todo = todo[~clear]
-    dist = np.full(len(vertices), np.inf)
-    found = seg >= 0
-    dist[found] = dist_all[found, seg[found]]
-    return seg, dist, order[:, 0]
-
-
-# -- the diffusion ----------------------------------------------------------------------
-
-
-def _solve_heat(vertices, faces, seg, dist, owner, num_joints, heat=1.0):
-    """Dense (V, J) weights from the bone-heat system (one factorization, J solves)."""
-    import qdldl
-    import robust_laplacian
-    import scipy.sparse as sp
-
-    L, M = robust_laplacian.mesh_laplacian(
-        np.ascontiguousarray(vertices, dtype=np.float64), np.ascontiguousarray(faces)
-    )
-    area = M.diagonal()
-    found = seg >= 0
-    # Heat from the nearest visible bone, floored so that a vertex lying on a bone does not
-    # make the system arbitrarily stiff (the result is the same: that vertex gets weight 1).
-    floor = 1e-3 * float(np.sqrt(area.sum()))
-    h = np.zeros(len(vertices))
-    h[found] = heat / np.maximum(dist[found], floor) ** 2
-    mh = area * h
-    # A tiny mass term keeps pieces that see no bone solvable (their weights come out ~0 and
-    # are filled from the nearest bone afterwards).
-    # (L and M·H are both dimensionless, O(1) per vertex.)
-    A = (L + sp.diags(mh + 1e-8 * area / area.mean())).tocsc()
-    solver = qdldl.Solver(A)
-    W = np.zeros((len(vertices), num_joints))
-    joint_of_vertex = np.where(found, owner[np.maximum(seg, 0)], -1)
-    for j in np.unique(joint_of_vertex[found]):
-        rhs = np.where(joint_of_vertex == j, mh, 0.0)
-        W[:, j] = solver.solve(rhs)
-    return W
+# -- influences ---------------------------------------------------------------------
 
 
 def limit_influences(W, max_influences=MAX_INFLUENCES, fallback=None, min_weight=1e-3):
@@ -258,169 +170,153 @@ def limit_influences(W, max_influences=MAX_INFLUENCES, fallback=None, min_weight
     return idx.astype(np.int64), w
 
 
-def bone_heat_dense(vertices, faces, a, b, owner, num_joints, *, heat=1.0, candidates=3):
-    """Dense (V, J) bone-heat weights (not truncated) and the (V,) nearest-bone joint,
-    for a closed mesh. See the module docstring."""
-    seg, dist, nearest = nearest_visible_bone(vertices, faces, a, b, candidates=candidates)
-    nearest_joint = owner[nearest]
-    W = _solve_heat(vertices, faces, seg, dist, owner, num_joints, heat=heat)
-    return W, nearest_joint
+# -- the binding ------------------------------------------------------------------------
 
 
-# -- proxy transfer ---------------------------------------------------------------------
+@dataclass
+class SkinBinding:
+    """Skin weights and how they were made.
 
-
-def needs_proxy(vertices, faces) -> bool:
-    """True when the mesh is open or has several pieces, so bone heat must run on a proxy."""
-    import trimesh
-
-    mesh = trimesh.Trimesh(vertices, faces, process=True, validate=False)
-    if not mesh.is_watertight:
-        return True
-    return len(mesh.split(only_watertight=False)) > 1
-
-
-def envelope_proxy(vertices, faces, *, target_vertices=8000):
-    """A closed envelope around an open / multi-piece mesh, for the diffusion.
-
-    Openings are capped first (pymeshlab ``meshing_close_holes``): the envelope of an open
-    piece would otherwise be a thick-walled cup whose cavity holds the bones, and no bone
-    would be visible from its outer wall. (Non-manifold input can make that filter refuse;
-    the envelope is then built around the pieces as they are.) The envelope itself is the
-    mesh module's proxy (:func:`armature.mesh.prepare_proxy` with ``envelope=True``:
-    voxelize, dilate, fill, marching cubes, outer shell, decimate) — the same surface the
-    skeleton is built from, and ~10x faster than pymeshlab's volumetric resampling.
-    Returns ``(proxy_vertices, proxy_faces)`` in the mesh's space.
+    indices, weights: (V, max_influences) joint indices (int64) and weights (float64), each
+    row sorted by decreasing weight, summing to 1, index 0 on empty slots.
+    report: JSON-ready: method, voxel size and counts, the pieces and how each was bound,
+    timings (s); ``warnings`` lists pieces that could not be bound sensibly.
     """
-    import pymeshlab
 
-    from armature.mesh import Mesh, prepare_proxy
-
-    if not float(np.ptp(vertices, axis=0).max()) > 0:
-        raise ArmatureError("skin weights: the mesh has no extent")
-    ms = pymeshlab.MeshSet()
-    ms.add_mesh(pymeshlab.Mesh(np.asarray(vertices, float), np.asarray(faces, np.int32)))
-    try:
-        ms.meshing_close_holes(maxholesize=max(30, len(vertices) // 4), selfintersection=False)
-    except pymeshlab.PyMeshLabException:
-        pass
-    m = ms.current_mesh()
-    closed = Mesh(vertices=np.asarray(m.vertex_matrix(), dtype=np.float64),
-                  faces=np.asarray(m.face_matrix(), dtype=np.int64))
-    proxy = prepare_proxy(closed, target_vertices=target_vertices, envelope=True)
-    return proxy.vertices, proxy.faces
+    indices: np.ndarray
+    weights: np.ndarray
+    report: dict = field(default_factory=dict)
 
 
-def closest_points_on_mesh(vertices, faces, points, candidates=12):
-    """Closest point of a triangle mesh to each point: ``(closest (N, 3), triangle (N,))``.
-
-    The candidate triangles of a point are the ``candidates`` whose centroids are nearest
-    (scipy KD-tree), then the exact point-triangle distance picks among them (vectorized).
-    On the fairly uniform proxies used here this finds the true closest triangle; it avoids
-    trimesh.proximity, which needs rtree and took 24 s for 48k points.
-    """
-    import trimesh
-    from scipy.spatial import cKDTree
-
-    tris = np.asarray(vertices, dtype=np.float64)[np.asarray(faces)]
-    k = min(candidates, len(tris))
-    _, cand = cKDTree(tris.mean(axis=1)).query(points, k=k)
-    cand = cand.reshape(len(points), k)
-    pts = np.repeat(points, k, axis=0)
-    cp = trimesh.triangles.closest_point(tris[cand.reshape(-1)], pts).reshape(len(points), k, 3)
-    d = np.linalg.norm(cp - points[:, None, :], axis=2)
-    best = np.argmin(d, axis=1)
-    rows = np.arange(len(points))
-    return cp[rows, best], cand[rows, best]
+def _segments_of(skeleton_or_joint_positions, parents, end_sites):
+    if hasattr(skeleton_or_joint_positions, "parents"):
+        sk = skeleton_or_joint_positions
+        a, b, owner = bone_segments(sk)
+        return a, b, owner, np.asarray(sk.parents), rest_joint_positions(sk), list(sk.names)
+    if parents is None:
+        raise ValueError("joint positions need parents")
+    pos = np.asarray(skeleton_or_joint_positions, dtype=np.float64).reshape(-1, 3)
+    a, b, owner = bone_segments(positions=pos, parents=parents, end_sites=end_sites)
+    names = [f"joint {j}" for j in range(len(pos))]
+    return a, b, owner, np.asarray(parents), pos, names
 
 
-def transfer_weights(W_proxy, proxy_vertices, proxy_faces, vertices):
-    """Interpolate dense (P, J) proxy weights at the closest proxy point of each vertex
-    (barycentric on the closest triangle). Returns dense (V, J)."""
-    import trimesh
-
-    pv = np.asarray(proxy_vertices, dtype=np.float64)
-    pf = np.asarray(proxy_faces, dtype=np.int64)
-    closest, tri = closest_points_on_mesh(pv, pf, np.asarray(vertices, dtype=np.float64))
-    corners = pf[tri]  # (V, 3)
-    bary = trimesh.triangles.points_to_barycentric(pv[corners], closest)
-    bary = np.clip(np.nan_to_num(bary, nan=1.0 / 3), 0.0, None)
-    bary /= np.maximum(bary.sum(axis=1, keepdims=True), 1e-12)
-    return np.einsum("vc,vcj->vj", bary, W_proxy[corners])
-
-
-# -- the public function ----------------------------------------------------------------
-
-
-def skin_weights(
-    vertices,
-    faces,
-    skeleton_or_joint_positions,
-    *,
-    parents=None,
-    end_sites=None,
-    proxy=None,
-    max_influences: int = MAX_INFLUENCES,
-    heat: float = 1.0,
-    candidates: int = 3,
-):
-    """Bone-heat skin weights of a triangle mesh for a skeleton in the mesh's space.
-
-    vertices, faces: (V, 3) float and (F, 3) int triangle mesh, in the skeleton's units.
-    skeleton_or_joint_positions: an :class:`armature.bvh.Skeleton` whose rest pose (all
-        rotations zero) sits inside the mesh, or (J, 3) global joint positions together
-        with ``parents`` (J,) and optional ``end_sites`` {joint: global position}.
-    proxy: optional ``(proxy_vertices, proxy_faces)`` closed surface to diffuse on; by
-        default the mesh itself when it is closed and in one piece, otherwise a volumetric
-        envelope (:func:`envelope_proxy`). Weights are transferred to the original vertices
-        through the closest proxy point.
-    max_influences: at most this many joints per vertex (4 for glTF's JOINTS_0).
-    heat: Baran & Popović's ``c`` (1.0 in the paper).
-
-    Returns ``(indices, weights)``: (V, max_influences) int64 joint indices and float64
-    weights, each row sorted by decreasing weight, summing to 1, with index 0 on empty
-    (zero-weight) slots.
-    """
+def _check_mesh(vertices, faces):
     vertices = np.asarray(vertices, dtype=np.float64)
-    faces = np.asarray(faces, dtype=np.int64)
+    faces = np.asarray(faces)
     if vertices.ndim != 2 or vertices.shape[1] != 3 or len(vertices) == 0:
         raise ArmatureError(f"skin weights: vertices must be (V, 3), got {vertices.shape}")
-    if faces.ndim != 2 or faces.shape[1] != 3 or len(faces) == 0:
+    if faces.ndim != 2 or faces.shape[1] != 3 or len(faces) == 0 or faces.dtype.kind not in "iu":
         raise ArmatureError(f"skin weights: faces must be (F, 3) triangles, got {faces.shape}")
+    faces = faces.astype(np.int64)
     if faces.min() < 0 or faces.max() >= len(vertices):
         raise ArmatureError(
             f"skin weights: face index {int(faces.max())} out of range for {len(vertices)} vertices"
         )
     if not np.isfinite(vertices).all():
         raise ArmatureError("skin weights: vertices contain NaN or infinity")
+    if not float(np.ptp(vertices, axis=0).max()) > 0:
+        raise ArmatureError("skin weights: the mesh has no extent")
+    return vertices, faces
 
-    if hasattr(skeleton_or_joint_positions, "parents"):
-        a, b, owner = bone_segments(skeleton_or_joint_positions)
-        num_joints = skeleton_or_joint_positions.num_joints
-    else:
-        if parents is None:
-            raise ValueError("joint positions need parents")
-        a, b, owner = bone_segments(
-            positions=skeleton_or_joint_positions, parents=parents, end_sites=end_sites
-        )
-        num_joints = len(parents)
 
-    if proxy is None:
-        # UV and normal seams split vertices that share a position; diffusing on the split
-        # mesh would let the two sides of a seam drift apart (a crack when animated), so
-        # the weights are computed on the welded mesh and copied back.
-        welded, inverse = np.unique(vertices, axis=0, return_inverse=True)
-        inverse = inverse.reshape(-1)
-        wf = inverse[faces]
-        wf = wf[(wf[:, 0] != wf[:, 1]) & (wf[:, 1] != wf[:, 2]) & (wf[:, 2] != wf[:, 0])]
-        if len(wf) and not needs_proxy(welded, wf):
-            W, nearest = bone_heat_dense(welded, wf, a, b, owner, num_joints, heat=heat,
-                                         candidates=candidates)
-            return limit_influences(W[inverse], max_influences, fallback=nearest[inverse])
-        proxy = envelope_proxy(vertices, faces)
-    pv = np.asarray(proxy[0], dtype=np.float64)
-    pf = np.asarray(proxy[1], dtype=np.int64)
-    Wp, _ = bone_heat_dense(pv, pf, a, b, owner, num_joints, heat=heat, candidates=candidates)
-    W = transfer_weights(Wp, pv, pf, vertices)
-    nearest = owner[rank_bones(vertices, a, b)[0][:, 0]]
-    return limit_influences(W, max_influences, fallback=nearest)
+def bind_skin(vertices, faces, skeleton_or_joint_positions, *, parents=None, end_sites=None,
+              max_influences: int = MAX_INFLUENCES, resolution: int | None = None
+              ) -> SkinBinding:
+    """Skin weights of a triangle mesh for a skeleton in the mesh's space, with a report.
+
+    vertices, faces: (V, 3) float and (F, 3) int triangles, in the skeleton's units; open,
+        multi-piece and self-intersecting meshes are fine.
+    skeleton_or_joint_positions: an :class:`armature.bvh.Skeleton` whose rest pose (all
+        rotations zero) sits inside the mesh, or (J, 3) global joint positions together
+        with ``parents`` (J,) and optional ``end_sites`` {joint: global position}.
+    max_influences: at most this many joints per vertex (4 for glTF's JOINTS_0).
+    resolution: cells of the voxel solid along the mesh's longest side (default
+        :data:`RESOLUTION`).
+    """
+    from scipy import ndimage
+
+    from armature.mesh.proxy import vertex_components
+    from armature.rig.falloff import joint_blend
+    from armature.rig.geodesic import SolidGraph, joint_distances, vertex_distances
+    from armature.rig.pieces import bind_pieces
+    from armature.rig.voxels import open_piece_faces, voxel_solid
+
+    t0 = time.perf_counter()
+    vertices, faces = _check_mesh(vertices, faces)
+    a, b, owner, parents, joints, names = _segments_of(skeleton_or_joint_positions, parents,
+                                                       end_sites)
+    J = len(parents)
+    # UV and normal seams split vertices that share a position; the two sides of a seam
+    # must get the same weights (or it cracks when animated), and pieces are what faces
+    # join: weights are computed on the welded mesh and copied back.
+    welded, inverse = np.unique(vertices, axis=0, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    wf = inverse[faces]
+    wf = wf[(wf[:, 0] != wf[:, 1]) & (wf[:, 1] != wf[:, 2]) & (wf[:, 2] != wf[:, 0])]
+    if len(wf) == 0:
+        raise ArmatureError("skin weights: every face is degenerate")
+    resolution = RESOLUTION if resolution is None else int(resolution)
+    cell = float(np.ptp(welded, axis=0).max()) / max(resolution, 8)
+    timings = {}
+    t = time.perf_counter()
+    count, labels = vertex_components(len(welded), wf)
+    vox = voxel_solid(welded, wf, cell, open_piece_faces(wf, labels), labels)
+    graph = SolidGraph(vox)
+    timings["voxels_s"] = time.perf_counter() - t
+    t = time.perf_counter()
+    D, _ = joint_distances(graph, a, b, owner, parents)
+    Dv = vertex_distances(graph, D, welded)
+    timings["distances_s"] = time.perf_counter() - t
+    t = time.perf_counter()
+    depth = ndimage.distance_transform_edt(vox.solid) * cell
+    jc = np.clip(np.floor((joints - vox.origin) / cell).astype(np.int64), 0,
+                 np.array(vox.solid.shape) - 1)
+    radius = np.maximum(depth[jc[:, 0], jc[:, 1], jc[:, 2]], cell)
+    reached = np.isfinite(Dv).any(axis=1)
+    W = joint_blend(np.where(reached[:, None], Dv, 0.0), parents, radius)
+    pieces = bind_pieces(W, welded, wf, a, b, owner, parents, (count, labels))
+    nearest = owner[rank_bones(welded, a, b)[0][:, 0]]
+    warnings = []
+    for p in np.unique(pieces.labels[~reached]):
+        m = pieces.labels == p
+        j = int(np.bincount(nearest[m], minlength=J).argmax())
+        W[m] = 0.0
+        W[m, j] = 1.0
+        pieces.rigid[int(p)] = j
+        warnings.append(f"piece {int(p)} ({int(m.sum())} vertices) is not connected to the "
+                        f"body: bound rigidly to its nearest joint, {names[j]}")
+    timings["weights_s"] = time.perf_counter() - t
+    idx, w = limit_influences(W, max_influences, fallback=nearest)
+    rigid_by_joint: dict = {}
+    for j in pieces.rigid.values():
+        rigid_by_joint[names[j]] = rigid_by_joint.get(names[j], 0) + 1
+    report = {
+        "method": "geodesic voxel binding",
+        "voxel_size": cell,
+        "voxel_grid": list(vox.solid.shape),
+        "solid_voxels": int(vox.solid.sum()),
+        "pieces": int(pieces.count),
+        "pieces_rigid": len(pieces.rigid),
+        "pieces_smooth": len(pieces.smooth),
+        "pieces_rigid_by_joint": rigid_by_joint,
+        "max_influences": int(max_influences),
+        "warnings": warnings,
+        **{k: round(v, 4) for k, v in timings.items()},
+        "seconds": round(time.perf_counter() - t0, 4),
+    }
+    return SkinBinding(indices=idx[inverse], weights=w[inverse], report=report)
+
+
+def skin_weights(vertices, faces, skeleton_or_joint_positions, *, parents=None, end_sites=None,
+                 max_influences: int = MAX_INFLUENCES):
+    """Skin weights of a triangle mesh for a skeleton in the mesh's space (:func:`bind_skin`
+    without its report).
+
+    Returns ``(indices, weights)``: (V, max_influences) int64 joint indices and float64
+    weights, each row sorted by decreasing weight, summing to 1, with index 0 on empty
+    (zero-weight) slots.
+    """
+    b = bind_skin(vertices, faces, skeleton_or_joint_positions, parents=parents,
+                  end_sites=end_sites, max_influences=max_influences)
+    return b.indices, b.weights

@@ -174,7 +174,8 @@ def three(path: str):
 
 # -- the rigged GLB -------------------------------------------------------------------
 
-RIG_VERSION = "2"  # bump when armature.rig changes its output (2: glTF frame, names)
+RIG_VERSION = "3"  # bump when armature.rig changes its output (2: glTF frame, names;
+#                   3: geodesic voxel binding weights, their report in the skin's extras)
 _rig_locks: dict[str, threading.Lock] = {}
 _rig_guard = threading.Lock()
 
@@ -195,7 +196,7 @@ def _succeeded(session: Session, kind, job_id: str, artifact: str):
     summary="The mesh skinned to its skeleton (glTF binary), animated with a motion",
     responses={200: {"content": {"model/gltf-binary": {"schema": {"type": "string",
                                                                     "format": "binary"}}},
-                     "description": "GLB: mesh, skin (bone-heat weights), optional animation",
+                     "description": "GLB: mesh, skin (geodesic voxel binding weights; how they were made in the skin's extras.armature_weights), optional animation",
                      "headers": {"ETag": {"schema": {"type": "string"}}}},
                304: {"description": "Not Modified (If-None-Match matched)"},
                **problem_responses(404, 409, 422)})
@@ -215,7 +216,7 @@ def rigged_glb(
     session: Session = Depends(session_dep), settings=Depends(settings_dep),
     storage=Depends(storage_dep),
 ):
-    """Computed on first request (bone-heat weights on the uploaded mesh, the motion
+    """Computed on first request (skin weights on the uploaded mesh, the motion
     retargeted onto the skeleton), then served from storage; the ETag is derived from the
     inputs' content hashes. The file follows glTF: Y-up, metres, feet on the ground, hips
     above the origin, facing +Z; scene, mesh and skin are named after the uploaded file,
