@@ -151,3 +151,19 @@ def test_every_vertex_is_weighted_at_most_four_times(mannequin):
     assert np.all(w[:, 0] > 0)
     # the rest pose deforms nothing, so the weights change nothing at rest
     assert rest_joint_positions(sk).shape == (sk.num_joints, 3)
+
+
+def test_a_piece_lying_on_both_shoulders_follows_the_chest_not_one_side(mannequin):
+    """A yoke across the upper back, its ends over both shoulders, no bone inside it: its
+    vertices' hosts split between the left and the right shoulder, and it follows their
+    common parent (the first of a tie would have bound a symmetric piece to one side)."""
+    m, sk = mannequin
+    ls, rs = m.joints["LeftShoulder"], m.joints["RightShoulder"]
+    at = (np.abs(m.vertices[:, 1] - ls[1] - 0.03) < 0.01) & (np.abs(m.vertices[:, 0]) < 0.05)
+    back = m.vertices[at][:, 2].min()
+    yoke = trimesh.creation.box([1.7 * np.linalg.norm(ls - rs), 0.02, 0.01])
+    yoke_v = yoke.vertices + [(ls[0] + rs[0]) / 2, ls[1] + 0.03, back - 0.006]
+    v, f = _with_pieces(m, [(yoke_v, yoke.faces)])
+    binding = bind_skin(v, f, sk)
+    W = dense(binding.indices, binding.weights, sk.num_joints)
+    assert np.all(W[len(m.vertices):, sk.index("Chest")] == 1.0)

@@ -15,7 +15,8 @@ main joint ``m`` (the most length inside):
 
 - nothing inside: rigid to the joint its *host* is bound to — the joint of the nearest
   vertex of a piece something runs through (an eye takes the head it sits in; an ear
-  plate the head it is fixed on, not the arm it hangs above);
+  plate the head it is fixed on, not the arm it hangs above); when the votes split between
+  two branches (a collar on both shoulders), their common ancestor (:func:`host_joint`);
 - rigid to ``m`` when no other joint has more than RIGID_RATIO of m's length inside, no
   child of ``m`` has more than CHILD_SHARE of its own bones inside (that piece would hold
   a joint of m's: a hand at the end of a forearm piece), and the piece does not reach far
@@ -28,7 +29,9 @@ Development set (score_skin.py, mean / p95 % of height) for the thresholds: RIGI
 0.3 / 0.35 / 0.4 / 0.6 / 0.8 → 0.43/2.24, 0.42/2.23, 0.44/2.34, 0.44/2.33, 1.30/6.04 (0.8
 binds whole bodies to one joint); CHILD_SHARE 0 (off) / 0.2 / 0.5 at RIGID_RATIO 0.4:
 0.45/2.36, 0.44/2.34, 0.45/2.36; REACH off / 2 / 3 / 4: 0.42/2.22, 0.39/2.04, 0.39/2.04,
-0.42/2.22 (long hair rigid on the head: raylib_girl 1.28 % against 0.63). Copying the host's weights vertex by vertex onto a piece
+0.42/2.22 (long hair rigid on the head: raylib_girl 1.28 % against 0.63); a split host
+vote to the common ancestor (SPLIT_VOTE 0.4 / 0.6 / 0.8 alike) against the first joint of
+the tie: 0.38/1.95 against 0.39/2.04 (the adventurer's collar and belt: 0.50 → 0.30). Copying the host's weights vertex by vertex onto a piece
 nothing runs through (instead of binding it rigidly) cost 0.02-0.04 %; a rule that
 makes a piece smooth as soon as it holds a joint with bone on both sides put a bunny's
 head (whose neck is inside it) on its shoulders (0.56 → 2.46 %).
@@ -41,6 +44,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 RIGID_RATIO = 0.35
+#: A hosted piece whose second most voted joint has more than this share of the first's
+#: votes, on another branch of the skeleton, follows their common ancestor.
+SPLIT_VOTE = 0.6
 #: Pieces of more triangles than this are tested with the fast winding numbers.
 FAST_FACES = 2000
 CHILD_SHARE = 0.2
@@ -160,6 +166,25 @@ def reach(points, a, b, bones) -> float:
     return float(np.percentile(d, 95) / max(float(np.median(d)), 1e-300))
 
 
+def host_joint(votes: np.ndarray, parents: np.ndarray) -> int:
+    """The joint a hosted piece follows from its vertices' votes (J,): the most voted,
+    unless the runner-up has more than SPLIT_VOTE of the winner's votes on another
+    branch — then their nearest common ancestor (a collar lying on both shoulders follows
+    the chest, not whichever side happens to be counted first)."""
+    order = np.argsort(-votes, kind="stable")
+    top = int(order[0])
+    if len(votes) < 2 or votes[order[1]] <= SPLIT_VOTE * votes[top]:
+        return top
+    other = int(order[1])
+    line = [top]
+    while parents[line[-1]] >= 0:
+        line.append(int(parents[line[-1]]))
+    j = other
+    while j >= 0 and j not in line:
+        j = int(parents[j])
+    return top if j < 0 or j == other else j
+
+
 def bind_pieces(W, vertices, faces, a, b, owner, parents, pieces=None) -> PieceBinding:
     """Bind the pieces of (vertices, faces) in place in the dense (V, J) weights ``W`` (see
     the module docstring). vertices are welded (pieces meet only through shared ones);
@@ -207,7 +232,7 @@ def bind_pieces(W, vertices, faces, a, b, owner, parents, pieces=None) -> PieceB
             vote = W[guests].argmax(axis=1)
         for p in np.unique(labels[guests]):
             sel = labels[guests] == p
-            j = int(np.bincount(vote[sel], minlength=J).argmax())
+            j = host_joint(np.bincount(vote[sel], minlength=J), parents)
             W[labels == p] = 0.0
             W[labels == p, j] = 1.0
             out.rigid[int(p)] = j
