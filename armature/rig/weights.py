@@ -20,14 +20,19 @@ moves that part of the body, which is also what a glTF skin binds to.
 
 Measured with ``../shared/tools/score_skin.py`` (the surface under 16 random poses of the
 artist's skeleton, against the artist's own weights; % of height, mean / p95) on the 22
-development characters: this method 0.42 / 2.23; the rigid nearest-bone baseline 0.87 /
+development characters: this method 0.38 / 1.95; the rigid nearest-bone baseline 0.87 /
 5.22; the bone-heat diffusion it replaces (Baran & Popović 2007, on the mesh or, for open
 and multi-piece meshes, on a closed envelope around them) 1.34 / 4.67. Candidates that
 lost: straight-line instead of through-the-solid distances 0.51 / 2.90; a soft minimum
 over all joints' distances instead of the skeleton-neighbour blend (weight leaks across
 the legs) 1.05 / 4.64 before the piece binding; the straight-line distance wherever the
 through-the-solid one is within 10-20 % of it (to take the grid's 26-neighbour
-metrication error out) 0.44 / 2.26-2.30.
+metrication error out) 0.44 / 2.26-2.30; bone heat on each smoothly weighted piece's own
+surface (heat from the nearest joint through the solid, no weight beyond a skeleton
+neighbour) instead of the blend 0.46 / 2.02 (better on CesiumMan, 0.27 against 0.33; worse
+on the cleric, the platformer robot and the metarig). Blender's automatic weights (bone
+heat; ``bench/skin_blender.py``): 0.54 / 2.81, and 11 of the 22 characters partly
+unweighted (19,626 vertices).
 """
 
 from __future__ import annotations
