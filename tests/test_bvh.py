@@ -511,24 +511,24 @@ def test_component_major_euler_helper_accepts_rows():
 
 @pytest.mark.parametrize("decimals", [0, 1, 3, 6, 9])
 def test_vectorized_row_formatter_matches_python(decimals):
-    from armature.bvh import write
+    from armature.bvh import rows
 
     rng = np.random.default_rng(4)
     v = rng.normal(0, 1, (300, 7)) * 10.0 ** rng.integers(-8, 5, (300, 7))
     v[0] = [-1e-12, 5e-7, -5e-7, 0.1234565, -0.0, 0.9999995, -2.5e-7]
     v[1] = [9.5, -9.5, 99.99999999, -1e-300, 123456.0, -0.5, 0.5]
-    fast = write._fixed_rows(v, decimals)
-    assert fast == write._percent_rows(v, decimals)
+    fast = rows.digit_rows(v, decimals)
+    assert fast == rows.percent_rows(v, decimals)
     assert _compiled.format_rows(v, decimals) == fast  # the kernel used for big motions
     zero = "0" + ("." + "0" * decimals if decimals else "")
     assert fast.split(b"\n")[0].split()[0].decode() == zero  # -1e-12 prints without a sign
-    assert write._fixed_rows(np.array([[1e12]]), 6) is None  # too big for exact digits
-    assert write._fixed_rows(np.array([[np.nan]]), 6) is None
+    assert rows.digit_rows(np.array([[1e12]]), 6) is None  # too big for exact digits
+    assert rows.digit_rows(np.array([[np.nan]]), 6) is None
     assert _compiled.format_rows(np.array([[1e12]]), 6) is None
 
 
 def test_big_motions_use_the_compiled_formatter_in_blocks(monkeypatch):
-    from armature.bvh import write
+    from armature.bvh import rows, write
 
     v = np.random.default_rng(5).normal(0, 50, (50, 3))
     v[7, 1] = np.nan  # its block falls back to %-formatting
@@ -536,7 +536,7 @@ def test_big_motions_use_the_compiled_formatter_in_blocks(monkeypatch):
     monkeypatch.setattr(write, "_COMPILED_BLOCK_VALUES", 30)  # 10 rows per block
     blocks = list(write._row_blocks(v, 6))
     assert len(blocks) == 5
-    assert b"".join(blocks) == write._percent_rows(v, 6)
+    assert b"".join(blocks) == rows.percent_rows(v, 6)
 
 
 def test_rows_are_written_in_blocks_with_fallback(monkeypatch):

@@ -7,9 +7,9 @@ read→write→read round trip moves no channel by more than 5e-7, in degrees or
 :mod:`armature.bvh.euler`); angles read from a file are written back unchanged.
 Files are written atomically (nothing half-written is left on failure).
 
-Speed: the MOTION rows are printed by a vectorized fixed-point formatter
-(:func:`_fixed_rows`; the compiled one of :mod:`._compiled` from 5M values on), a block
-of frames at a time streamed to the file, so a long motion is never held as one giant
+Speed: the MOTION rows are printed by the vectorized fixed-point formatters of
+:mod:`.rows` (the compiled one of :mod:`._compiled` from 5M values on), a block of
+frames at a time streamed to the file, so a long motion is never held as one giant
 string.
 """
 
@@ -23,6 +23,7 @@ from armature.bvh import _compiled
 from armature.bvh.euler import motion_euler
 from armature.bvh.model import POSITION_CHANNELS, Motion, Skeleton
 from armature.bvh.ops import set_rotation_order
+from armature.bvh.rows import format_rows
 from armature.fileio import atomic_output
 
 __all__ = ["format_bvh", "write_bvh", "write_bvh_blocks", "channel_values"]
@@ -33,7 +34,6 @@ _BLOCK_VALUES = 1 << 17
 # compiled kernel (same characters; worth its ~0.4 s of numba import), in larger blocks.
 _COMPILED_MIN_VALUES = 5_000_000
 _COMPILED_BLOCK_VALUES = 1 << 20
-_POW10 = 10 ** np.arange(19, dtype=np.int64)
 
 
 def write_bvh(
@@ -211,9 +211,9 @@ def _format_hierarchy(skel: Skeleton, decimals: int) -> str:
 
 
 def _row_blocks(values: np.ndarray, decimals: int, compiled: bool | None = None):
-    """The MOTION rows of ``values`` (F, C) as successive ``bytes`` blocks of whole rows:
-    ``decimals`` digits after the point, one space between values, ``\n`` after each row,
-    never ``-0``; the same characters as ``"%.{d}f" % (np.round(v, d) + 0.0)``."""
+    """The MOTION rows of ``values`` (F, C) as successive ``bytes`` blocks of whole rows
+    (:mod:`.rows`: ``decimals`` digits after the point, one space between values, ``\n``
+    after each row, never ``-0``)."""
     F, C = values.shape
     if F == 0:
         return
@@ -225,61 +225,5 @@ def _row_blocks(values: np.ndarray, decimals: int, compiled: bool | None = None)
     rows = max(1, (_COMPILED_BLOCK_VALUES if compiled else _BLOCK_VALUES) // C)
     for s in range(0, F, rows):
         block = values[s : s + rows]
-        text = _compiled.format_rows(block, decimals) if compiled else _fixed_rows(block, decimals)
-        yield _percent_rows(block, decimals) if text is None else text
-
-
-def _percent_rows(values: np.ndarray, decimals: int) -> bytes:
-    """Python %-formatting of the rows (for what :func:`_fixed_rows` declines: nan, inf,
-    magnitudes of 2**53 / 10**decimals and more)."""
-    v = np.round(values, decimals) + 0.0  # + 0.0: no "-0.000000"
-    fmt = " ".join([f"%.{decimals}f"] * values.shape[1])
-    return ("\n".join([fmt % tuple(row) for row in v.tolist()]) + "\n").encode("ascii")
-
-
-def _fixed_rows(values: np.ndarray, decimals: int) -> bytes | None:
-    """Rows of (R, C) ``values`` in fixed point, vectorized; None if a value is not finite
-    or ``|v| · 10**decimals`` reaches 2**53 (its digits would not be exact).
-
-    Why not ``%``-formatting: Python's float formatting costs ~0.3 µs a value plus the
-    tuple per row (about 1 s for 18,000 frames × 78 channels); numba would be as fast but
-    its import and cache load alone take ~0.4 s of a short command. Each value is printed
-    as the integer ``k = rint(v · 10**d)`` with the point put ``d`` digits from the right:
-    ``np.round(v, d)`` is ``rint(v · 10**d) / 10**d`` and ``%.{d}f`` prints that quotient
-    back as exactly the digits of ``k`` (|k| < 2**53), so the characters are the same.
-    All fields are laid out at the widest width in a (N, W) byte array, digits filled
-    right to left by whole-column integer division, then the unused leading bytes of
-    each field are dropped by one boolean mask.
-    """
-    R, C = values.shape
-    with np.errstate(invalid="ignore", over="ignore"):
-        k = np.rint(values * 10.0**decimals)
-    if not np.isfinite(k).all() or np.abs(k).max() >= 2.0**53:
-        return None
-    k = k.astype(np.int64).ravel()
-    neg = k < 0
-    x = np.abs(k)
-    frac = decimals + 1 if decimals else 0  # the point and the fraction digits
-    whole = x // _POW10[decimals]
-    wint = len(str(int(whole.max())))
-    nint = np.ones(x.size, dtype=np.int64)  # digits of the integer part (at least one: "0.5")
-    for p in range(1, wint):
-        nint += whole >= _POW10[p]
-    W = 1 + wint + frac + 1  # sign, integer digits, point and fraction, separator
-    buf = np.empty((x.size, W), dtype=np.uint8)
-    col = W - 2
-    for i in range(decimals + wint):
-        if i == decimals and decimals:
-            buf[:, col] = ord(".")
-            col -= 1
-        q = x // 10
-        buf[:, col] = x - q * 10 + ord("0")
-        x = q
-        col -= 1
-    buf[:, W - 1] = ord(" ")
-    buf[C - 1 :: C, W - 1] = ord("\n")
-    start = (W - 1 - frac) - nint - neg  # first byte of each field
-    where = np.flatnonzero(neg)
-    buf[where, start[where]] = ord("-")
-    keep = np.arange(W, dtype=np.int64) >= start[:, None]
-    return buf.reshape(-1)[keep.reshape(-1)].tobytes()  # a 1-D mask is ~2x faster
+        text = _compiled.format_rows(block, decimals) if compiled else None
+        yield format_rows(block, decimals) if text is None else text
