@@ -9,12 +9,58 @@ The API never imports ``workers/``: the worker shell builds its Celery app from
 
 from __future__ import annotations
 
+import os
+import tempfile
+
 from celery import Celery
 from kombu import Queue
+from kombu.transport import TRANSPORT_ALIASES
+from kombu.transport import filesystem as _fs
+from kombu.utils.encoding import str_to_bytes
+from kombu.utils.json import dumps
 
 from app.settings import Settings, get_settings
 
 QUEUES = ("mesh", "motion")
+
+
+class _AtomicChannel(_fs.Channel):
+    """kombu's filesystem channel with messages that appear whole.
+
+    kombu 5.x creates a message file under its final name, then locks and writes it; the
+    consumer does not lock, it moves and reads any file with the queue's suffix. A poll
+    between the producer's ``open`` and ``write`` read an empty message, and the worker
+    stopped with "Unrecoverable error: JSONDecodeError" (kombu issue 1551; seen here with
+    two API processes submitting ~40 jobs a second): every later job then waited for a
+    worker that was gone. Here the message is written under a temporary name the
+    consumer ignores (it takes only ``*.<queue>.msg``) and renamed into place, which a
+    reader sees whole or not at all."""
+
+    def _put(self, queue, payload, **kwargs):
+        name = f"{int(round(_fs.monotonic() * 1000))}_{_fs.uuid.uuid4()}.{queue}.msg"
+        try:
+            fd, tmp = tempfile.mkstemp(prefix=".put-", suffix=".part", dir=self.data_folder_out)
+            try:
+                with os.fdopen(fd, "wb", buffering=0) as f:
+                    f.write(str_to_bytes(dumps(payload)))
+                os.replace(tmp, os.path.join(self.data_folder_out, name))
+            except BaseException:
+                try:
+                    os.unlink(tmp)
+                except OSError:
+                    pass
+                raise
+        except OSError as exc:
+            raise _fs.ChannelError(f"Cannot add file {name!r} to directory") from exc
+
+
+class AtomicFilesystemTransport(_fs.Transport):
+    Channel = _AtomicChannel
+
+
+# "filesystem://" names this transport in the API and the workers alike (both import this
+# module before making their Celery app)
+TRANSPORT_ALIASES["filesystem"] = f"{__name__}:AtomicFilesystemTransport"
 
 
 def broker_options(settings: Settings) -> dict:

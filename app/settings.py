@@ -44,6 +44,8 @@ class Settings(BaseSettings):
     broker_polling_interval: float = Field(0.1, gt=0, description="filesystem broker poll period (s)")
     redis_visibility_timeout: float = Field(3600.0, gt=0, description="Redis redelivery of unacked messages (s)")
     worker_threads: int = Field(1, ge=1, description="BLAS/OpenMP threads per worker process")
+    api_workers: int = Field(0, ge=0, le=64, description="HTTP API processes of `armature serve` (uvicorn workers); 0 = one per CPU core available, at most 8")
+    worker_nice: int = Field(10, ge=0, le=19, description="CPU priority (nice) of job worker processes: above 0 they yield the cores to the API's requests on a shared machine and run at full speed on an otherwise idle one")
 
     # issue 9 hooks: empty = open service
     api_keys: Annotated[list[str], NoDecode] = Field(default_factory=list, description="comma-separated keys or sha256:<hex> digests of keys (X-API-Key or Bearer); each key sees only its own jobs; empty = open service")
@@ -77,6 +79,20 @@ class Settings(BaseSettings):
                     url = "postgresql+psycopg://" + url[len(plain):]
             return url
         return f"sqlite:///{(self.data_dir / 'armature.db').resolve()}"
+
+    @property
+    def resolved_api_workers(self) -> int:
+        """API processes: ``api_workers``, or one per CPU core this process may use (at
+        most 8: beyond that the database, not Python, limits a single service)."""
+        if self.api_workers:
+            return self.api_workers
+        import os
+
+        try:
+            cores = len(os.sched_getaffinity(0))
+        except (AttributeError, OSError):
+            cores = os.cpu_count() or 1
+        return max(1, min(8, cores))
 
     @property
     def broker_dir(self) -> Path:

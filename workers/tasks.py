@@ -73,19 +73,27 @@ class Heartbeat(threading.Thread):
 
 
 class ProgressWriter:
-    """``progress(stage, fraction)`` for the core, writing to the record at most every 0.2 s
-    (and on every stage change)."""
+    """``progress(stage, fraction)`` for the core, writing stage and fraction to the record
+    at most every :attr:`INTERVAL` seconds, the first time :attr:`INTERVAL` after the claim
+    (which wrote the record): a job done sooner (a BVH validated and stored, a short take)
+    writes only its claim and its end. Each write also tells whether the job was canceled.
+
+    Why not on every stage change: under load one worker runs tens of such jobs a second,
+    and every write is a database transaction the API's requests wait behind (SQLite has
+    one writer); what a poller sees of a job of a few tens of milliseconds is its end."""
+
+    INTERVAL = 0.2
 
     def __init__(self, settings, job_id: str, pid: int):
         self.url = settings.resolved_database_url
         self.job_id, self.pid = job_id, pid
-        self.last_stage, self.last_t = None, 0.0
+        self.last_t = time.monotonic()
 
     def __call__(self, stage: str, fraction: float) -> None:
         now = time.monotonic()
-        if stage == self.last_stage and now - self.last_t < 0.2:
+        if now - self.last_t < self.INTERVAL:
             return
-        self.last_stage, self.last_t = stage, now
+        self.last_t = now
         with session_scope(self.url) as s:
             if not J.heartbeat(s, self.job_id, self.pid, stage=stage, progress=fraction):
                 raise JobCanceled()

@@ -31,11 +31,26 @@ JobId = Annotated[str, Path(max_length=36, description="job id")]
 def job_or_404(session: Session, kind: JobKind, job_id: str) -> Job:
     """The job, or 404 when it does not exist, is another kind, or (with API keys) belongs
     to another key."""
-    job = session.get(Job, job_id) if len(job_id) <= 36 else None
+    return visible_or_404(session.get(Job, job_id) if len(job_id) <= 36 else None, kind, job_id)
+
+
+def visible_or_404(job, kind: JobKind, job_id: str):
+    """``job`` (a Job or a :class:`~app.db.read.JobRecord`) if the caller may see it as a
+    ``kind`` job, else the 404 problem."""
     owner = current_owner.get()
     if job is None or job.kind != kind or (owner is not None and job.owner != owner):
         raise ProblemError(404, f"no {kind} job {job_id!r}")
     return job
+
+
+async def read_job_or_404(request: Request, kind: JobKind, job_id: str):
+    """:func:`job_or_404` without an ORM session or a threadpool hop where the database
+    allows (:mod:`app.db.read`): a poll's and a download's lookup."""
+    from app.api.deps import database_url
+    from app.db.read import reader
+
+    job = await reader.get(database_url(request), job_id) if len(job_id) <= 36 else None
+    return visible_or_404(job, kind, job_id)
 
 
 def submit(request: Request, *, kind: JobKind, upload: UploadFile, field: str,
@@ -61,8 +76,11 @@ def submit(request: Request, *, kind: JobKind, upload: UploadFile, field: str,
             return _job_response(existing, 200)
     else:
         session.execute(update(Job).where(Job.dedupe_key == digest).values(dedupe_key=None))
+    now = J.utcnow()
+    # enqueued_at is written with the row (the message goes out right after the commit),
+    # so a submission is one write transaction; only a failed send clears it below
     job = Job(id=J.new_id(), kind=kind, status=JobStatus.queued, progress=0.0, stage="queued",
-              created_at=J.utcnow(), attempts=0, input_filename=name, input_ext=ext,
+              created_at=now, enqueued_at=now, attempts=0, input_filename=name, input_ext=ext,
               input_size=stored.size, input_sha256=stored.sha256, input_key=stored.key,
               params=params.model_dump(mode="json"), dedupe_key=digest, artifacts={},
               owner=owner)
@@ -75,8 +93,8 @@ def submit(request: Request, *, kind: JobKind, upload: UploadFile, field: str,
         if existing is not None:
             return _job_response(existing, 200)
         raise
-    if J.send(celery, job):
-        J.mark_enqueued(session, [job.id])
+    if not J.send(celery, job):  # broker down: the recovery sweep sends it at once
+        session.execute(update(Job).where(Job.id == job.id).values(enqueued_at=None))
         session.commit()
     resp = _job_response(job, 202)
     resp.headers["Location"] = f"/v1/{route}/{job.id}"
@@ -89,22 +107,31 @@ def _job_response(job: Job, status: int) -> JSONResponse:
     return resp
 
 
-def job_json(job: Job, status: int = 200) -> JSONResponse:
-    """The job; while it is unfinished, ``Retry-After`` tells pollers when to look again."""
+def job_json(job, status: int = 200) -> Response:
+    """The job; while it is unfinished, ``Retry-After`` tells pollers when to look again.
+    Serialized by pydantic-core in one call (``model_dump_json``: a third of the CPU of
+    ``JSONResponse(model_dump())``)."""
     out = J.to_out(job)
     headers = {"Content-Location": out.links["self"]}
     if job.status not in FINISHED:
         headers["Retry-After"] = "1"
-    return JSONResponse(out.model_dump(mode="json"), status_code=status, headers=headers)
+    return Response(out.model_dump_json(), status_code=status, headers=headers,
+                    media_type="application/json")
 
 
-def artifact(job: Job, name: str, storage: Storage, *, download_name: str) -> object:
+def artifact_meta(job, name: str) -> dict:
+    """The record of artifact ``name`` of a succeeded job (409 unfinished, 404 absent)."""
     if job.status != JobStatus.succeeded:
         raise ProblemError(409, f"job {job.id} is {job.status}; artifacts exist once it has "
                                 "succeeded", job_status=job.status)
     meta = (job.artifacts or {}).get(name)
     if meta is None:
         raise ProblemError(404, f"job {job.id} has no artifact {name!r}")
+    return meta
+
+
+def artifact(job: Job, name: str, storage: Storage, *, download_name: str) -> object:
+    meta = artifact_meta(job, name)
     return serve_blob(storage, meta["key"], meta["sha256"], meta["media_type"], download_name)
 
 
@@ -114,6 +141,31 @@ def content_disposition(filename: str) -> str:
 
 
 SMALL_BLOB = 4 * 1024 * 1024
+#: Artifacts up to this size are read on the event loop by the async download routes (a
+#: page-cached read of a few kB takes microseconds, less than the thread hop it saves);
+#: larger ones are read or streamed in the threadpool.
+INLINE_BLOB = 256 * 1024
+
+
+async def serve_blob_async(storage: Storage, key: str, sha256: str, media_type: str,
+                           filename: str, size: int | None = None):
+    """:func:`serve_blob` for async routes: a local artifact whose recorded ``size`` is at
+    most :data:`INLINE_BLOB` is read right here, anything else in the threadpool (and
+    streamed from there when large)."""
+    from starlette.concurrency import run_in_threadpool
+
+    path = storage.local_path(key)
+    if path is not None and size is not None and size <= INLINE_BLOB:
+        try:
+            with open(path, "rb") as f:
+                body = f.read(INLINE_BLOB + 1)
+        except FileNotFoundError:
+            raise ProblemError(404, "the artifact is missing from storage") from None
+        if len(body) <= INLINE_BLOB:
+            return Response(body, media_type=media_type, headers={
+                "ETag": f'"{sha256}"', "Content-Disposition": content_disposition(filename),
+                "Cache-Control": "private, max-age=0, must-revalidate"})
+    return await run_in_threadpool(serve_blob, storage, key, sha256, media_type, filename)
 
 
 def serve_blob(storage: Storage, key: str, sha256: str, media_type: str, filename: str,
@@ -165,8 +217,8 @@ def add_job_routes(router, kind: JobKind, artifacts: dict[str, str], default_ste
     for a job kind on ``router`` (operation ids ``get_<kind>``, ``delete_<kind>``,
     ``get_<kind>_<artifact key>``). ``artifacts`` maps a file name to its key;
     ``default_stem`` names downloads of an upload without a name."""
-    def get_job(job_id: JobId, session: Session = Depends(session_dep)):
-        return job_json(job_or_404(session, kind, job_id))
+    async def get_job(request: Request, job_id: JobId):
+        return job_json(await read_job_or_404(request, kind, job_id))
 
     def delete_job(job_id: JobId, session: Session = Depends(session_dep),
                    storage=Depends(storage_dep), celery=Depends(celery_dep)):
@@ -183,11 +235,12 @@ def add_job_routes(router, kind: JobKind, artifacts: dict[str, str], default_ste
 
 
 def _add_artifact_route(router, kind: JobKind, name: str, key: str, default_stem: str) -> None:
-    def download(job_id: JobId, session: Session = Depends(session_dep),
-                 storage=Depends(storage_dep)):
-        job = job_or_404(session, kind, job_id)
+    async def download(request: Request, job_id: JobId, storage=Depends(storage_dep)):
+        job = await read_job_or_404(request, kind, job_id)
         stem = job.input_filename.rsplit(".", 1)[0] or default_stem
-        return artifact(job, name, storage, download_name=f"{stem}.{name}")
+        meta = artifact_meta(job, name)
+        return await serve_blob_async(storage, meta["key"], meta["sha256"], meta["media_type"],
+                                      f"{stem}.{name}", meta.get("size"))
 
     media = "application/json" if name.endswith(".json") else "application/octet-stream"
     router.add_api_route(

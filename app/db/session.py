@@ -26,8 +26,11 @@ def _make_engine(url: str) -> Engine:
         path = url.split("///", 1)[-1]
         if path and path != ":memory:":
             Path(path).parent.mkdir(parents=True, exist_ok=True)
+        # as many pooled connections as the threadpool has threads (anyio's 40): beyond
+        # the pool, each request would open a new connection (and run the PRAGMAs below)
+        # and close it again, which under load was a few % of the API's CPU
         engine = create_engine(url, connect_args={"timeout": 30, "check_same_thread": False},
-                               pool_size=8, max_overflow=16)
+                               pool_size=40, max_overflow=16)
 
         @event.listens_for(engine, "connect")
         def _sqlite_pragmas(dbapi_conn, _record):  # WAL: readers never block the writer

@@ -18,6 +18,9 @@ def register(sub) -> None:
     p.add_argument("--host", default="127.0.0.1")
     p.add_argument("--port", type=int, default=8000)
     p.add_argument("--concurrency", type=int, default=1, help="worker processes (default 1)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="HTTP API processes (default ARMATURE_API_WORKERS, else one per CPU core, "
+                        "at most 8; see the README on sizing)")
     p.add_argument("--no-worker", action="store_true", help="run the API only")
     p.add_argument("--keep-alive", type=float, default=75.0,
                    help="seconds an idle HTTP connection stays open (default 75: longer than "
@@ -31,6 +34,9 @@ def register(sub) -> None:
     w.add_argument("--concurrency", type=int, default=1)
     w.add_argument("--log-level", default="info")
     w.add_argument("--hostname", default=None, help="Celery node name")
+    w.add_argument("--nice", type=int, default=None,
+                   help="CPU priority 0-19 of the worker processes (default ARMATURE_WORKER_NICE, "
+                        "10: jobs yield the cores to the API's requests)")
     w.set_defaults(func=run_worker)
 
 
@@ -54,6 +60,11 @@ def run_serve(args) -> int:
     settings = get_settings()
     settings.data_dir.mkdir(parents=True, exist_ok=True)
     init_db(settings.resolved_database_url)
+    workers = args.workers if args.workers is not None else settings.resolved_api_workers
+    if workers < 1:
+        from armature.errors import ArmatureError
+
+        raise ArmatureError(f"--workers must be at least 1, got {workers}")
     worker = None
     if not args.no_worker:
         cmd = [sys.executable, "-c", "import sys; from armature.cli import main; "
@@ -64,24 +75,41 @@ def run_serve(args) -> int:
     url = settings.public_url or f"http://{args.host}:{args.port}"
     config = uvicorn.Config("app.main:create_app", factory=True, host=args.host, port=args.port,
                             log_level=args.log_level, proxy_headers=True,
-                            timeout_keep_alive=args.keep_alive,
+                            timeout_keep_alive=args.keep_alive, workers=workers,
                             # live streams (WS /v1/live) send small JSON messages 30 times a
                             # second: deflate would cost more CPU than the bytes it saves
                             ws_per_message_deflate=False)
-    server = uvicorn.Server(config)
-    print(f"Armature API on {url}  (docs {url}/docs; data in {settings.data_dir.resolve()})",
-          flush=True)
-
-    def _term(signum, frame):
-        server.should_exit = True
-
-    signal.signal(signal.SIGTERM, _term)
+    print(f"Armature API on {url}  ({workers} process{'es' if workers > 1 else ''}; docs "
+          f"{url}/docs; data in {settings.data_dir.resolve()})", flush=True)
     try:
-        server.run()
+        if workers > 1:
+            _serve_processes(config)
+        else:
+            server = uvicorn.Server(config)
+
+            def _term(signum, frame):
+                server.should_exit = True
+
+            signal.signal(signal.SIGTERM, _term)
+            server.run()
     finally:
         if worker is not None:
             _stop(worker)
     return 0
+
+
+def _serve_processes(config) -> None:
+    """uvicorn's supervisor: ``config.workers`` API processes accepting on one listening
+    socket (the kernel spreads the connections), each its own Python (a request's CPU
+    work is bound by one interpreter's lock: one process uses one core). SIGTERM / SIGINT
+    stop them all; a process that dies is replaced."""
+    from uvicorn.supervisors import Multiprocess
+
+    sock = config.bind_socket()
+    try:
+        Multiprocess(config, sockets=[sock]).run()
+    finally:
+        sock.close()
 
 
 def run_worker(args) -> int:
@@ -99,6 +127,16 @@ def run_worker(args) -> int:
     from celery import signals
 
     from workers import tasks
+
+    nice = args.nice if args.nice is not None else tasks.celery_app.armature_settings.worker_nice
+    if not 0 <= nice <= 19:
+        from armature.errors import ArmatureError
+
+        raise ArmatureError(f"--nice must be between 0 and 19, got {nice}")
+    if hasattr(os, "nice") and os.nice(0) < nice:
+        # the main process and the pool children it forks (they inherit it): jobs are
+        # batch work, an API request is someone waiting
+        os.nice(nice - os.nice(0))
 
     tasks.prepare()
     sweeper = Sweeper(tasks.celery_app)
