@@ -41,7 +41,10 @@ class Settings(BaseSettings):
     heartbeat_timeout: float = Field(30.0, gt=0, description="a running job silent this long is orphaned")
     sweep_interval: float = Field(30.0, gt=0, description="seconds between recovery sweeps in a worker")
     queued_grace: float = Field(20.0, ge=0, description="a queued job older than this with no message is re-sent")
-    broker_polling_interval: float = Field(0.1, gt=0, description="filesystem broker poll period (s)")
+    # 0.02 s: a worker (prefetch 1) asks for its next message only after the poll that
+    # follows the last job's end; at 0.1 s that capped it near 10 short jobs a second.
+    # Idle, 0.02 s costs ~1 % of a core.
+    broker_polling_interval: float = Field(0.02, gt=0, description="filesystem broker poll period (s)")
     redis_visibility_timeout: float = Field(3600.0, gt=0, description="Redis redelivery of unacked messages (s)")
     worker_threads: int = Field(1, ge=1, description="BLAS/OpenMP threads per worker process")
     api_workers: int = Field(0, ge=0, le=64, description="HTTP API processes of `armature serve` (uvicorn workers); 0 = one per CPU core available, at most 8")

@@ -40,8 +40,87 @@ def _make_engine(url: str) -> Engine:
             cur.execute("PRAGMA busy_timeout=30000")
             cur.close()
 
+        if path and path != ":memory:":
+            _queue_sqlite_writers(engine, Path(path))
         return engine
     return create_engine(url, pool_pre_ping=True, pool_size=8, max_overflow=16)
+
+
+def _queue_sqlite_writers(engine: Engine, db_path: Path) -> None:
+    """Writers to one SQLite file take turns: a transaction takes its turn at its first
+    INSERT/UPDATE/DELETE and gives it back at its commit or rollback -- the span SQLite
+    holds its own write lock anyway. Threads of a process queue on a lock, processes on
+    an advisory ``flock`` of ``<db>.writers``.
+
+    Why: SQLite has one writer, and a writer that finds the database locked retries by
+    *sleeping* (1, 2, 5, 10 ... 100 ms, under ``busy_timeout``), whatever the holder does
+    meanwhile. With two API processes and a worker each committing tens of times a
+    second, uploads spent a second and more asleep there (server p50 1.3 s for a few ms
+    of work). A thread waiting on the lock is woken the moment it is free; the process's
+    turn (one thread at a time asks) is polled at most every millisecond. Readers (WAL)
+    never take a turn. Whatever cannot take its turn within ``busy_timeout`` (a thread
+    writing on two connections at once) goes ahead and meets SQLite's own lock as
+    before. A process that dies releases its ``flock`` with its files."""
+    import fcntl
+    import os
+    import time
+
+    lock_path = str(db_path) + ".writers"
+    turn = threading.Lock()  # this process's turn, held by one connection at a time
+    state: dict = {"owner": None, "fd": None}
+
+    def _take(raw_id: int) -> None:
+        if state["owner"] == raw_id or not turn.acquire(timeout=30.0):
+            return
+        if state["fd"] is None:
+            state["fd"] = os.open(lock_path, os.O_RDWR | os.O_CREAT, 0o644)
+        deadline, pause = time.monotonic() + 30.0, 0.0001
+        while True:
+            try:
+                fcntl.flock(state["fd"], fcntl.LOCK_EX | fcntl.LOCK_NB)
+                state["owner"] = raw_id
+                return
+            except BlockingIOError:
+                if time.monotonic() > deadline:  # go ahead: SQLite's busy_timeout decides
+                    state["owner"] = ("unlocked", raw_id)
+                    return
+                time.sleep(pause)
+                pause = min(0.001, pause * 2)
+
+    def _release(raw_id: int) -> None:
+        owner = state["owner"]
+        if owner == raw_id:
+            fcntl.flock(state["fd"], fcntl.LOCK_UN)
+        elif owner != ("unlocked", raw_id):
+            return
+        state["owner"] = None
+        turn.release()
+
+    @event.listens_for(engine, "before_cursor_execute")
+    def _take_turn(conn, cursor, statement, parameters, context, executemany):
+        if statement.lstrip()[:6].upper() in ("INSERT", "UPDATE", "DELETE"):
+            _take(id(conn.connection.dbapi_connection))
+
+    @event.listens_for(engine, "close")
+    def _closed(dbapi_conn, _record):
+        _release(id(dbapi_conn))
+
+    dialect = engine.dialect
+    do_commit, do_rollback = dialect.do_commit, dialect.do_rollback
+
+    def commit_then_release(dbapi_conn):
+        try:
+            do_commit(dbapi_conn)
+        finally:
+            _release(id(getattr(dbapi_conn, "dbapi_connection", dbapi_conn)))
+
+    def rollback_then_release(dbapi_conn):
+        try:
+            do_rollback(dbapi_conn)
+        finally:
+            _release(id(getattr(dbapi_conn, "dbapi_connection", dbapi_conn)))
+
+    dialect.do_commit, dialect.do_rollback = commit_then_release, rollback_then_release
 
 
 def get_engine(url: str) -> Engine:
