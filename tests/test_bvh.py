@@ -533,6 +533,7 @@ def test_big_motions_use_the_compiled_formatter_in_blocks(monkeypatch):
     v = np.random.default_rng(5).normal(0, 50, (50, 3))
     v[7, 1] = np.nan  # its block falls back to %-formatting
     monkeypatch.setattr(write, "_COMPILED_MIN_VALUES", 0)
+    monkeypatch.setattr(write, "_COMPILED_COLD_MIN_VALUES", 0)
     monkeypatch.setattr(write, "_COMPILED_BLOCK_VALUES", 30)  # 10 rows per block
     blocks = list(write._row_blocks(v, 6))
     assert len(blocks) == 5

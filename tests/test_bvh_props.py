@@ -143,7 +143,7 @@ def _all_compiled():
     stack = ExitStack()
     for mod, name in ((parse, "_FAST_MIN_BYTES"), (parse, "_FAST_MIN_JOINT_FRAMES"),
                       (euler, "_COMPILED_MIN_JOINT_FRAMES"), (fk, "_COMPILED_MIN_JOINT_FRAMES"),
-                      (write, "_COMPILED_MIN_VALUES")):
+                      (write, "_COMPILED_MIN_VALUES"), (write, "_COMPILED_COLD_MIN_VALUES")):
         stack.enter_context(mock.patch.object(mod, name, 0))
     return stack
 

@@ -30,9 +30,12 @@ __all__ = ["format_bvh", "write_bvh", "write_bvh_blocks", "channel_values"]
 
 # Values formatted per block: bounds the formatter's scratch memory (~20 bytes a value).
 _BLOCK_VALUES = 1 << 17
-# From this many values on (an hour at 30 fps, 30 joints: 10M), rows are formatted by the
-# compiled kernel (same characters; worth its ~0.4 s of numba import), in larger blocks.
+# From this many values on, rows are formatted by the compiled kernel (same characters,
+# ~25 ns a value against the digit tables' ~45) in larger blocks: from 5M when numba is
+# loaded already (a big file was read with the compiled parser), else from 20M, where
+# it saves more than its ~0.4 s of import and cache load.
 _COMPILED_MIN_VALUES = 5_000_000
+_COMPILED_COLD_MIN_VALUES = 20_000_000
 _COMPILED_BLOCK_VALUES = 1 << 20
 
 
@@ -221,7 +224,10 @@ def _row_blocks(values: np.ndarray, decimals: int, compiled: bool | None = None)
         yield b"\n" * F
         return
     if compiled is None:
-        compiled = values.size >= _COMPILED_MIN_VALUES and _compiled.available()
+        import sys
+
+        least = _COMPILED_MIN_VALUES if "numba" in sys.modules else _COMPILED_COLD_MIN_VALUES
+        compiled = values.size >= least and _compiled.available()
     rows = max(1, (_COMPILED_BLOCK_VALUES if compiled else _BLOCK_VALUES) // C)
     for s in range(0, F, rows):
         block = values[s : s + rows]

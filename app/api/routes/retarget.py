@@ -3,6 +3,7 @@ cached by its inputs (content hashes of both BVHs + options) with a strong ETag.
 
 from __future__ import annotations
 
+import asyncio
 import hashlib
 import math
 import sqlite3
@@ -35,8 +36,6 @@ MAP_MAX_CHARS = 8192  # a 17-joint map is ~500 characters; 60-joint rigs stay we
 _NAME = r'"[^"\\]*"'
 MAP_PATTERN = (r"^\s*\{\s*(?:" + _NAME + r"\s*:\s*(?:" + _NAME + r"|null)\s*"
                r"(?:,\s*" + _NAME + r"\s*:\s*(?:" + _NAME + r"|null)\s*)*)?\}\s*$")
-_locks: dict[str, threading.Lock] = {}
-_locks_guard = threading.Lock()
 
 
 class _LRU:
@@ -234,8 +233,8 @@ async def get_retarget(
     if hit is not None and not await _probe.still_valid(url, skeleton, motion, owner):
         hit = None
     if hit is None:
-        hit = await run_in_threadpool(_resolve, url, settings, storage, skeleton, motion,
-                                      in_place, feet, mapping, fps)
+        hit = await _resolve(url, settings, storage, skeleton, motion, in_place, feet,
+                             mapping, fps)
         _hot.put(hot_key, hit)
     if _etag_matches(request.headers.get("if-none-match"), hit.sha256):
         return Response(status_code=304, headers=dict(hit.headers[:1] + hit.headers[2:]))
@@ -325,10 +324,9 @@ def _options_key(mapping: dict | None, fps: float | None) -> str:
     return "\n" + json.dumps({"map": mapping or {}, "fps": fps}, sort_keys=True)
 
 
-def _resolve(url, settings, storage, skeleton, motion, in_place, feet, mapping=None,
-             fps=None) -> _Hit:
-    """The slow path (threadpool): 404/409 checks through the ORM, then the cached entry,
-    or the retargeting computed and stored."""
+def _lookup(url, skeleton, motion, in_place, feet, mapping, fps):
+    """(threadpool) The 404/409 checks through the ORM, the cache key, both artifacts and
+    the cached entry's (storage key, sha256, size), None when it is not computed yet."""
     with session_scope(url) as session:
         skel_art = _finished(session, JobKind.skeleton, skeleton, "skeleton.bvh")
         mot_art = _finished(session, JobKind.motion, motion, "motion.bvh")
@@ -336,46 +334,121 @@ def _resolve(url, settings, storage, skeleton, motion, in_place, feet, mapping=N
                              f"{int(in_place)}\n{feet}{_options_key(mapping, fps)}"
                              .encode()).hexdigest()
         entry = session.get(RetargetEntry, key)
-        if entry is None:
-            entry = _compute(session, storage, settings, key, skeleton, motion, skel_art,
-                             mot_art, in_place, feet, mapping, fps)
-        headers = (("ETag", f'"{entry.sha256}"'),
-                   ("Content-Disposition", jobviews.content_disposition(
-                       f"retarget-{skeleton[:8]}-{motion[:8]}.bvh")),
-                   ("Cache-Control", "private, max-age=0, must-revalidate"))
-        return _Hit(entry.storage_key, entry.sha256, entry.size, headers)
+        found = None if entry is None else (entry.storage_key, entry.sha256, entry.size)
+        return key, skel_art, mot_art, found
 
 
-def _compute(session, storage, settings, key, skeleton_id, motion_id, skel_art, mot_art,
-             in_place, feet, mapping=None, fps=None) -> RetargetEntry:
-    with _locks_guard:
-        lock = _locks.setdefault(key, threading.Lock())
-    with lock:  # one computation per input set in this process
-        entry = session.get(RetargetEntry, key)
-        if entry is not None:
-            return entry
-        from armature.bvh import read_bvh, write_bvh
-        from armature.retarget import retarget
-
-        settings.tmp_dir.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryDirectory(dir=settings.tmp_dir) as d:
-            d = FsPath(d)
-            storage.fetch(skel_art["key"], d / "skeleton.bvh")
-            fetch_artifact(storage, mot_art, d / "motion.bvh")
-            target = read_bvh(d / "skeleton.bvh").skeleton
-            source = read_bvh(d / "motion.bvh")
-            out, report = retarget(target, source, in_place=in_place,
-                                   feet="lock" if feet == "lock" else None, mapping=mapping,
-                                   fps=fps)
-            write_bvh(out, d / "out.bvh")
-            stored = storage.put_file(f"retarget/{key[:2]}/{key}.bvh", d / "out.bvh")
-        entry = RetargetEntry(key=key, skeleton_job=skeleton_id, motion_job=motion_id,
-                              storage_key=stored.key, sha256=stored.sha256, size=stored.size,
-                              report=to_plain(report))
-        session.add(entry)
+def _record(url, key, skeleton_id, motion_id, stored: tuple) -> tuple[str, str, int]:
+    """(threadpool) The computed result's cache entry; the one another API process stored
+    first when it won the race."""
+    skey, sha, size, report = stored
+    with session_scope(url) as session:
+        session.add(RetargetEntry(key=key, skeleton_job=skeleton_id, motion_job=motion_id,
+                                  storage_key=skey, sha256=sha, size=size, report=report))
         try:
             session.commit()
-        except IntegrityError:  # another API process stored it first
+        except IntegrityError:
             session.rollback()
             entry = session.get(RetargetEntry, key)
-        return entry
+            return entry.storage_key, entry.sha256, entry.size
+    return skey, sha, size
+
+
+# cache key -> the computation under way in this process (one per input set)
+_inflight: dict[str, asyncio.Future] = {}
+
+
+async def _resolve(url, settings, storage, skeleton, motion, in_place, feet, mapping=None,
+                   fps=None) -> _Hit:
+    """The slow path: the checks and the cache entry (threadpool), else the retargeting
+    computed (:func:`_offload`: awaited here, so no thread waits for it) and stored."""
+    key, skel_art, mot_art, found = await run_in_threadpool(
+        _lookup, url, skeleton, motion, in_place, feet, mapping, fps)
+    if found is None:
+        fut = _inflight.get(key)
+        if fut is None:
+            fut = asyncio.ensure_future(_compute(url, settings, storage, key, skeleton, motion,
+                                                 skel_art, mot_art, in_place, feet, mapping,
+                                                 fps))
+            _inflight[key] = fut
+            fut.add_done_callback(lambda _f: _inflight.pop(key, None))
+        found = await asyncio.shield(fut)  # a client that leaves does not cancel it
+    headers = (("ETag", f'"{found[1]}"'),
+               ("Content-Disposition", jobviews.content_disposition(
+                   f"retarget-{skeleton[:8]}-{motion[:8]}.bvh")),
+               ("Cache-Control", "private, max-age=0, must-revalidate"))
+    return _Hit(found[0], found[1], found[2], headers)
+
+
+async def _compute(url, settings, storage, key, skeleton_id, motion_id, skel_art, mot_art,
+                   in_place, feet, mapping, fps) -> tuple[str, str, int]:
+    from app.storage import get_storage
+
+    args = (settings, key, skel_art, mot_art, in_place, feet, mapping, fps)
+    # the retarget process rebuilds the storage from the settings: only the configured one
+    # can go there (a test's own storage object is used in the threadpool)
+    if storage is get_storage(settings):
+        stored = await _offload(retarget_to_storage, *args)
+    else:
+        stored = await run_in_threadpool(retarget_to_storage, *args, storage=storage)
+    return await run_in_threadpool(_record, url, key, skeleton_id, motion_id, stored)
+
+
+def retarget_to_storage(settings, key, skel_art, mot_art, in_place, feet, mapping=None,
+                        fps=None, storage=None) -> tuple[str, str, int, dict]:
+    """Fetch both BVHs, retarget, store the result as ``retarget/<key>.bvh``; returns
+    (storage key, sha256, size, report). Runs in the retarget process (:func:`_offload`)."""
+    from app.storage import get_storage
+    from armature.bvh import read_bvh, write_bvh
+    from armature.retarget import retarget
+
+    storage = storage or get_storage(settings)
+    settings.tmp_dir.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=settings.tmp_dir) as d:
+        d = FsPath(d)
+        storage.fetch(skel_art["key"], d / "skeleton.bvh")
+        fetch_artifact(storage, mot_art, d / "motion.bvh")
+        target = read_bvh(d / "skeleton.bvh").skeleton
+        source = read_bvh(d / "motion.bvh")
+        out, report = retarget(target, source, in_place=in_place,
+                               feet="lock" if feet == "lock" else None, mapping=mapping, fps=fps)
+        write_bvh(out, d / "out.bvh")
+        stored = storage.put_file(f"retarget/{key[:2]}/{key}.bvh", d / "out.bvh")
+    return stored.key, stored.sha256, stored.size, to_plain(report)
+
+
+_pool = None
+_pool_guard = threading.Lock()
+
+
+async def _offload(fn, *args):
+    """``fn(*args)`` in this API process's retarget process, awaited on the event loop.
+
+    Why a process: a first-time retarget is 0.05-0.5 s of CPU, much of it Python. Run in
+    a thread it holds the interpreter lock for most of that, and every request of this
+    process -- polls answered in a fraction of a millisecond -- waits behind it (under
+    load, retarget and poll latencies rose together). The process (spawned once, on
+    first use; one per API process, so the cores are shared as the API's are) keeps the
+    event loop free, and no threadpool thread is held while it works. A broken one is
+    replaced once, then the work runs in the threadpool."""
+    global _pool
+    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures.process import BrokenProcessPool
+
+    for _ in range(2):
+        with _pool_guard:
+            if _pool is None:
+                import atexit
+                import multiprocessing
+
+                _pool = ProcessPoolExecutor(max_workers=1,
+                                            mp_context=multiprocessing.get_context("spawn"))
+                atexit.register(_pool.shutdown, wait=False, cancel_futures=True)
+            pool = _pool
+        try:
+            return await asyncio.wrap_future(pool.submit(fn, *args))
+        except BrokenProcessPool:
+            with _pool_guard:
+                if _pool is pool:
+                    _pool = None
+    return await run_in_threadpool(fn, *args)
