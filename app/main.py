@@ -31,6 +31,7 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     async def lifespan(app: FastAPI):
         if settings.live_warm:
             app.state.live_warm = live.warm_in_background()
+            retarget.warm_in_background()
         yield
 
     app = FastAPI(title="Armature", version=__version__, description=DESCRIPTION,

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import asyncio
 import hashlib
+import logging
 import math
 import sqlite3
 import tempfile
@@ -28,6 +29,7 @@ from app.db.session import get_engine, session_scope
 from app.jsonutil import to_plain
 from app.problems import ProblemError, problem_responses
 
+log = logging.getLogger("armature.api")
 router = APIRouter(prefix="/v1", tags=["retarget"], dependencies=[Depends(api_key_dep)])
 RETARGET_VERSION = "1"  # bump when the core's retargeting changes its output
 MAP_MAX_CHARS = 8192  # a 17-joint map is ~500 characters; 60-joint rigs stay well under
@@ -421,6 +423,40 @@ _pool = None
 _pool_guard = threading.Lock()
 
 
+def _ready() -> bool:
+    """Run in the retarget process first: its imports, so the first retarget is fast."""
+    import armature.bvh  # noqa: F401
+    import armature.retarget  # noqa: F401
+    from app.storage import get_storage  # noqa: F401
+
+    return True
+
+
+def _get_pool():
+    global _pool
+    with _pool_guard:
+        if _pool is None:
+            import atexit
+            import multiprocessing
+            from concurrent.futures import ProcessPoolExecutor
+
+            _pool = ProcessPoolExecutor(max_workers=1,
+                                        mp_context=multiprocessing.get_context("spawn"))
+            atexit.register(_pool.shutdown, wait=False, cancel_futures=True)
+        return _pool
+
+
+def warm_in_background() -> None:
+    """Start the retarget process and its imports now (the service's start-up, with
+    ``ARMATURE_LIVE_WARM``), not at the first retarget: spawning it takes a second or
+    more, and on a busy machine many times that, which every retarget asked meanwhile
+    would wait for."""
+    try:
+        _get_pool().submit(_ready)
+    except Exception:  # the first retarget tries again
+        log.exception("retarget: warm-up at start-up failed")
+
+
 async def _offload(fn, *args):
     """``fn(*args)`` in this API process's retarget process, awaited on the event loop.
 
@@ -432,19 +468,10 @@ async def _offload(fn, *args):
     event loop free, and no threadpool thread is held while it works. A broken one is
     replaced once, then the work runs in the threadpool."""
     global _pool
-    from concurrent.futures import ProcessPoolExecutor
     from concurrent.futures.process import BrokenProcessPool
 
     for _ in range(2):
-        with _pool_guard:
-            if _pool is None:
-                import atexit
-                import multiprocessing
-
-                _pool = ProcessPoolExecutor(max_workers=1,
-                                            mp_context=multiprocessing.get_context("spawn"))
-                atexit.register(_pool.shutdown, wait=False, cancel_futures=True)
-            pool = _pool
+        pool = _get_pool()
         try:
             return await asyncio.wrap_future(pool.submit(fn, *args))
         except BrokenProcessPool:
