@@ -43,7 +43,10 @@ def _make_engine(url: str) -> Engine:
         if path and path != ":memory:":
             _queue_sqlite_writers(engine, Path(path))
         return engine
-    return create_engine(url, pool_pre_ping=True, pool_size=8, max_overflow=16)
+    # up to 32 connections a process: the threadpool's 40 threads then seldom queue for
+    # one (polls, downloads and uploads all run there on a server database), and two API
+    # processes plus workers stay within PostgreSQL's default max_connections of 100
+    return create_engine(url, pool_pre_ping=True, pool_size=16, max_overflow=16)
 
 
 def _queue_sqlite_writers(engine: Engine, db_path: Path) -> None:
