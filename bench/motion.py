@@ -1,7 +1,15 @@
 """Bench: Kinect recording -> BVH motion, 10 minutes and 1 hour at 30 fps.
 
     OMP_NUM_THREADS=1 .venv/bin/python bench/motion.py [--minutes 10 60] [--repeat 3]
-        [--formats json csv] [--no-stages]
+        [--formats json csv] [--no-stages] [--baseline REV] [--golden]
+
+``--baseline REV`` (e.g. ``4d88239``, the main before issue 26) also runs that revision's
+``armature motion`` (a temporary git worktree, :class:`bench.Baseline`) on the same take,
+alternating with this tree's run by run, prints both and checks that the two BVH files
+are the same bytes. ``--golden`` (with ``--baseline``) converts every real take of
+../shared/data/kinect and ../shared/data/dev/kinect with both, and rewrites every BVH of
+../shared/data with both (``armature bvh convert``, as read and in ZXY order), comparing
+the outputs byte for byte.
 
 Two takes per length: an Azure Kinect Body Tracking JSON (32 joints with orientations, in
 the SDK sample's layout: the real 1,000-frame take of ../shared/data played back and forth,
@@ -100,18 +108,65 @@ def peak_mb() -> float:
 _CLI = "import sys; from armature.cli import main; sys.exit(main())"  # = the console script
 
 
-def cli_run(args: list[str]) -> tuple[float, float, float]:
-    """(wall s, CPU s, peak resident MB) of ``armature <args>`` in a fresh process."""
+def cli_run(args: list[str], base=None, check: bool = True) -> tuple[float, float, float]:
+    """(wall s, CPU s, peak resident MB) of ``armature <args>`` in a fresh process (of the
+    :class:`bench.Baseline` ``base``'s revision when given)."""
     t0 = time.perf_counter()
     # Linux counts the parent's resident size at fork into the child's ru_maxrss: this
     # process stays small (the take is generated in a child, the stages run last).
-    proc = subprocess.Popen([sys.executable, "-c", _CLI, *args], stdout=subprocess.DEVNULL)
+    if base is None:
+        proc = subprocess.Popen([sys.executable, "-c", _CLI, *args], stdout=subprocess.DEVNULL)
+    else:
+        proc = subprocess.Popen([base.python, "-c", _CLI, *args], stdout=subprocess.DEVNULL,
+                                stderr=subprocess.DEVNULL, cwd=base.tree, env=base.env())
     _, status, ru = os.wait4(proc.pid, 0)
     wall = time.perf_counter() - t0
     proc.returncode = os.waitstatus_to_exitcode(status)
-    if proc.returncode != 0:
+    if proc.returncode != 0 and check:
         raise SystemExit(f"armature {' '.join(args)} failed with status {proc.returncode}")
     return wall, ru.ru_utime + ru.ru_stime, ru.ru_maxrss / 1024.0
+
+
+def _sha(path: Path) -> str | None:
+    import hashlib
+
+    return hashlib.sha256(path.read_bytes()).hexdigest() if path.exists() else None
+
+
+def golden(base) -> bool:
+    """Every real take converted and every shared BVH rewritten by this tree and by
+    ``base``: True when all outputs are the same bytes (each difference is printed)."""
+    from armature.shared_data import shared_data_dir
+
+    data = shared_data_dir()
+    if data is None:
+        print("golden: shared data absent")
+        return True
+    jobs = []
+    for d in (data / "kinect", data / "dev" / "kinect"):
+        for p in sorted(d.glob("*/*")):
+            if p.is_file() and p.suffix != ".md":
+                jobs.append((p, lambda out, p=p: ["motion", str(p), "-o", str(out)]))
+    for p in sorted(data.rglob("*.bvh")):
+        jobs.append((p, lambda out, p=p: ["bvh", "convert", str(p), "-o", str(out)]))
+        jobs.append((p, lambda out, p=p: ["bvh", "convert", str(p), "-o", str(out),
+                                          "--order", "ZXY"]))
+    same = differ = refused = 0
+    with tempfile.TemporaryDirectory() as d:
+        for i, (_path, args) in enumerate(jobs):
+            a, b = Path(d) / f"{i}.new.bvh", Path(d) / f"{i}.old.bvh"
+            cli_run(args(a), check=False)
+            cli_run(args(b), base, check=False)
+            ha, hb = _sha(a), _sha(b)
+            if ha == hb:
+                same += 1
+                refused += ha is None
+            else:
+                differ += 1
+                print(f"  DIFFERENT: {' '.join(args(Path('OUT')))}")
+    print(f"golden: {same} of {len(jobs)} outputs identical to {base.rev}'s "
+          f"({refused} refused by both), {differ} different")
+    return differ == 0
 
 
 def write_take(minutes: float, path: Path) -> None:
@@ -160,24 +215,38 @@ def write_azure_take(frames: int, path: Path) -> None:
         f.write("]}")
 
 
-def run(minutes: float, repeat: int, stages: bool, fmt: str = "csv") -> None:
+def run(minutes: float, repeat: int, stages: bool, fmt: str = "csv", base=None,
+        rows: list | None = None) -> None:
     frames = int(round(minutes * 60 * 30))
     what = "Azure Kinect JSON, 32 joints" if fmt == "json" else f"Kinect v2 CSV, {len(KINECT_V2)} joints"
     print(f"\n{minutes:g} min: {frames} frames, {what}")
     with tempfile.TemporaryDirectory() as d:
         csv = Path(d) / f"take.{fmt}"
         out = Path(d) / "take.bvh"
+        old = Path(d) / "take.old.bvh"
         subprocess.run([sys.executable, __file__, "--write-take", str(minutes), str(csv)], check=True)
         for filt in ("one-euro", "none") if repeat else ():
-            runs = [cli_run(["motion", str(csv), "-o", str(out), "--filter", filt])
-                    for _ in range(repeat)]
-            wall, cpu, rss = (min(r[i] for r in runs) for i in range(3))
-            wall_med, cpu_med = (float(np.median([r[i] for r in runs])) for i in range(2))
-            rss_max = max(r[2] for r in runs)
-            print(f"  armature motion --filter {filt:8s} {wall:6.2f} s wall  {cpu:5.2f} s CPU  "
-                  f"peak {rss:5.0f} MB   ({csv.stat().st_size / 1e6:.0f} MB {fmt.upper()} -> "
-                  f"{out.stat().st_size / 1e6:.0f} MB BVH, best of {repeat}; median "
-                  f"{wall_med:.2f} s wall {cpu_med:.2f} s CPU, peak RSS at most {rss_max:.0f} MB)")
+            who = [("this tree", None, out)] + ([(base.rev, base, old)] if base else [])
+            runs: dict[str, list] = {w: [] for w, _, _ in who}
+            for i in range(repeat):  # alternating, so both see the same machine
+                for w, b, o in (who if i % 2 == 0 else who[::-1]):
+                    runs[w].append(cli_run(["motion", str(csv), "-o", str(o), "--filter", filt], b))
+            same = None if base is None else _sha(out) == _sha(old)
+            for w, _, o in who:
+                r = runs[w]
+                wall, cpu, rss = (min(x[i] for x in r) for i in range(3))
+                wall_med, cpu_med = (float(np.median([x[i] for x in r])) for i in range(2))
+                rss_max = max(x[2] for x in r)
+                print(f"  {w:10s} armature motion --filter {filt:8s} {wall:6.2f} s wall  "
+                      f"{cpu:5.2f} s CPU  peak {rss:5.0f} MB   ({csv.stat().st_size / 1e6:.0f} MB "
+                      f"{fmt.upper()} -> {o.stat().st_size / 1e6:.0f} MB BVH, best of {repeat}; "
+                      f"median {wall_med:.2f} s wall {cpu_med:.2f} s CPU, peak RSS at most "
+                      f"{rss_max:.0f} MB)")
+                if rows is not None:
+                    rows.append((f"{minutes:g} min {fmt.upper()} ({frames} frames), --filter "
+                                 f"{filt}", w, wall, wall_med, cpu, rss_max, same))
+            if same is not None:
+                print(f"  output identical to {base.rev}'s: {'yes' if same else 'NO'}")
         if stages and fmt == "json":  # the path armature motion takes for a long Azure take
             from armature.motion.chunked import convert_azure_chunked
 
@@ -211,16 +280,45 @@ def main() -> None:
     ap.add_argument("--formats", nargs="+", default=["json", "csv"], choices=("json", "csv"),
                     help="take formats: Azure Kinect JSON and/or Kinect v2 CSV")
     ap.add_argument("--write-take", nargs=2, metavar=("MINUTES", "PATH"), help=argparse.SUPPRESS)
+    ap.add_argument("--baseline", metavar="REV", help="also time this git revision's command "
+                    "(e.g. 4d88239) and compare its output byte for byte")
+    ap.add_argument("--golden", action="store_true", help="with --baseline: compare the outputs "
+                    "of every real take and every shared BVH too")
     a = ap.parse_args()
     print(cached_bytecode())
     if a.write_take:
         write_take(float(a.write_take[0]), Path(a.write_take[1]))
         return
-    print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores; "
-          f"OMP_NUM_THREADS={os.environ['OMP_NUM_THREADS']}")
-    for fmt in a.formats:
-        for m in a.minutes:
-            run(m, a.repeat, False, fmt)
+    print(f"load average {' '.join(f'{x:.1f}' for x in os.getloadavg())} on {os.cpu_count()} "
+          f"cores; OMP_NUM_THREADS={os.environ['OMP_NUM_THREADS']}")
+    base = None
+    if a.baseline:
+        from bench import Baseline
+
+        base = Baseline(a.baseline)
+        # its bytecode cached too, as a user's Python would have it
+        subprocess.run([base.python, "-m", "compileall", "-q", str(base.tree / "armature")],
+                       check=False, capture_output=True)
+    rows: list = []
+    ok = True
+    try:
+        for fmt in a.formats:
+            for m in a.minutes:
+                run(m, a.repeat, False, fmt, base, rows)
+        if base is not None and a.golden:
+            ok = golden(base)
+    finally:
+        if base is not None:
+            base.close()
+    if base is not None and rows:
+        print(f"\nload average now {os.getloadavg()[0]:.1f}")
+        print("| take | code | wall (best) | wall (median) | CPU (best) | peak RSS | same bytes |")
+        print("|---|---|---|---|---|---|---|")
+        for take, w, wall, wmed, cpu, rss, same in rows:
+            print(f"| {take} | {w} | {wall:.2f} s | {wmed:.2f} s | {cpu:.2f} s | {rss:.0f} MB | "
+                  f"{'yes' if same else 'NO'} |")
+    if not ok:
+        raise SystemExit(1)
     if not a.no_stages:
         print("\nstages, longest first (this process keeps its peak):")
         for fmt in a.formats:
