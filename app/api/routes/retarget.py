@@ -7,6 +7,7 @@ import asyncio
 import hashlib
 import logging
 import math
+import os
 import sqlite3
 import tempfile
 import threading
@@ -390,10 +391,28 @@ async def _compute(url, settings, storage, key, skeleton_id, motion_id, skel_art
     # the retarget process rebuilds the storage from the settings: only the configured one
     # can go there (a test's own storage object is used in the threadpool)
     if storage is get_storage(settings):
-        stored = await _offload(retarget_to_storage, *args)
+        stored = await _offload(_retarget_in_process, _storage_env(), *args)
     else:
         stored = await run_in_threadpool(retarget_to_storage, *args, storage=storage)
     return await run_in_threadpool(_record, url, key, skeleton_id, motion_id, stored)
+
+
+def _storage_env() -> dict[str, str]:
+    """The environment an S3 storage client reads (credentials, region, profile)."""
+    return {k: v for k, v in os.environ.items() if k.startswith("AWS_")}
+
+
+def _retarget_in_process(env: dict[str, str], *args) -> tuple[str, str, int, dict]:
+    """:func:`retarget_to_storage` in the retarget process, with the API process's storage
+    environment of the moment (the process was spawned earlier: its own may be older)."""
+    if env != _storage_env():
+        from app import storage as st
+
+        for k in set(_storage_env()) - set(env):
+            os.environ.pop(k, None)
+        os.environ.update(env)
+        st._cache.clear()  # clients made with the old credentials
+    return retarget_to_storage(*args)
 
 
 def retarget_to_storage(settings, key, skel_art, mot_art, in_place, feet, mapping=None,
