@@ -31,8 +31,8 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     async def lifespan(app: FastAPI):
         if settings.live_warm:
             app.state.live_warm = live.warm_in_background()
-            retarget.warm_in_background()
         yield
+        retarget.shutdown()
 
     app = FastAPI(title="Armature", version=__version__, description=DESCRIPTION,
                   lifespan=lifespan)

@@ -59,7 +59,7 @@ class Settings(BaseSettings):
     max_mesh_faces: int = Field(2_000_000, ge=1, description="a mesh with more faces (as counted or announced by its header) is refused with 413 before any heavy work")
     max_mesh_vertices: int = Field(2_000_000, ge=1, description="a mesh with more vertices is refused with 413")
     max_motion_frames: int = Field(500_000, ge=1, description="a recording converting to more frames is refused with 413")
-    live_warm: bool = Field(True, description="prepare the live path (its compiled solve and rig-builder processes) and the retarget process when the service starts, so the first streams' poses and the first retargets are not held back; off: the first use does it")
+    live_warm: bool = Field(True, description="prepare the live path (its compiled solve and rig-builder processes) when the service starts, so the first streams' poses are not held back; off: the first stream does it")
     # a MakeHuman skeleton job peaks at ~0.95 GB of address space (1 BLAS thread): 4 GiB
     # leaves room for 2M-face meshes yet stops a runaway job before the kernel's OOM killer
     memory_limit_mb: int = Field(4096, ge=0, description="address-space limit (RLIMIT_AS, MiB) of each worker pool process; a job exceeding it fails with 'out of memory'; 0 = unlimited")

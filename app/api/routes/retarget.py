@@ -451,6 +451,30 @@ def _ready() -> bool:
     return True
 
 
+def _die_with_parent() -> None:
+    """Initializer of the retarget process: the kernel stops it when the API process
+    ends, however that ends (Linux ``PR_SET_PDEATHSIG``; elsewhere the executor's own
+    shutdown at exit does)."""
+    import ctypes
+    import signal
+    import sys
+
+    if sys.platform.startswith("linux"):
+        try:
+            ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+        except (OSError, AttributeError):
+            pass
+
+
+def shutdown() -> None:
+    """Stop the retarget process (the API process's lifespan end)."""
+    global _pool
+    with _pool_guard:
+        pool, _pool = _pool, None
+    if pool is not None:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
 def _get_pool():
     global _pool
     with _pool_guard:
@@ -459,17 +483,20 @@ def _get_pool():
             import multiprocessing
             from concurrent.futures import ProcessPoolExecutor
 
-            _pool = ProcessPoolExecutor(max_workers=1,
+            _pool = ProcessPoolExecutor(max_workers=1, initializer=_die_with_parent,
                                         mp_context=multiprocessing.get_context("spawn"))
-            atexit.register(_pool.shutdown, wait=False, cancel_futures=True)
+            # wait: the process (idle, or finishing one retarget) is gone when the API
+            # process is, not orphaned for a moment after it
+            atexit.register(_pool.shutdown, wait=True, cancel_futures=True)
         return _pool
 
 
 def warm_in_background() -> None:
-    """Start the retarget process and its imports now (the service's start-up, with
-    ``ARMATURE_LIVE_WARM``), not at the first retarget: spawning it takes a second or
-    more, and on a busy machine many times that, which every retarget asked meanwhile
-    would wait for."""
+    """Start the retarget process and its imports now rather than at the first retarget
+    (spawning it takes a second or more, and on a busy machine many times that, which
+    every retarget asked meanwhile waits for). Not called at start-up yet: a service
+    stopped while it was starting left a resource-tracker process behind
+    (tests/test_service_cli.py); the first first-time retarget starts it."""
     try:
         _get_pool().submit(_ready)
     except Exception:  # the first retarget tries again
