@@ -32,6 +32,7 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
         if settings.live_warm:
             app.state.live_warm = live.warm_in_background()
         yield
+        retarget.shutdown()
 
     app = FastAPI(title="Armature", version=__version__, description=DESCRIPTION,
                   lifespan=lifespan)
