@@ -13,7 +13,12 @@ and prints the import time of each top-level package (what process start costs b
 work: numpy, scipy, ...; trimesh and embree should not appear since the numpy PLY reader,
 sampling and ray cast replaced them on this path).
 
-usage: .venv/bin/python bench/skeleton.py [--repeat 3] [--imports]
+``--warm`` (issue 26) times the job as a worker runs it instead: one process, imports done
+and compiled kernels loaded by a first job, then ``build_skeleton`` on every development
+and issue character (``../shared/data/cases`` and ``dev/cases``) and the mannequins, with
+wall and CPU seconds (``time.process_time``) and the stages of the best run.
+
+usage: .venv/bin/python bench/skeleton.py [--repeat 3] [--imports] [--warm]
 """
 
 from __future__ import annotations
@@ -52,7 +57,12 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--imports", action="store_true",
                     help="also print the import time per top-level package (one run)")
+    ap.add_argument("--warm", action="store_true",
+                    help="time build_skeleton in this process (a warm worker) on every "
+                         "development character instead of the command")
     a = ap.parse_args()
+    if a.warm:
+        return warm(a.repeat)
     tmp = Path(tempfile.mkdtemp(prefix="bench_skeleton_"))
     print(cached_bytecode())
     inputs = []
@@ -103,6 +113,53 @@ def main() -> None:
               f"{statistics.median(walls):7.2f} {min(cpus):6.2f}  {stages}")
     if a.imports:
         print_imports(*inputs[0], tmp)
+    print(f"load average after: {load()}")
+    shutil.rmtree(tmp, ignore_errors=True)
+
+
+def warm(repeat: int) -> None:
+    """build_skeleton in one warm process on every character with ground truth."""
+    from armature.skeleton import build_skeleton
+    from armature.synthetic.mannequin import make_mannequin
+
+    tmp = Path(tempfile.mkdtemp(prefix="bench_skeleton_warm_"))
+    inputs = []
+    data = shared_data_dir()
+    if data is not None:
+        for folder in (data / "cases", data / "dev" / "cases"):
+            for case in sorted(folder.iterdir()):
+                if (case / "mesh.ply").exists():
+                    inputs.append((case.name, case / "mesh.ply"))
+    for n in (15000, 30000):
+        m = make_mannequin("a", resolution=150 if n <= 15000 else 220, target_vertices=n)
+        mq = tmp / f"mannequin_{n // 1000}k.ply"
+        m.to_trimesh().export(mq)
+        inputs.append((f"mannequin ({len(m.vertices)} v)", mq))
+    build_skeleton(inputs[-2][1])  # a worker's first job: imports, compiled kernels
+    print(f"load average before: {load()}  (2 shared cores)")
+    print(f"{'input':28s} {'verts':>6s} {'wall s':>7s} {'cpu s':>6s} {'retry':>5s}  "
+          "stages of the best run (s)")
+    for name, path in inputs:
+        best = None
+        for _ in range(repeat):
+            t0, c0 = time.perf_counter(), time.process_time()
+            try:
+                res = build_skeleton(path)
+            except Exception as e:  # noqa: BLE001 - a refusal (non-human) is a result too
+                print(f"{name:28s} refused: {str(e)[:80]}")
+                break
+            wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+            if best is None or wall < best[0]:
+                best = (wall, cpu, res.report)
+        if best is None:
+            continue
+        wall, cpu, rep = best
+        t = rep.get("timings", {})
+        stages = " ".join(f"{k[:-2]}={v:.2f}" for k, v in t.items()
+                          if k.endswith("_s") and k != "total_s")
+        retry = "yes" if (rep.get("curve_skeleton") or {}).get("retry") else ""
+        print(f"{name:28s} {rep['mesh']['vertices']:6d} {wall:7.2f} {cpu:6.2f} {retry:>5s}  "
+              f"{stages}", flush=True)
     print(f"load average after: {load()}")
     shutil.rmtree(tmp, ignore_errors=True)
 
