@@ -16,6 +16,8 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from armature.limits import MAX_FPS, MIN_FPS
+
 
 class JobKind(StrEnum):
     skeleton = "skeleton"
@@ -71,7 +73,7 @@ class MotionParams(BaseModel):
     format: str = Field("auto", max_length=40, description="recording format or 'auto'")
     body: int | None = Field(None, ge=0, le=2**63 - 1, description="body id to extract (NTU ids are 64-bit)")
     filter: Literal["one-euro", "none"] = "one-euro"
-    fps: float | None = Field(None, gt=0, le=1000, description="output frame rate (Hz)")
+    fps: float | None = Field(None, ge=MIN_FPS, le=MAX_FPS, description="output frame rate (Hz)")
     units: Literal["cm", "m", "mm"] = Field("cm", description="length unit of the BVH")
     origin: Literal["floor", "keep"] = Field(
         "floor", description="floor: at frame 0 the root stands above the origin on the floor "

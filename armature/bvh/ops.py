@@ -7,12 +7,14 @@ skeleton's (file) units, angles degrees, quaternions (x, y, z, w).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping
 
 import numpy as np
 
 from armature.bvh.euler import normalize_order
 from armature.bvh.model import POSITION_CHANNELS, EulerCache, Motion, Skeleton
+from armature.limits import MAX_JOINT_FRAMES, check_count
 
 __all__ = [
     "skeleton_from_positions",
@@ -21,6 +23,7 @@ __all__ = [
     "rest_motion",
     "set_rotation_order",
     "resample",
+    "resampled_frames",
     "slerp",
     "rename_joints",
 ]
@@ -175,17 +178,34 @@ def slerp(q0: np.ndarray, q1: np.ndarray, t: np.ndarray) -> np.ndarray:
     return q / np.linalg.norm(q, axis=-1, keepdims=True)
 
 
-def resample(motion: Motion, fps: float) -> Motion:
+def resampled_frames(motion: Motion, fps: float) -> float:
+    """Frames :func:`resample` makes of ``motion`` at ``fps`` (a float: it may be far
+    beyond any array, or infinite, for a long take at a high rate)."""
+    if motion.num_frames == 0:
+        return 0.0
+    return math.floor(motion.duration * float(fps) + 1e-9) + 1.0
+
+
+def resample(motion: Motion, fps: float, *,
+             max_joint_frames: int | None = MAX_JOINT_FRAMES) -> Motion:
     """The motion at ``fps`` frames per second over the same time span (first frame kept
     at t = 0; the last new frame is the last one not after the original end). Rotations
-    are interpolated by slerp, translations linearly."""
+    are interpolated by slerp, translations linearly.
+
+    The output's frames × joints are computed first and compared with
+    ``max_joint_frames`` (:data:`armature.limits.MAX_JOINT_FRAMES`; None: no limit):
+    LimitExceededError above it, before anything is allocated."""
     fps = float(fps)
     if not (np.isfinite(fps) and fps > 0):
         raise ValueError(f"fps must be a positive number, got {fps}")
     F = motion.num_frames
     if F == 0:
         return Motion(motion.skeleton, 1.0 / fps, motion.rotations, motion.translations)
-    n = int(np.floor(motion.duration * fps + 1e-9)) + 1
+    frames = resampled_frames(motion, fps)
+    J = max(motion.skeleton.num_joints, 1)
+    check_count("frames × joints", frames * J, max_joint_frames,
+                hint=f"{motion.duration:.6g} s at {fps:g} fps is {frames:,.0f} frames of {J} joints")
+    n = int(frames)
     t = np.arange(n) / fps / motion.frame_time  # in source-frame units
     i0 = np.clip(np.floor(t).astype(np.int64), 0, F - 1)
     i1 = np.minimum(i0 + 1, F - 1)

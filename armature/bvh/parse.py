@@ -43,6 +43,7 @@ from armature.bvh.model import (
     Skeleton,
 )
 from armature.errors import InputFormatError, LimitExceededError
+from armature.limits import MAX_FRAME_TIME, MIN_FRAME_TIME
 
 __all__ = ["BVHParseError", "BVHWarning", "read_bvh", "parse_bvh"]
 
@@ -332,6 +333,9 @@ def _parse_motion(
                 frame_time = _number(mt.group(1))
                 if frame_time is None or not frame_time > 0:
                     fail(line, f"expected a positive number of seconds after 'Frame Time:', found {mt.group(1)!r}")
+                if not MIN_FRAME_TIME <= frame_time <= MAX_FRAME_TIME:
+                    fail(line, f"'Frame Time: {mt.group(1)[:24]}' is outside {MIN_FRAME_TIME:g} to "
+                               f"{MAX_FRAME_TIME:g} seconds")
             elif mf and frames_hdr is None:
                 frames_hdr = int(mf.group(1)) if _COUNT_RE.match(mf.group(1)) else -1
                 if frames_hdr < 0:

@@ -30,7 +30,9 @@ COMMANDS = [
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    from armature.cli.options import OneLineParser
+
+    parser = OneLineParser(
         prog="armature",
         description="Mesh -> animation skeleton, Kinect -> BVH motion, and retargeting.",
     )

@@ -8,6 +8,8 @@ import warnings
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    from armature.cli import options
+
     p = sub.add_parser("bvh", help="inspect or convert BVH motion files",
                        description="Inspect a BVH file, or rewrite it with another rotation "
                                    "order or frame rate.")
@@ -24,7 +26,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     conv.add_argument("-o", "--output", required=True, help="the .bvh to write (atomically)")
     conv.add_argument("--order", default=None, metavar="ORDER",
                       help="rotation order of every joint, e.g. ZXY (default: keep each joint's)")
-    conv.add_argument("--fps", type=float, default=None,
+    conv.add_argument("--fps", type=options.fps, default=None,
                       help="resample to this frame rate (slerp; default: keep)")
     conv.add_argument("--decimals", type=int, default=6,
                       help="digits after the decimal point (default 6)")
@@ -106,9 +108,10 @@ def run_convert(args: argparse.Namespace) -> int:
     for n in notes:
         print(f"warning: {n}")
     if args.fps is not None:
-        if not args.fps > 0:
-            raise ArmatureError(f"--fps must be positive, got {args.fps}")
-        motion = resample(motion, args.fps)
+        try:
+            motion = resample(motion, args.fps)
+        except ArmatureError as e:
+            raise type(e)(f"{args.input}: {e}") from None
     if not 0 <= args.decimals <= 12:
         raise ArmatureError(f"--decimals must be between 0 and 12, got {args.decimals}")
     try:

@@ -7,6 +7,7 @@ import json
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    from armature.cli import options
     from armature.kinect import FORMATS
 
     p = sub.add_parser(
@@ -26,11 +27,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="One Euro smoothing time of a still joint, seconds (default 0.25)")
     p.add_argument("--speed", type=float, default=None, metavar="M_PER_S",
                    help="One Euro speed at which the smoothing time halves, m/s (default 0.07)")
-    p.add_argument("--fps", type=float, default=None,
+    p.add_argument("--fps", type=options.fps, default=None,
                    help="output frame rate (default: the recording's nominal rate)")
     p.add_argument("--units", default="cm", choices=("cm", "m", "mm"),
                    help="output length unit (default cm)")
-    p.add_argument("--max-gap", type=float, default=None,
+    p.add_argument("--max-gap", type=options.number(0, 3600, "seconds"), default=None,
                    help="longest gap in seconds that is interpolated; longer ones hold (default 0.5)")
     p.add_argument("--origin", default="floor", choices=("floor", "keep"),
                    help="floor (default): at frame 0 the root stands above the origin on the "

@@ -5,10 +5,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    from armature.cli import options
+
     p = sub.add_parser(
         "retarget", help="play a BVH motion on another skeleton",
         description="Retarget a BVH motion onto a target skeleton: joints are matched by name "
@@ -25,7 +26,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--in-place", action="store_true", help="no horizontal root travel")
     p.add_argument("--feet", default="none", choices=("lock", "none"),
                    help="lock: pin the feet with two-bone IK during foot contacts (default none)")
-    p.add_argument("--fps", type=float, default=None,
+    p.add_argument("--fps", type=options.fps, default=None,
                    help="output frame rate (default: the motion's own)")
     p.add_argument("--report", default=None, metavar="R.json",
                    help="write the mapping used and per-bone direction errors here")
@@ -39,8 +40,6 @@ def run(args: argparse.Namespace) -> int:
     from armature.fileio import atomic_output
     from armature.retarget import load_map, retarget
 
-    if args.fps is not None and not (math.isfinite(args.fps) and args.fps > 0):
-        raise ArmatureError(f"--fps must be a positive number, got {args.fps}")
     target = read_bvh(args.skeleton).skeleton
     source = read_motion_source(args.motion)
     overrides = load_map(args.map) if args.map else None

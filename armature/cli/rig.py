@@ -9,6 +9,8 @@ import math
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    from armature.cli import options
+
     p = sub.add_parser(
         "rig", help="rig and skin a mesh (optionally animated) as a .glb",
         description="Build the 17-joint skeleton of a human mesh (or take --skeleton), compute "
@@ -27,13 +29,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--part", default=None, help="rig only this named part of the file")
     p.add_argument("--up", default="auto", help="up axis for skeleton building (auto, +y, -z, …)")
     p.add_argument("--forward", default="auto", help="facing axis for skeleton building")
-    p.add_argument("--height", type=float, default=None, metavar="METRES",
+    p.add_argument("--height", type=options.number(0, math.inf, "metres", low_open=True), default=None, metavar="METRES",
                    help="scale the character to this height in the GLB (default: infer the "
                         "file's unit — m, dm, cm, mm or inch — from its size; reported)")
     p.add_argument("--map", default=None, metavar="MAP.json",
                    help='joint pairs overriding the automatic mapping when retargeting: '
                         '{"target": "source" | null} (as `armature retarget --map`)')
-    p.add_argument("--fps", type=float, default=None,
+    p.add_argument("--fps", type=options.fps, default=None,
                    help="frame rate of the animation (default: the motion's own)")
     p.add_argument("--in-place", action="store_true", help="retarget with no horizontal root travel")
     p.add_argument("--feet", default="none", choices=("lock", "none"),
@@ -43,14 +45,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from armature.errors import ArmatureError
     from armature.fileio import atomic_output
     from armature.rig.pipeline import rig_file
 
-    if args.height is not None and not (math.isfinite(args.height) and args.height > 0):
-        raise ArmatureError(f"--height must be a positive number of metres, got {args.height}")
-    if args.fps is not None and not (math.isfinite(args.fps) and args.fps > 0):
-        raise ArmatureError(f"--fps must be a positive number, got {args.fps}")
     mapping = None
     if args.map:
         from armature.retarget import load_map

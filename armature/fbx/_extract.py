@@ -171,9 +171,16 @@ def extract(path: str, opts: dict) -> dict[str, np.ndarray]:
         # a take's LocalStop may end a frame before its curves do: sample every key
         if key_end is not None and len(stacks) == 1:
             begin, end = min(begin, key_begin), max(end, key_end)
-        n = int(np.floor((end - begin) * fps + 1e-6)) + 1
+        span = (end - begin) * fps
+        if not np.isfinite(span) or span > 2**53:
+            raise _Limit(f"the take's {end - begin:g} s at {fps:g} fps is no frame count")
+        n = int(np.floor(span + 1e-6)) + 1
         if max_frames is not None and n > max_frames:
             raise _Limit(f"{n:,} frames exceed the limit of {max_frames:,}")
+        max_cells = opts.get("max_node_frames")
+        if max_cells is not None and n * len(nodes) > max_cells:  # take_world: 128 B each
+            raise _Limit(f"{n:,} frames of {len(nodes):,} nodes ({n * len(nodes):,} node "
+                         f"frames) exceed the limit of {max_cells:,}")
         world = np.zeros((n, len(nodes), 4, 4))
         anim = H(stack.anim)
         for f in range(n):

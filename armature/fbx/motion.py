@@ -23,7 +23,8 @@ import numpy as np
 
 from armature.bvh.model import Motion, Skeleton
 from armature.bvh.ops import depth_first_order
-from armature.errors import InputFormatError
+from armature.errors import ArmatureError, InputFormatError
+from armature.limits import check_fps
 
 UNITS_M = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 #: Default limit on sampled frames (a 10-minute take at 120 fps).
@@ -51,8 +52,11 @@ def read_fbx_motion(
     where = str(path)
     if units not in UNITS_M:
         raise InputFormatError(f"units: {units!r} is not one of {', '.join(UNITS_M)}")
-    if fps is not None and not (0 < fps <= 1000):
-        raise InputFormatError(f"fps: {fps} is not in (0, 1000]")
+    if fps is not None:
+        try:
+            check_fps(fps)
+        except ArmatureError as e:
+            raise InputFormatError(f"{path}: {e}") from None
     scene = read_fbx(path, sample=True, take=take, fps=fps, max_frames=max_frames,
                      max_bytes=max_bytes, max_vertices=max_vertices, max_faces=max_faces)
     if not scene.node_is_bone.any():

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from armature.errors import InputFormatError, LimitExceededError, UnsupportedFormatError
+from armature.limits import MAX_JOINT_FRAMES
 
 #: Memory the reader process may map (bytes): a small FBX can declare huge compressed
 #: arrays; the cap turns that into a clear error instead of exhausting the machine.
@@ -139,15 +140,19 @@ def read_fbx(
     max_frames: int | None = None,
     max_bytes: int | None = None,
     max_memory: int | None = MAX_READER_MEMORY,
+    max_node_frames: int | None = MAX_JOINT_FRAMES,
     timeout: float = READER_TIMEOUT,
 ) -> FbxScene:
     """Read ``path`` (binary or ASCII FBX 6.1–7.7).
 
     sample: evaluate the take (``take``, default the first) at ``fps`` (default the
     scene's) from its first to its last key into ``take_world``. Limits are checked
-    before the arrays are copied (vertices, triangles, frames) and the reader runs under
-    ``max_memory``. Raises InputFormatError, LimitExceededError, UnsupportedFormatError
-    (one line naming the file) and OSError when the file cannot be read.
+    before the arrays are copied (vertices, triangles, frames), the sizes a binary file's
+    arrays declare before the reader inflates them (:mod:`armature.fbx.arrays`), and the
+    reader runs under ``max_memory``; a sampled take's frames × nodes stay within
+    ``max_node_frames`` (:data:`armature.limits.MAX_JOINT_FRAMES`). Raises
+    InputFormatError, LimitExceededError, UnsupportedFormatError (one line naming the
+    file) and OSError when the file cannot be read.
     """
     where = str(path)
     p = Path(path)
@@ -161,9 +166,14 @@ def read_fbx(
     if not (head.startswith(b"Kaydara FBX Binary") or _looks_ascii_fbx(p)):
         raise InputFormatError(f"{where}: not an FBX file (neither the binary 'Kaydara FBX "
                                "Binary' header nor ASCII FBX records)")
+    if head.startswith(b"Kaydara FBX Binary"):
+        from armature.fbx.arrays import check_fbx_arrays
+
+        check_fbx_arrays(p, where)  # declared array sizes, before the reader inflates them
     opts = {"geometry": geometry, "animation": animation, "sample": sample, "take": take,
             "fps": fps, "max_vertices": max_vertices, "max_faces": max_faces,
-            "max_frames": max_frames, "max_memory": max_memory}
+            "max_frames": max_frames, "max_memory": max_memory,
+            "max_node_frames": max_node_frames}
     with tempfile.TemporaryDirectory(prefix="armature-fbx-") as tmp:
         out = Path(tmp) / "scene.npz"
         env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}

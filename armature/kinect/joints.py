@@ -97,6 +97,36 @@ def parents_from_map(names: list[str], parent_of: dict[str, str]) -> np.ndarray:
     return np.array([index.get(parent_of.get(n, ""), -1) for n in names], dtype=np.int64)
 
 
+def tree_error(names: list[str], parents) -> str | None:
+    """What makes ``parents`` (J,) not a forest of the joints ``names`` — a parent index
+    out of range, or a joint that is its own ancestor (a cycle: then no joint of it is a
+    root) — as one phrase naming the joints, or None when it is a forest with a root."""
+    par = [int(p) for p in np.asarray(parents).reshape(-1)]
+    J = len(par)
+    for j, p in enumerate(par):
+        if not -1 <= p < J:
+            return f"joint {names[j]!r} has no parent with index {p}"
+    state = [0] * J  # 0 unvisited, 1 on the current path, 2 done (reaches a root)
+    for j in range(J):
+        path = []
+        k = j
+        while k >= 0 and state[k] == 0:
+            state[k] = 1
+            path.append(k)
+            k = par[k]
+        if k >= 0 and state[k] == 1:  # back on the current path: a cycle
+            ring = path[path.index(k):] + [k]
+            shown = " -> ".join(names[i] for i in ring[:8]) + (" -> ..." if len(ring) > 8 else "")
+            what = "is its own parent" if len(ring) == 2 else f"is its own ancestor ({shown})"
+            return (f"joint {names[k]!r} {what}: the joints must form a tree hanging from a "
+                    "root joint without a parent")
+        for i in path:
+            state[i] = 2
+    if J and not any(p < 0 for p in par):
+        return "no joint is a root (every joint has a parent)"
+    return None
+
+
 def parents_from_edges(names: list[str], edges: list[tuple[str, str]], root: str) -> np.ndarray:
     """Parent indices from undirected bone pairs, the tree hanging from ``root``.
 

@@ -22,6 +22,7 @@ import msgspec
 import numpy as np
 
 from armature.errors import InputFormatError
+from armature.limits import check_json_size, check_recording_size
 
 _AT = re.compile(r"\$\.frames\[(\d+)\]")
 _BYTE = re.compile(r"\(byte (\d+)\)")
@@ -87,7 +88,10 @@ def probe_keys(path: Path, data) -> set[str]:
 
 
 def load_json(path: Path, data) -> dict:
-    """The whole document as Python objects (for the small, irregular generic format)."""
+    """The whole document as Python objects (for the small, irregular generic format);
+    LimitExceededError first when it holds more values than
+    :data:`armature.limits.MAX_JSON_VALUES`."""
+    check_json_size(_strip_bom(data), str(path))
     try:
         doc = msgspec.json.decode(_strip_bom(data))
     except msgspec.ValidationError as e:
@@ -167,17 +171,20 @@ def read_azure_arrays(path: Path, data, strict: bool = True):
     J = len(names)
     if J == 0:
         raise InputFormatError(f"{path}: no joint_names")
-    rows = frames_to_rows(doc.frames, J)
+    rows = frames_to_rows(doc.frames, J, where=str(path))
     if rows is None:
         return None
     edges = [tuple(e) for e in doc.bone_list or [] if len(e) == 2]
     return (names, edges) + rows
 
 
-def frames_to_rows(frames: list, J: int, first: int = 0):
+def frames_to_rows(frames: list, J: int, first: int = 0, where: str = ""):
     """(positions (R, J, 3) as in the file, confidence (R, J) (inf when absent), times
     (R,) s, body ids (R,), frame index (R,)) of decoded :class:`_AzureFrame` s, the first
-    being frame ``first`` of the take; None when a value needs the exact, slower path."""
+    being frame ``first`` of the take; None when a value needs the exact, slower path.
+    LimitExceededError (naming ``where``) before the arrays exist when R × J is beyond
+    :data:`armature.limits.MAX_RECORDING_CELLS`."""
+    check_recording_size(sum(len(f.bodies) if f.bodies else 1 for f in frames), J, where)
     raws, craws, times, bodies, fidx = [], [], [], [], []
     empty = []
     for f, frame in enumerate(frames, first):

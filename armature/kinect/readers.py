@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from armature.errors import InputFormatError
+from armature.limits import check_recording_size
 
 from .joints import (
     KINECT_V1,
@@ -26,6 +27,7 @@ from .joints import (
     armature_name,
     parents_from_edges,
     parents_from_map,
+    tree_error,
 )
 from .recording import INFERRED, MISSING, TRACKED, Recording
 
@@ -323,21 +325,29 @@ def read_msr_action3d(path: Path, text: str) -> Recording:
 # -- Azure Kinect Body Tracking JSON ---------------------------------------------------------
 def _body_rows(path: Path, frames: list, body_key: str, pos_key: str, conf_key: str | None,
                J: int, time_of, id_key: str = "id"):
-    """Rows (frame, body) of a JSON frames list; a frame with no body gives one empty row."""
-    pos_rows, conf_rows, times, bodies, fidx = [], [], [], [], []
+    """Rows (frame, body) of a JSON frames list; a frame with no body gives one empty row.
+    The rows are counted first and checked against the limits before any array exists."""
+    R = 0
     for f, frame in enumerate(frames):
         if not isinstance(frame, dict):
             raise InputFormatError(f"{path}: frame {f}: not an object")
-        t = time_of(frame, f)
         blist = frame.get(body_key) or []
         if not isinstance(blist, list) or not all(isinstance(b, dict) for b in blist):
             raise InputFormatError(f"{path}: frame {f}: {body_key!r} must be a list of objects")
+        R += len(blist) or 1
+    check_recording_size(R, J, str(path))
+    pos = np.full((R, J, 3), np.nan)
+    conf = np.zeros((R, J))
+    times = np.empty(R)
+    bodies = np.full(R, -1, dtype=np.int64)
+    fidx = np.empty(R, dtype=np.int64)
+    r = 0
+    for f, frame in enumerate(frames):
+        t = time_of(frame, f)
+        blist = frame.get(body_key) or []
         if not blist:
-            pos_rows.append(np.full((J, 3), np.nan))
-            conf_rows.append(np.zeros(J))
-            times.append(t)
-            bodies.append(-1)
-            fidx.append(f)
+            times[r], fidx[r] = t, f
+            r += 1
             continue
         for b, body in enumerate(blist):
             try:
@@ -361,13 +371,9 @@ def _body_rows(path: Path, frames: list, body_key: str, pos_key: str, conf_key: 
                 raise InputFormatError(f"{path}: frame {f}: body {b}: bad {conf_key!r} or "
                                        f"{id_key!r} (need {J} numbers and an integer id "
                                        f"in [0, 2^63))") from None
-            pos_rows.append(p)
-            conf_rows.append(c)
-            times.append(t)
-            bodies.append(bid)
-            fidx.append(f)
-    return (np.array(pos_rows).reshape(-1, J, 3), np.array(conf_rows).reshape(-1, J),
-            np.array(times, dtype=float), np.array(bodies), np.array(fidx))
+            pos[r], conf[r], times[r], bodies[r], fidx[r] = p, c, t, bid, f
+            r += 1
+    return pos, conf, times, bodies, fidx
 
 
 def read_azure_json(path: Path, doc, strict: bool = True) -> Recording:
@@ -486,12 +492,16 @@ def read_ntu_skeleton(path: Path, text: str) -> Recording:
 
     nframes = take_int("the frame count")
     J = 25
+    # a frame with nobody is one line ("0"): the rows are counted as they come, and such
+    # a frame stores no array of its own (None), so two bytes cannot cost 800
     pos_rows, state_rows, bodies, fidx = [], [], [], []
+    empty = np.full((1, J, 3), np.nan), np.zeros((1, J))
     for f in range(nframes):
         nb = take_int(f"the body count of frame {f}")
+        check_recording_size(len(fidx) + max(nb, 1), J, str(path))
         if nb == 0:
-            pos_rows.append(np.full((1, J, 3), np.nan))
-            state_rows.append(np.zeros((1, J)))
+            pos_rows.append(empty[0])
+            state_rows.append(empty[1])
             bodies.append(-1)
             fidx.append(f)
         for _ in range(nb):
@@ -546,12 +556,17 @@ def _generic_confidence(c: np.ndarray) -> np.ndarray:
 
 
 def _generic_parents(path: Path, names: list[str], given: dict[str, str | None]) -> np.ndarray:
-    """Parents from the file, else from the Kinect layout the names belong to."""
+    """Parents from the file, else from the Kinect layout the names belong to;
+    InputFormatError when the given parents form no tree (a cycle, no root)."""
     if any(v for v in given.values()):
         for child, par in given.items():
             if par and par not in given:
                 raise InputFormatError(f"{path}: joint {child!r}: parent {par!r} is not a joint")
-        return parents_from_map(names, {k: v for k, v in given.items() if v})
+        parents = parents_from_map(names, {k: v for k, v in given.items() if v})
+        bad = tree_error(names, parents)
+        if bad:
+            raise InputFormatError(f"{path}: {bad}")
+        return parents
     for layout, pmap in ((KINECT_V2, KINECT_V2_PARENT), (KINECT_V1, KINECT_V1_PARENT)):
         if set(names) <= set(layout):
             return parents_from_map(names, pmap)
@@ -847,6 +862,7 @@ def read_generic_csv(path: Path, text: str) -> Recording:
         row_of, fidx, bsel = row_of.reshape(-1), code // len(ub), code % len(ub)
     uniq = np.stack([uf[fidx], ub[bsel]], axis=1)
     J = len(names)
+    check_recording_size(len(uniq), J, str(path))
     pos = np.full((len(uniq), J, 3), np.nan)
     conf_v = np.zeros((len(uniq), J))
     pos[row_of, ji] = rec_xyz
@@ -886,6 +902,7 @@ def read_generic_json(path: Path, doc: dict) -> Recording:
     frames = doc.get("frames")
     if not isinstance(frames, list):
         raise InputFormatError(f"{path}: 'frames' must be a list")
+    check_recording_size(len(frames), len(names), str(path))  # at least a row per frame
     fps = _meta_fps(path, doc.get("fps") or None)
 
     def time_of(frame, f):

@@ -31,6 +31,9 @@ from pathlib import Path
 import msgspec
 import numpy as np
 
+from armature.errors import LimitExceededError
+from armature.limits import MAX_RECORDING_JOINTS, MAX_STREAM_CELLS, check_count
+
 from .jsonio import _AzureFrame, frames_to_rows
 from .recording import MISSING
 
@@ -109,6 +112,11 @@ class AzureStream:
             self.close()
             raise NotStreamable("joint_names does not come before the frames")
         self.source_names = [str(n) for n in head.joint_names]
+        try:
+            check_count("joints", len(self.source_names), MAX_RECORDING_JOINTS, str(self.path))
+        except LimitExceededError:
+            self.close()
+            raise
         self.names = _renamed(self.source_names)
         self._edges = head.bone_list
         self.parents: np.ndarray | None = None  # known once the tail is read (bone_list)
@@ -190,8 +198,12 @@ class AzureStream:
         from .readers import azure_rows
 
         J = len(self.source_names)
+        total = 0
         for first, frames in self._frame_chunks():
-            rows = frames_to_rows(frames, J, first)
+            total += sum(len(f.bodies) if f.bodies else 1 for f in frames)
+            check_count("frames × joints", total * J, MAX_STREAM_CELLS, str(self.path),
+                        f"{total:,} rows of {J} joints so far")
+            rows = frames_to_rows(frames, J, first, str(self.path))
             if rows is None:
                 raise NotStreamable("a value needs the exact reader")
             pos, c, ts, bodies, fidx = rows

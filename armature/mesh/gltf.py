@@ -25,7 +25,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from armature.errors import InputFormatError, UnsupportedFormatError
-from armature.mesh.validate import check_limits
+from armature.limits import MAX_SKIN_JOINTS, check_count, check_json_size
+from armature.mesh.validate import MAX_VERTICES, check_limits
 
 _COMPONENT = {
     5120: np.int8,
@@ -36,6 +37,10 @@ _COMPONENT = {
     5126: np.float32,
 }
 _WIDTH = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
+#: Elements of an accessor that has no buffer view (zeros, perhaps with sparse values: the
+#: only accessor whose size is not bounded by the bytes of the file): at most a vertex
+#: attribute of the largest mesh read (:data:`armature.mesh.validate.MAX_VERTICES`).
+ZERO_ACCESSOR_MAX = MAX_VERTICES
 _UNSUPPORTED_EXT = {"KHR_draco_mesh_compression", "EXT_meshopt_compression", "KHR_meshopt_compression"}
 
 
@@ -112,7 +117,16 @@ def _skin_at_rest(path, doc, reader, prim, skin: int, worlds: dict, v: np.ndarra
     attrs = prim.get("attributes", {})
     if "JOINTS_0" not in attrs or "WEIGHTS_0" not in attrs or not joints:
         return v
+    # every count checked before its array exists: an accessor without a buffer view is
+    # zeros of its declared count (2^30 matrices would be 64 GiB)
+    check_count("skin joints", len(joints), MAX_SKIN_JOINTS, f"{path}: skin {skin}")
+    for name in ("JOINTS_0", "WEIGHTS_0"):
+        if reader.count(attrs[name]) != len(v):
+            raise InputFormatError(f"{path}: skin {skin}: {name} has {reader.count(attrs[name]):,} "
+                                   f"elements for {len(v):,} vertices")
     if "inverseBindMatrices" in sk:
+        check_count("inverse bind matrices", reader.count(sk["inverseBindMatrices"]),
+                    MAX_SKIN_JOINTS, f"{path}: skin {skin}")
         ibm = reader.read(sk["inverseBindMatrices"]).astype(np.float64).reshape(-1, 4, 4)
         ibm = np.transpose(ibm, (0, 2, 1))  # column-major
     else:
@@ -120,8 +134,8 @@ def _skin_at_rest(path, doc, reader, prim, skin: int, worlds: dict, v: np.ndarra
     if len(ibm) < len(joints):
         raise InputFormatError(f"{path}: skin {skin} has fewer inverse bind matrices than joints")
     mats = np.stack([worlds.get(j, np.eye(4)) @ ibm[k] for k, j in enumerate(joints)])
-    jidx = reader.read(attrs["JOINTS_0"]).astype(np.int64)
-    w = reader.read(attrs["WEIGHTS_0"]).astype(np.float64)
+    jidx = reader.read(attrs["JOINTS_0"], len(v)).astype(np.int64)
+    w = reader.read(attrs["WEIGHTS_0"], len(v)).astype(np.float64)
     if jidx.shape != (len(v), 4) or w.shape != (len(v), 4) or jidx.max() >= len(joints) or jidx.min() < 0:
         raise InputFormatError(f"{path}: skin {skin} has malformed JOINTS_0 / WEIGHTS_0")
     w = w / np.maximum(w.sum(axis=1, keepdims=True), 1e-12)
@@ -160,6 +174,7 @@ def _split_container(path: str, data: bytes) -> tuple[dict, bytes | None]:
 
 
 def _parse_json(path: str, raw: bytes) -> dict:
+    check_json_size(raw, path)
     try:
         doc = json.loads(raw.decode("utf-8-sig"))
     except (UnicodeDecodeError, json.JSONDecodeError) as e:
@@ -212,13 +227,23 @@ class _AccessorReader:
             raise InputFormatError(f"{self.path}: accessor {i} has an invalid count")
         return c
 
-    def read(self, i: int) -> np.ndarray:
+    def read(self, i: int, count: int | None = None) -> np.ndarray:
+        """Accessor ``i`` as a (count, width) array; ``count``: the number of elements it
+        must have (an attribute: its primitive's vertices). An accessor with a buffer view
+        is bounded by the bytes present; one without (zeros, maybe sparse) by
+        :data:`ZERO_ACCESSOR_MAX` — both checked before the array exists."""
         a = self._acc(i)
         dtype = _COMPONENT.get(a.get("componentType"))
         width = _WIDTH.get(a.get("type"))
         if dtype is None or width is None:
             raise InputFormatError(f"{self.path}: accessor {i} has an unknown type")
+        if count is not None and self.count(i) != count:
+            raise InputFormatError(f"{self.path}: accessor {i} has {self.count(i):,} elements, "
+                                   f"expected {count:,}")
         count = self.count(i)
+        if "bufferView" not in a:
+            check_count("elements", count, ZERO_ACCESSOR_MAX,
+                        f"{self.path}: accessor {i} (no buffer view: zeros)")
         item = np.dtype(dtype).itemsize * width
         if "bufferView" in a:
             view = self._view(a["bufferView"], i)

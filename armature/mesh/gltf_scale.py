@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from armature.limits import MAX_SKIN_JOINTS, check_count
+
 
 def scene_scale(path) -> float | None:
     """The scale a skinned .gltf / .glb's scene applies to its stored (bind-space)
@@ -38,7 +40,10 @@ def scene_scale(path) -> float | None:
         if not 0 <= k < len(skins):
             continue
         joints = skins[k].get("joints", []) or []
+        check_count("skin joints", len(joints), MAX_SKIN_JOINTS, f"{path}: skin {k}")
         if "inverseBindMatrices" in skins[k]:
+            check_count("inverse bind matrices", reader.count(skins[k]["inverseBindMatrices"]),
+                        MAX_SKIN_JOINTS, f"{path}: skin {k}")
             ibm = reader.read(skins[k]["inverseBindMatrices"]).astype(np.float64)
             ibm = np.transpose(ibm.reshape(-1, 4, 4), (0, 2, 1))  # column-major
         else:

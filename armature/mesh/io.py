@@ -19,13 +19,15 @@ Archives are never unpacked (trimesh would: NOTES.md).
 
 from __future__ import annotations
 
+import io
 import os
 import re
+from array import array
 from pathlib import Path
 
 import numpy as np
 
-from armature.errors import InputFormatError, UnsupportedFormatError
+from armature.errors import InputFormatError, LimitExceededError, UnsupportedFormatError
 from armature.mesh.arrays import used_vertices
 from armature.mesh.model import Mesh
 from armature.mesh.validate import MAX_FACES, MAX_VERTICES, check_limits, validate_arrays
@@ -62,8 +64,6 @@ def load_mesh(
         )
     size = p.stat().st_size
     if max_bytes is not None and size > max_bytes:
-        from armature.errors import LimitExceededError
-
         raise LimitExceededError(f"{where}: {size:,} bytes exceed the limit of {max_bytes:,}")
     lim = {"max_vertices": max_vertices, "max_faces": max_faces}
     frame = None
@@ -152,7 +152,8 @@ def _concat(where: str, pieces: list[tuple[str, np.ndarray, np.ndarray]]):
 def _read_obj(where: str, data: bytes, *, max_vertices, max_faces):
     """OBJ: ``v`` and ``f`` records (polygons fan-triangulated), ``g``/``o`` groups as parts."""
     # ours: trimesh splits vertices at UV seams, or with maintain_order merges the g groups
-    text = data.decode("utf-8", errors="replace")
+    if b"\n" not in data and b"\r" in data:
+        data = data.replace(b"\r", b"\n")  # classic Mac line ends
     # Cheap pre-count so a huge file is refused before we build Python lists.
     check_limits(
         len(re.findall(rb"(?m)^\s*v\s", data)),
@@ -161,31 +162,39 @@ def _read_obj(where: str, data: bytes, *, max_vertices, max_faces):
         max_vertices=max_vertices,
         max_faces=max_faces,
     )
-    verts: list[list[float]] = []
-    tris: list[tuple[int, int, int]] = []
-    tri_line: list[int] = []
-    tri_group: list[int] = []
+    # flat int64/float64 arrays, not lists of tuples: 24 bytes a triangle instead of ~100
+    verts = array("d")
+    tris, tri_line, tri_group = array("q"), array("q"), array("q")
     groups: dict[str, int] = {}
     current = groups.setdefault("default", 0)
-    for lineno, raw in enumerate(text.splitlines(), 1):
+    # line by line from the bytes (no list of every line, no decoded copy of the file);
+    # float() and int() read ASCII bytes directly
+    for lineno, raw in enumerate(io.BytesIO(data), 1):
         line = raw.strip()
-        if not line or line[0] == "#":
+        if not line or line[:1] == b"#":
             continue
-        tag, _, rest = line.partition(" ")
-        if tag == "v":
+        tag, _, rest = line.partition(b" ")
+        if tag == b"v":
             parts = rest.split()
             try:
-                verts.append([float(parts[0]), float(parts[1]), float(parts[2])])
+                verts.extend((float(parts[0]), float(parts[1]), float(parts[2])))
             except (ValueError, IndexError):
-                raise InputFormatError(f"{where}: line {lineno}: bad vertex {raw.strip()[:60]!r}") from None
-        elif tag == "f":
+                raise InputFormatError(f"{where}: line {lineno}: bad vertex {_shown(line)!r}") from None
+        elif tag == b"f":
             try:
-                idx = [int(t.split("/", 1)[0]) for t in rest.split()]
+                idx = [int(t.split(b"/", 1)[0]) for t in rest.split()]
             except ValueError:
-                raise InputFormatError(f"{where}: line {lineno}: bad face {raw.strip()[:60]!r}") from None
+                raise InputFormatError(f"{where}: line {lineno}: bad face {_shown(line)!r}") from None
             if len(idx) < 3:
                 raise InputFormatError(f"{where}: line {lineno}: a face needs at least 3 vertices")
-            n = len(verts)
+            # a polygon of k corners is k - 2 triangles: counted before they are made (20,000
+            # faces of 999 corners are 20 M triangles, though only 20,000 'f' lines)
+            if max_faces is not None and len(tri_line) + len(idx) - 2 > max_faces:
+                raise LimitExceededError(
+                    f"{where}: line {lineno}: the polygons up to here make "
+                    f"{len(tri_line) + len(idx) - 2:,} triangles, more than the limit of "
+                    f"{max_faces:,} faces")
+            n = len(verts) // 3
             for k, i in enumerate(idx):
                 if i == 0:
                     raise InputFormatError(f"{where}: line {lineno}: vertex index 0 (OBJ counts from 1)")
@@ -193,19 +202,23 @@ def _read_obj(where: str, data: bytes, *, max_vertices, max_faces):
                     raise InputFormatError(f"{where}: line {lineno}: face refers to vertex {i}, "
                                            "beyond any vertex the file can have")
                 idx[k] = i - 1 if i > 0 else n + i
-            for k in range(1, len(idx) - 1):
-                tris.append((idx[0], idx[k], idx[k + 1]))
-                tri_line.append(lineno)
-                tri_group.append(current)
-        elif tag in ("g", "o"):
-            name = rest.strip() or "default"
+            if len(idx) == 3:
+                tris.extend(idx)
+            else:
+                for k in range(1, len(idx) - 1):
+                    tris.extend((idx[0], idx[k], idx[k + 1]))
+            tri_line.extend([lineno] * (len(idx) - 2))
+            tri_group.extend([current] * (len(idx) - 2))
+        elif tag in (b"g", b"o"):
+            name = rest.strip().decode("utf-8", errors="replace") or "default"
             current = groups.setdefault(name, len(groups))
     if not verts:
         raise InputFormatError(f"{where}: no vertices ('v' lines)")
     if not tris:
         raise InputFormatError(f"{where}: no faces ('f' lines)")
-    v = np.asarray(verts, dtype=np.float64)
-    f = np.asarray(tris, dtype=np.int64)
+    v = np.frombuffer(verts, dtype=np.float64).reshape(-1, 3).copy()
+    f = np.frombuffer(tris, dtype=np.int64).reshape(-1, 3).copy()
+    del verts, tris
     bad = (f < 0) | (f >= len(v))
     if bad.any():
         k = int(np.flatnonzero(bad.any(axis=1))[0])
@@ -213,10 +226,15 @@ def _read_obj(where: str, data: bytes, *, max_vertices, max_faces):
             f"{where}: line {tri_line[k]}: face refers to vertex {int(f[k][bad[k]][0]) + 1} "
             f"but the file has {len(v)} vertices"
         )
-    g = np.asarray(tri_group, dtype=np.int64)
+    g = np.frombuffer(tri_group, dtype=np.int64)
     names = {i: n for n, i in groups.items()}
     parts = {names[i]: np.flatnonzero(g == i) for i in np.unique(g)}
     return v, f, parts, len(parts)
+
+
+def _shown(line: bytes) -> str:
+    """The start of an input line, as an error message quotes it."""
+    return line[:60].decode("utf-8", errors="replace")
 
 
 def _read_off(where: str, data: bytes, *, max_vertices, max_faces):

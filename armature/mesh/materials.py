@@ -109,7 +109,7 @@ def gltf_surface(path, num_vertices: int, num_faces: int) -> Surface | None:
             image = _image_bytes(doc, buffers, textures[info["index"]].get("source"))
         attr = f"TEXCOORD_{tex_coord}"
         if image is not None and attr in p["attributes"]:
-            uv = reader.read(p["attributes"][attr]).astype(np.float64)[:, :2]
+            uv = reader.read(p["attributes"][attr], nv).astype(np.float64)[:, :2]
             uv_parts.append(np.column_stack([uv[:, 0], 1.0 - uv[:, 1]]))  # glTF top-left
             any_uv = True
         else:

@@ -486,7 +486,7 @@ def _convert(stream, spill, scan, output, src, body, filter, fps, units, max_gap
     t = frame_t[lo:hi] - frame_t[lo]
     check_times(src, t, cut_start, max_frames)
     rate = float(fps) if fps else _AZURE_FPS
-    check_span(src, t, rate, max_frames)
+    check_span(src, t, rate, max_frames, cut_start=cut_start, nominal=_AZURE_FPS)
     plan = grid_plan(t, rate)
     G = len(t) if plan is None else len(plan[0])
     params = one_euro_params or OneEuroParams()

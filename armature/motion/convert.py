@@ -21,6 +21,15 @@ import numpy as np
 from armature.bvh.model import Motion, Skeleton
 from armature.errors import ArmatureError, LimitExceededError
 from armature.kinect import MISSING, TRACKED, Recording, read_recording
+from armature.limits import (
+    COVERAGE_GRACE_FRAMES,
+    MAX_CONVERT_JOINT_FRAMES,
+    MIN_FPS,
+    MIN_FRAME_TIME,
+    MIN_GRID_COVERAGE,
+    check_count,
+    check_fps,
+)
 
 from .filters import OneEuroParams, one_euro
 from .place import ORIGINS, place_on_floor
@@ -43,7 +52,9 @@ def convert_recording(recording: Recording, *, body: int | None = None,
                       max_gap: float = DEFAULT_MAX_GAP, symmetric: bool = False,
                       one_euro_params: OneEuroParams | None = None,
                       source: str | None = None, origin: str = "floor",
-                      max_frames: int | None = MAX_FRAMES) -> tuple[Motion, dict]:
+                      max_frames: int | None = MAX_FRAMES,
+                      max_joint_frames: int | None = MAX_CONVERT_JOINT_FRAMES
+                      ) -> tuple[Motion, dict]:
     """Convert an in-memory recording; returns (motion, report dict).
 
     filter: ``"one-euro"`` or ``"none"``; fps: output rate (default: the recording's
@@ -52,7 +63,10 @@ def convert_recording(recording: Recording, *, body: int | None = None,
     origin: ``"floor"`` (default: at frame 0 the root stands above the origin, the floor
     is y = 0 and the body faces +Z, :mod:`.place`) or ``"keep"`` (the sensor's placement).
     Raises ArmatureError ``no tracked body in <source>`` when no body is usable, and
-    LimitExceededError when the output would exceed ``max_frames`` frames.
+    LimitExceededError when the output would exceed ``max_frames`` frames or
+    ``max_joint_frames`` frames × joints, or when the recorded frames fill less than
+    :data:`armature.limits.MIN_GRID_COVERAGE` of the frame grid their timestamps span
+    (the gap-filler would make up the rest) — all before any per-frame work.
     """
     src = source or recording.source or "<recording>"
     check_options(filter, units, origin, fps)
@@ -68,9 +82,10 @@ def convert_recording(recording: Recording, *, body: int | None = None,
 
     t = rec.timestamps
     check_times(src, t, cut_start, max_frames)
-    filled_pos, filled = fill_gaps(rec.positions, known, t, max_gap)
     rate = nominal_fps(rec, fps)
-    check_span(src, t, rate, max_frames)
+    check_span(src, t, rate, max_frames, joints=rec.num_joints, cut_start=cut_start,
+               nominal=nominal_fps(rec, None), max_joint_frames=max_joint_frames)
+    filled_pos, filled = fill_gaps(rec.positions, known, t, max_gap)
     weight = sample_weights(rec.confidence, filled)
     track, weight, resampled = to_grid(filled_pos, weight, t, rate)
     params = one_euro_params or OneEuroParams()
@@ -119,8 +134,8 @@ def check_options(filter: str, units: str, origin: str, fps: float | None) -> No
         raise ArmatureError(f"unknown units {units!r} ({', '.join(UNITS)})")
     if origin not in ORIGINS:
         raise ArmatureError(f"unknown origin {origin!r} ({' or '.join(ORIGINS)})")
-    if fps is not None and not (0 < fps <= 1000):
-        raise ArmatureError(f"fps must be in (0, 1000], got {fps}")
+    if fps is not None:
+        check_fps(fps)
 
 
 def check_times(src: str, t: np.ndarray, cut_start: int, max_frames: int | None) -> None:
@@ -136,12 +151,37 @@ def check_times(src: str, t: np.ndarray, cut_start: int, max_frames: int | None)
         raise ArmatureError(f"{src}: frame {bad + cut_start}: timestamps do not increase")
 
 
-def check_span(src: str, t: np.ndarray, rate: float, max_frames: int | None) -> None:
-    """LimitExceededError when the take's duration at ``rate`` exceeds ``max_frames``."""
-    span = (t[-1] - t[0]) * rate + 1 if len(t) else 0
+def check_span(src: str, t: np.ndarray, rate: float, max_frames: int | None, *,
+               joints: int = 0, cut_start: int = 0, nominal: float | None = None,
+               max_joint_frames: int | None = None) -> None:
+    """The output grid of the body's timestamps ``t`` at ``rate`` fps, checked before it
+    exists: LimitExceededError when it exceeds ``max_frames`` frames, or ``joints`` ×
+    frames exceed ``max_joint_frames``, or (``nominal``: the recording's own rate) the
+    recorded frames fill less than :data:`~armature.limits.MIN_GRID_COVERAGE` of the grid
+    at that rate (the error names the longest gap, counting frames from ``cut_start``).
+    A rate (the output's or the recording's) beyond the frame times a BVH may have is an
+    ArmatureError (timestamps far apart and no stated rate)."""
+    for r in (rate, nominal or rate):
+        if not (MIN_FPS <= r <= 1.0 / MIN_FRAME_TIME):
+            raise ArmatureError(f"{src}: the frames are {1.0 / r:.6g} s apart (a frame rate of "
+                                f"{r:.6g} fps, outside {MIN_FPS:.4g}-{1.0 / MIN_FRAME_TIME:g})")
+    duration = float(t[-1] - t[0]) if len(t) else 0.0
+    span = duration * rate + 1 if len(t) else 0
     if max_frames is not None and span > max_frames:
-        raise LimitExceededError(f"{src}: {t[-1] - t[0]:.6g} s at {rate:g} fps is {span:,.0f} frames, "
+        raise LimitExceededError(f"{src}: {duration:.6g} s at {rate:g} fps is {span:,.0f} frames, "
                                  f"above the limit of {max_frames:,}")
+    if joints:
+        check_count("frames × joints", span * joints, max_joint_frames, src,
+                    f"{duration:.6g} s at {rate:g} fps is {span:,.0f} frames of {joints} joints")
+    if nominal and len(t) > 1:
+        grid = duration * nominal + 1
+        if grid > COVERAGE_GRACE_FRAMES and len(t) < MIN_GRID_COVERAGE * grid:
+            gap = int(np.argmax(np.diff(t)))
+            raise LimitExceededError(
+                f"{src}: {len(t):,} frames over {duration:.6g} s ({grid:,.0f} frames at "
+                f"{nominal:g} fps): the gaps would be filled with {grid - len(t):,.0f} made-up "
+                f"frames, more than {round(1 / MIN_GRID_COVERAGE) - 1} per recorded one "
+                f"(longest gap: {t[gap + 1] - t[gap]:.6g} s after frame {gap + cut_start})")
 
 
 def make_report(src, fmt: str, body_id: int, bodies: list[dict], body: int | None,

@@ -21,6 +21,7 @@ import numpy as np
 
 from armature.bvh.model import POSITION_CHANNELS, Motion, Skeleton
 from armature.errors import InputFormatError, NotHumanError
+from armature.limits import MAX_JOINT_FRAMES, check_count
 
 from . import align, axes
 from . import feet as footlock
@@ -203,7 +204,8 @@ def _output_skeleton(target: Skeleton, orders: list[str]) -> Skeleton:
 
 
 def retarget(target: Skeleton, source: Motion, *, mapping=None, in_place: bool = False,
-             feet: str | None = None, fps: float | None = None) -> tuple[Motion, dict]:
+             feet: str | None = None, fps: float | None = None,
+             max_joint_frames: int | None = MAX_JOINT_FRAMES) -> tuple[Motion, dict]:
     """Play ``source`` on the ``target`` skeleton.
 
     target:   the skeleton to animate (its rest pose, units and axes are kept).
@@ -216,6 +218,9 @@ def retarget(target: Skeleton, source: Motion, *, mapping=None, in_place: bool =
     feet:     "lock" pins the target's feet during the source's foot contacts; None/"none"
               leaves them.
     fps:      resample the output to this frame rate (default: the source's frame time).
+    max_joint_frames: the output's frames × (source + target joints) are checked against
+              it before any work (LimitExceededError; None: no limit), see
+              :data:`armature.limits.MAX_JOINT_FRAMES`.
 
     Returns ``(motion, report)``: the motion has the target's hierarchy, names and offsets,
     position channels on the root and 3 rotation channels per joint (the target's order,
@@ -226,13 +231,20 @@ def retarget(target: Skeleton, source: Motion, *, mapping=None, in_place: bool =
     InputFormatError when the source's mapped bones have zero length.
     """
     from armature.bvh import forward_kinematics, resample
+    from armature.bvh.ops import resampled_frames
 
     if feet not in (None, "none", "lock"):
         raise ValueError(f"feet must be None, 'none' or 'lock', got {feet!r}")
     if source.num_frames == 0:
         raise InputFormatError("the motion has no frames")
-    if fps is not None and abs(float(fps) - source.fps) > 1e-9:
-        source = resample(source, float(fps))
+    resampling = fps is not None and abs(float(fps) - source.fps) > 1e-9
+    frames = resampled_frames(source, float(fps)) if resampling else source.num_frames
+    joints = source.skeleton.num_joints + target.num_joints
+    check_count("frames × joints", frames * joints, max_joint_frames,
+                hint=f"{frames:,.0f} frames of the {source.skeleton.num_joints}-joint motion "
+                     f"and the {target.num_joints}-joint skeleton")
+    if resampling:
+        source = resample(source, float(fps), max_joint_frames=None)
     S = source.skeleton
     pair, info = map_joints(target, S, mapping)
     roles_t = {r: target.index(n) for r, n in info["target_roles"].items()}

@@ -11,6 +11,7 @@ from api_schemas.jobs import JobKind, JobOut, MotionParams
 from app.api import jobviews
 from app.api.deps import api_key_dep, celery_dep, session_dep, settings_dep, storage_dep
 from app.problems import ProblemError, problem_responses
+from armature.limits import MAX_FPS, MIN_FPS
 
 router = APIRouter(prefix="/v1/motions", tags=["motions"], dependencies=[Depends(api_key_dep)])
 
@@ -40,7 +41,7 @@ def create_motion(
     format: Annotated[str, Form(max_length=40, description="reader name or 'auto'")] = "auto",
     body: Annotated[int | None, Form(ge=0, le=2**63 - 1)] = None,
     filter: Annotated[Literal["one-euro", "none"], Form()] = "one-euro",
-    fps: Annotated[float | None, Form(gt=0, le=1000)] = None,
+    fps: Annotated[float | None, Form(ge=MIN_FPS, le=MAX_FPS)] = None,
     units: Annotated[Literal["cm", "m", "mm"], Form(description="length unit of the BVH",
                                                     examples=["cm"])] = "cm",
     origin: Annotated[Literal["floor", "keep"], Form(

@@ -26,6 +26,7 @@ from app.db.models import Job, RetargetEntry
 from app.db.session import get_engine, session_scope
 from app.jsonutil import to_plain
 from app.problems import ProblemError, problem_responses
+from armature.limits import MAX_FPS, MIN_FPS
 
 router = APIRouter(prefix="/v1", tags=["retarget"], dependencies=[Depends(api_key_dep)])
 RETARGET_VERSION = "1"  # bump when the core's retargeting changes its output
@@ -209,7 +210,7 @@ async def get_retarget(
                     "value": '{"LeftHip": "LeftUpLeg", "RightHip": "RightUpLeg"}'},
             "unmap": {"summary": "leave a target joint unmapped", "value": '{"Neck": null}'}})] = None,
     fps: Annotated[float | None, Query(
-        gt=0, le=1000, description="output frame rate in Hz (default: the motion's own)",
+        ge=MIN_FPS, le=MAX_FPS, description="output frame rate in Hz (default: the motion's own)",
         openapi_examples={"30": {"summary": "30 frames per second", "value": 30}})] = None,
     height: Annotated[float | None, Query(
         ge=0.05, le=100, description="format=glb: the character's height in metres (default: "
