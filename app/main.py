@@ -39,6 +39,10 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     if migrate:
         init_db(settings.resolved_database_url)
     app.state.settings = settings
+    live.configure(settings)
+    from app import compute
+
+    compute.configure(settings)
     app.state.storage = get_storage(settings)
     app.state.celery = make_celery(settings)  # producer only: tasks go by name
     problems.install(app)

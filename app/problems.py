@@ -134,6 +134,16 @@ def install(app: FastAPI) -> None:
         err = problem_from_core(exc)
         return ProblemResponse(err.body(request.url.path), status_code=err.status)
 
+    @app.exception_handler(MemoryError)
+    async def _memory(request: Request, exc: MemoryError):
+        import logging
+
+        logging.getLogger("armature.api").warning("out of memory on %s", request.url.path)
+        body = ProblemError(503, "the request needed more memory than the server's budget "
+                                 "allows (ARMATURE_API_MEMORY_LIMIT_MB)", title="Out of memory",
+                            type=TYPE_BASE + "out-of-memory").body(request.url.path)
+        return ProblemResponse(body, status_code=503, headers={"Retry-After": "60"})
+
     @app.exception_handler(Exception)
     async def _internal(request: Request, exc: Exception):
         import logging

@@ -58,6 +58,10 @@ class Settings(BaseSettings):
     # a MakeHuman skeleton job peaks at ~0.95 GB of address space (1 BLAS thread): 4 GiB
     # leaves room for 2M-face meshes yet stops a runaway job before the kernel's OOM killer
     memory_limit_mb: int = Field(4096, ge=0, description="address-space limit (RLIMIT_AS, MiB) of each worker pool process; a job exceeding it fails with 'out of memory'; 0 = unlimited")
+    # the API process itself (~0.9 GB of address space once warm, ~0.26 GB resident) and
+    # its live builder processes: the same budget as a worker's; the work they do is
+    # bounded by the input limits (armature.limits) well below it, the cap is the backstop
+    api_memory_limit_mb: int = Field(4096, ge=0, description="address-space limit (RLIMIT_AS, MiB) of the API process (set by `armature serve`) and of each of its live rig-builder processes; a request exceeding it fails with 503 'out of memory' instead of the server being killed; 0 = unlimited")
 
     @field_validator("api_keys", "cors_origins", mode="before")
     @classmethod

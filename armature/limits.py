@@ -35,17 +35,18 @@ MAX_FPS = 1000.0
 
 # -- motions ----------------------------------------------------------------------------
 #: Frames × joints of a motion that is retargeted, resampled, rigged or converted from a
-#: live take as a whole in memory. Retargeting costs ~560 bytes per frame and joint (source
-#: and target joints counted: the FK of both, rotation matrices and the solve's
-#: temporaries), so 1.5 M is ~0.85 GB. That is a 31-joint CMU take of 6.7 min at 120 fps, a
-#: 17-joint one of 49 min at 30 fps; the largest real motion in the shared data has 64,470
-#: (assimp's boxer: 3,070 frames × 21 joints).
-MAX_JOINT_FRAMES = 1_500_000
+#: live take as a whole in memory (a retarget counts the source's and the target's joints).
+#: Measured (bench/limits_memory.py): retargeting peaks at ~250 bytes per frame and joint,
+#: resampling ~180 (output), rigging a GLB ~260, so 2.5 M is ~0.6 GB. That is a 31-joint
+#: CMU take of 7.2 min at 120 fps onto a 17-joint skeleton, a 30-joint Kinect conversion of
+#: 30 min at 30 fps; the largest real motion in the shared data has 64,470 frames × joints
+#: (assimp's boxer: 3,070 frames × 21 joints), 100,000 counting a 17-joint target.
+MAX_JOINT_FRAMES = 2_500_000
 #: Frames × joints of the grid a recording is converted on as a whole (the Azure block
 #: converter, :mod:`armature.motion.chunked`, is bounded by its blocks instead): the
-#: conversion costs ~170 bytes per grid frame and joint, so 5 M is ~0.85 GB — an hour of a
-#: 32-joint Azure Kinect take at 30 fps (3.5 M). The largest real recording in the shared
-#: data has 46,222 (UTKinect, 2,101 grid frames × 22 joints).
+#: conversion peaks at ~145 bytes per grid frame and joint, so 5 M is ~0.7 GB — an hour of a
+#: 32-joint Azure Kinect take at 30 fps is 3.5 M. The largest real recording in the shared
+#: data has 46,222 (UTKinect: 2,101 grid frames × 22 joints).
 MAX_CONVERT_JOINT_FRAMES = 5_000_000
 #: A recording's recorded frames must fill at least this share of the frame grid its
 #: timestamps span (at the recording's own rate): the frames in between are made up by
@@ -61,11 +62,12 @@ COVERAGE_GRACE_FRAMES = 300
 #: joints, but the rig's twist references look at every other joint of the chain.
 MAX_RECORDING_JOINTS = 256
 #: Rows × joints of a recording read whole (a row: one body in one frame; every cell holds
-#: a position and a confidence): the readers and the body selection cost ~100 bytes a
-#: cell, so 10 M is ~1 GB at most. An hour of a two-person Azure Kinect take is 6.9 M; a
-#: 200 MB Kinect v2 CSV (the upload limit) ~10 M; the largest real recording in the
-#: shared data has 32,000 (Azure, 1,000 frames × 32 joints). A sparse file (a frame or a
-#: joint per line, or frames without anybody) is counted at the size it would become.
+#: a position and a confidence): reading a Kinect v2 CSV peaks at ~87 bytes a cell, the
+#: body selection ~24 more, so 10 M is ~0.8 GB at most. An hour of a two-person Azure
+#: Kinect take is 6.9 M; a 200 MB Kinect v2 CSV (the upload limit) ~10 M; the largest
+#: real recording in the shared data has 32,000 (Azure: 1,000 frames × 32 joints). A sparse
+#: file (one joint or one frame per line, frames without anybody) counts at the size it
+#: would become.
 MAX_RECORDING_CELLS = 10_000_000
 #: Rows × joints of an Azure Kinect take converted a block at a time
 #: (:mod:`armature.motion.chunked`): its positions go to a scratch file (32 bytes a cell,
@@ -96,6 +98,11 @@ MAX_FBX_TOTAL_ARRAY_BYTES = 1 << 30
 #: Bytes of one WebSocket message (a frame of 256 joints is ~10 kB of JSON, a start
 #: message naming 256 joints with parents ~20 kB).
 MAX_LIVE_MESSAGE_BYTES = 256 * 1024
+#: Grid frames × (the stream's joints + the rig's extra ones + the target's) of a live take:
+#: its end (the offline conversion and retargeting of the whole take, in a builder process)
+#: peaks at ~520 bytes per frame and joint, so 1.5 M is ~0.8 GB: 30,000 frames (16.7 min at
+#: 30 fps) of a Kinect v2 stream onto a 17-joint skeleton.
+MAX_LIVE_JOINT_FRAMES = 1_500_000
 #: Frames a live session may send per second, sustained, and at once (a replay sent as
 #: fast as the socket allows; sensors send 15-90).
 MAX_LIVE_FRAME_RATE = 1000.0

@@ -42,9 +42,19 @@ def _rss_mb() -> float:
     return float("nan")
 
 
+def _malloc_trim() -> None:
+    import ctypes
+
+    try:
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+    except (OSError, AttributeError):
+        pass
+
+
 def peak(fn):
     """(result, peak MB above the resident size before, seconds) of ``fn()``."""
     gc.collect()
+    _malloc_trim()  # freed heap handed back: the resident size is what is in use
     with open("/proc/self/clear_refs", "w") as f:
         f.write("5")  # resets VmHWM to the current resident size
     base = _rss_mb()
@@ -57,7 +67,7 @@ def peak(fn):
 def report(name: str, units: float, unit: str, mb: float, dt: float, limit: float | None):
     per = mb * 2**20 / units
     at = f"  at the limit of {limit:,.0f}: {per * limit / 2**30:.2f} GiB" if limit else ""
-    print(f"{name:34s} {units:>12,.0f} {unit:22s} {mb:8.1f} MB {per:8.1f} B/{unit.split()[-1]}"
+    print(f"{name:34s} {units:>12,.0f} {unit:22s} {mb:8.1f} MB {per:8.1f} B"
           f" {dt:6.2f} s{at}")
 
 
@@ -89,10 +99,11 @@ def bench_retarget(F=40_000):
     m, _ = convert_recording(take(F))
     target = parse_bvh(generated_target_bvh()).skeleton
     J = m.skeleton.num_joints + target.num_joints
-    _, mb, dt = peak(lambda: retarget(target, m))
+    _, mb, dt = peak(lambda: retarget(target, m, max_joint_frames=None))
     report(f"retarget ({m.skeleton.num_joints}+{target.num_joints} joints)", F * J,
            "frame × joint", mb, dt, MAX_JOINT_FRAMES)
-    _, mb, dt = peak(lambda: retarget(target, m, feet="lock", in_place=True))
+    _, mb, dt = peak(lambda: retarget(target, m, feet="lock", in_place=True,
+                                            max_joint_frames=None))
     report("retarget, feet lock + in place", F * J, "frame × joint", mb, dt, MAX_JOINT_FRAMES)
 
 

@@ -155,3 +155,143 @@ def test_the_service_still_serves_after_the_corpus(client, settings):
     got = client.get(r.json()["links"]["self"]).json()
     assert got["status"] == "succeeded"
     assert client.get("/healthz").status_code == 200
+
+
+# -- round 3 (issue 25): sizes derived from the input, frame times, the viewer's src --------
+
+from tests.test_bad_input_corpus import (  # noqa: E402
+    BVHS3,
+    MESHES3,
+    RECORDINGS3,
+    REFUSAL_MB,
+    slow_bvh,
+)
+
+
+def _rss_mb(field: str = "VmRSS") -> float:
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith(field + ":"):
+                return int(line.split()[1]) / 1024.0
+    return 0.0
+
+
+def peak_mb(fn):
+    """(result, peak resident MB of this process above its size before ``fn``): the jobs
+    run here (the real worker function), so a reader's allocation shows."""
+    import ctypes
+    import gc
+
+    gc.collect()
+    ctypes.CDLL("libc.so.6").malloc_trim(0)
+    with open("/proc/self/clear_refs", "w") as f:
+        f.write("5")  # VmHWM := VmRSS
+    base = _rss_mb()
+    out = fn()
+    return out, _rss_mb("VmHWM") - base
+
+
+@pytest.fixture(scope="module")
+def big(tmp_path_factory):
+    """A service that takes the round-3 files (up to 33 MB), jobs run in this process."""
+    settings = Settings(data_dir=tmp_path_factory.mktemp("bad-api-3") / "var",
+                        max_upload_bytes=64 << 20, heartbeat_interval=0.2,
+                        heartbeat_timeout=1.0, queued_grace=0.0)
+    app = create_app(settings)
+    with TestClient(app, raise_server_exceptions=False) as c:
+        yield c, settings, app
+
+
+@pytest.mark.parametrize("case", MESHES3 + RECORDINGS3 + BVHS3, ids=ids(MESHES3 + RECORDINGS3 + BVHS3))
+def test_inputs_declaring_too_much_are_a_4xx_in_bounded_memory(big, case):
+    client, settings, _ = big
+    route, field = ("skeletons", "mesh") if case.kind == "mesh" else ("motions", "recording")
+    problem, mb = peak_mb(lambda: submit_and_run(client, settings, route, field, case))
+    _precise(case, problem)
+    # the upload itself is held by the test client and parsed: a few times its size
+    allowed = REFUSAL_MB + 4 * len(case.data) / 2**20
+    assert mb <= allowed, f"{case.name}: {mb:.0f} MB at its peak (allowed {allowed:.0f})"
+
+
+def add_mesh_skeleton_job(app, settings, job_id: str) -> None:
+    """A succeeded skeleton job of a generated mannequin (its mesh stored as the upload, its
+    canonical skeleton as skeleton.bvh), as a worker would leave it."""
+    import hashlib
+    import io
+
+    import trimesh
+
+    from app import jobs as J
+    from app.db.models import Job
+    from app.db.session import session_scope
+    from armature.bvh import format_bvh
+    from armature.bvh.ops import rest_motion
+    from armature.synthetic.mannequin import make_mannequin
+    from tests.test_rig_weights import skeleton_of_mannequin
+
+    m = make_mannequin("a", target_vertices=1500, resolution=70)
+    ply = io.BytesIO()
+    trimesh.Trimesh(m.vertices, m.faces, process=False).export(ply, file_type="ply")
+    data = ply.getvalue()
+    storage = app.state.storage
+    up = storage.put_bytes(f"uploads/{job_id}.ply", data)
+    skel = storage.put_bytes(f"jobs/{job_id}/skeleton.bvh",
+                             format_bvh(rest_motion(skeleton_of_mannequin(m))).encode())
+    with session_scope(settings.resolved_database_url) as s:
+        s.add(Job(id=job_id, kind="skeleton", status="succeeded", progress=1.0,
+                  created_at=J.utcnow(), attempts=1, input_filename="body.ply",
+                  input_ext=".ply", input_size=len(data),
+                  input_sha256=hashlib.sha256(data).hexdigest(), input_key=up.key,
+                  params={}, owner=None, result={},
+                  artifacts={"skeleton.bvh": {"key": skel.key, "sha256": skel.sha256,
+                                              "media_type": "application/octet-stream",
+                                              "size": skel.size}}))
+
+
+def test_retarget_and_rigged_glb_beyond_the_frame_limit_are_413(big):
+    """A valid 5-row BVH 60 s per frame, asked at 1000 fps: 240,001 frames (a 3 GB
+    computation in the API before): 413 problems from both forms of the resource, the
+    count checked before the resampling, and the service answers after."""
+    from workers.tasks import execute
+
+    client, settings, app = big
+    add_mesh_skeleton_job(app, settings, "skel-round3")
+    r = client.post("/v1/motions?force=true",
+                    files={"recording": ("slow.bvh", slow_bvh(60.0, 5).encode())})
+    assert r.status_code == 202, r.text
+    mid = r.json()["id"]
+    assert execute(mid, settings) == "succeeded"
+    base = {"skeleton": "skel-round3", "motion": mid}
+    for extra in ({"fps": 1000}, {"fps": 1000, "format": "glb"}):
+        got, mb = peak_mb(lambda e=extra: client.get("/v1/retarget", params={**base, **e}))
+        body = assert_problem(got, 413)
+        assert "frames × joints" in body["detail"] and "limit" in body["detail"], body
+        assert mb <= REFUSAL_MB, (extra, mb)
+    ok = client.get("/v1/retarget", params={**base, "fps": 2})  # 241 frames: fine
+    assert ok.status_code == 200 and "Frame Time: 0.5" in ok.text
+    for fps in ("1e400", "inf", "nan", "0", "1e-300", "1001"):
+        assert_problem(client.get("/v1/retarget", params={**base, "fps": fps}), 422)
+
+
+@pytest.mark.parametrize("src", [
+    "/%09/evil.example/x.glb", "/%0a/evil.example/x.glb", "/%0D/evil.example/x.glb",
+    "/%09%0a/evil.example/x.glb", "%20//evil.example/x.glb", "%01//evil.example/x.glb",
+    "//evil.example/x.glb", "/%5Cevil.example/x.glb", "https://evil.example/x.glb",
+    "javascript:alert(1)", "/%09%5C/evil.example/x.glb"])
+def test_viewer_src_is_read_as_a_browser_reads_it(client, src):
+    """Browsers drop tabs and newlines from a URL and treat \\ as /: each of these loads
+    another host's file (with the viewer's X-API-Key). Refused with a 422 problem."""
+    r = client.get("/v1/view?src=" + src)
+    body = assert_problem(r, 422)
+    assert "src" in body["detail"], body
+
+
+def test_viewer_src_on_this_server_is_passed_as_the_browser_will_request_it(client):
+    import json as _json
+
+    r = client.get("/v1/view?src=/a/../files/%20x.glb")
+    if r.status_code == 503:  # three.js not installed here: the check came first all the same
+        return
+    assert r.status_code == 200, r.text
+    config = _json.loads(r.text.split('id="armature-config">', 1)[1].split("</script>", 1)[0])
+    assert config["src"] == "/files/%20x.glb"

@@ -13,7 +13,21 @@ from pathlib import Path
 import pytest
 
 from armature.cli import main
-from tests.test_bad_input_corpus import BVH_OK, BVHS, MESHES, RECORDINGS, TRI_OBJ, Bad, ids
+from tests.test_bad_input_corpus import (
+    BVH_OK,
+    BVHS,
+    BVHS3,
+    MESHES,
+    MESHES3,
+    RECORDINGS,
+    RECORDINGS3,
+    REFUSAL_MB,
+    TRI_OBJ,
+    Bad,
+    ids,
+    slow_bvh,
+    v2_csv,
+)
 
 
 def run_cli(argv: list[str]) -> tuple[int, str, str]:
@@ -77,7 +91,7 @@ def test_motion_refuses_bad_recording(tmp_path, case):
     check_refused(rc, err, case, p, [out, rep])
 
 
-@pytest.mark.parametrize("case", BVHS, ids=ids(BVHS))
+@pytest.mark.parametrize("case", BVHS + BVHS3, ids=ids(BVHS + BVHS3))
 def test_retarget_refuses_bad_bvh_on_either_side(tmp_path, case):
     p = _write(tmp_path, case)
     good = tmp_path / "good.bvh"
@@ -184,3 +198,124 @@ def test_obj_index_beyond_int64(tmp_path):
     out = tmp_path / "o.bvh"
     rc, _, err = run_cli(["skeleton", str(p), "-o", str(out)])
     check_refused(rc, err, case, p, [out])
+
+
+# -- round 3 (issue 25): sizes derived from the input, in a real process, peak memory measured
+
+CLI = "import sys; from armature.cli import main; sys.exit(main(sys.argv[1:]))"
+
+
+def run_process(argv: list[str], tmp_path: Path, timeout: float = 300) -> tuple[int, str, float]:
+    """(exit status, stderr, peak resident MB) of ``armature ARGV`` in its own process
+    (``wait4``'s ru_maxrss: the child's own peak, whatever the test process holds)."""
+    import os
+
+    err = tmp_path / "stderr.txt"
+    with open(err, "wb") as e:
+        proc = subprocess.Popen([sys.executable, "-c", CLI, *argv], stdout=subprocess.DEVNULL,
+                                stderr=e, stdin=subprocess.DEVNULL)
+        t0 = time.monotonic()
+        while True:
+            pid, status, ru = os.wait4(proc.pid, os.WNOHANG)
+            if pid:
+                break
+            if time.monotonic() - t0 > timeout:
+                proc.kill()
+                raise AssertionError(f"armature {argv[0]} still running after {timeout} s")
+            time.sleep(0.02)
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    return proc.returncode, err.read_text(), ru.ru_maxrss / 1024.0
+
+
+@pytest.fixture(scope="module")
+def baseline_mb(tmp_path_factory) -> dict[str, float]:
+    """Peak resident size of a small good job per command (the interpreter, numpy and the
+    readers loaded): a refusal may add at most REFUSAL_MB to it."""
+    d = tmp_path_factory.mktemp("baseline")
+    rec = d / "ok.csv"
+    rec.write_text(v2_csv(40))
+    mesh = d / "ok.obj"
+    mesh.write_text(TRI_OBJ)
+    bvh = d / "ok.bvh"
+    bvh.write_text(BVH_OK)
+    out = {}
+    _, _, out["motion"] = run_process(["motion", str(rec), "-o", str(d / "o.bvh")], d)
+    _, _, out["skeleton"] = run_process(["skeleton", str(mesh), "-o", str(d / "o.bvh")], d)
+    _, _, out["retarget"] = run_process(["retarget", "--skeleton", str(bvh), "--motion",
+                                         str(bvh), "-o", str(d / "r.bvh")], d)
+    return out
+
+
+def _refused_in_bounded_memory(tmp_path, case, command, argv, baseline):
+    p = _write(tmp_path, case)
+    out = tmp_path / "out.bvh"
+    rc, err, peak = run_process([command, *[str(p) if a == "{input}" else a for a in argv],
+                                 "-o", str(out)], tmp_path)
+    check_refused(rc, err, case, p, [out])
+    assert peak <= baseline[command] + REFUSAL_MB, \
+        f"{case.name}: peak {peak:.0f} MB, a good small job {baseline[command]:.0f} MB"
+
+
+@pytest.mark.parametrize("case", MESHES3, ids=ids(MESHES3))
+def test_meshes_declaring_too_much_are_refused_before_allocating(tmp_path, case, baseline_mb):
+    """Polygon fans counted as triangles, glTF skin arrays with no data, an FBX array that
+    would inflate to 2.4 GiB: one line, in the memory of a small good job."""
+    _refused_in_bounded_memory(tmp_path, case, "skeleton", ["{input}"], baseline_mb)
+
+
+@pytest.mark.parametrize("case", RECORDINGS3, ids=ids(RECORDINGS3))
+def test_recordings_declaring_too_much_are_refused_before_allocating(tmp_path, case,
+                                                                      baseline_mb):
+    """Gap-filled grids, empty frames, sparse rows, joint counts, JSON values, rootless
+    joint trees: one line, in the memory of a small good job."""
+    _refused_in_bounded_memory(tmp_path, case, "motion", ["{input}"], baseline_mb)
+
+
+def test_resampling_beyond_the_limit_is_refused_before_allocating(tmp_path, baseline_mb):
+    """A 5-row BVH 60 s per frame resampled to 1000 fps would be 240,001 frames (4 M frames
+    × joints for ``bvh convert``, 8 M for ``retarget``): one line naming the file."""
+    from tests.live_support import generated_target_bvh
+
+    slow = tmp_path / "slow.bvh"
+    slow.write_text(slow_bvh(60.0, 5))
+    skel = tmp_path / "skel.bvh"
+    skel.write_text(generated_target_bvh())
+    case = Bad("slow.bvh", b"", ("frames × joints", "limit"), "bvh")
+    for argv in (["retarget", "--skeleton", str(skel), "--motion", str(slow), "--fps", "1000"],
+                 ["bvh", "convert", str(slow), "--fps", "1000"]):
+        out = tmp_path / "out.bvh"
+        rc, err, peak = run_process([*argv, "-o", str(out)], tmp_path)
+        check_refused(rc, err, case, slow, [out])
+        assert peak <= baseline_mb["retarget"] + REFUSAL_MB, (argv[0], peak)
+
+
+@pytest.mark.parametrize("value", ["1e400", "inf", "-inf", "nan", "0", "-30", "1e-300", "1001"])
+@pytest.mark.parametrize("command", ["motion", "retarget", "rig", "bvh convert"])
+def test_fps_options_must_be_finite_and_in_range(tmp_path, command, value):
+    """Every --fps goes through one check (armature.limits.check_fps): 1e400 is infinity
+    to float(), and was let through; one line naming the option, nothing written."""
+    good = tmp_path / "g.bvh"
+    good.write_text(BVH_OK)
+    rec = tmp_path / "r.csv"
+    rec.write_text(v2_csv(40))
+    out = tmp_path / "o.out"
+    argv = {"motion": ["motion", str(rec)], "retarget": ["retarget", "--skeleton", str(good),
+                                                         "--motion", str(good)],
+            "rig": ["rig", str(tmp_path / "m.obj"), "--motion", str(good)],
+            "bvh convert": ["bvh", "convert", str(good)]}[command]
+    rc, _, err = run_cli([*argv, "-o", str(out), "--fps", value])
+    assert rc == 2 and not out.exists()
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "--fps" in lines[0] and "Traceback" not in err, err
+
+
+def test_other_numeric_options_must_be_finite(tmp_path):
+    rec = tmp_path / "r.csv"
+    rec.write_text(v2_csv(40))
+    out = tmp_path / "o.bvh"
+    for argv in (["motion", str(rec), "--max-gap", "nan"], ["motion", str(rec), "--max-gap", "-1"],
+                 ["rig", str(tmp_path / "m.obj"), "--height", "1e400"],
+                 ["rig", str(tmp_path / "m.obj"), "--height", "nan"]):
+        rc, _, err = run_cli([*argv, "-o", str(out)])
+        lines = err.strip().splitlines()
+        assert rc == 2 and len(lines) == 1 and argv[-2] in lines[0], err

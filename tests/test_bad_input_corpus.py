@@ -179,3 +179,133 @@ BVHS = [
 
 def ids(cases: list[Bad]) -> list[str]:
     return [c.name for c in cases]
+
+
+# -- round 3 (issue 25): sizes derived from the input, joint trees, frame times -------------
+# Small files whose header or layout declares work far beyond the limits; each must be
+# refused before the memory it declares is allocated (the tests measure the peak).
+
+def _generic_json(joints, frames) -> bytes:
+    return json.dumps({"fps": 30, "joints": joints, "frames": frames}).encode()
+
+
+def _chain(n: int) -> list[dict]:
+    return [{"name": "J0", "parent": None}] + [{"name": f"J{i}", "parent": f"J{i - 1}"}
+                                               for i in range(1, n)]
+
+
+def _gltf_skinned(ibm_count: int, joints_count: int | None = None) -> bytes:
+    """A rigid triangle plus a skinned one whose inverse bind matrices (and JOINTS_0, when
+    ``joints_count``) are accessors with no buffer view declaring that many elements."""
+    import base64
+
+    tri = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], np.float32).tobytes()
+    uri = "data:application/octet-stream;base64," + base64.b64encode(tri).decode()
+    doc = {"asset": {"version": "2.0"},
+           "buffers": [{"uri": uri, "byteLength": 36}],
+           "bufferViews": [{"buffer": 0, "byteLength": 36}],
+           "accessors": [
+               {"bufferView": 0, "componentType": 5126, "count": 3, "type": "VEC3",
+                "min": [0, 0, 0], "max": [1, 1, 0]},
+               {"componentType": 5126, "count": ibm_count, "type": "MAT4"},
+               {"componentType": 5121, "count": joints_count or 3, "type": "VEC4"},
+               {"componentType": 5126, "count": 3, "type": "VEC4"}],
+           "meshes": [{"primitives": [{"attributes": {"POSITION": 0}}]},
+                      {"primitives": [{"attributes": {"POSITION": 0, "JOINTS_0": 2,
+                                                      "WEIGHTS_0": 3}}]}],
+           "skins": [{"joints": [2], "inverseBindMatrices": 1}],
+           "nodes": [{"mesh": 0}, {"mesh": 1, "skin": 0}, {"name": "bone"}],
+           "scenes": [{"nodes": [0, 1, 2]}], "scene": 0}
+    return json.dumps(doc).encode()
+
+
+def _fan_obj(faces: int, corners: int) -> bytes:
+    head = "v 0 0 0\nv 1 0 0\nv 0 1 0\n"
+    return (head + ("f" + " 1 2 3" * (corners // 3) + "\n") * faces).encode()
+
+
+def _ntu_empty(frames: int) -> bytes:
+    return (f"{frames}\n" + "0\n" * frames).encode()
+
+
+def _bvh_frame_time(value: str, rows: int = 3) -> bytes:
+    return BVH_OK.replace("Frames: 2\nFrame Time: 0.033333", f"Frames: {rows}\nFrame Time: {value}") \
+        .encode()
+
+
+def _v2_gaps() -> bytes:
+    """Three Kinect v2 rows 8,000 s apart (100-ns ticks)."""
+    rows = v2_csv(3).splitlines()
+    out = []
+    for k, r in enumerate(rows):
+        out.append(str(93798244098 + k * 8000 * 10_000_000) + r[r.index(","):])
+    return ("\n".join(out) + "\n").encode()
+
+
+def _fbx_bomb() -> bytes:
+    from tests.fbx_binary import fbx_binary, lying_array, triangle_fbx
+
+    return fbx_binary(triangle_fbx(lying_array(b"d", 320_000_000)))  # 2.4 GiB declared
+
+
+#: Rough resident-size budget (MB above the process before the input is handled) of a
+#: refusal: it happens before the declared allocation, so it costs what reading the small
+#: file does.
+REFUSAL_MB = 150
+
+MESHES3 = [
+    Bad("fan.obj", _fan_obj(5_000, 999), ("triangles", "limit"), "mesh"),
+    Bad("skin_ibm.gltf", _gltf_skinned(2**30), ("inverse bind matrices", "limit"), "mesh"),
+    Bad("skin_joints0.gltf", _gltf_skinned(1, 2**30), ("joints_0", "elements"), "mesh"),
+    Bad("inflate.fbx", _fbx_bomb(), ("inflated", "mib", "limit"), "mesh"),
+]
+
+RECORDINGS3 = [
+    Bad("gaps.json", _generic_json(["Hips", "Spine"], [
+        {"time": t, "positions": [[0, 1, 2], [0, 1.2, 2]]} for t in (0, 8000, 16000)]),
+        ("made-up", "8000 s"), "recording"),
+    Bad("gaps.csv", _v2_gaps(), ("made-up", "8000 s"), "recording"),
+    Bad("gaps_nofps.json", json.dumps({"joints": ["Hips", "Spine"], "frames": [
+        {"time": t, "positions": [[0, 1, 2], [0, 1.2, 2]]} for t in (0, 8000, 16000)]}).encode(),
+        ("8000 s apart",), "recording"),
+    Bad("rootless.json", _generic_json([{"name": "A", "parent": "C"}, {"name": "B", "parent": "A"},
+                                        {"name": "C", "parent": "B"}],
+                                       [{"positions": [[0, 1, 2], [0, 1.2, 2], [0, 1.4, 2]]}] * 5),
+        ("own ancestor", "root"), "recording"),
+    Bad("self_parent.json", _generic_json([{"name": "A", "parent": "A"}, {"name": "B", "parent": "A"}],
+                                          [{"positions": [[0, 1, 2], [0, 1.2, 2]]}] * 5),
+        ("own parent", "root"), "recording"),
+    Bad("rootless.csv", ("frame,time,joint,parent,x,y,z\n" + "".join(
+        f"{f},{f / 30:.4f},{j},{p},0,{1 + k * 0.2},2\n" for f in range(5)
+        for k, (j, p) in enumerate((("A", "B"), ("B", "A"))))).encode(),
+        ("own ancestor", "root"), "recording"),
+    Bad("many_joints.json", _generic_json(_chain(300), [{"positions": [[0, 1, 2]] * 300}]),
+        ("joints", "limit"), "recording"),
+    Bad("empty_frames.json", _generic_json(_chain(200), [{}] * 60_000), ("limit",), "recording"),
+    Bad("empty_frames.skeleton", _ntu_empty(2_000_000), ("limit",), "recording"),
+    Bad("sparse.csv", ("frame,time,joint,x,y,z\n" + "".join(
+        f"{f},{f / 30:.4f},J{f % 250},0,1,2\n" for f in range(60_000))).encode(),
+        ("limit",), "recording"),
+    Bad("azure_joints.json", json.dumps({"joint_names": [f"J{i}" for i in range(100_000)],
+                                         "frames": [{}] * 200}).encode(),
+        ("joints", "limit"), "recording"),
+    Bad("values.json", b'{"joints": ["Hips"], "extras": [' + b"0," * 16_500_000 + b'0], "frames": []}',
+        ("json values", "limit"), "recording"),
+]
+
+BVHS3 = [
+    Bad("frame_time_huge.bvh", _bvh_frame_time("1e300"), ("frame time", "line 19"), "bvh"),
+    Bad("frame_time_tiny.bvh", _bvh_frame_time("1e-320"), ("frame time", "line 19"), "bvh"),
+    Bad("frame_time_long.bvh", _bvh_frame_time("150"), ("frame time", "60"), "bvh"),
+]
+
+
+def slow_bvh(frame_time: float = 60.0, rows: int = 3) -> str:
+    """A valid humanoid BVH (hips, legs, spine, neck, arms) of ``rows`` frames
+    ``frame_time`` seconds apart: resampled to 1000 fps it is 120,001 frames."""
+    from tests.live_support import generated_target_bvh
+
+    text = generated_target_bvh()
+    head, _, rest = text.partition("MOTION")
+    row = rest.strip().splitlines()[-1]
+    return f"{head}MOTION\nFrames: {rows}\nFrame Time: {frame_time:g}\n" + (row + "\n") * rows

@@ -25,6 +25,7 @@ from api_schemas.jobs import JobStatus
 from app import jobs as J
 from app.db.models import Job
 from app.db.session import init_db, reset_engines, session_scope
+from app.memory import NATIVE_MODULES, address_space_bytes, apply_memory_limit, load_native_modules
 from app.problems import TYPE_BASE, ProblemError, problem_from_core
 from app.storage import get_storage
 from armature.errors import ArmatureError
@@ -124,43 +125,9 @@ def limits_for(kind: str, settings) -> dict:
     return {"max_frames": settings.max_motion_frames}
 
 
-_NATIVE_MODULES = ("numpy", "scipy.sparse.linalg", "scipy.spatial", "scipy.ndimage", "trimesh",
-                   "rtree", "qdldl", "fast_simplification", "pygltflib")
-
-
-def _address_space_bytes() -> int:
-    """This process's current virtual size (VmSize), 0 when /proc cannot tell."""
-    try:
-        with open("/proc/self/status") as f:
-            for line in f:
-                if line.startswith("VmSize:"):
-                    return int(line.split()[1]) * 1024
-    except OSError:
-        pass
-    return 0
-
-
-def apply_memory_limit(megabytes: int) -> None:
-    """Cap this process's address space (RLIMIT_AS): an allocation beyond it raises
-    MemoryError in Python (the job fails "out of memory") instead of the kernel's OOM
-    killer taking the worker, or the machine, down. Never raises the hard limit."""
-    if megabytes <= 0:
-        return
-    import resource
-
-    soft, hard = resource.getrlimit(resource.RLIMIT_AS)
-    want = megabytes * 1024 * 1024
-    # A cap at or below what the process already maps would break everything it does
-    # next (SQLite cannot map its WAL index: "disk I/O error" on every job); keep at least
-    # 512 MiB above the current size and say so.
-    floor = _address_space_bytes() + 512 * 1024 * 1024
-    if want < floor:
-        log.warning("ARMATURE_MEMORY_LIMIT_MB=%s is below this process's size + 512 MiB; "
-                    "using %d MiB", megabytes, floor >> 20)
-        want = floor
-    if hard != resource.RLIM_INFINITY:
-        want = min(want, hard)
-    resource.setrlimit(resource.RLIMIT_AS, (want, hard))
+# the memory cap lives in app.memory (the API's own processes use it too)
+_NATIVE_MODULES = NATIVE_MODULES
+_address_space_bytes = address_space_bytes
 
 
 def _ext(job: Job) -> str:
@@ -272,11 +239,7 @@ def _child_init(**_):
         # Load the native libraries the core uses lazily *before* capping the address
         # space: under the cap a late dlopen fails and trimesh, for one, then reports a
         # missing module ("No module named 'rtree'") instead of running out of memory.
-        import importlib
-
-        for name in _NATIVE_MODULES:
-            with contextlib.suppress(ImportError):
-                importlib.import_module(name)
+        load_native_modules()
     # only pool children: the main process (broker, sweep) keeps no limit
     apply_memory_limit(limit)
 

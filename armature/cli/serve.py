@@ -50,6 +50,7 @@ def run_serve(args) -> int:
 
     from app.db.session import init_db
     from app.settings import get_settings
+    from armature.limits import MAX_LIVE_MESSAGE_BYTES
 
     settings = get_settings()
     settings.data_dir.mkdir(parents=True, exist_ok=True)
@@ -61,13 +62,21 @@ def run_serve(args) -> int:
                str(args.concurrency), "--log-level", args.log_level]
         # own session: Ctrl-C reaches us only, and we stop the worker in order
         worker = subprocess.Popen(cmd, start_new_session=True)
+    # the API process's memory budget (after the worker started: it sets its own)
+    from app.memory import apply_memory_limit
+
+    # (its heavy work runs in child processes with their own budget; the API's own
+    # imports are lazy, and the headroom leaves them room)
+    apply_memory_limit(settings.api_memory_limit_mb, headroom_mb=1536)
     url = settings.public_url or f"http://{args.host}:{args.port}"
     config = uvicorn.Config("app.main:create_app", factory=True, host=args.host, port=args.port,
                             log_level=args.log_level, proxy_headers=True,
                             timeout_keep_alive=args.keep_alive,
                             # live streams (WS /v1/live) send small JSON messages 30 times a
                             # second: deflate would cost more CPU than the bytes it saves
-                            ws_per_message_deflate=False)
+                            ws_per_message_deflate=False,
+                            # a bigger live message is refused before it is buffered (1009)
+                            ws_max_size=MAX_LIVE_MESSAGE_BYTES)
     server = uvicorn.Server(config)
     print(f"Armature API on {url}  (docs {url}/docs; data in {settings.data_dir.resolve()})",
           flush=True)

@@ -17,6 +17,7 @@ import numpy as np
 from armature.errors import ArmatureError
 from armature.kinect import FORMATS
 from armature.kinect import joints as kj
+from armature.limits import MAX_RECORDING_JOINTS
 
 UNIT_SCALE = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 
@@ -118,9 +119,12 @@ def _kinect(fmt: str, sensor: list[str], parent_map: dict, **kw) -> StreamLayout
 
 
 def _generic(fmt: str, joints, up: str, handedness: str) -> StreamLayout:
-    if not joints:
+    if not joints or not isinstance(joints, list):
         raise LiveInputError(f"start: joints: {fmt} needs the joint list "
                              "([{\"name\": …, \"parent\": …}, …] or names)")
+    if len(joints) > MAX_RECORDING_JOINTS:  # before any work per joint
+        raise LiveInputError(f"start: joints: {len(joints):,} joints, more than the limit of "
+                             f"{MAX_RECORDING_JOINTS}")
     names, given = [], {}
     for i, j in enumerate(joints):
         if isinstance(j, str):
@@ -141,6 +145,9 @@ def _generic(fmt: str, joints, up: str, handedness: str) -> StreamLayout:
             if par and par not in given:
                 raise LiveInputError(f"start: joint {child!r}: parent {par!r} is not a joint")
         parents = kj.parents_from_map(names, {k: v for k, v in given.items() if v})
+        bad = kj.tree_error(names, parents)
+        if bad:
+            raise LiveInputError(f"start: joints: {bad}")
     else:
         parents = None
         for layout, pmap in ((kj.KINECT_V2, kj.KINECT_V2_PARENT),
@@ -188,6 +195,9 @@ def layout_for(fmt: str, joints: list | None = None, *, up: str = "+y",
         return lay
     if not isinstance(joints, list) or not all(isinstance(j, str) for j in joints):
         raise LiveInputError("start: joints must be a list of joint names")
+    if len(joints) > len(lay.names):
+        raise LiveInputError(f"start: joints: {len(joints):,} names for the {len(lay.names)} "
+                             f"joints of {fmt}")
     index = {n: i for i, n in enumerate(lay.sensor_names)}
     index.update({n: i for i, n in enumerate(lay.names)})
     bad = [j for j in joints if j not in index]

@@ -10,6 +10,7 @@ import os
 import numpy as np
 
 from armature.kinect import read_recording
+from armature.limits import MAX_LIVE_JOINT_FRAMES, check_count
 from armature.motion.prepare import choose_body
 
 from .layouts import UNIT_SCALE, layout_for
@@ -24,6 +25,10 @@ def replay_messages(path: str | os.PathLike, format: str = "auto", body: int | N
     rec = read_recording(path, format=format)
     body_id, _ = choose_body(rec, body, str(path))
     rec = rec.select_body(body_id)
+    # the messages are Python objects (~200 bytes a joint position): bounded as a live
+    # take is, which is what they are replayed into
+    check_count("frames × joints", rec.num_rows * rec.num_joints, MAX_LIVE_JOINT_FRAMES,
+                str(path), "too long to replay as a live stream")
     fmt = rec.format
     generic = fmt in ("generic-json", "generic-csv")
     if generic:

@@ -22,6 +22,7 @@ import numpy as np
 
 from armature.bvh.model import Motion, Skeleton
 from armature.errors import ArmatureError
+from armature.limits import COVERAGE_GRACE_FRAMES, MAX_LIVE_JOINT_FRAMES, MIN_GRID_COVERAGE
 from armature.motion.filters import OneEuroParams
 
 from .filter import OnlineOneEuro, Passthrough
@@ -29,8 +30,17 @@ from .layouts import UNIT_SCALE, LiveInputError, StreamLayout
 from .lengths import RunningBoneLengths
 from .poser import LivePoser, rest_pose
 
-#: Frames one take may hold (2 h at 30 fps); beyond it the stream is refused.
+#: Frames one take may hold (2 h at 30 fps); beyond it the stream is refused. The frame
+#: grid of the saved BVHs is bounded too, by the memory their conversion takes at the
+#: end: (grid frames) × (the take's joints + :data:`RIG_EXTRA_JOINTS` + the target's
+#: joints) stay within :data:`armature.limits.MAX_LIVE_JOINT_FRAMES` (~30,000 frames, 17 min
+#: at 30 fps, for a Kinect v2 stream onto a 17-joint skeleton), and the frames sent must
+#: fill at least :data:`~armature.limits.MIN_GRID_COVERAGE` of it (as offline).
 MAX_FRAMES = 216_000
+#: Joints the motion rig may add to a stream's (the spine and girdle joints inserted).
+RIG_EXTRA_JOINTS = 8
+#: Frames after a failed first rig build (no body mapped yet) before the next try.
+RETRY_FRAMES = 15
 #: Frame counts after which the poser is rebuilt from all frames so far (0.5, 2, 10, 30 s at
 #: 30 fps); the rig is first built from the first frame that shows the body.
 REBUILD_AT = (15, 60, 300, 900)
@@ -75,6 +85,9 @@ class LiveTake:
         self.fps = float(fps or layout.nominal_fps)
         self.params = one_euro_params or OneEuroParams()
         self.max_frames = max_frames
+        self.max_grid = min(max_frames, MAX_LIVE_JOINT_FRAMES // (
+            layout.num_joints + RIG_EXTRA_JOINTS + target.num_joints))
+        self.retry_at = 0  # frames to wait for before the first rig is built again
         self.filter = OnlineOneEuro(self.fps, self.params) if filter == "one-euro" else Passthrough()
         J = layout.num_joints
         self.times: list[float] = []
@@ -161,6 +174,7 @@ class LiveTake:
                                  f"(previous {self.times[-1]:g} s)")
         if len(self.times) >= self.max_frames:
             raise LiveInputError(f"the take reached the limit of {self.max_frames:,} frames")
+        slot = self._slot_of(t)  # checked before the frame is recorded
         if self.layout.settle_sides and (conf > 0).sum() >= 10:
             self.layout = self.layout.settle(pos)
         self.times.append(t)
@@ -171,7 +185,6 @@ class LiveTake:
         self.held_conf = np.where(known, conf, np.minimum(self.held_conf, 1))
         if self.t0 is None:
             self.t0 = t
-        slot = max(self.slot + 1, int(round((t - self.t0) * self.fps)))
         steps = slot - self.slot if self.slot >= 0 else 1
         if steps * 1.0 / self.fps > MAX_BRIDGE_S and isinstance(self.filter, OnlineOneEuro):
             self.filter = OnlineOneEuro(self.fps, self.params)
@@ -190,6 +203,28 @@ class LiveTake:
         self.recent.append((n, self.filtered, self.held.copy(), self.held_conf))
         return n
 
+    def _slot_of(self, t: float) -> int:
+        """The grid slot of a frame at ``t`` (the next free one at least), after the checks
+        that bound the grid: LiveInputError beyond :attr:`max_grid` frames, or when the
+        frames sent would fill less than MIN_GRID_COVERAGE of it."""
+        t0 = t if self.t0 is None else self.t0
+        at = (t - t0) * self.fps  # a float: t may be 1e300
+        if not at < self.max_grid:
+            raise LiveInputError(f"t = {t:g} s is {t - t0:.6g} s after the first frame: the "
+                                 f"take would be {at + 1:,.0f} frames at {self.fps:g} fps, "
+                                 f"more than the limit of {self.max_grid:,}")
+        slot = max(self.slot + 1, int(round(at)))
+        if slot >= self.max_grid:
+            raise LiveInputError(f"the take reached the limit of {self.max_grid:,} frames at "
+                                 f"{self.fps:g} fps")
+        grid, sent = slot + 1, len(self.times) + 1
+        if grid > COVERAGE_GRACE_FRAMES and sent < MIN_GRID_COVERAGE * grid:
+            raise LiveInputError(
+                f"t = {t:g} s: {sent:,} frames sent over {grid:,} frames of the take at "
+                f"{self.fps:g} fps; the gaps would be filled beyond the limit of "
+                f"{round(1 / MIN_GRID_COVERAGE) - 1} made-up frames per frame sent")
+        return slot
+
     # -- pose out ----------------------------------------------------------------------
     def poser_inputs(self) -> tuple | None:
         """What to build the poser from, when one is due, else None: at the first frame that
@@ -200,6 +235,8 @@ class LiveTake:
         if self.filtered is None:
             return None
         if self.poser is None:
+            if self.num_frames < self.retry_at:  # the last try mapped no body: wait a bit
+                return None
             known = np.isfinite(self.held).all(axis=1)
             if not known[0] or np.count_nonzero(known) < 8:
                 return None
@@ -230,6 +267,8 @@ class LiveTake:
         if poser is None:
             if self.poser is None and self.num_frames > 5 * self.fps:
                 raise error or LiveInputError("no usable body in the stream for 5 s")
+            if self.poser is None:
+                self.retry_at = self.num_frames + RETRY_FRAMES
             return
         old = self.poser
         if old is not None:  # the same character: keep its floor, hemispheres, contacts
@@ -246,14 +285,16 @@ class LiveTake:
         """Whether frame number ``frame`` can still be posed (see :meth:`pose`)."""
         return frame == self.num_frames - 1 or any(r[0] == frame for r in self.recent)
 
-    def pose(self, frame: int | None = None) -> dict:
+    def pose(self, frame: int | None = None, build: bool = True) -> dict:
         """The pose on the target of frame number ``frame`` (the newest by default; one
         of the newest RECENT_FRAMES, and poses are asked for in frame order):
         ``{"root", "rotations", "positions", "tracked"}`` (arrays; see
         :meth:`pose_message` for the JSON form). Before a body is seen: the target's rest
         pose, ``tracked`` false. The root's place scales with the bone-length estimate of
-        the call (for an older frame, a newer estimate than it had)."""
-        inputs = self.poser_inputs()
+        the call (for an older frame, a newer estimate than it had). ``build`` False: a rig
+        that is due is not built here (a server builds it elsewhere, :meth:`poser_args`,
+        and :meth:`adopt` s it), so the call stays a few hundred microseconds."""
+        inputs = self.poser_inputs() if build else None
         if inputs is not None:
             self.make_poser(inputs)
         if self.poser is None:
@@ -276,10 +317,10 @@ class LiveTake:
         root, q, p = self.poser.pose(track, weight, self.lengths.lengths(legs))
         return {"root": root, "rotations": q, "positions": p, "tracked": True}
 
-    def pose_message(self, frame: int) -> dict:
+    def pose_message(self, frame: int, build: bool = True) -> dict:
         """The ``pose`` message of the protocol for frame number ``frame`` (see
         :meth:`pose`)."""
-        pose = self.pose(frame)
+        pose = self.pose(frame, build)
         names = self.target.names
         rot = np.round(pose["rotations"], 6).tolist()
         pos = np.round(pose["positions"], 5).tolist()
@@ -336,3 +377,15 @@ def finish_recording(target: Skeleton, recording, filter: str, fps: float,
     if live_lengths is not None:
         report["live_bone_lengths_m"] = live_lengths
     return motion, report, out, rt_report
+
+
+def finish_files(target: Skeleton, recording, filter: str, fps: float, params: OneEuroParams,
+                 feet: str, live_lengths: dict | None = None) -> tuple[bytes, dict, bytes, dict]:
+    """(motion BVH, report, retargeted BVH, retarget report): :func:`finish_recording` with
+    both motions formatted as BVH text (UTF-8 bytes), for a server that runs the end of a
+    take in another process and stores the files."""
+    from armature.bvh import format_bvh
+
+    motion, report, out, rt_report = finish_recording(target, recording, filter, fps, params,
+                                                      feet, live_lengths)
+    return format_bvh(motion).encode(), report, format_bvh(out).encode(), rt_report

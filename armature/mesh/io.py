@@ -149,19 +149,22 @@ def _concat(where: str, pieces: list[tuple[str, np.ndarray, np.ndarray]]):
     return v, f, parts
 
 
+_OBJ_V = re.compile(rb"(?m)^[ \t]*v[ \t]")
+_OBJ_F = re.compile(rb"(?m)^[ \t]*f[ \t]([^\n]*)")
+
+
 def _read_obj(where: str, data: bytes, *, max_vertices, max_faces):
     """OBJ: ``v`` and ``f`` records (polygons fan-triangulated), ``g``/``o`` groups as parts."""
     # ours: trimesh splits vertices at UV seams, or with maintain_order merges the g groups
     if b"\n" not in data and b"\r" in data:
         data = data.replace(b"\r", b"\n")  # classic Mac line ends
-    # Cheap pre-count so a huge file is refused before we build Python lists.
-    check_limits(
-        len(re.findall(rb"(?m)^\s*v\s", data)),
-        len(re.findall(rb"(?m)^\s*f\s", data)),
-        where,
-        max_vertices=max_vertices,
-        max_faces=max_faces,
-    )
+    # Counted before anything is built: vertices, and the triangles the polygons make (a
+    # face of k corners is k - 2 of them: 20,000 'f' lines of 999 corners are 20 M).
+    n_v = sum(1 for _ in _OBJ_V.finditer(data))
+    n_tri = 0
+    for m in _OBJ_F.finditer(data):
+        n_tri += max(len(m.group(1).split()) - 2, 0)
+    check_limits(n_v, n_tri, where, max_vertices=max_vertices, max_faces=max_faces)
     # flat int64/float64 arrays, not lists of tuples: 24 bytes a triangle instead of ~100
     verts = array("d")
     tris, tri_line, tri_group = array("q"), array("q"), array("q")
@@ -240,32 +243,29 @@ def _shown(line: bytes) -> str:
 def _read_off(where: str, data: bytes, *, max_vertices, max_faces):
     """OFF (text): optional ``OFF``/``COFF``/``NOFF``/``STOFF`` keyword, counts, vertex rows
     (the first three values are x y z; colours, normals or texture coordinates after them
-    are skipped), face rows ``n i0 ... i(n-1) [colour]`` fan-triangulated; ``#`` comments."""
+    are skipped), face rows ``n i0 ... i(n-1) [colour]`` fan-triangulated; ``#`` comments.
+
+    Read a line at a time into flat arrays (no list of every line or token: ~60 bytes a
+    quad instead of ~460), the counts checked against the limits before the rows."""
     # ours: trimesh drops every face after a vertex row with a trailing "# comment"
     from armature.mesh.ply import _triangulate
 
-    lines = data.split(b"\n")
-    rows: list[bytes] = []
-    lineno: list[int] = []
-    for i, raw in enumerate(lines, 1):
-        line = raw.split(b"#", 1)[0].strip()
-        if line:
-            rows.append(line)
-            lineno.append(i)
-    if not rows:
+    lines = _off_rows(data)
+    got = next(lines, None)
+    if got is None:
         raise InputFormatError(f"{where}: not an OFF file (empty)")
-    head = rows[0].split()
-    k = 0
+    first_no, first = got
+    head = first.split()
     if head[0].upper().endswith(b"OFF"):
         # "4OFF" (4D) and "nOFF" (n-D, lower-case n; "NOFF" means normals) are not meshes
-        if head[0].startswith((b"4", b"n")) or b"BINARY" in rows[0].upper():
-            raise InputFormatError(f"{where}: line {lineno[0]}: OFF variant "
-                                   f"{rows[0][:30].decode('ascii', 'replace')!r} is not read "
+        if head[0].startswith((b"4", b"n")) or b"BINARY" in first.upper():
+            raise InputFormatError(f"{where}: line {first_no}: OFF variant "
+                                   f"{first[:30].decode('ascii', 'replace')!r} is not read "
                                    "(3D text OFF only)")
         head = head[1:]
         if not head:
-            k = 1
-            head = rows[1].split() if len(rows) > 1 else []
+            nxt = next(lines, None)
+            head = nxt[1].split() if nxt is not None else []
     try:
         nv, nf = int(head[0]), int(head[1])
         if nv < 0 or nf < 0:
@@ -273,57 +273,48 @@ def _read_off(where: str, data: bytes, *, max_vertices, max_faces):
     except (IndexError, ValueError):
         raise InputFormatError(f"{where}: not an OFF file (no vertex/face counts)") from None
     check_limits(nv, nf, where, max_vertices=max_vertices, max_faces=max_faces)
-    k += 1
-    vrows, frows = rows[k:k + nv], rows[k + nv:k + nv + nf]
-    if len(vrows) < nv or len(frows) < nf:
-        got = len(vrows) if len(vrows) < nv else len(frows)
-        what = "vertices" if len(vrows) < nv else "faces"
+    verts = array("d")
+    counts, flat, face_line = array("q"), array("q"), array("q")
+    for lineno, row in lines:
+        if len(verts) < 3 * nv:
+            t = row.split()
+            try:
+                verts.extend((float(t[0]), float(t[1]), float(t[2])))
+            except (ValueError, IndexError):
+                raise InputFormatError(f"{where}: line {lineno}: bad vertex "
+                                       f"{row[:60].decode('ascii', 'replace')!r}") from None
+        elif len(counts) < nf:
+            t = row.split()
+            try:
+                n = int(t[0])
+                if n < 0 or len(t) < n + 1:
+                    raise ValueError
+                flat.extend(map(int, t[1:n + 1]))
+            except (ValueError, OverflowError):
+                raise InputFormatError(f"{where}: line {lineno}: bad face "
+                                       f"{row[:60].decode('ascii', 'replace')!r}") from None
+            counts.append(n)
+            face_line.append(lineno)
+        else:
+            break
+    if len(verts) < 3 * nv or len(counts) < nf:
+        got, what = (len(verts) // 3, "vertices") if len(verts) < 3 * nv else (len(counts), "faces")
         raise InputFormatError(f"{where}: header announces {nv} vertices and {nf} faces but "
                                f"the file holds only {got} {what} rows (truncated?)")
-    try:
-        v = np.array([r.split()[:3] for r in vrows]).astype(np.float64).reshape(nv, 3)
-    except ValueError:
-        bad = next((j for j, r in enumerate(vrows) if not _floats3(r)), 0)
-        raise InputFormatError(f"{where}: line {lineno[k + bad]}: bad vertex "
-                               f"{vrows[bad][:60].decode('ascii', 'replace')!r}") from None
-    split = [r.split() for r in frows]
-    first = {t[0] for t in split}
-    if len(first) == 1 and first.pop().isdigit():  # one polygon size (all triangles): at once
-        n = int(split[0][0])
-        if all(len(t) > n for t in split):
-            try:
-                flat = np.array([t[1:n + 1] for t in split]).astype(np.int64).reshape(-1)
-                return v, _triangulate(where, np.full(nf, n, dtype=np.int64), flat,
-                                       lineno[k + nv:k + nv + nf], nv, max_faces=max_faces)
-            except (ValueError, OverflowError):
-                pass  # the row-by-row pass below names the bad line
-    counts = np.zeros(nf, dtype=np.int64)
-    items: list[np.ndarray] = []
-    for j, r in enumerate(frows):
-        t = r.split()
-        try:
-            n = int(t[0])
-            if n < 0 or len(t) < n + 1:
-                raise ValueError
-            counts[j] = n
-            items.append(np.array(t[1:n + 1]).astype(np.int64))
-        except (ValueError, OverflowError):
-            raise InputFormatError(f"{where}: line {lineno[k + nv + j]}: bad face "
-                                   f"{r[:60].decode('ascii', 'replace')!r}") from None
-    flat = np.concatenate(items) if items else np.zeros(0, np.int64)
+    v = np.frombuffer(verts, dtype=np.float64).reshape(nv, 3).copy()
     if nf == 0:
         return v, np.zeros((0, 3), dtype=np.int64)
-    return v, _triangulate(where, counts, flat, lineno[k + nv:k + nv + nf], nv,
+    return v, _triangulate(where, np.frombuffer(counts, dtype=np.int64),
+                           np.frombuffer(flat, dtype=np.int64), face_line, nv,
                            max_faces=max_faces)
 
 
-def _floats3(row: bytes) -> bool:
-    t = row.split()
-    try:
-        [float(x) for x in t[:3]]
-    except ValueError:
-        return False
-    return len(t) >= 3
+def _off_rows(data: bytes):
+    """(line number, content) of the non-empty lines of an OFF file, ``#`` comments cut."""
+    for lineno, raw in enumerate(io.BytesIO(data), 1):
+        line = raw.split(b"#", 1)[0].strip() if b"#" in raw else raw.strip()
+        if line:
+            yield lineno, line
 
 
 def _read_stl(where: str, data: bytes, *, max_vertices, max_faces):

@@ -166,13 +166,6 @@ def check_span(src: str, t: np.ndarray, rate: float, max_frames: int | None, *,
             raise ArmatureError(f"{src}: the frames are {1.0 / r:.6g} s apart (a frame rate of "
                                 f"{r:.6g} fps, outside {MIN_FPS:.4g}-{1.0 / MIN_FRAME_TIME:g})")
     duration = float(t[-1] - t[0]) if len(t) else 0.0
-    span = duration * rate + 1 if len(t) else 0
-    if max_frames is not None and span > max_frames:
-        raise LimitExceededError(f"{src}: {duration:.6g} s at {rate:g} fps is {span:,.0f} frames, "
-                                 f"above the limit of {max_frames:,}")
-    if joints:
-        check_count("frames × joints", span * joints, max_joint_frames, src,
-                    f"{duration:.6g} s at {rate:g} fps is {span:,.0f} frames of {joints} joints")
     if nominal and len(t) > 1:
         grid = duration * nominal + 1
         if grid > COVERAGE_GRACE_FRAMES and len(t) < MIN_GRID_COVERAGE * grid:
@@ -180,8 +173,15 @@ def check_span(src: str, t: np.ndarray, rate: float, max_frames: int | None, *,
             raise LimitExceededError(
                 f"{src}: {len(t):,} frames over {duration:.6g} s ({grid:,.0f} frames at "
                 f"{nominal:g} fps): the gaps would be filled with {grid - len(t):,.0f} made-up "
-                f"frames, more than {round(1 / MIN_GRID_COVERAGE) - 1} per recorded one "
+                f"frames, beyond the limit of {round(1 / MIN_GRID_COVERAGE) - 1} per recorded one "
                 f"(longest gap: {t[gap + 1] - t[gap]:.6g} s after frame {gap + cut_start})")
+    span = duration * rate + 1 if len(t) else 0
+    if max_frames is not None and span > max_frames:
+        raise LimitExceededError(f"{src}: {duration:.6g} s at {rate:g} fps is {span:,.0f} frames, "
+                                 f"above the limit of {max_frames:,}")
+    if joints:
+        check_count("frames × joints", span * joints, max_joint_frames, src,
+                    f"{duration:.6g} s at {rate:g} fps is {span:,.0f} frames of {joints} joints")
 
 
 def make_report(src, fmt: str, body_id: int, bodies: list[dict], body: int | None,

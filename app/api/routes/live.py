@@ -47,6 +47,7 @@ from app.api.deps import (
 )
 from app.db.session import get_sessionmaker
 from app.problems import ProblemError, problem_responses
+from armature.limits import MAX_LIVE_FRAME_BURST, MAX_LIVE_FRAME_RATE, MAX_LIVE_MESSAGE_BYTES
 
 log = logging.getLogger("armature.live")
 
@@ -58,12 +59,32 @@ ARTIFACTS = {"motion.bvh": "application/octet-stream",
 SessionId = Annotated[str, Path(max_length=36, description="live session id")]
 
 #: RFC 6455 close codes used.
-CLOSE_NORMAL, CLOSE_UNSUPPORTED, CLOSE_POLICY, CLOSE_ERROR = 1000, 1003, 1008, 1011
+CLOSE_NORMAL, CLOSE_UNSUPPORTED, CLOSE_POLICY, CLOSE_TOO_BIG, CLOSE_ERROR = \
+    1000, 1003, 1008, 1009, 1011
 START_TIMEOUT_S = 30.0  # the start message must come within this
 IDLE_TIMEOUT_S = 60.0  # and then a frame (or the end) at least this often
 
 _kernel_ready = False
 _kernel_guard = threading.Lock()  # one warm-up: the service's start-up or the first stream
+
+
+class _FrameBucket:
+    """A token bucket: ``rate`` frames a second sustained, ``burst`` at once (a replay sent
+    as fast as the socket goes). A session beyond it is refused: its frames would take the
+    event loop from the other streams."""
+
+    def __init__(self, rate: float, burst: int):
+        self.rate, self.burst = float(rate), float(burst)
+        self.tokens, self.at = float(burst), None
+
+    def take(self, now: float) -> bool:
+        if self.at is not None:
+            self.tokens = min(self.burst, self.tokens + (now - self.at) * self.rate)
+        self.at = now
+        if self.tokens < 1.0:
+            return False
+        self.tokens -= 1.0
+        return True
 
 
 class Refused(Exception):
@@ -134,7 +155,8 @@ def _builder_pool():
             import multiprocessing
             from concurrent.futures import ProcessPoolExecutor
 
-            _pool = ProcessPoolExecutor(max_workers=BUILDERS, initializer=_lower_priority,
+            _pool = ProcessPoolExecutor(max_workers=BUILDERS, initializer=_init_builder,
+                                        initargs=(builder_memory_mb,),
                                         mp_context=multiprocessing.get_context("spawn"))
             atexit.register(_pool.shutdown, wait=False, cancel_futures=True)
         return _pool
@@ -147,26 +169,49 @@ def _builder_pool():
 BUILDER_NICE = 10
 
 
-def _lower_priority() -> None:
+#: Address-space budget (MiB) of a builder process (``api_memory_limit_mb``, set by
+#: :func:`configure`): a take's conversion beyond it fails with MemoryError there, the
+#: session is refused, and the server is untouched.
+builder_memory_mb = 0
+
+
+def configure(settings) -> None:
+    """Take the builder processes' memory budget from the app's settings (``create_app``)."""
+    global builder_memory_mb
+    builder_memory_mb = int(settings.api_memory_limit_mb)
+
+
+def _init_builder(memory_mb: int = 0) -> None:
     with contextlib.suppress(OSError, AttributeError):  # not on every platform
         os.nice(BUILDER_NICE)
+    if memory_mb:
+        from app.memory import apply_memory_limit, load_native_modules
+
+        load_native_modules()
+        apply_memory_limit(memory_mb)
 
 
-async def _in_builder(name: str, args: tuple):
+async def _in_builder(name: str, args: tuple, *, fallback: bool = True):
     """``armature.live.take.<name>(*args)`` in the builder process (in a thread if that
-    process is not available): rig builds and a take's final conversion."""
+    process is not available and ``fallback``): rig builds and a take's final conversion.
+    Without ``fallback`` a builder that died doing it (killed for its memory, say) is an
+    ArmatureError: the work is not tried again inside the server."""
     from concurrent.futures.process import BrokenProcessPool
 
+    from armature.errors import ArmatureError
     from armature.live import take as core
 
     fn = getattr(core, name)
     global _pool
     try:
         return await asyncio.get_running_loop().run_in_executor(_builder_pool(), fn, *args)
-    except (BrokenProcessPool, OSError, RuntimeError):
-        log.warning("live: builder process unavailable; running %s in a thread", name)
+    except (BrokenProcessPool, OSError, RuntimeError) as e:
         with _pool_guard:
             _pool = None
+        if not fallback and isinstance(e, BrokenProcessPool):
+            log.warning("live: the builder process died running %s", name)
+            raise ArmatureError("the converter process ended abruptly") from None
+        log.warning("live: builder process unavailable; running %s in a thread", name)
         return await run_in_threadpool(fn, *args)
 
 
@@ -226,6 +271,9 @@ async def _receive(ws: WebSocket, timeout: float) -> dict:
     if text is None:
         raise Refused("messages are JSON text; binary messages are not accepted",
                       CLOSE_UNSUPPORTED)
+    if len(text) > MAX_LIVE_MESSAGE_BYTES:  # a server other than `armature serve` let it in
+        raise Refused(f"a message of {len(text):,} characters is larger than the limit of "
+                      f"{MAX_LIVE_MESSAGE_BYTES:,}", CLOSE_TOO_BIG)
     try:
         doc = _DECODER.decode(text)
     except (msgspec.DecodeError, RecursionError):  # nesting past msgspec's limit included
@@ -330,8 +378,8 @@ async def _session(ws: WebSocket, skeleton_id: str, fmt: str, filter_name: str, 
                 if not take.keeps(n):  # newer frames pushed it out while others were sent
                     continue
                 skipped = list(range(state["posed"] + 1, n))
-                try:
-                    msg = take.pose_message(n)
+                try:  # never a rig build here: that is the builder process's work
+                    msg = take.pose_message(n, build=False)
                 except ArmatureError as e:
                     state["error"] = str(e)
                     return
@@ -347,6 +395,7 @@ async def _session(ws: WebSocket, skeleton_id: str, fmt: str, filter_name: str, 
                 return
 
     task = asyncio.create_task(poser())
+    bucket = _FrameBucket(MAX_LIVE_FRAME_RATE, MAX_LIVE_FRAME_BURST)
     try:
         while True:
             if task.done():
@@ -357,6 +406,9 @@ async def _session(ws: WebSocket, skeleton_id: str, fmt: str, filter_name: str, 
             kind = msg["type"]
             if kind == "frame":
                 t_in = time.perf_counter()
+                if not bucket.take(t_in):
+                    raise Refused(f"frames arrive faster than {MAX_LIVE_FRAME_RATE:g} a second "
+                                  f"(after a burst of {MAX_LIVE_FRAME_BURST:,})")
                 try:
                     n = take.push(msg.get("t"), msg.get("positions"), msg.get("confidence"))
                 except LiveInputError as e:
@@ -383,11 +435,18 @@ async def _session(ws: WebSocket, skeleton_id: str, fmt: str, filter_name: str, 
     if take.num_frames == 0:
         raise Refused("the take has no frames")
     sid = str(uuid.uuid4())
+    # the whole take's conversion grows with it: in a builder process (its own memory
+    # budget, its own GIL), the copies it needs made in a thread, never on the loop
     try:
-        summary = await run_in_threadpool(_finish_and_store, ws, take, sid, owner, skeleton_id,
-                                          fmt, filter_name, feet)
+        args = await run_in_threadpool(take.finish_args)
+        files = await _in_builder("finish_files", args, fallback=False)
     except ArmatureError as e:
         raise Refused(f"the take could not be converted: {e}") from None
+    except MemoryError:
+        raise Refused("the take could not be converted: it needs more memory than the "
+                      "server's budget allows", CLOSE_ERROR) from None
+    summary = await run_in_threadpool(_store_take, ws, files, take.num_frames, sid, owner,
+                                      skeleton_id, fmt, filter_name, feet)
     base = f"/v1/live/{sid}"
     await _send(ws, {"type": "end", "session": sid,
                      "links": {name: f"{base}/{name}" for name in ARTIFACTS},
@@ -396,16 +455,14 @@ async def _session(ws: WebSocket, skeleton_id: str, fmt: str, filter_name: str, 
     await ws.close(code=CLOSE_NORMAL)
 
 
-def _finish_and_store(ws: WebSocket, take, sid: str, owner: str | None, skeleton_id: str,
-                      fmt: str, filter_name: str, feet: str) -> dict:
-    from armature.bvh import format_bvh
-
-    storage = ws.app.state.storage
-    motion, report, retargeted, rt_report = take.finish()
+def _store_take(ws: WebSocket, files: tuple, frames: int, sid: str, owner: str | None,
+               skeleton_id: str, fmt: str, filter_name: str, feet: str) -> dict:
+    """Store the files of :func:`armature.live.take.finish_files` and the session's meta."""
     from app.jsonutil import to_plain
 
-    blobs = {"motion.bvh": format_bvh(motion).encode(),
-             "retarget.bvh": format_bvh(retargeted).encode(),
+    storage = ws.app.state.storage
+    motion_bvh, report, retarget_bvh, rt_report = files
+    blobs = {"motion.bvh": motion_bvh, "retarget.bvh": retarget_bvh,
              "report.json": json.dumps(to_plain({"motion": report, "retarget": rt_report}),
                                        indent=1).encode()}
     arts = {}
@@ -414,7 +471,7 @@ def _finish_and_store(ws: WebSocket, take, sid: str, owner: str | None, skeleton
         arts[name] = {"key": stored.key, "sha256": stored.sha256, "size": stored.size,
                       "media_type": ARTIFACTS[name]}
     meta = {"id": sid, "owner": owner, "skeleton": skeleton_id, "format": fmt,
-            "filter": filter_name, "feet": feet, "frames": take.num_frames,
+            "filter": filter_name, "feet": feet, "frames": frames,
             "created_at": datetime.now(UTC).isoformat(), "artifacts": arts}
     storage.put_bytes(f"live/{sid}/meta.json", json.dumps(meta).encode())
     return {"duration_s": report.get("duration_s"), "fps": report.get("fps")}

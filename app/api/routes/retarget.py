@@ -355,20 +355,17 @@ def _compute(session, storage, settings, key, skeleton_id, motion_id, skel_art, 
         entry = session.get(RetargetEntry, key)
         if entry is not None:
             return entry
-        from armature.bvh import read_bvh, write_bvh
-        from armature.retarget import retarget
+        from app import compute
 
         settings.tmp_dir.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryDirectory(dir=settings.tmp_dir) as d:
             d = FsPath(d)
             storage.fetch(skel_art["key"], d / "skeleton.bvh")
             fetch_artifact(storage, mot_art, d / "motion.bvh")
-            target = read_bvh(d / "skeleton.bvh").skeleton
-            source = read_bvh(d / "motion.bvh")
-            out, report = retarget(target, source, in_place=in_place,
-                                   feet="lock" if feet == "lock" else None, mapping=mapping,
-                                   fps=fps)
-            write_bvh(out, d / "out.bvh")
+            # grows with the motion: in a child process with its own memory budget
+            report = compute.run(compute.retarget_files, str(d / "skeleton.bvh"),
+                                 str(d / "motion.bvh"), str(d / "out.bvh"), in_place, feet,
+                                 mapping, fps)
             stored = storage.put_file(f"retarget/{key[:2]}/{key}.bvh", d / "out.bvh")
         entry = RetargetEntry(key=key, skeleton_job=skeleton_id, motion_job=motion_id,
                               storage_key=stored.key, sha256=stored.sha256, size=stored.size,

@@ -57,18 +57,44 @@ ID_PATTERN = r"^[A-Za-z0-9_-]{1,64}$"
 #: A motion: a job id or a built-in clip (``clip:walk``).
 MOTION_PATTERN = r"^(?:clip:[a-z0-9_-]{1,31}|[A-Za-z0-9_-]{1,64})$"
 _MOTION = re.compile(MOTION_PATTERN)
-#: A path on this server: one leading slash, no backslash (no "//host" or "http://").
+#: A path on this server: one leading slash, no backslash (no "//host" or "http://"). The
+#: documented shape; what decides is :func:`same_origin_path`, which reads ``src`` as a
+#: browser does (a tab or newline anywhere is dropped before parsing: "/\t/evil" is
+#: "//evil", another host).
 SRC_PATTERN = r"^/(?:[^/\\][^\\]*)?$"
+#: Two unrelated origins: a reference that resolves against both to their own origin is a
+#: same-origin path whatever the page's address (an absolute URL matches at most one).
+_BASES = ("http://viewer.invalid/v1/view", "https://other.invalid:8443/v1/view")
+
+
+def same_origin_path(src: str) -> str | None:
+    """``src`` as the path (and query) a browser would request from this server, parsed
+    by the WHATWG URL rules (ada-url: the parser of Node.js) against the page; None when it
+    would go to another origin, or is no URL at all."""
+    from ada_url import URL
+
+    got = []
+    for base in _BASES:
+        try:
+            url = URL(src, base)
+        except ValueError:
+            return None
+        if url.origin != URL(base).origin:
+            return None
+        got.append(url.pathname + url.search)
+    return got[0] if got[0] == got[1] else None
 
 
 def glb_url(skeleton: str | None, motion: str | None, src: str | None) -> str | None:
-    """The GLB the page loads: ``src`` (a same-origin path) or the service's rigged-GLB
-    resource of ``skeleton`` (animated with ``motion`` when given); None when neither is
-    given (the page then says how to open a model)."""
+    """The GLB the page loads: ``src`` (a same-origin path, as the browser will read it)
+    or the service's rigged-GLB resource of ``skeleton`` (animated with ``motion`` when
+    given); None when neither is given (the page then says how to open a model)."""
     if src is not None:
-        if not re.match(SRC_PATTERN, src):
-            raise ProblemError(422, "src must be a path on this server, starting with a single /")
-        return src
+        path = same_origin_path(src) if re.match(SRC_PATTERN, src) else None
+        if path is None:
+            raise ProblemError(422, "src must be a path on this server, starting with a single "
+                                    "/ (browsers drop tabs and newlines before they read it)")
+        return path
     if skeleton is not None and not _ID.match(skeleton):
         raise ProblemError(422, "skeleton must be a job id (letters, digits, - and _)")
     if motion is not None and not _MOTION.match(motion):
@@ -271,9 +297,8 @@ def _compute_rig(storage, settings, storage_key, job, skel_art, mot_art, part, i
                  feet="none", opts: dict | None = None) -> None:
     from pathlib import Path as FsPath
 
+    from app import compute
     from armature.errors import ArmatureError
-    from armature.rig import rig_file
-    from armature.rig.pipeline import safe_name
 
     settings.tmp_dir.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=settings.tmp_dir) as d:
@@ -287,18 +312,17 @@ def _compute_rig(storage, settings, storage_key, job, skel_art, mot_art, part, i
             from app.api.routes.retarget import fetch_artifact
 
             fetch_artifact(storage, mot_art, motion_path)
-        try:
-            opts = opts or {}
-            rig = rig_file(mesh, skeleton=d / "skeleton.bvh", motion=motion_path, part=part,
-                           in_place=in_place, feet=feet, mapping=opts.get("map"),
-                           fps=opts.get("fps"), height=opts.get("height"),
-                           up=opts.get("up") or "auto", forward=opts.get("forward") or "auto",
-                           name=opts.get("name"), clip=safe_name(opts["clip"], "motion")
-                           if opts.get("clip") else None)
-        except ArmatureError as e:
-            raise ProblemError(422, f"could not rig this mesh: {e}") from None
         out = d / "rigged.glb"
-        rig.write_glb(out)
+        try:  # grows with the mesh and the motion: in a child process (memory budget)
+            compute.run(compute.rig_to_file, str(mesh), str(d / "skeleton.bvh"),
+                        str(motion_path) if motion_path else None, str(out), part, in_place,
+                        feet, opts or {})
+        except ArmatureError as e:
+            from app.problems import problem_from_core
+
+            err = problem_from_core(e)  # a limit stays a 413
+            raise ProblemError(err.status, f"could not rig this mesh: {e}", title=err.title,
+                               type=err.type) from None
         storage.put_file(storage_key, out)
 
 

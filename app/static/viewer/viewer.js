@@ -149,13 +149,24 @@ function frameCamera(object, bones) {
 
 const loader = new GLTFLoader();
 const key = new URLSearchParams(location.hash.slice(1)).get('key');
-if (key) loader.setRequestHeader({ 'X-API-Key': key });
+// The API key goes with one request only: ours, for the model, to this page's origin, with
+// no redirect followed (fetch keeps custom headers across one). The loader itself gets no
+// header, so nothing the model refers to carries the key anywhere.
+const sameOrigin = (u) => { try { return new URL(u, location.href).origin === location.origin; } catch { return false; } };
+function loadModel(src, onLoad, onError) {
+  if (!sameOrigin(src)) { onError(new Error('only a path on this server is loaded')); return; }
+  const url = new URL(src, location.href);
+  fetch(url, { headers: key ? { 'X-API-Key': key } : {}, credentials: 'same-origin', redirect: 'error' })
+    .then((r) => { if (!r.ok) throw new Error(`${r.status} ${r.statusText}`); return r.arrayBuffer(); })
+    .then((buf) => loader.parse(buf, new URL('./', url).href, onLoad, onError))
+    .catch(onError);
+}
 if (!config.src) {
   document.documentElement.dataset.state = 'empty';
   status.textContent = 'Nothing to show: open /v1/view?skeleton=JOB_ID&motion=JOB_ID (or ?src=/file.glb)';
 } else {
 status.textContent = 'Loading ' + config.src + ' …';
-loader.load(config.src, (gltf) => {
+loadModel(config.src, (gltf) => {
   const root = gltf.scene;
   if (config.up === 'z') root.rotation.x = -Math.PI / 2;  // show a Z-up mesh upright
   scene.add(root);
@@ -204,7 +215,7 @@ loader.load(config.src, (gltf) => {
   if (rootBone) lastRoot = rootBone.getWorldPosition(new THREE.Vector3());
   loaded = true;
   if (config.live) startLive(root, skinned ? skinned.skeleton.bones : []).catch((e) => fail(e.message || e));
-}, undefined, (err) => fail(`could not load ${config.src}: ${err && err.message || err}`));
+}, (err) => fail(`could not load ${config.src}: ${err && err.message || err}`));
 }
 requestAnimationFrame(frame);
 

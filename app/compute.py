@@ -1,0 +1,124 @@
+"""The API's own heavy work in child processes: a retargeting or a rigged GLB computed on
+a request (``GET /v1/retarget``, ``…/rigged.glb``) grows with the motion and the mesh.
+
+In a thread of the API process it would share the event loop's GIL (every other request
+waits while its Python runs) and the API's memory (a hostile request near the limits
+could take the server down). Here it runs in a spawned process of lower priority with an
+address-space budget (``api_memory_limit_mb``, like a worker's): MemoryError there is a
+503 problem, the server is untouched. Inputs and outputs are files in the request's
+scratch directory; the route does the storage and database work.
+
+Each function below is what the route used to call in its thread, taking and returning
+plain data (picklable).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import multiprocessing
+import os
+import threading
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
+
+from app.problems import ProblemError
+
+log = logging.getLogger("armature.compute")
+
+#: Child processes (two computations at once on a 2-core machine; more wait for one).
+PROCESSES = 2
+#: A child is replaced after this many computations (what numpy and the mesh libraries
+#: keep cached does not pile up).
+TASKS_PER_CHILD = 20
+#: Scheduling niceness of the children (the API's own requests come first).
+NICE = 10
+
+_pool: ProcessPoolExecutor | None = None
+_guard = threading.Lock()
+_memory_mb = 0
+
+
+def configure(settings) -> None:
+    """The children's memory budget (MiB) from the app's settings (``create_app``)."""
+    global _memory_mb
+    _memory_mb = int(settings.api_memory_limit_mb)
+
+
+def _init(memory_mb: int) -> None:
+    with contextlib.suppress(OSError, AttributeError):
+        os.nice(NICE)
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    if memory_mb:
+        from app.memory import apply_memory_limit, load_native_modules
+
+        load_native_modules()
+        apply_memory_limit(memory_mb)
+
+
+def _get_pool() -> ProcessPoolExecutor:
+    global _pool
+    with _guard:
+        if _pool is None:
+            _pool = ProcessPoolExecutor(max_workers=PROCESSES, initializer=_init,
+                                        initargs=(_memory_mb,),
+                                        mp_context=multiprocessing.get_context("spawn"),
+                                        max_tasks_per_child=TASKS_PER_CHILD)
+        return _pool
+
+
+def run(fn, *args):
+    """``fn(*args)`` in a child process; blocks the calling (threadpool) thread. The
+    child's ArmatureError is raised as is; MemoryError and a child that died are 503
+    problems."""
+    global _pool
+    try:
+        return _get_pool().submit(fn, *args).result()
+    except MemoryError:
+        raise ProblemError(503, "the computation needed more memory than the server's "
+                                "budget allows (ARMATURE_API_MEMORY_LIMIT_MB)",
+                           title="Out of memory") from None
+    except BrokenProcessPool:
+        with _guard:
+            _pool = None
+        log.warning("compute: a child process died running %s", getattr(fn, "__name__", fn))
+        raise ProblemError(503, "the computation's process ended abruptly (out of memory?)",
+                           title="Computation failed") from None
+
+
+def shutdown() -> None:
+    global _pool
+    with _guard:
+        if _pool is not None:
+            _pool.shutdown(wait=False, cancel_futures=True)
+            _pool = None
+
+
+# -- the computations ------------------------------------------------------------------
+
+def retarget_files(skeleton: str, motion: str, out: str, in_place: bool, feet: str,
+                   mapping: dict | None, fps: float | None) -> dict:
+    """``armature retarget`` on two BVH files: writes ``out``, returns the report."""
+    from armature.bvh import read_bvh, write_bvh
+    from armature.retarget import retarget
+
+    target = read_bvh(skeleton).skeleton
+    source = read_bvh(motion)
+    result, report = retarget(target, source, in_place=in_place,
+                              feet="lock" if feet == "lock" else None, mapping=mapping, fps=fps)
+    write_bvh(result, out)
+    return report
+
+
+def rig_to_file(mesh: str, skeleton: str, motion: str | None, out: str, part: str | None,
+                in_place: bool, feet: str, opts: dict) -> None:
+    """``armature rig`` with the service's options: writes the GLB ``out``."""
+    from armature.rig import rig_file
+    from armature.rig.pipeline import safe_name
+
+    rig = rig_file(mesh, skeleton=skeleton, motion=motion, part=part, in_place=in_place,
+                   feet=feet, mapping=opts.get("map"), fps=opts.get("fps"),
+                   height=opts.get("height"), up=opts.get("up") or "auto",
+                   forward=opts.get("forward") or "auto", name=opts.get("name"),
+                   clip=safe_name(opts["clip"], "motion") if opts.get("clip") else None)
+    rig.write_glb(out)
