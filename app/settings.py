@@ -15,6 +15,8 @@ from typing import Annotated, Literal
 from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
+from armature.limits import MAX_LIVE_FRAME_BURST, MAX_LIVE_FRAME_RATE
+
 
 class Settings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="ARMATURE_", extra="ignore")
@@ -54,6 +56,8 @@ class Settings(BaseSettings):
     max_mesh_faces: int = Field(2_000_000, ge=1, description="a mesh with more faces (as counted or announced by its header) is refused with 413 before any heavy work")
     max_mesh_vertices: int = Field(2_000_000, ge=1, description="a mesh with more vertices is refused with 413")
     max_motion_frames: int = Field(500_000, ge=1, description="a recording converting to more frames is refused with 413")
+    live_max_frame_rate: float = Field(MAX_LIVE_FRAME_RATE, gt=0, description="frames per second one live session may send, sustained (a token bucket); beyond it the session is refused (1008)")
+    live_max_frame_burst: int = Field(MAX_LIVE_FRAME_BURST, ge=1, description="frames one live session may send at once above the sustained rate")
     live_warm: bool = Field(True, description="prepare the live path (its compiled solve and rig-builder processes) when the service starts, so the first streams' poses are not held back; off: the first stream does it")
     # a MakeHuman skeleton job peaks at ~0.95 GB of address space (1 BLAS thread): 4 GiB
     # leaves room for 2M-face meshes yet stops a runaway job before the kernel's OOM killer

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import contextlib
 import socket
+import sys
 import threading
 import time
 
@@ -141,3 +142,123 @@ def generated_take(fmt: str = "kinect-v2-csv", frames: int = 90, fps: float = 30
                     "confidence": [2] * len(pos)})
     start = {"type": "start", "joints": list(lay.sensor_names), "units": lay.units}
     return start, out
+
+
+_PROBE = """
+import sys, time, threading, httpx
+url, period = sys.argv[1], float(sys.argv[2])
+stop = threading.Event()
+threading.Thread(target=lambda: (sys.stdin.read(), stop.set()), daemon=True).start()
+times = []
+with httpx.Client(timeout=60) as c:
+    c.get(url)
+    print("ready", flush=True)
+    while not stop.is_set():
+        t0 = time.perf_counter()
+        r = c.get(url)
+        times.append(time.perf_counter() - t0 if r.status_code == 200 else 1e9)
+        stop.wait(period)
+print(" ".join(f"{t:.6f}" for t in times), flush=True)
+"""
+
+
+class HealthProbe:
+    """``GET /healthz`` every ``period`` s from another process while a hostile request
+    runs (``with HealthProbe(url) as probe: ...``; its own interpreter, so the test's
+    threads do not delay it); ``probe.times`` the answers' times (s), ``probe.worst`` the
+    slowest. One connection kept alive, so only the server's own delay shows."""
+
+    def __init__(self, base: str, period: float = 0.02):
+        self.argv = [sys.executable, "-c", _PROBE, base + "/healthz", str(period)]
+        self.times: list[float] = []
+
+    def __enter__(self):
+        import subprocess
+
+        self.proc = subprocess.Popen(self.argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                     text=True)
+        assert self.proc.stdout.readline().strip() == "ready"
+        return self
+
+    def __exit__(self, *exc):
+        out, _ = self.proc.communicate("", timeout=120)
+        self.times = [float(x) for x in out.split()]
+
+    @property
+    def worst(self) -> float:
+        return max(self.times, default=0.0)
+
+    @property
+    def n(self) -> int:
+        return len(self.times)
+
+
+class ServeProcess:
+    """``armature serve --no-worker`` in its own process on an ephemeral port (the API as
+    deployed: its own interpreter and GIL, its memory budget, uvicorn's ws_max_size), on
+    ``settings.data_dir``; ``peak_mb()`` / ``reset_peak()`` read and reset its peak
+    resident size (Linux ``/proc/PID/status`` VmHWM)."""
+
+    def __init__(self, settings, env: dict | None = None):
+        import os
+        import sys
+
+        self.settings = settings
+        s = socket.socket()
+        s.bind(("127.0.0.1", 0))
+        self.port = s.getsockname()[1]
+        s.close()
+        self.env = {**os.environ, "ARMATURE_DATA_DIR": str(settings.data_dir),
+                    "ARMATURE_LIVE_WARM": "1", **(env or {})}
+        self.argv = [sys.executable, "-c", "import sys; from armature.cli import main; "
+                     "sys.exit(main(sys.argv[1:]))", "serve", "--no-worker", "--port",
+                     str(self.port), "--log-level", "warning"]
+
+    def __enter__(self):
+        import subprocess
+
+        import httpx
+
+        self.proc = subprocess.Popen(self.argv, env=self.env, stdin=subprocess.DEVNULL)
+        deadline = time.monotonic() + 120
+        while True:
+            try:
+                if httpx.get(self.http + "/healthz", timeout=2).status_code == 200:
+                    break
+            except httpx.HTTPError:
+                pass
+            assert self.proc.poll() is None, "armature serve exited"
+            assert time.monotonic() < deadline, "armature serve did not start"
+            time.sleep(0.2)
+        return self
+
+    def __exit__(self, *exc):
+        self.proc.terminate()
+        try:
+            self.proc.wait(30)
+        except Exception:
+            self.proc.kill()
+            self.proc.wait()
+
+    @property
+    def http(self) -> str:
+        return f"http://127.0.0.1:{self.port}"
+
+    @property
+    def ws(self) -> str:
+        return f"ws://127.0.0.1:{self.port}"
+
+    def reset_peak(self) -> float:
+        with open(f"/proc/{self.proc.pid}/clear_refs", "w") as f:
+            f.write("5")
+        return self._status("VmRSS")
+
+    def peak_mb(self) -> float:
+        return self._status("VmHWM")
+
+    def _status(self, field: str) -> float:
+        with open(f"/proc/{self.proc.pid}/status") as f:
+            for line in f:
+                if line.startswith(field + ":"):
+                    return int(line.split()[1]) / 1024.0
+        return 0.0

@@ -295,3 +295,48 @@ def test_viewer_src_on_this_server_is_passed_as_the_browser_will_request_it(clie
     assert r.status_code == 200, r.text
     config = _json.loads(r.text.split('id="armature-config">', 1)[1].split("</script>", 1)[0])
     assert config["src"] == "/files/%20x.glb"
+
+
+def test_the_service_answers_healthz_while_hostile_requests_are_in_flight(tmp_path):
+    """``armature serve`` in its own process: uploads declaring too much (33 MB of JSON
+    values, a 10 MB polygon fan), retargets and rigged GLBs past the frame limit, a
+    cross-origin viewer src, and a real rigged-GLB computation (a child process's work):
+    every one answered (4xx, or 200 for the real one) while /healthz keeps answering, and
+    the server's own peak grows by less than the budget."""
+    import httpx
+
+    from tests.live_support import HealthProbe, ServeProcess
+    from tests.test_bad_input_corpus import MESHES3, RECORDINGS3
+    from tests.test_live_hostile import _shown, healthz_ok
+    from workers.tasks import execute
+
+    settings = Settings(data_dir=tmp_path / "var", max_upload_bytes=64 << 20)
+    app = create_app(settings)
+    add_mesh_skeleton_job(app, settings, "skel-h")
+    with TestClient(app) as c:
+        mid = c.post("/v1/motions", files={"recording": ("slow.bvh", slow_bvh(60.0, 5).encode())}
+                     ).json()["id"]
+    assert execute(mid, settings) == "succeeded"
+    fan = next(c for c in MESHES3 if c.name == "fan.obj")
+    values = next(c for c in RECORDINGS3 if c.name == "values.json")
+    base = {"skeleton": "skel-h", "motion": mid}
+    requests = [
+        ("POST", "/v1/skeletons", {"files": {"mesh": (fan.name, fan.data)}}, 202),
+        ("POST", "/v1/motions", {"files": {"recording": (values.name, values.data)}}, 202),
+        ("GET", "/v1/retarget", {"params": {**base, "fps": 1000}}, 413),
+        ("GET", "/v1/retarget", {"params": {**base, "fps": 1000, "format": "glb"}}, 413),
+        ("GET", "/v1/view?src=/%09/evil.example/x.glb", {}, 422),
+        ("GET", "/v1/skeletons/skel-h/rigged.glb", {"params": {"motion": mid}}, 200),
+    ]
+    with ServeProcess(settings) as srv, httpx.Client(base_url=srv.http, timeout=300) as http:
+        for method, url, kw, status in requests:
+            rss = srv.reset_peak()
+            with HealthProbe(srv.http) as probe:
+                r = http.request(method, url, **kw)
+            grown = srv.peak_mb() - rss
+            assert r.status_code == status, (url, r.status_code, r.text[:300])
+            if status >= 400:
+                assert r.headers["content-type"].startswith(PROBLEM)
+            assert healthz_ok(probe.times), f"{method} {url}: /healthz: {_shown(probe.times)}"
+            # an upload is spooled to disk as it arrives; nothing else grows here
+            assert grown <= REFUSAL_MB, (url, grown)

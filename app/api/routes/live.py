@@ -47,7 +47,7 @@ from app.api.deps import (
 )
 from app.db.session import get_sessionmaker
 from app.problems import ProblemError, problem_responses
-from armature.limits import MAX_LIVE_FRAME_BURST, MAX_LIVE_FRAME_RATE, MAX_LIVE_MESSAGE_BYTES
+from armature.limits import MAX_LIVE_MESSAGE_BYTES
 
 log = logging.getLogger("armature.live")
 
@@ -395,7 +395,7 @@ async def _session(ws: WebSocket, skeleton_id: str, fmt: str, filter_name: str, 
                 return
 
     task = asyncio.create_task(poser())
-    bucket = _FrameBucket(MAX_LIVE_FRAME_RATE, MAX_LIVE_FRAME_BURST)
+    bucket = _FrameBucket(settings.live_max_frame_rate, settings.live_max_frame_burst)
     try:
         while True:
             if task.done():
@@ -407,8 +407,8 @@ async def _session(ws: WebSocket, skeleton_id: str, fmt: str, filter_name: str, 
             if kind == "frame":
                 t_in = time.perf_counter()
                 if not bucket.take(t_in):
-                    raise Refused(f"frames arrive faster than {MAX_LIVE_FRAME_RATE:g} a second "
-                                  f"(after a burst of {MAX_LIVE_FRAME_BURST:,})")
+                    raise Refused(f"frames arrive faster than {bucket.rate:g} a second (after "
+                                  f"a burst of {bucket.burst:,.0f})")
                 try:
                     n = take.push(msg.get("t"), msg.get("positions"), msg.get("confidence"))
                 except LiveInputError as e:
