@@ -122,3 +122,13 @@ def rig_to_file(mesh: str, skeleton: str, motion: str | None, out: str, part: st
                    forward=opts.get("forward") or "auto", name=opts.get("name"),
                    clip=safe_name(opts["clip"], "motion") if opts.get("clip") else None)
     rig.write_glb(out)
+
+
+def replay_json(recording: str, fmt: str, body: int | None) -> bytes:
+    """A recording as the live messages that replay it (``armature.live.replay``), encoded
+    as JSON here: the document can be hundreds of MB of Python objects."""
+    import msgspec
+
+    from armature.live.replay import replay_messages
+
+    return msgspec.json.encode(replay_messages(recording, format=fmt, body=body))

@@ -40,13 +40,13 @@ MAX_FPS = 1000.0
 #: resampling ~180 (output), rigging a GLB ~260, so 2.5 M is ~0.6 GB. That is a 31-joint
 #: CMU take of 7.2 min at 120 fps onto a 17-joint skeleton, a 30-joint Kinect conversion of
 #: 30 min at 30 fps; the largest real motion in the shared data has 64,470 frames × joints
-#: (assimp's boxer: 3,070 frames × 21 joints), 100,000 counting a 17-joint target.
+#: (assimp's boxer: 3,070 frames × 21 joints), 116,660 counting a 17-joint target.
 MAX_JOINT_FRAMES = 2_500_000
 #: Frames × joints of the grid a recording is converted on as a whole (the Azure block
 #: converter, :mod:`armature.motion.chunked`, is bounded by its blocks instead): the
 #: conversion peaks at ~145 bytes per grid frame and joint, so 5 M is ~0.7 GB — an hour of a
 #: 32-joint Azure Kinect take at 30 fps is 3.5 M. The largest real recording in the shared
-#: data has 46,222 (UTKinect: 2,101 grid frames × 22 joints).
+#: data has 42,020 (UTKinect: 2,101 grid frames × 20 joints).
 MAX_CONVERT_JOINT_FRAMES = 5_000_000
 #: A recording's recorded frames must fill at least this share of the frame grid its
 #: timestamps span (at the recording's own rate): the frames in between are made up by
@@ -78,12 +78,14 @@ MAX_STREAM_CELLS = 40_000_000
 #: Values (numbers, strings, objects, arrays) of a JSON document decoded into Python
 #: objects (the generic JSON recordings, an Azure take the typed reader cannot take, glTF):
 #: each costs 32-64 bytes there, so 16 M is ~0.5-1 GB; counted (commas and brackets)
-#: before decoding. An hour of a 25-joint generic JSON take is ~11 M values.
+#: before decoding. An hour of a 25-joint generic JSON take is ~11 M values; the largest
+#: real JSON in the shared data, the Azure take, has 297,131 (a glTF: 51,376).
 MAX_JSON_VALUES = 16_000_000
 
 # -- meshes -----------------------------------------------------------------------------
-#: Joints of one glTF skin (its ``joints`` list and ``inverseBindMatrices``): real rigs
-#: have 19 (CesiumMan) to 173 (MakeHuman); the BVH reader's joint limit.
+#: Joints of one glTF skin (its ``joints`` list and ``inverseBindMatrices``): the 23
+#: skinned glTF files in the shared data have 19 (CesiumMan) to 121 (a VRM 1 rig); the
+#: BVH reader's joint limit (MakeHuman's BVH rig has 173).
 MAX_SKIN_JOINTS = 10_000
 #: Bytes one binary FBX array may inflate to, and all of them together (declared in each
 #: array's header; deflate packs 1032 bytes into one, so a 2 MB file can declare gigabytes).

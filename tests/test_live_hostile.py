@@ -5,7 +5,7 @@ meanwhile the service answers ``/healthz`` within 100 ms and its process stays w
 memory budget. The service is ``armature serve`` in its own process, as deployed.
 
 The machine may be shared (other benchmarks running): nine /healthz answers in ten (all
-but one of fewer) must come within 100 ms and none after a second (see :func:`healthz_ok`); ``bench/hostile.py``
+but one of fewer) must come within 100 ms and none after 2 s (see :func:`healthz_ok`); ``bench/hostile.py``
 prints the worst on a quiet machine."""
 
 from __future__ import annotations
@@ -51,11 +51,11 @@ def _good_take(frames: int = 30):
 
 
 def healthz_ok(times: list[float]) -> bool:
-    """9 answers in 10 within 100 ms (all but one of fewer), none beyond a second: a
-    stalled event loop shows as seconds (40 s before issue 25); a single slow answer is
-    this shared machine's."""
+    """9 answers in 10 within 100 ms (all but one of fewer), none beyond 2 s: a stalled
+    event loop shows as many seconds (15-40 s before issue 25); a single slow answer is
+    this shared machine's (load averages of 10-15 on 2 cores while this was written)."""
     slow = sum(t > HEALTHZ_S for t in times)
-    return bool(times) and slow <= max(1, len(times) // 10) and max(times) <= 1.0
+    return bool(times) and slow <= max(1, len(times) // 10) and max(times) <= 2.0
 
 
 def _shown(times: list[float]) -> str:
@@ -84,6 +84,13 @@ def _session(srv, messages, fmt="generic-json", raw: str | None = None):
                     return None, 1000, poses
         except ConnectionClosed as e:
             code = e.rcvd.code if e.rcvd is not None else None
+            while detail is None:  # closed while we were sending: the error came first
+                try:
+                    msg = json.loads(ws.recv(timeout=5))
+                except (ConnectionClosed, TimeoutError):
+                    break
+                if msg.get("type") == "error":
+                    detail = msg["detail"]
             detail = detail or (e.rcvd.reason if e.rcvd is not None else None)
     return detail, code, poses
 

@@ -220,9 +220,9 @@ class LiveTake:
         grid, sent = slot + 1, len(self.times) + 1
         if grid > COVERAGE_GRACE_FRAMES and sent < MIN_GRID_COVERAGE * grid:
             raise LiveInputError(
-                f"t = {t:g} s: {sent:,} frames sent over {grid:,} frames of the take at "
-                f"{self.fps:g} fps; the gaps would be filled beyond the limit of "
-                f"{round(1 / MIN_GRID_COVERAGE) - 1} made-up frames per frame sent")
+                f"t = {t:g} s: more made-up frames than the limit of "
+                f"{round(1 / MIN_GRID_COVERAGE) - 1} per frame sent ({sent:,} frames over "
+                f"{grid:,} frames of the take at {self.fps:g} fps)")
         return slot
 
     # -- pose out ----------------------------------------------------------------------

@@ -182,13 +182,15 @@ def rig_arrays(vertices, faces, skeleton, *, motion=None, proxy=None, uvs=None, 
 
     from armature.rig.weights import skin_weights
 
+    mreport = None
+    if motion is not None:  # first: a motion beyond the limits is refused before the weights
+        motion, mreport = fit_motion(skeleton, motion, in_place=in_place, feet=feet,
+                                     mapping=mapping, fps=fps)
     t0 = time.perf_counter()
     idx, w = skin_weights(vertices, faces, skeleton, proxy=proxy)
     report = {"vertices": int(len(vertices)), "faces": int(len(faces)),
               "joints": int(skeleton.num_joints), "weights_s": round(time.perf_counter() - t0, 4)}
     if motion is not None:
-        motion, mreport = fit_motion(skeleton, motion, in_place=in_place, feet=feet,
-                                     mapping=mapping, fps=fps)
         report["motion"] = {"frames": int(motion.num_frames), "fps": float(motion.fps), **mreport}
     return RiggedMesh(np.asarray(vertices, dtype=np.float64), np.asarray(faces, dtype=np.int64),
                       skeleton, idx, w, uvs=uvs, texture=texture, colors=colors, motion=motion,

@@ -510,15 +510,15 @@ for _name, _media in ARTIFACTS.items():
 
 
 @http_router.get("/frames", summary="A motion job's recording as live frames (for replay)",
-                 responses=problem_responses(404, 409, 422))
+                 responses=problem_responses(404, 409, 413, 422))
 def replay_frames(request: Request, motion: str = Query(..., max_length=36,
                                                         description="a motion job id"),
                   session=Depends(session_dep), storage=Depends(storage_dep)):
     """The uploaded recording of motion job ``motion`` as the messages a capture client
     would send (``start`` fields and ``frames``, in the format's own units and axes), for
     the viewer's replay through ``WS /v1/live``."""
+    from app import compute
     from armature.errors import ArmatureError
-    from armature.live.replay import replay_messages
 
     job = jobviews.job_or_404(session, JobKind.motion, motion)
     if job.status != JobStatus.succeeded:
@@ -534,9 +534,14 @@ def replay_frames(request: Request, motion: str = Query(..., max_length=36,
     with tempfile.TemporaryDirectory(dir=settings.tmp_dir) as d:
         path = FsPath(d) / f"input{job.input_ext}"
         storage.fetch(job.input_key, path)
-        try:
-            doc = replay_messages(path, format=fmt if fmt and fmt != "auto" else "auto",
-                                  body=(job.params or {}).get("body"))
+        try:  # reads the whole recording: in a child process (its memory budget)
+            doc = compute.run(compute.replay_json, str(path),
+                              fmt if fmt and fmt != "auto" else "auto",
+                              (job.params or {}).get("body"))
         except ArmatureError as e:
-            raise ProblemError(422, f"motion job {motion}: {e}") from None
-    return doc
+            from app.problems import problem_from_core
+
+            err = problem_from_core(e)
+            raise ProblemError(err.status, f"motion job {motion}: {e}", title=err.title,
+                               type=err.type) from None
+    return Response(doc, media_type="application/json")
