@@ -117,7 +117,7 @@ def main() -> int:
                 "slow.bvh", slow_bvh(60.0, 5).encode())}).json()["id"]
         execute(mid, settings)
         env = {"PYTHONPATH": args.tree} if args.tree else {}
-        with ServeProcess(settings, env) as srv:
+        with ServeProcess(settings, env, cwd=args.tree) as srv:
             srv.mid = mid
             live_case(srv, [start, *frames, {"type": "end"}], "kinect-v2-csv")  # warm
             import subprocess

@@ -199,11 +199,11 @@ class ServeProcess:
     ``settings.data_dir``; ``peak_mb()`` / ``reset_peak()`` read and reset its peak
     resident size (Linux ``/proc/PID/status`` VmHWM)."""
 
-    def __init__(self, settings, env: dict | None = None):
+    def __init__(self, settings, env: dict | None = None, cwd: str | None = None):
         import os
         import sys
 
-        self.settings = settings
+        self.settings, self.cwd = settings, cwd
         s = socket.socket()
         s.bind(("127.0.0.1", 0))
         self.port = s.getsockname()[1]
@@ -219,7 +219,8 @@ class ServeProcess:
 
         import httpx
 
-        self.proc = subprocess.Popen(self.argv, env=self.env, stdin=subprocess.DEVNULL)
+        self.proc = subprocess.Popen(self.argv, env=self.env, stdin=subprocess.DEVNULL,
+                                     cwd=self.cwd)
         deadline = time.monotonic() + 120
         while True:
             try:
