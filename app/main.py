@@ -32,7 +32,9 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
         if settings.live_warm:
             app.state.live_warm = live.warm_in_background()
         yield
-        retarget.shutdown()
+        from app import compute
+
+        compute.shutdown()
 
     app = FastAPI(title="Armature", version=__version__, description=DESCRIPTION,
                   lifespan=lifespan)
@@ -40,6 +42,10 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     if migrate:
         init_db(settings.resolved_database_url)
     app.state.settings = settings
+    live.configure(settings)
+    from app import compute
+
+    compute.configure(settings)
     app.state.storage = get_storage(settings)
     app.state.celery = make_celery(settings)  # producer only: tasks go by name
     problems.install(app)

@@ -183,6 +183,10 @@ def rig_arrays(vertices, faces, skeleton, *, motion=None, uvs=None, texture=None
 
     from armature.rig.weights import bind_skin
 
+    mreport = None
+    if motion is not None:  # first: a motion beyond the limits is refused before the weights
+        motion, mreport = fit_motion(skeleton, motion, in_place=in_place, feet=feet,
+                                     mapping=mapping, fps=fps)
     t0 = time.perf_counter()
     binding = bind_skin(vertices, faces, skeleton)
     idx, w = binding.indices, binding.weights
@@ -190,8 +194,6 @@ def rig_arrays(vertices, faces, skeleton, *, motion=None, uvs=None, texture=None
               "joints": int(skeleton.num_joints), "weights_s": round(time.perf_counter() - t0, 4),
               "weights": binding.report}
     if motion is not None:
-        motion, mreport = fit_motion(skeleton, motion, in_place=in_place, feet=feet,
-                                     mapping=mapping, fps=fps)
         report["motion"] = {"frames": int(motion.num_frames), "fps": float(motion.fps), **mreport}
     return RiggedMesh(np.asarray(vertices, dtype=np.float64), np.asarray(faces, dtype=np.int64),
                       skeleton, idx, w, uvs=uvs, texture=texture, colors=colors, motion=motion,

@@ -29,6 +29,7 @@ from app.db.models import Job, RetargetEntry
 from app.db.session import get_engine, session_scope
 from app.jsonutil import to_plain
 from app.problems import ProblemError, problem_responses
+from armature.limits import MAX_FPS, MIN_FPS
 
 log = logging.getLogger("armature.api")
 router = APIRouter(prefix="/v1", tags=["retarget"], dependencies=[Depends(api_key_dep)])
@@ -211,7 +212,7 @@ async def get_retarget(
                     "value": '{"LeftHip": "LeftUpLeg", "RightHip": "RightUpLeg"}'},
             "unmap": {"summary": "leave a target joint unmapped", "value": '{"Neck": null}'}})] = None,
     fps: Annotated[float | None, Query(
-        gt=0, le=1000, description="output frame rate in Hz (default: the motion's own)",
+        ge=MIN_FPS, le=MAX_FPS, description="output frame rate in Hz (default: the motion's own)",
         openapi_examples={"30": {"summary": "30 frames per second", "value": 30}})] = None,
     height: Annotated[float | None, Query(
         ge=0.05, le=100, description="format=glb: the character's height in metres (default: "
@@ -438,90 +439,16 @@ def retarget_to_storage(settings, key, skel_art, mot_art, in_place, feet, mappin
     return stored.key, stored.sha256, stored.size, to_plain(report)
 
 
-_pool = None
-_pool_guard = threading.Lock()
-
-
-def _ready() -> bool:
-    """Run in the retarget process first: its imports, so the first retarget is fast."""
-    import armature.bvh  # noqa: F401
-    import armature.retarget  # noqa: F401
-    from app.storage import get_storage  # noqa: F401
-
-    return True
-
-
-def _die_with_parent() -> None:
-    """Initializer of the retarget process: the kernel stops it when the API process
-    ends, however that ends (Linux ``PR_SET_PDEATHSIG``; elsewhere the executor's own
-    shutdown at exit does)."""
-    import ctypes
-    import signal
-    import sys
-
-    if sys.platform.startswith("linux"):
-        try:
-            ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-        except (OSError, AttributeError):
-            pass
-
-
-def shutdown() -> None:
-    """Stop the retarget process (the API process's lifespan end)."""
-    global _pool
-    with _pool_guard:
-        pool, _pool = _pool, None
-    if pool is not None:
-        pool.shutdown(wait=True, cancel_futures=True)
-
-
-def _get_pool():
-    global _pool
-    with _pool_guard:
-        if _pool is None:
-            import atexit
-            import multiprocessing
-            from concurrent.futures import ProcessPoolExecutor
-
-            _pool = ProcessPoolExecutor(max_workers=1, initializer=_die_with_parent,
-                                        mp_context=multiprocessing.get_context("spawn"))
-            # wait: the process (idle, or finishing one retarget) is gone when the API
-            # process is, not orphaned for a moment after it
-            atexit.register(_pool.shutdown, wait=True, cancel_futures=True)
-        return _pool
-
-
-def warm_in_background() -> None:
-    """Start the retarget process and its imports now rather than at the first retarget
-    (spawning it takes a second or more, and on a busy machine many times that, which
-    every retarget asked meanwhile waits for). Not called at start-up yet: a service
-    stopped while it was starting left a resource-tracker process behind
-    (tests/test_service_cli.py); the first first-time retarget starts it."""
-    try:
-        _get_pool().submit(_ready)
-    except Exception:  # the first retarget tries again
-        log.exception("retarget: warm-up at start-up failed")
-
-
 async def _offload(fn, *args):
-    """``fn(*args)`` in this API process's retarget process, awaited on the event loop.
+    """``fn(*args)`` in one of the API's compute processes (:mod:`app.compute`: a memory
+    budget, lower priority), awaited on the event loop.
 
-    Why a process: a first-time retarget is 0.05-0.5 s of CPU, much of it Python. Run in
-    a thread it holds the interpreter lock for most of that, and every request of this
-    process -- polls answered in a fraction of a millisecond -- waits behind it (under
-    load, retarget and poll latencies rose together). The process (spawned once, on
-    first use; one per API process, so the cores are shared as the API's are) keeps the
-    event loop free, and no threadpool thread is held while it works. A broken one is
-    replaced once, then the work runs in the threadpool."""
-    global _pool
-    from concurrent.futures.process import BrokenProcessPool
+    Why a process: a first-time retarget is 0.05-0.5 s of CPU, much of it Python, and it
+    grows with the motion. Run in a thread it holds the interpreter lock for most of that,
+    and every request of this process -- polls answered in a fraction of a millisecond --
+    waits behind it (under load, retarget and poll latencies rose together); a hostile
+    motion near the limits would share the API's memory. Awaited here, no threadpool
+    thread is held while it works."""
+    from app import compute
 
-    for _ in range(2):
-        pool = _get_pool()
-        try:
-            return await asyncio.wrap_future(pool.submit(fn, *args))
-        except BrokenProcessPool:
-            with _pool_guard:
-                if _pool is pool:
-                    _pool = None
-    return await run_in_threadpool(fn, *args)
+    return await compute.run_async(fn, *args)
