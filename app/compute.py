@@ -1,5 +1,6 @@
 """The API's own heavy work in child processes: a retargeting or a rigged GLB computed on
-a request (``GET /v1/retarget``, ``…/rigged.glb``) grows with the motion and the mesh.
+a request (``GET /v1/retarget``, ``…/rigged.glb``) grows with the motion and the mesh
+(the retarget route submits its own function through :func:`run_async`).
 
 In a thread of the API process it would share the event loop's GIL (every other request
 waits while its Python runs) and the API's memory (a hostile request near the limits
@@ -46,15 +47,22 @@ def configure(settings) -> None:
 
 
 def _die_with_parent() -> None:
-    """The kernel stops this child when the API process ends, however that ends (Linux
-    ``PR_SET_PDEATHSIG``; elsewhere the executor's own shutdown at exit does)."""
-    import ctypes
-    import signal
-    import sys
+    """This child ends when the API process does, however that ends: a daemon thread
+    watches for the child being handed to another parent. (Not ``PR_SET_PDEATHSIG``: it
+    fires when the *thread* that spawned the child ends, and a request's threadpool
+    thread or a test client's event-loop thread ends long before the API process.)"""
+    import threading
+    import time
 
-    if sys.platform.startswith("linux"):
-        with contextlib.suppress(OSError, AttributeError):
-            ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)
+    parent = os.getppid()
+
+    def watch():
+        while True:
+            time.sleep(1.0)
+            if os.getppid() != parent:
+                os._exit(0)
+
+    threading.Thread(target=watch, name="parent-watch", daemon=True).start()
 
 
 def _init(memory_mb: int) -> None:
@@ -129,20 +137,6 @@ def shutdown() -> None:
 
 
 # -- the computations ------------------------------------------------------------------
-
-def retarget_files(skeleton: str, motion: str, out: str, in_place: bool, feet: str,
-                   mapping: dict | None, fps: float | None) -> dict:
-    """``armature retarget`` on two BVH files: writes ``out``, returns the report."""
-    from armature.bvh import read_bvh, write_bvh
-    from armature.retarget import retarget
-
-    target = read_bvh(skeleton).skeleton
-    source = read_bvh(motion)
-    result, report = retarget(target, source, in_place=in_place,
-                              feet="lock" if feet == "lock" else None, mapping=mapping, fps=fps)
-    write_bvh(result, out)
-    return report
-
 
 def rig_to_file(mesh: str, skeleton: str, motion: str | None, out: str, part: str | None,
                 in_place: bool, feet: str, opts: dict) -> None:
