@@ -190,37 +190,6 @@ def _face_components(f: np.ndarray) -> int:
     return int(connected_components(g, directed=False)[0])
 
 
-def _acceptable(v2, f2, v, f, keep_genus: bool) -> bool:
-    """A decimation result is usable: closed, oriented, one piece, an even Euler
-    characteristic and, with ``keep_genus``, the input's."""
-    if not len(f2) or not _closed_manifold(f2) or _face_components(f2) != 1:
-        return False
-    chi2 = _euler(v2, f2)
-    return chi2 % 2 == 0 and (not keep_genus or chi2 == _euler(v, f))
-
-
-def _repair_small(v: np.ndarray, f: np.ndarray):
-    """pymeshlab's repair of non-manifold edges (the faces removed) and vertices (split),
-    the holes that leaves closed, the faces oriented coherently."""
-    import pymeshlab
-
-    ms = pymeshlab.MeshSet()
-    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=v, face_matrix=f.astype(np.int32)))
-    try:
-        ms.meshing_repair_non_manifold_edges(method=0)
-        ms.meshing_repair_non_manifold_vertices()
-        for size in (100, 1000):
-            ms.meshing_close_holes(maxholesize=size, selfintersection=False)
-        ms.meshing_re_orient_faces_coherently()
-        ms.meshing_remove_unreferenced_vertices()
-    except pymeshlab.PyMeshLabException:
-        return v, f
-    m = ms.current_mesh()
-    m.compact()
-    return (np.ascontiguousarray(m.vertex_matrix(), dtype=np.float64),
-            np.ascontiguousarray(m.face_matrix(), dtype=np.int64))
-
-
 def _decimate(v: np.ndarray, f: np.ndarray, target_vertices: int, *, keep_genus: bool = True):
     """Quadric decimation to ~target_vertices keeping the topology.
 
@@ -247,19 +216,14 @@ def _decimate(v: np.ndarray, f: np.ndarray, target_vertices: int, *, keep_genus:
             remap = np.full(len(v2), -1, dtype=np.int64)
             remap[used] = np.arange(len(used))
             v2, f2 = v2[used], remap[f2]
-        if _acceptable(v2, f2, v, f, keep_genus):
+        if (
+            len(f2)
+            and _closed_manifold(f2)
+            and (not keep_genus or (chi2 := _euler(v2, f2)) == _euler(v, f))
+            and _face_components(f2) == 1
+            and (chi2 if keep_genus else _euler(v2, f2)) % 2 == 0
+        ):
             return v2, f2, "fast-simplification"
-        if not keep_genus:
-            # An envelope's decimation can leave a few fins (an edge of four faces where
-            # two sheets of a thin tunnel collapsed onto each other) or pinched vertices:
-            # repairing those few faces of the small result (~25 ms) instead of decimating
-            # the whole envelope again with pymeshlab (1.5-2.5 s on the four development
-            # characters that needed it: sophia, the wizard, both GDQuest robots).
-            v3, f3 = _repair_small(v2, f2)
-            if len(f3) and _face_components(f3) > 1:  # a sliver cut off: the outer shell
-                v3, f3 = largest_component(v3, f3)
-            if _acceptable(v3, f3, v, f, keep_genus):
-                return v3, f3, "fast-simplification+repair"
     except ImportError:
         pass
     import pymeshlab
