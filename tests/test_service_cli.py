@@ -36,6 +36,17 @@ def _alive(pid: int) -> bool:
         return False
 
 
+def _describe(pid: int) -> str:
+    try:
+        with open(f"/proc/{pid}/cmdline", "rb") as f:
+            cmd = f.read().replace(b"\0", b" ").decode(errors="replace")[:160]
+        with open(f"/proc/{pid}/stat") as f:
+            rest = f.read().rsplit(")", 1)[1].split()
+        return f"{pid} state={rest[0]} ppid={rest[1]} {cmd}"
+    except OSError:
+        return f"{pid} (gone)"
+
+
 def test_serve_runs_a_job_and_stops_cleanly_on_sigterm(tmp_path):
     port = free_port()
     env = env_for(tmp_path / "var", ARMATURE_HEARTBEAT_INTERVAL="0.5")
@@ -68,8 +79,12 @@ def test_serve_runs_a_job_and_stops_cleanly_on_sigterm(tmp_path):
         proc.send_signal(signal.SIGTERM)
         proc.wait(30)
         assert proc.returncode == 0
-        time.sleep(0.5)
-        assert not [p for p in workers + grand if _alive(p)], "worker processes left behind"
+        # children may take a moment to finish exiting on a loaded machine; left behind
+        # means still running well after their parent returned
+        deadline = time.monotonic() + 15
+        while (left := [p for p in workers + grand if _alive(p)]) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert not left, f"worker processes left behind: {[_describe(p) for p in left]}"
     finally:
         if proc.poll() is None:
             proc.kill()

@@ -5,6 +5,7 @@ The CLI only wires processes together; the service lives in ``app/`` and ``worke
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -47,8 +48,12 @@ def _stop(proc: subprocess.Popen, timeout: float = 20.0) -> None:
     try:
         proc.wait(timeout)
     except subprocess.TimeoutExpired:
+        pass
+    # the worker leads its own session: whatever of it is left (a prefork child the master
+    # did not wait for, or the master itself after the timeout) goes with the group
+    with contextlib.suppress(ProcessLookupError, PermissionError):
         os.killpg(proc.pid, signal.SIGKILL)
-        proc.wait()
+    proc.wait()
 
 
 def run_serve(args) -> int:
