@@ -340,3 +340,54 @@ def test_the_service_answers_healthz_while_hostile_requests_are_in_flight(tmp_pa
             assert healthz_ok(probe.times), f"{method} {url}: /healthz: {_shown(probe.times)}"
             # an upload is spooled to disk as it arrives; nothing else grows here
             assert grown <= REFUSAL_MB, (url, grown)
+
+
+# -- issue 25 class 5: clip folders do not read outside themselves ------------------------
+
+from tests.test_bad_input_corpus import CLIP_FOLDERS, SECRET, clip_folder  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def skeleton_job(client, settings):
+    """A succeeded skeleton job (the generated mannequin) to retarget clips onto."""
+    import io
+
+    import trimesh
+
+    from armature.synthetic.mannequin import make_mannequin
+    from workers.tasks import execute
+
+    m = make_mannequin("a", target_vertices=2000, resolution=80)
+    ply = io.BytesIO()
+    trimesh.Trimesh(m.vertices, m.faces, process=False).export(ply, file_type="ply")
+    r = client.post("/v1/skeletons?force=true", files={"mesh": ("body.ply", ply.getvalue())})
+    assert r.status_code == 202, r.text
+    assert execute(r.json()["id"], settings) == "succeeded"
+    return r.json()["id"]
+
+
+@pytest.mark.parametrize("case", CLIP_FOLDERS, ids=lambda c: c.name)
+def test_a_clip_folder_that_reads_outside_itself_is_a_4xx_problem(client, skeleton_job, tmp_path,
+                                                                   monkeypatch, case):
+    """The clip list, the clip's licence and BVH, and a retarget of it: a 4xx problem (or,
+    for a clip that is only bad inside, listed and refused when read); never the secret,
+    never the server's folder path."""
+    folder = clip_folder(tmp_path, case)
+    monkeypatch.setenv("ARMATURE_CLIPS", str(folder))
+    paths = ["/v1/clips", "/v1/clips/walk", "/v1/clips/walk/licence", "/v1/clips/walk/motion.bvh"]
+    if case.use == "load":
+        assert [c["name"] for c in client.get("/v1/clips").json()] == ["walk"]
+        paths = []
+    elif case.use == "header":  # its licence and raw file are the folder's own: still served
+        paths = paths[:2]
+    answers = [client.get(p) for p in paths]
+    answers += [client.get("/v1/retarget", params={"skeleton": skeleton_job, "motion": "clip:walk"}),
+                client.get("/v1/retarget", params={"skeleton": skeleton_job, "motion": "clip:walk",
+                                                   "format": "glb"})]
+    for r in answers:
+        body = assert_problem(r)
+        detail = body["detail"].lower()
+        assert any(w in detail for w in case.words), (case.name, r.url, detail)
+        assert "\n" not in detail and SECRET.lower() not in r.text.lower() and "root:x" not in r.text
+        assert str(tmp_path) not in r.text, r.text
+    assert client.get("/healthz").status_code == 200

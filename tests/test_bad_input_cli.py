@@ -319,3 +319,48 @@ def test_other_numeric_options_must_be_finite(tmp_path):
         rc, _, err = run_cli([*argv, "-o", str(out)])
         lines = err.strip().splitlines()
         assert rc == 2 and len(lines) == 1 and argv[-2] in lines[0], err
+
+
+# -- issue 25 class 5: clip folders do not read outside themselves ------------------------
+
+from tests.test_bad_input_corpus import CLIP_FOLDERS, SECRET, BadClipFolder, clip_folder  # noqa: E402
+
+
+@pytest.mark.parametrize("case", CLIP_FOLDERS, ids=lambda c: c.name)
+def test_a_clip_folder_that_reads_outside_itself_is_refused(tmp_path, monkeypatch, case: BadClipFolder):
+    """`armature clips` (or the retarget that reads the clip) fails with one line naming the
+    folder, and never prints the secret beside (or inside) it."""
+    folder = clip_folder(tmp_path, case)
+    monkeypatch.setenv("ARMATURE_CLIPS", str(folder))
+    skel = tmp_path / "skel.bvh"
+    skel.write_text(BVH_OK)
+    out = tmp_path / "out.bvh"
+    runs = [run_cli(["clips"]), run_cli(["clips", "--json"]),
+            run_cli(["retarget", "--skeleton", str(skel), "--motion", "clip:walk", "-o", str(out)])]
+    if case.use == "load":
+        assert runs[0][0] == 0 and "clip:walk" in runs[0][1]  # listed, refused when read
+        runs = runs[2:]
+    for rc, stdout, err in runs:
+        lines = [ln for ln in err.splitlines() if ln.strip()]
+        assert rc == 2 and len(lines) == 1, (case.name, rc, err)
+        line = lines[0].lower()
+        assert "Traceback" not in err and ": error: " in line
+        assert folder.name in line or "walk.bvh" in line, line
+        assert any(w in line for w in case.words), f"{case.name}: imprecise error: {line}"
+        assert SECRET not in err + stdout and "root:x" not in err + stdout
+        assert not out.exists()
+
+
+def test_links_that_stay_inside_a_clip_folder_are_followed(tmp_path, monkeypatch):
+    d = tmp_path / "lib"
+    (d / "takes").mkdir(parents=True)
+    (d / "takes" / "take1.bvh").write_text(BVH_OK)
+    (d / "walk.bvh").symlink_to(d / "takes" / "take1.bvh")
+    (d / "LICENSE.txt").write_text("the licence\n")
+    monkeypatch.setenv("ARMATURE_CLIPS", str(d))
+    rc, out, err = run_cli(["clips", "--json"])
+    import json
+
+    assert rc == 0, err
+    (clip,) = json.loads(out)
+    assert (clip["name"], clip["licence"], clip["frames"]) == ("walk", "LICENSE.txt", 2)

@@ -309,3 +309,127 @@ def slow_bvh(frame_time: float = 60.0, rows: int = 3) -> str:
     head, _, rest = text.partition("MOTION")
     row = rest.strip().splitlines()[-1]
     return f"{head}MOTION\nFrames: {rows}\nFrame Time: {frame_time:g}\n" + (row + "\n") * rows
+
+
+# -- round 3 (issue 25 class 5): clip folders that read outside themselves -----------------
+# Each builds a clip library folder (for $ARMATURE_CLIPS) beside a secret file; using it must
+# be refused with one line naming the folder, and no message may carry the secret (the
+# first line of a file it read).
+
+SECRET = "TOPSECRET-5f3a-do-not-print"
+
+
+@dataclass(frozen=True)
+class BadClipFolder:
+    name: str
+    build: object            # callable(folder: Path) -> None, the secret is at ../secret.*
+    words: tuple[str, ...]   # lower-case words the one-line error must contain (any)
+    use: str = "list"        # "list": listing the library fails; "header": listing fails at the
+    #                          clip's header; "load": the clip is listed, reading it fails
+
+
+def _secret_beside(folder) -> None:
+    for ext in ("txt", "bvh"):
+        (folder.parent / f"secret.{ext}").write_text(SECRET + "\nroot:x:0:0\n")
+
+
+def _manifest(folder, **entry) -> None:
+    import json as _json
+
+    (folder / "clips.json").write_text(_json.dumps({"clips": [{"name": "walk", **entry}]}))
+
+
+def _clip_ok(folder, name="ok.bvh") -> None:
+    (folder / name).write_text(BVH_OK)
+
+
+def _licence_dotdot(d):
+    _clip_ok(d)
+    _manifest(d, file="ok.bvh", licence="../secret.txt")
+
+
+def _licence_absolute(d):
+    _clip_ok(d)
+    _manifest(d, file="ok.bvh", licence=str(d.parent / "secret.txt"))
+
+
+def _licence_symlink(d):
+    _clip_ok(d)
+    (d / "LICENSE.txt").symlink_to(d.parent / "secret.txt")
+    _manifest(d, file="ok.bvh", licence="LICENSE.txt")
+
+
+def _auto_licence_symlink(d):  # no manifest: the folder's LICENSE* is found by name
+    _clip_ok(d)
+    (d / "LICENSE").symlink_to(d.parent / "secret.txt")
+
+
+def _file_dotdot(d):
+    _manifest(d, file="../secret.bvh")
+
+
+def _file_symlink_manifest(d):
+    (d / "walk.bvh").symlink_to(d.parent / "secret.bvh")
+    _manifest(d, file="walk.bvh")
+
+
+def _file_symlink_glob(d):  # no manifest: every *.bvh of the folder is a clip
+    (d / "walk.bvh").symlink_to(d.parent / "secret.bvh")
+
+
+def _dir_symlink(d):  # a link to a folder outside, then a file inside that
+    (d / "sub").symlink_to(d.parent, target_is_directory=True)
+    _manifest(d, file="sub/secret.bvh")
+
+
+def _not_bvh_inside(d):  # inside the folder, but its first line is a secret
+    (d / "walk.bvh").write_text(SECRET + "\nHIERARCHY\n")
+    _manifest(d, file="walk.bvh")
+
+
+def _frames_line_secret(d):  # a header whose Frames: line holds text
+    (d / "walk.bvh").write_text(BVH_OK.replace("Frames: 2", f"Frames: {SECRET}"))
+    _manifest(d, file="walk.bvh")
+
+
+def _manifest_not_json(d):
+    (d / "clips.json").write_text(SECRET + " {")
+
+
+def _manifest_entry_not_object(d):
+    import json as _json
+
+    (d / "clips.json").write_text(_json.dumps({"clips": [SECRET]}))
+
+
+def _manifest_bad_name(d):
+    _clip_ok(d)
+    _manifest(d, file="ok.bvh")
+    (d / "clips.json").write_text((d / "clips.json").read_text().replace('"walk"', f'"{SECRET}"'))
+
+
+CLIP_FOLDERS = [
+    BadClipFolder("licence_dotdot", _licence_dotdot, ("outside",)),
+    BadClipFolder("licence_absolute", _licence_absolute, ("outside",)),
+    BadClipFolder("licence_symlink_out", _licence_symlink, ("outside",)),
+    BadClipFolder("auto_licence_symlink_out", _auto_licence_symlink, ("outside",)),
+    BadClipFolder("file_dotdot", _file_dotdot, ("outside",)),
+    BadClipFolder("file_symlink_out", _file_symlink_manifest, ("outside",)),
+    BadClipFolder("file_symlink_out_no_manifest", _file_symlink_glob, ("outside",)),
+    BadClipFolder("dir_symlink_out", _dir_symlink, ("outside",)),
+    BadClipFolder("not_bvh_inside", _not_bvh_inside, ("not a readable bvh",), use="load"),
+    BadClipFolder("frames_line_text", _frames_line_secret, ("frame count", "not a readable bvh"),
+                  use="header"),
+    BadClipFolder("manifest_not_json", _manifest_not_json, ("not a clip manifest",)),
+    BadClipFolder("manifest_entry_not_object", _manifest_entry_not_object, ("not a clip manifest",)),
+    BadClipFolder("manifest_bad_name", _manifest_bad_name, ("name",)),
+]
+
+
+def clip_folder(tmp_path, case: BadClipFolder):
+    """The folder of ``case`` (named ``clips-<case>``), built beside the secret files."""
+    d = tmp_path / f"clips-{case.name}"
+    d.mkdir()
+    _secret_beside(d)
+    case.build(d)
+    return d

@@ -84,7 +84,7 @@ def test_a_manifest_cannot_point_outside_its_folder(tmp_path, monkeypatch):
     (tmp_path / "clips.json").write_text(json.dumps({"clips": [
         {"name": "evil", "file": "../../etc/passwd"}]}))
     monkeypatch.setenv("ARMATURE_CLIPS", str(tmp_path))
-    with pytest.raises(C.InputFormatError, match="bad clip entry"):
+    with pytest.raises(C.InputFormatError, match="clip entry 1 .evil.: file leads outside"):
         C.library()
 
 

@@ -28,6 +28,8 @@ from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
+import numpy as np
+
 from armature.errors import ArmatureError, InputFormatError
 
 PREFIX = "clip:"
@@ -72,37 +74,84 @@ def _folders() -> list[Path]:
     return [BUILTIN, *extra]
 
 
+class ClipFolderError(InputFormatError):
+    """A library folder's manifest or files are unusable or reach outside the folder. The
+    message names the folder's manifest and the entry, never the files' contents."""
+
+
+MAX_MANIFEST_BYTES = 1024 * 1024
+
+
+def _confined(folder: Path, rel: str, what: str, where: str) -> Path:
+    """``folder / rel`` with every link resolved, refused unless it stays inside ``folder``
+    (``folder`` is already resolved): ``../x``, an absolute path or a symlink leading out."""
+    if not rel or "\0" in rel:
+        raise ClipFolderError(f"{where}: {what} is empty or not a path")
+    path = (folder / rel).resolve()
+    if not path.is_relative_to(folder):
+        raise ClipFolderError(f"{where}: {what} leads outside the clip folder (refused)")
+    if not path.is_file():
+        raise ClipFolderError(f"{where}: {what} is not a file of the clip folder")
+    return path
+
+
 def _licence_of(folder: Path) -> Path | None:
     for pattern in ("LICENSE*", "LICENCE*", "*README*", "*licen[cs]e*"):
-        found = sorted(folder.glob(pattern))
+        found = sorted(p for p in folder.glob(pattern) if p.is_file() or p.is_symlink())
         if found:
-            return found[0]
+            return _confined(folder, found[0].name, "licence file", f"{folder.name}/{found[0].name}")
     return None
+
+
+def _manifest_entries(manifest: Path) -> list[dict]:
+    where = f"{manifest.parent.name}/{manifest.name}"  # not the server's whole path
+    if manifest.stat().st_size > MAX_MANIFEST_BYTES:
+        raise ClipFolderError(f"{where}: clip manifest larger than {MAX_MANIFEST_BYTES} bytes")
+    try:
+        doc = json.loads(manifest.read_bytes().decode("utf-8"))
+    except UnicodeDecodeError:
+        raise ClipFolderError(f"{where}: not a clip manifest (not UTF-8 text)") from None
+    except json.JSONDecodeError as e:  # its message gives line and column, no content
+        raise ClipFolderError(f"{where}: not a clip manifest (JSON: line {e.lineno} "
+                              f"column {e.colno})") from None
+    entries = doc.get("clips") if isinstance(doc, dict) else None
+    if not isinstance(entries, list) or not all(isinstance(e, dict) for e in entries):
+        raise ClipFolderError(f'{where}: not a clip manifest (expected {{"clips": [{{...}}, ...]}})')
+    return entries
 
 
 def _read_folder(folder: Path) -> dict[str, Clip]:
     if not folder.is_dir():
         return {}
+    folder = folder.resolve()
     manifest = folder / "clips.json"
     clips: dict[str, Clip] = {}
     if manifest.is_file():
-        try:
-            entries = json.loads(manifest.read_text(encoding="utf-8")).get("clips", [])
-        except (json.JSONDecodeError, AttributeError, UnicodeDecodeError) as e:
-            raise InputFormatError(f"{manifest}: not a clip manifest ({e})") from None
-        for e in entries:
-            name, file = str(e.get("name", "")), str(e.get("file", ""))
-            path = (folder / file).resolve()
-            if not NAME.match(name) or not path.is_relative_to(folder.resolve()):
-                raise InputFormatError(f"{manifest}: bad clip entry {e!r}")
-            lic = folder / e["licence"] if e.get("licence") else _licence_of(folder)
+        if not manifest.resolve().is_relative_to(folder):
+            raise ClipFolderError(f"{folder.name}/clips.json: the manifest leads outside the clip folder (refused)")
+        for i, e in enumerate(_manifest_entries(manifest), start=1):
+            where = f"{folder.name}/clips.json: clip entry {i}"
+            name = e.get("name")
+            if not isinstance(name, str) or not NAME.match(name):
+                raise ClipFolderError(f"{where}: bad clip entry (name must be 1-31 of a-z 0-9 _ -)")
+            if not isinstance(e.get("file"), str):
+                raise ClipFolderError(f"{where} ({name}): bad clip entry (no file)")
+            path = _confined(folder, e["file"], "file", f"{where} ({name})")
+            lic = e.get("licence")
+            if lic is not None and not isinstance(lic, str):
+                raise ClipFolderError(f"{where} ({name}): licence must be a file name")
+            lic = _confined(folder, lic, "licence", f"{where} ({name})") if lic else _licence_of(folder)
+            tags = e.get("tags") or []
+            if not isinstance(tags, list) or not all(isinstance(t, str) for t in tags):
+                raise ClipFolderError(f"{where} ({name}): tags must be a list of words")
             clips[name] = Clip(name, path, str(e.get("title") or name), str(e.get("source") or ""),
-                               lic, tuple(e.get("tags") or ()))
+                               lic, tuple(tags))
         return clips
     lic = _licence_of(folder)
     for path in sorted(folder.glob("*.bvh")):
         name = re.sub(r"[^a-z0-9_-]", "_", path.stem.lower())[:31]
-        clips[name] = Clip(name, path.resolve(), path.stem, "", lic)
+        clips[name] = Clip(name, _confined(folder, path.name, "clip file", f"{folder.name}/{path.name}"),
+                           path.stem, "", lic)
     return clips
 
 
@@ -126,12 +175,25 @@ def find_clip(ref: str) -> Clip:
 
 def load_clip(ref: str):
     """The :class:`armature.bvh.Motion` of ``clip:NAME``."""
+    clip = find_clip(ref)
+    return read_clip_file(clip.path, clip.name)
+
+
+def read_clip_file(path: str | os.PathLike, name: str):
+    """The Motion of clip ``name``'s BVH at ``path``. A file that does not parse is refused
+    with the clip's name, its file name and the line, never with what the file holds (the
+    parser quotes what it found) nor the folder's path."""
     from armature.bvh import read_bvh
 
-    clip = find_clip(ref)
-    if clip.path.stat().st_size > MAX_CLIP_BYTES:
-        raise InputFormatError(f"clip {clip.name}: file larger than {MAX_CLIP_BYTES} bytes")
-    return read_bvh(clip.path)
+    path = Path(path)
+    if path.stat().st_size > MAX_CLIP_BYTES:
+        raise InputFormatError(f"clip {name}: file larger than {MAX_CLIP_BYTES} bytes")
+    try:
+        return read_bvh(path)
+    except InputFormatError as e:
+        line = re.search(r": line (\d+):", str(e))
+        at = f" (line {line.group(1)})" if line else ""
+        raise InputFormatError(f"clip {name}: {path.name} is not a readable BVH file{at}") from None
 
 
 def read_motion_source(spec):
@@ -166,11 +228,17 @@ def _header(path: Path) -> tuple[int, float]:
     """(frames, frame time) from the BVH's MOTION header, without parsing the frames."""
     frames, frame_time = 0, 0.0
     with open(path, encoding="utf-8", errors="replace") as f:
-        for line in f:
+        for n, line in enumerate(f, start=1):
             low = line.strip().lower()
-            if low.startswith("frames:"):
-                frames = int(float(low.split(":", 1)[1]))
-            elif low.startswith("frame time:"):
-                frame_time = float(low.split(":", 1)[1])
-                break
+            try:
+                if low.startswith("frames:"):
+                    frames = int(low.split(":", 1)[1])
+                elif low.startswith("frame time:"):
+                    frame_time = float(low.split(":", 1)[1])
+                    break
+            except ValueError:  # say where, not what was there
+                raise InputFormatError(f"{path.name}: line {n}: not a BVH frame count or "
+                                       "frame time") from None
+    if not (frames >= 0 and np.isfinite(frame_time) and frame_time >= 0):
+        raise InputFormatError(f"{path.name}: bad BVH frame count or frame time")
     return frames, frame_time

@@ -293,6 +293,9 @@ def fetch_artifact(storage, art: dict, dest) -> None:
     if "path" in art:
         import shutil
 
+        from armature.clips import read_clip_file
+
+        read_clip_file(art["path"], art["clip"])  # refused by name, never by what it holds
         shutil.copyfile(art["path"], dest)
     else:
         storage.fetch(art["key"], dest)
