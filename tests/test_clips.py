@@ -1,8 +1,8 @@
 """The clip library (issue 13 item 7): ``clip:NAME`` wherever a motion is taken (CLI
 retarget and rig, GET /v1/retarget, the rigged GLB, the viewer), ``GET /v1/clips``,
-``armature clips``. The product ships no clip yet (see armature/clips/data/README.md), so
-these tests install libraries of their own through ``$ARMATURE_CLIPS``: one generated, and
-the CMU takes of ../shared/data read in place."""
+``armature clips``. These tests install libraries of their own through ``$ARMATURE_CLIPS``
+(one generated, whose ``wave`` replaces the product's, and the CMU takes of ../shared/data
+read in place); the product's own clips are tested in tests/test_clips_library.py."""
 
 from __future__ import annotations
 
@@ -61,23 +61,24 @@ def files(mannequin, tmp_path_factory):
     return d
 
 
-def test_the_product_library_ships_no_invented_motion(monkeypatch):
+def test_the_product_library_is_what_its_manifest_lists(monkeypatch):
     monkeypatch.delenv("ARMATURE_CLIPS", raising=False)
-    assert C.library() == {}
+    listed = json.loads((C.BUILTIN / "clips.json").read_text())["clips"]
+    assert sorted(C.library()) == sorted(e["name"] for e in listed)
     assert (C.BUILTIN / "README.md").is_file()
-    with pytest.raises(C.UnknownClipError, match="none installed"):
-        C.find_clip("clip:walk")
+    with pytest.raises(C.UnknownClipError, match="walk_loop"):
+        C.find_clip("clip:nope")
 
 
 def test_library_lists_the_clip_with_its_licence(library):
-    (clip,) = C.library().values()
+    clip = C.library()["wave"]
     info = clip.info()
     assert (info["name"], info["ref"], info["frames"], info["licence"]) == \
         ("wave", "clip:wave", 30, "LICENSE-TEST.txt")
     assert abs(info["fps"] - 30) < 1e-6 and abs(info["duration_s"] - 1.0) < 1e-6
     assert C.load_clip("clip:wave").num_frames == 30
     with pytest.raises(C.UnknownClipError, match="wave"):
-        C.find_clip("clip:run")
+        C.find_clip("clip:nope")
 
 
 def test_a_manifest_cannot_point_outside_its_folder(tmp_path, monkeypatch):
@@ -90,7 +91,8 @@ def test_a_manifest_cannot_point_outside_its_folder(tmp_path, monkeypatch):
 
 def test_cli_clips_retarget_and_rig_take_clip_refs(library, files, capsys):
     assert main(["clips", "--json"]) == 0
-    assert [c["ref"] for c in json.loads(capsys.readouterr().out)] == ["clip:wave"]
+    listed = {c["ref"]: c for c in json.loads(capsys.readouterr().out)}
+    assert listed["clip:wave"]["source"] == "generated" and "clip:walk" in listed
     out = files / "wave_on_body.bvh"
     assert main(["retarget", "--skeleton", str(files / "skel.bvh"), "--motion", "clip:wave",
                  "-o", str(out)]) == 0
@@ -132,12 +134,12 @@ def test_api_lists_clips_and_serves_their_files(service, library):
     client, _ = service
     r = client.get("/v1/clips")
     assert r.status_code == 200
-    (c,) = r.json()
+    (c,) = [c for c in r.json() if c["name"] == "wave"]
     assert c["ref"] == "clip:wave" and c["links"]["licence"] == "/v1/clips/wave/licence"
     assert client.get("/v1/clips/wave/motion.bvh").content == \
         (library / "wave_take.bvh").read_bytes()
     assert client.get("/v1/clips/wave/licence").text == "generated for the tests\n"
-    nope = client.get("/v1/clips/run")
+    nope = client.get("/v1/clips/nope")
     assert nope.status_code == 404 and nope.headers["content-type"].startswith("application/problem")
 
 

@@ -2,11 +2,22 @@
 motion job id does (``armature retarget --motion clip:walk``, ``armature rig --motion
 clip:walk``, ``GET /v1/retarget?motion=clip:walk``, the rigged GLB and the viewer).
 
+The product ships real CMU motion capture (``armature/clips/data``, built from the takes by
+:mod:`armature.clips.build`): walk, run and a second walk with their seamless loops and
+in-place loops, two jumps, a dance, a kick, a wave, a crouched idle and a sit-down.
+
 A library is a folder of BVH files with an optional ``clips.json`` manifest beside them::
 
-    {"clips": [{"name": "walk", "file": "02_01.bvh", "title": "Walk",
-                "source": "CMU Graphics Lab Motion Capture Database, subject 2 trial 1",
-                "licence": "LICENSE-CMU.txt", "tags": ["locomotion"]}]}
+    {"clips": [{"name": "walk_loop", "file": "walk_loop.bvh", "title": "Walk loop",
+                "description": "...", "source": "CMU Graphics Lab Motion Capture Database",
+                "cmu_trial": "16_15", "licence": "LICENSE-CMU.txt", "tags": ["locomotion"],
+                "loop": true, "in_place": false, "of": "walk",
+                "variants": {"loop": "walk_loop", "in_place": "walk_loop_inplace"}}]}
+
+Every path a manifest names (``file``, ``licence``) must stay inside its folder once links
+are resolved, and so must every ``*.bvh`` and licence file found by name; a folder that
+breaks this is refused as a whole (:class:`ClipFolderError`), and no error quotes what a
+file holds.
 
 Without a manifest every ``*.bvh`` in the folder is a clip named after its file (lower
 case). The folders searched, in order: the product's own ``armature/clips/data`` and those
@@ -24,7 +35,7 @@ import hashlib
 import json
 import os
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
 
@@ -42,10 +53,19 @@ class UnknownClipError(ArmatureError):
     """``clip:NAME`` names no clip of the library."""
 
 
+#: Manifest keys a clip entry may describe itself with (passed through to ``info()``),
+#: with the JSON type each must have.
+META_TYPES = {"description": str, "cmu_trial": str, "cmu_description": str, "loop": bool,
+              "in_place": bool, "of": str, "variants": dict, "loop_info": dict,
+              "cleaning": dict, "notes": dict}
+META_KEYS = tuple(META_TYPES)
+
+
 @dataclass(frozen=True)
 class Clip:
-    """One clip: ``name`` (``clip:name``), ``path`` of its BVH, display facts and where its
-    licence is (a file path, or None when the folder has none)."""
+    """One clip: ``name`` (``clip:name``), ``path`` of its BVH, display facts, where its
+    licence is (a file of the clip's folder, or None when the folder has none) and the
+    manifest's other facts (``meta``: description, CMU trial, loop, in-place variant...)."""
 
     name: str
     path: Path
@@ -53,14 +73,21 @@ class Clip:
     source: str
     licence: Path | None
     tags: tuple[str, ...] = ()
+    meta: dict = field(default_factory=dict, compare=False, hash=False)
 
     def info(self) -> dict:
-        """JSON-ready description (frames, fps and duration read from the file's header)."""
+        """JSON-ready description: frames, fps and duration read from the file's header
+        (duration = frames x frame time, what a player loops over), ``loop`` and
+        ``in_place`` (False unless the manifest says so), the licence file's name."""
         frames, frame_time = _header(self.path)
+        meta = {k: self.meta[k] for k in META_KEYS if k in self.meta}
         return {"name": self.name, "ref": PREFIX + self.name, "title": self.title,
+                "description": meta.pop("description", ""),
                 "source": self.source, "tags": list(self.tags), "frames": frames,
                 "fps": round(1.0 / frame_time, 6) if frame_time else None,
                 "duration_s": round(frames * frame_time, 6) if frame_time else None,
+                "loop": bool(meta.pop("loop", False)), "in_place": bool(meta.pop("in_place", False)),
+                **meta,
                 "licence": self.licence.name if self.licence else None,
                 "sha256": sha256(self.path)}
 
@@ -141,11 +168,16 @@ def _read_folder(folder: Path) -> dict[str, Clip]:
             if lic is not None and not isinstance(lic, str):
                 raise ClipFolderError(f"{where} ({name}): licence must be a file name")
             lic = _confined(folder, lic, "licence", f"{where} ({name})") if lic else _licence_of(folder)
+            for k, t in META_TYPES.items():
+                if k in e and not isinstance(e[k], t):
+                    raise ClipFolderError(f"{where} ({name}): {k} must be a JSON {t.__name__}")
+            if not all(isinstance(v, str) for v in e.get("variants", {}).values()):
+                raise ClipFolderError(f"{where} ({name}): variants must name clips")
             tags = e.get("tags") or []
             if not isinstance(tags, list) or not all(isinstance(t, str) for t in tags):
                 raise ClipFolderError(f"{where} ({name}): tags must be a list of words")
             clips[name] = Clip(name, path, str(e.get("title") or name), str(e.get("source") or ""),
-                               lic, tuple(tags))
+                               lic, tuple(tags), {k: e[k] for k in META_KEYS if k in e})
         return clips
     lic = _licence_of(folder)
     for path in sorted(folder.glob("*.bvh")):
