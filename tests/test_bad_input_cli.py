@@ -362,5 +362,5 @@ def test_links_that_stay_inside_a_clip_folder_are_followed(tmp_path, monkeypatch
     import json
 
     assert rc == 0, err
-    (clip,) = json.loads(out)
-    assert (clip["name"], clip["licence"], clip["frames"]) == ("walk", "LICENSE.txt", 2)
+    clip = {c["name"]: c for c in json.loads(out)}["walk"]  # replaces the product's walk
+    assert (clip["licence"], clip["frames"]) == ("LICENSE.txt", 2)
