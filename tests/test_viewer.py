@@ -269,3 +269,86 @@ def test_viewer_plays_a_real_mesh_with_a_kinect_recording(shared_data):
     check_viewer_run(out, bones=17, duration=(frames - 1) * rig.motion.frame_time,
                      frames=frames, shot=shot)
     assert out["initial"]["jointNames"] == list(rig.skeleton.names)
+
+
+#: Open a skeleton job's page with no motion, then pick a clip from the motion menu.
+MENU_DRIVER = BROWSER_REQUIRE + "const [url, pick, shot] = process.argv.slice(1);\n" + BROWSER_LAUNCH + r"""
+try {
+  const page = await browser.newPage({ viewport: { width: 960, height: 720 } });
+  page.on('pageerror', (e) => errors.push('pageerror: ' + e.message));
+  page.on('console', (m) => { if (m.type() === 'error') errors.push('console: ' + m.text()); });
+  page.on('response', (r) => { if (r.status() >= 400) errors.push(`http ${r.status()}: ${r.url()}`); });
+  await page.goto(url, { waitUntil: 'load' });
+  const settled = () => page.waitForFunction(
+    () => ['ready', 'error'].includes(document.documentElement.dataset.state), null, { timeout: 120000 });
+  await settled();
+  await page.waitForFunction(() => window.armatureViewer.clips !== null || window.armatureViewer.clipsError,
+                             null, { timeout: 30000 });
+  out.before = await page.evaluate(() => ({ clipName: window.armatureViewer.clipName,
+    ready: window.armatureViewer.ready, clipsError: window.armatureViewer.clipsError || null,
+    options: [...document.querySelectorAll('#motion option')].map((o) => [o.value, o.textContent]),
+    disabled: document.getElementById('motion').disabled }));
+  await page.selectOption('#motion', pick);
+  await page.waitForFunction((p) => window.armatureViewer.src.includes(encodeURIComponent(p)), pick);
+  await settled();
+  out.after = await page.evaluate(() => JSON.parse(JSON.stringify(window.armatureViewer)));
+  out.address = await page.evaluate(() => location.search);
+  const t0 = out.after.time;
+  await page.waitForTimeout(600);
+  out.advanced = (await page.evaluate(() => window.armatureViewer.time)) !== t0;
+  await page.screenshot({ path: shot });
+} finally {
+  await browser.close();
+}
+process.stdout.write(JSON.stringify(out));
+"""
+
+
+@needs_browser
+def test_viewer_offers_the_clips_in_a_menu_for_a_skeleton_job(tmp_path):
+    """Issue 23: the real app's viewer page of a skeleton job lists every built-in clip
+    (GET /v1/clips) in its motion menu; picking the walk loop loads the rigged GLB playing
+    it, in headless Chromium."""
+    import io
+
+    import trimesh
+
+    from app.main import create_app
+    from app.settings import Settings
+    from armature.clips import library
+    from armature.synthetic.mannequin import make_mannequin
+    from workers.tasks import execute
+
+    settings = Settings(data_dir=tmp_path / "var")
+    m = make_mannequin("a", target_vertices=2500, resolution=90)
+    ply = io.BytesIO()
+    trimesh.Trimesh(m.vertices, m.faces, process=False).export(ply, file_type="ply")
+    app = create_app(settings)
+    with TestClient(app) as client:
+        s = client.post("/v1/skeletons", files={"mesh": ("body.ply", ply.getvalue())})
+        assert s.status_code == 202, s.text
+        sid = s.json()["id"]
+        assert execute(sid, settings) == "succeeded"
+    clips = library()
+    shot = SCREENSHOTS / "viewer_clip_menu.png"
+    env = dict(os.environ, ARMATURE_NODE_MODULES=str(node_modules_dir()), CHROMIUM=CHROMIUM)
+    with Server(create_app(settings)) as base:
+        proc = subprocess.run(["node", "--input-type=module", "-e", MENU_DRIVER,
+                               f"{base}/v1/view?skeleton={sid}", "clip:walk_loop", str(shot)],
+                              capture_output=True, timeout=300, env=env, check=False)
+    assert proc.returncode == 0, proc.stderr.decode(errors="replace")[-2000:]
+    out = json.loads(proc.stdout)
+    assert out["errors"] == [], out["errors"]
+    before = out["before"]
+    assert before["ready"] and before["clipName"] is None and not before["disabled"], before
+    values = [v for v, _ in before["options"]]
+    assert values == [""] + [f"clip:{n}" for n in clips], values
+    labels = dict(before["options"])
+    assert "loop in place" in labels["clip:walk_loop_inplace"]
+    after = out["after"]
+    loop = clips["walk_loop"].info()
+    assert after["ready"] and after["error"] is None and after["clipName"] == "walk_loop", after
+    assert after["frameCount"] == loop["frames"]
+    assert after["clipDuration"] == pytest.approx((loop["frames"] - 1) / loop["fps"], abs=1e-3)
+    assert after["motion"] == "clip:walk_loop" and "motion=clip%3Awalk_loop" in out["address"]
+    assert out["advanced"], "the picked clip plays"

@@ -129,6 +129,7 @@ PAGE = """<!doctype html>
     <option value="0">native</option><option value="60">60</option><option value="30">30</option>
     <option value="24">24</option><option value="15">15</option><option value="10">10</option>
     <option value="5">5</option></select></label>
+  <label id="motion-menu" hidden>motion <select id="motion" disabled></select></label>
   <span id="live"></span>
 </div>
 <script type="module" src="/v1/view/assets/viewer.js"></script>

@@ -1,5 +1,6 @@
 // Armature viewer: a skinned, animated glTF (from the Armature API) in three.js.
-// Controls: play/pause, scrub, skeleton on/off, playback frame rate; ?live=MOTION replays a
+// Controls: play/pause, scrub, skeleton on/off, playback frame rate, the motion menu (a
+// skeleton job: the clips of GET /v1/clips); ?live=MOTION replays a
 // recording through WS /v1/live and poses the character live. State for tests and
 // scripts is on window.armatureViewer and <html data-state="loading|ready|error">.
 import * as THREE from 'three';
@@ -145,6 +146,7 @@ function frameCamera(object, bones) {
   const grid = new THREE.GridHelper(radius * 4, 20, 0x555a60, 0x3a3e44);
   grid.position.set(center.x, box.min.y, center.z);
   scene.add(grid);
+  return grid;
 }
 
 const loader = new GLTFLoader();
@@ -161,12 +163,32 @@ function loadModel(src, onLoad, onError) {
     .then((buf) => loader.parse(buf, new URL('./', url).href, onLoad, onError))
     .catch(onError);
 }
-if (!config.src) {
-  document.documentElement.dataset.state = 'empty';
-  status.textContent = 'Nothing to show: open /v1/view?skeleton=JOB_ID&motion=JOB_ID (or ?src=/file.glb)';
-} else {
-status.textContent = 'Loading ' + config.src + ' …';
-loadModel(config.src, (gltf) => {
+// The shown model: replaced when another motion is picked from the menu.
+let current = null;
+function clearModel() {
+  if (!current) return;
+  if (mixer) mixer.stopAllAction();
+  for (const o of [current.root, current.helper, current.grid]) if (o) scene.remove(o);
+  current.root.traverse((o) => {
+    if (o.geometry) o.geometry.dispose();
+    if (o.material) [].concat(o.material).forEach((m) => m.dispose());
+  });
+  current = null; mixer = null; action = null; clip = null; helper = null;
+  rootBone = null; lastRoot = null; loaded = false;
+  Object.assign(state, { ready: false, clipDuration: 0, clipName: null, frameCount: 0,
+    nativeFps: 0, fps: 0, time: 0, boneCount: 0, jointNames: [], vertexCount: 0 });
+  setPlaying(false);
+  scrub.disabled = true; playBtn.disabled = true; $('fps').disabled = true;
+}
+
+function showModel(src) {
+  clearModel();
+  state.src = src;
+  document.documentElement.dataset.state = 'loading';
+  status.className = '';
+  status.textContent = 'Loading ' + src + ' …';
+  loadModel(src, (gltf) => {
+  if (state.src !== src) return;  // another motion was picked meanwhile
   const root = gltf.scene;
   if (config.up === 'z') root.rotation.x = -Math.PI / 2;  // show a Z-up mesh upright
   scene.add(root);
@@ -203,6 +225,7 @@ loadModel(config.src, (gltf) => {
     const sel = $('fps');
     sel.options[0].textContent = `native (${state.nativeFps.toFixed(1)} fps)`;
     sel.options[0].value = String(state.nativeFps);
+    sel.value = sel.options[0].value;
     sel.disabled = false; scrub.disabled = false; playBtn.disabled = false;
     setTime(0);
     setPlaying(config.autoplay);
@@ -211,11 +234,58 @@ loadModel(config.src, (gltf) => {
   }
   // Frame the first pose (a recording's root may sit far from the mesh's rest position).
   root.updateMatrixWorld(true);
-  frameCamera(root, skinned ? skinned.skeleton.bones : []);
+  const grid = frameCamera(root, skinned ? skinned.skeleton.bones : []);
+  current = { root, helper, grid };
   if (rootBone) lastRoot = rootBone.getWorldPosition(new THREE.Vector3());
   loaded = true;
   if (config.live) startLive(root, skinned ? skinned.skeleton.bones : []).catch((e) => fail(e.message || e));
-}, (err) => fail(`could not load ${config.src}: ${err && err.message || err}`));
+  }, (err) => { if (state.src === src) fail(`could not load ${src}: ${err && err.message || err}`); });
+}
+
+// The motion menu (a skeleton job's page): no motion, the page's own motion job, and every
+// clip of GET /v1/clips; picking one loads the rigged GLB playing it and keeps the choice
+// in the address (the #key fragment stays where it is).
+const motionSel = $('motion');
+function rigUrl(motion) {
+  return `/v1/skeletons/${encodeURIComponent(config.skeleton)}/rigged.glb` +
+    (motion ? `?motion=${encodeURIComponent(motion)}` : '');
+}
+state.selectMotion = (motion) => {
+  motionSel.value = motion || '';
+  state.motion = motion || null;
+  const q = new URLSearchParams(location.search);
+  if (motion) q.set('motion', motion); else q.delete('motion');
+  history.replaceState(null, '', `${location.pathname}?${q}${location.hash}`);
+  showModel(rigUrl(motion));
+};
+async function motionMenu() {
+  const add = (value, text) => { const o = document.createElement('option'); o.value = value; o.textContent = text; motionSel.appendChild(o); };
+  add('', 'rest pose (no motion)');
+  if (config.motion && !config.motion.startsWith('clip:')) add(config.motion, `motion job ${config.motion.slice(0, 8)}`);
+  const r = await fetch('/v1/clips', { headers: key ? { 'X-API-Key': key } : {}, credentials: 'same-origin', redirect: 'error' });
+  if (!r.ok) throw new Error(`${r.status} ${r.statusText}`);
+  const clips = await r.json();
+  for (const c of clips) {
+    const kind = c.loop ? (c.in_place ? ', loop in place' : ', loop') : '';
+    add(`clip:${c.name}`, `${c.title} (${c.duration_s.toFixed(1)} s${kind})`);
+  }
+  state.clips = clips.map((c) => c.name);
+  motionSel.value = config.motion || '';
+  motionSel.disabled = false;
+  motionSel.addEventListener('change', () => state.selectMotion(motionSel.value));
+}
+state.motion = config.motion || null;
+state.clips = null;
+if (config.skeleton && !config.live) {
+  $('motion-menu').hidden = false;
+  motionMenu().catch((e) => { state.clipsError = String(e.message || e); motionSel.title = 'clip list: ' + state.clipsError; });
+}
+
+if (!config.src) {
+  document.documentElement.dataset.state = 'empty';
+  status.textContent = 'Nothing to show: open /v1/view?skeleton=JOB_ID&motion=JOB_ID (or ?src=/file.glb)';
+} else {
+  showModel(config.src);
 }
 requestAnimationFrame(frame);
 
