@@ -307,15 +307,20 @@ def _feature_vectors(motion: Motion) -> np.ndarray:
 
 
 def gait_period(motion: Motion) -> int:
-    """Frames per gait cycle: the lag in PERIOD_RANGE_S with the smallest mean pose
-    distance between frames that far apart."""
+    """Frames per gait cycle: the first lag in PERIOD_RANGE_S at which the mean pose
+    distance between frames that far apart has a clear minimum."""
     X = _feature_vectors(motion)
     lo, hi = (int(round(s / motion.frame_time)) for s in PERIOD_RANGE_S)
     hi = min(hi, len(X) - 2)
     lags = np.arange(lo, hi + 1)
     d = np.array([np.mean(np.sum((X[lag:] - X[:-lag]) ** 2, axis=1)) for lag in lags])
-    # the first clear minimum (a half-cycle mirrors left and right, so it is not one)
-    return int(lags[int(np.argmin(d))])
+    # the first clear minimum: a local minimum within a quarter of the range of the
+    # deepest (a half-cycle mirrors left and right, so it is not one; two cycles match as
+    # well as one)
+    deep = d.min() + 0.25 * (d.max() - d.min())
+    local = (d <= np.roll(d, 1)) & (d <= np.roll(d, -1)) & (d <= deep)
+    local[[0, -1]] = False
+    return int(lags[np.flatnonzero(local)[0]] if local.any() else lags[int(np.argmin(d))])
 
 
 def cycle_candidates(motion: Motion, blend: int, count: int = 12) -> list[tuple[int, int, int, float]]:
