@@ -362,12 +362,20 @@ def test_rig_a_character_with_clip_walk(body_ply, tmp_path):
 
 @pytest.mark.slow
 def test_the_installed_wheel_carries_the_clips(tmp_path):
-    """Built from the tree with pip (no network), installed into a folder of its own and
-    imported from there (not from the source tree): the clips, their manifest and licence
-    are package data, and the library lists and reads them."""
+    """Built with pip (no network) from the files git tracks, installed into a folder of
+    its own and imported from there (not from the source tree): the clips, their manifest
+    and licence are package data, and the library lists and reads them."""
+    import shutil
+
+    tree = tmp_path / "tree"  # a copy: the build writes build/ and *.egg-info beside it
+    files = subprocess.run(["git", "ls-files", "-z"], cwd=ROOT, capture_output=True, check=True).stdout
+    for rel in filter(None, files.decode().split("\0")):
+        if (ROOT / rel).is_file():
+            (tree / rel).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(ROOT / rel, tree / rel)
     wheels = tmp_path / "wheels"
     r = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation",
-                        "-q", "-w", str(wheels), str(ROOT)], capture_output=True, text=True, timeout=600)
+                        "-q", "-w", str(wheels), str(tree)], capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-2000:]
     (whl,) = wheels.glob("armature-*.whl")
     names = set(zipfile.ZipFile(whl).namelist())
