@@ -69,11 +69,12 @@ def _glb(job):
     if arms:
         out["bones_rest"] = {b.name: list(arms[0].matrix_world @ b.head_local)
                              for b in arms[0].data.bones}
-    start = None
+    start = end = None
     for a in bpy.data.actions:
         rng = a.frame_range
         start = rng[0] if start is None else min(start, rng[0])
-    out["frame_start"] = start
+        end = rng[1] if end is None else max(end, rng[1])
+    out["frame_start"], out["frame_end"] = start, end
     # the rest (bind) pose: no animation evaluated
     if arms and arms[0].animation_data:
         arms[0].animation_data.action = None

@@ -239,3 +239,51 @@ def test_curve_skeleton_files_import_with_their_counts(outputs):
     ply = trimesh.load(d / "cesium_contracted.ply", process=False)
     assert (res["cesium_contracted.ply"]["vertices"], res["cesium_contracted.ply"]["faces"]) == \
         (len(ply.vertices), len(ply.faces))
+
+
+def test_a_rigged_glb_playing_clip_walk_stays_on_the_floor_in_blender(tmp_path):
+    """Issue 23: `armature rig CHARACTER --motion clip:walk` (the generated mannequin, the
+    whole pipeline) imported by Blender: the walk arrives as the armature's action, spans
+    the clip, moves the skin along +Y (glTF +Z, the walk's direction) and keeps the character
+    on the floor: the lowest skinned vertex, sampled through the walk, is near 0 at every
+    sample (one foot is always down in a walk) and never far below it."""
+    import trimesh
+
+    from armature.clips import library
+    from armature.synthetic.mannequin import make_mannequin
+
+    if not _bpy_available():
+        pytest.skip("bpy (Blender as a Python module) is not installed")
+    m = make_mannequin("a", target_vertices=2500, resolution=90)
+    ply = tmp_path / "body.ply"
+    trimesh.Trimesh(m.vertices, m.faces, process=False).export(ply)
+    glb = tmp_path / "walk.glb"
+    assert main(["rig", str(ply), "--motion", "clip:walk", "--height", "1.75", "-o", str(glb)]) == 0
+    walk = library()["walk"].info()
+    duration = (walk["frames"] - 1) / walk["fps"]
+    times = [round(float(t), 4) for t in np.linspace(0.0, duration, 24)]
+    jobs = [{"kind": "glb", "path": str(glb), "times": times}]
+    (tmp_path / "jobs.json").write_text(json.dumps(jobs))
+    proc = subprocess.run([sys.executable, str(PROBE), str(tmp_path / "jobs.json"),
+                           str(tmp_path / "res.json")], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    (r,) = json.loads((tmp_path / "res.json").read_text())
+    assert r["result"] == ["FINISHED"] and r["warnings"] == [], r["warnings"]
+    assert r["actions"] == ["walk"], r["actions"]
+    assert (r["frame_end"] - r["frame_start"]) / r["fps"] == pytest.approx(duration, abs=2 / r["fps"])
+    rest = np.array(r["rest"])
+    height = float(np.ptp(rest[:, 2]))
+    assert height == pytest.approx(1.75, rel=0.01)
+    lows, travel = [], []
+    for t in times:
+        v = np.array(r["poses"][str(t)])
+        lows.append(v[:, 2].min())
+        travel.append(v[:, 1].mean())
+    lows = np.array(lows) / height
+    print("lowest vertex over the walk, % of height:", np.round(100 * lows, 2))
+    # the lowest vertex over the animation is on the floor (within 1 % of the height), it
+    # never sinks through it by more than 1 %, and no sample floats more than 2 % (3.5 cm:
+    # the stance float issue 23 part 4 measures and removes; tighten to 0.5 % with it)
+    assert abs(lows.min()) <= 0.01, lows
+    assert lows.min() >= -0.01 and lows.max() <= 0.02, lows
+    assert abs(travel[-1] - travel[0]) > 2.5, travel  # metres: it walks (~4 m in the take)
