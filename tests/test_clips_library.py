@@ -417,3 +417,37 @@ def test_pyproject_ships_the_clip_data():
 
 
 
+
+
+def _dev_cases():
+    from armature.shared_data import shared_data_dir
+
+    root = shared_data_dir()
+    cases = sorted((root / "dev" / "cases").glob("*/gt.json")) if root else []
+    return [p.parent for p in cases if not json.loads(p.read_text()).get("negative")]
+
+
+@pytest.mark.shared
+@pytest.mark.slow
+@pytest.mark.parametrize("case", _dev_cases(), ids=lambda p: p.name)
+def test_every_development_character_walks_with_a_seamless_loop(case, tmp_path):
+    """`armature skeleton` of each development character, then `armature rig ... --motion
+    clip:walk`, and the walk and run loops' seams retargeted onto its skeleton within
+    the retargeted clip's own change."""
+    from armature.retarget import retarget
+    from tests.test_gltf_export import read_back
+
+    skel, glb = tmp_path / "skel.bvh", tmp_path / "walk.glb"
+    assert main(["skeleton", str(case / "mesh.ply"), "-o", str(skel)]) == 0
+    assert main(["rig", str(case / "mesh.ply"), "--skeleton", str(skel), "--motion", "clip:walk",
+                 "-o", str(glb)]) == 0
+    g, _ = read_back(glb.read_bytes())
+    assert [a.name for a in g.animations] == ["walk"]
+    target = read_bvh(skel).skeleton
+    for name in ("walk_loop", "run_loop"):
+        out_loop, rep = retarget(target, C.load_clip(f"clip:{name}"))
+        out_clean, _ = retarget(target, C.load_clip(f"clip:{ENTRIES[name]['of']}"))
+        travel = rep["scale"] * np.asarray(rep["source_to_target"]) @ _loop_travel(name)
+        seam = B.seam_report(out_loop, out_clean, travel)
+        assert seam["position_jump"] <= seam["position_p99"], (name, seam)
+        assert seam["velocity_jump"] <= seam["velocity_p99"], (name, seam)
