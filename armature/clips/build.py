@@ -17,11 +17,13 @@ What it does to each take (all Y-up, in the file's own units and frame rate):
    a joint whose local rotation and translation stay within :data:`STILL_DEG` /
    :data:`STILL_UNITS` over the whole clip is motionless. ``motionless="drop"`` removes
    every joint whose whole subtree is motionless, and its parent gains an End Site at the
-   mean rest position of the removed joints and End Sites, which is the direction the
-   retargeter read from them before (so a retarget is unchanged, see :func:`compare_motionless`);
-   ``"keep"`` keeps them at their constant (rest) rotation. Motionless joints inside a
-   chain (Daz collars and buttocks, mb2 hip joints and collars) are always kept: their
-   children move.
+   mean rest position of the removed joints and End Sites (the direction a retargeter
+   reads from a subtree); ``"keep"`` keeps them at their constant (rest) rotation.
+   Motionless joints inside a chain (Daz collars and buttocks, mb2 hip joints and collars)
+   are always kept: their children move. **Drop won** (:func:`compare_motionless`): onto
+   the generated mannequin and development skeletons the retargeted joint positions are
+   identical either way (0 % of the height apart, with or without the new End Sites),
+   while the Daz takes go from 43 to 21 joints and their files from 460 to 237 kB (walk).
 3. **Loops** for cyclic clips (:func:`make_loop`): the gait period from the pose distance
    against lag, then the pair of frames one or more whole periods apart whose poses and
    velocities match best; the cut cycle's last :data:`BLEND_S` seconds are cross-faded
@@ -35,8 +37,8 @@ What it does to each take (all Y-up, in the file's own units and frame rate):
    root height and horizontal speed, heading rate).
 
 The root's rotation order (``Zrotation Yrotation Xrotation``) differs from the other
-joints' (``ZXY`` in the Daz files, ``ZYX`` in mb2); every joint keeps its own order on
-write, and frames that are only cut keep their original channel values. The frame rate is
+joints' ``ZXY`` in the Daz files (mb2 files are ZYX throughout); every joint keeps its own
+order on write, and frames that are only cut keep their original channel values. The frame rate is
 the take's (120 fps; the header's rounded ``0.00833333`` is written as 1/120 s).
 """
 
@@ -246,7 +248,7 @@ def drop_motionless(motion: Motion, end_sites: bool = True) -> tuple[Motion, lis
                 c = stack.pop()
                 pts.append(rest[c])
                 if c in S.end_sites:
-                    pts.append(rest[c] + _rest_end(S, rest, c))
+                    pts.append(rest[c] + S.end_sites[c])  # rest rotations are identity
                 stack.extend(S.children(c))
             ends[int(new_index[j])] = np.mean(pts, axis=0) - rest[j]
     parents = [int(new_index[S.parents[j]]) if S.parents[j] >= 0 else -1 for j in np.flatnonzero(keep)]
@@ -258,11 +260,6 @@ def drop_motionless(motion: Motion, end_sites: bool = True) -> tuple[Motion, lis
         cache = EulerCache([src.orders[j] for j in np.flatnonzero(keep)], src.angles[:, keep].copy())
     out = Motion(skel, motion.frame_time, motion.rotations[:, keep], motion.translations[:, keep], cache)
     return out, [S.names[j] for j in np.flatnonzero(drop)]
-
-
-def _rest_end(S: Skeleton, rest: np.ndarray, j: int) -> np.ndarray:
-    """End Site offset of joint j in rest (world) axes: rest rotations are identity."""
-    return S.end_sites[j]
 
 
 def compare_motionless(motion: Motion, target: Skeleton) -> dict:
