@@ -376,7 +376,8 @@ def test_a_clip_folder_that_reads_outside_itself_is_a_4xx_problem(client, skelet
     monkeypatch.setenv("ARMATURE_CLIPS", str(folder))
     paths = ["/v1/clips", "/v1/clips/walk", "/v1/clips/walk/licence", "/v1/clips/walk/motion.bvh"]
     if case.use == "load":
-        assert [c["name"] for c in client.get("/v1/clips").json()] == ["walk"]
+        listed = {c["name"]: c for c in client.get("/v1/clips").json()}
+        assert listed["walk"]["source"] == ""  # this folder's walk, over the product's
         paths = []
     elif case.use == "header":  # its licence and raw file are the folder's own: still served
         paths = paths[:2]
