@@ -160,3 +160,33 @@ def replay_json(recording: str, fmt: str, body: int | None) -> bytes:
     from armature.live.replay import replay_messages
 
     return msgspec.json.encode(replay_messages(recording, format=fmt, body=body))
+
+
+def surface_glb_to_file(mesh: str, out: str, part: str | None, name: str) -> None:
+    """The uploaded mesh as a plain GLB in its own coordinates (the viewer's marker mode),
+    with the surface's own reading of the frame in ``extras.armature.frame`` (up, forward,
+    left unit vectors in mesh coordinates) for a job that has none (a failed one), and the
+    mesh's height along that up."""
+    from pathlib import Path
+
+    import numpy as np
+
+    from armature.mesh.io import load_mesh
+    from armature.rig.gltf import build_surface_glb
+    from armature.skeleton.frame import surface_frame
+    from armature.skeleton.placement import sample_surface
+
+    m = load_mesh(mesh, part=part)
+    V, F = np.asarray(m.vertices, np.float64), np.asarray(m.faces, np.int64)
+    fr = surface_frame(sample_surface(V, F, 20000, seed=1), vertices=V, faces=F)
+    heights = V @ fr.up
+    extras = {"frame": {"up": [float(x) for x in fr.up], "forward": [float(x) for x in fr.forward],
+                        "left": [float(x) for x in fr.left], "up_axis": fr.up_axis,
+                        "forward_axis": fr.forward_axis, "source": "surface cues",
+                        "up_confidence": round(float(fr.up_confidence), 3),
+                        "forward_confidence": round(float(fr.forward_confidence), 3)},
+              "height": float(heights.max() - heights.min()),
+              "vertices": int(len(V)), "faces": int(len(F))}
+    tmp = Path(out).with_suffix(".part")
+    tmp.write_bytes(build_surface_glb(V, F, name=name, extras=extras))
+    tmp.replace(out)

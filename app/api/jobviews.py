@@ -65,6 +65,15 @@ def submit(request: Request, *, kind: JobKind, upload: UploadFile, field: str,
     stored = save_upload(upload, storage, settings.tmp_dir)
     if stored.size == 0:
         raise ProblemError(422, f"{field} {name!r} is empty", title="Invalid request")
+    return submit_stored(request, kind=kind, stored=stored, name=name, ext=ext, params=params,
+                         force=force, session=session, celery=celery)
+
+
+def submit_stored(request: Request, *, kind: JobKind, stored, name: str, ext: str,
+                  params: BaseModel, force: bool, session: Session, celery) -> JSONResponse:
+    """Queue a ``kind`` job on an input already in storage (``stored``: its key, sha256 and
+    size; ``name``/``ext`` as the client's upload was called): 202 and a new job, or 200
+    and the job that already answers these bytes and parameters (unless ``force``)."""
     owner = current_owner.get()
     digest = params_digest(kind, stored.sha256, params)
     if owner is not None:  # identical uploads of two keys are two jobs

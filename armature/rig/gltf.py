@@ -382,3 +382,42 @@ def export_glb(path, vertices, faces, skeleton, indices, weights, *, normals=Non
                      placement=placement, surface=surface)
     with atomic_output(path, "wb") as f:
         f.write(data)
+
+
+def build_surface_glb(vertices, faces, *, name="mesh", extras=None) -> bytes:
+    """A plain (unskinned) GLB of the triangle mesh ``vertices`` (V, 3), ``faces`` (F, 3)
+    **in its own coordinates and units** (no placement, whatever glTF's Y-up/metres say):
+    one node with no transform, positions (with min/max), vertex normals, uint32 indices,
+    one neutral grey material. ``extras`` (JSON-able) is kept as the scene's
+    ``extras.armature``. The viewer's marker mode shows it, so that a point picked on it is
+    a point in the mesh's coordinates (what ``--markers`` takes)."""
+    import pygltflib as g
+
+    V = np.asarray(vertices, dtype=np.float64)
+    Fc = np.asarray(faces, dtype=np.int64)
+    if V.ndim != 2 or V.shape[1] != 3 or not len(V):
+        raise ArmatureError(f"glTF export: vertices must be (V, 3), got {V.shape}")
+    if Fc.ndim != 2 or Fc.shape[1] != 3 or not len(Fc) or Fc.min() < 0 or Fc.max() >= len(V):
+        raise ArmatureError("glTF export: faces must be (F, 3) indices into the vertices")
+    name = str(name or "mesh")
+    gltf = g.GLTF2(asset=g.Asset(version="2.0", generator="armature"))
+    gltf.scene = 0
+    buf = _Bin(gltf)
+    pos = buf.accessor(V.astype(np.float32), "VEC3", target=ARRAY_BUFFER, minmax=True)
+    nrm = buf.accessor(_unit_rows(_vertex_normals(V, Fc), (0.0, 1.0, 0.0)), "VEC3",
+                       target=ARRAY_BUFFER)
+    ind = buf.accessor(Fc.reshape(-1).astype(np.uint32), "SCALAR",
+                       target=ELEMENT_ARRAY_BUFFER, minmax=True)
+    gltf.materials.append(g.Material(
+        name=f"{name}_material", doubleSided=True,
+        pbrMetallicRoughness=g.PbrMetallicRoughness(baseColorFactor=[0.8, 0.78, 0.75, 1.0],
+                                                    metallicFactor=0.0, roughnessFactor=0.8)))
+    gltf.meshes.append(g.Mesh(name=name, primitives=[g.Primitive(
+        attributes=g.Attributes(POSITION=pos, NORMAL=nrm), indices=ind, material=0)]))
+    gltf.nodes.append(g.Node(name=name, mesh=0))
+    gltf.scenes.append(g.Scene(name=name, nodes=[0],
+                               extras={"armature": extras} if extras is not None else {}))
+    blob = buf.blob()
+    gltf.buffers.append(g.Buffer(byteLength=len(blob)))
+    gltf.set_binary_blob(blob)
+    return b"".join(gltf.save_to_bytes())

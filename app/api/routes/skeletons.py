@@ -28,7 +28,12 @@ ARTIFACTS = {"skeleton.bvh": "skeleton", "curve_skeleton.json": "curve_skeleton"
                         **problem_responses(400, 413, 415, 422)})
 def create_skeleton(
     request: Request,
-    mesh: Annotated[UploadFile, File(description="the mesh: " + ", ".join(MESH_TYPES))],
+    mesh: Annotated[UploadFile | None, File(
+        description="the mesh: " + ", ".join(MESH_TYPES) + " (or mesh_from)")] = None,
+    mesh_from: Annotated[str | None, Form(
+        max_length=36, pattern=r"^[A-Za-z0-9_-]{1,36}$",
+        description="instead of mesh: the id of a skeleton job of yours whose uploaded mesh "
+                    "to use again (e.g. with markers placed in the viewer)")] = None,
     up: Annotated[Axis, Form()] = "auto",
     forward: Annotated[Axis, Form()] = "auto",
     part: Annotated[str | None, Form(max_length=200)] = None,
@@ -48,9 +53,31 @@ def create_skeleton(
     params = SkeletonParams(up=up, forward=forward, part=part or None,
                             target_vertices=target_vertices, naming=naming,
                             markers=_markers(markers))
+    if (mesh is None) == (mesh_from is None):
+        raise ProblemError(422, "give either mesh (a file) or mesh_from (a skeleton job id), "
+                                "not both" if mesh is not None else
+                                "mesh is required: a mesh file, or mesh_from (the id of a "
+                                "skeleton job whose mesh to use again)",
+                           title="Invalid request")
+    if mesh_from is not None:
+        return _resubmit(request, mesh_from, params, force, session, celery)
     return jobviews.submit(request, kind=JobKind.skeleton, upload=mesh, field="mesh",
                            allowed=MESH_TYPES, params=params, force=force, session=session,
                            settings=settings, storage=storage, celery=celery)
+
+
+def _resubmit(request: Request, source_id: str, params: SkeletonParams, force: bool,
+              session: Session, celery):
+    """A new skeleton job on the stored upload of skeleton job ``source_id`` (any state:
+    a failed job's mesh can be marked and tried again). The source must be visible to the
+    caller: with API keys another key's job is a 404, as for an unknown id."""
+    from app.storage import Stored
+
+    src = jobviews.job_or_404(session, JobKind.skeleton, source_id)
+    stored = Stored(src.input_key, src.input_sha256, src.input_size)
+    return jobviews.submit_stored(request, kind=JobKind.skeleton, stored=stored,
+                                  name=src.input_filename, ext=src.input_ext, params=params,
+                                  force=force, session=session, celery=celery)
 
 
 def _markers(text: str | None) -> dict[str, list[float]] | None:

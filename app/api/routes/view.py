@@ -35,7 +35,7 @@ page_router = APIRouter(prefix="/v1/view", tags=["viewer"])
 rigged_router = APIRouter(prefix="/v1", tags=["skeletons"], dependencies=[Depends(api_key_dep)])
 
 STATIC = Path(__file__).resolve().parents[2] / "static" / "viewer"
-ASSETS = {"viewer.js": "text/javascript", "viewer.css": "text/css"}
+ASSETS = {"viewer.js": "text/javascript", "markers.js": "text/javascript", "viewer.css": "text/css"}
 _ID = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 # Only these parts of the three package are served (the ES modules the page imports).
 _THREE_DIRS = ("build/", "examples/jsm/")
@@ -130,6 +130,20 @@ PAGE = """<!doctype html>
     <option value="24">24</option><option value="15">15</option><option value="10">10</option>
     <option value="5">5</option></select></label>
   <span id="live"></span>
+  <button id="markers-open" type="button" hidden>Markers…</button>
+</div>
+<div id="markers" hidden>
+  <h2>Markers</h2>
+  <p id="markers-why"></p>
+  <p class="hint">Pick a marker, then click the mesh where that joint is (it lands in the
+  middle of the limb); drag a marker to move it. Right-drag or the wheel moves the view.</p>
+  <ul id="marker-list"></ul>
+  <label><input id="symmetry" type="checkbox" checked> symmetry (mirror left ↔ right)</label>
+  <div class="row"><button id="front" type="button">Front view</button>
+    <button id="clear" type="button">Clear</button>
+    <label><input id="show-skeleton" type="checkbox" checked> skeleton</label></div>
+  <button id="submit" type="button" disabled>Make the skeleton with these markers</button>
+  <p id="markers-status" role="status"></p>
 </div>
 <script type="module" src="/v1/view/assets/viewer.js"></script>
 </body>
@@ -161,6 +175,11 @@ def view(
                                          "rig (with skeleton, instead of motion; ignored "
                                          "without skeleton or with src; docs/live.md)"),
     filter: Literal["one-euro", "none"] = Query("one-euro", description="live: the filter"),
+    mode: Literal["auto", "play", "markers"] = Query(
+        "auto", description="with skeleton: 'markers' opens marker placement (chin, groin, "
+                            "wrists, elbows, knees on the mesh, front-on; submitted as a new "
+                            "skeleton job); 'auto' opens it when the job failed or its "
+                            "quality verdict is check or unusable, else plays"),
 ) -> HTMLResponse:
     if live is not None and (skeleton is None or src is not None):
         live = None  # as src wins over skeleton, live needs a skeleton's rig to pose
@@ -170,7 +189,10 @@ def view(
     importmap = {"imports": {"three": "/v1/view/vendor/three/build/three.module.js",
                              "three/addons/": "/v1/view/vendor/three/examples/jsm/"}}
     config = {"src": url, "up": up, "autoplay": autoplay, "skeleton": skeleton, "motion": motion,
-              "live": live, "filter": filter}
+              "live": live, "filter": filter,
+              "mode": "play" if skeleton is None or src is not None or live else mode,
+              "meshSrc": f"/v1/skeletons/{skeleton}/mesh.glb" if skeleton else None,
+              "jobSrc": f"/v1/skeletons/{skeleton}" if skeleton else None}
     html = PAGE.replace("{importmap}", _json_for_html(importmap)).replace(
         "{config}", _json_for_html(config))
     return HTMLResponse(html, headers={"Cache-Control": "no-store",
@@ -325,6 +347,68 @@ def _compute_rig(storage, settings, storage_key, job, skel_art, mot_art, part, i
             raise ProblemError(err.status, f"could not rig this mesh: {e}", title=err.title,
                                type=err.type) from None
         storage.put_file(storage_key, out)
+
+
+MESH_GLB_VERSION = "1"  # bump when compute.surface_glb_to_file changes its output
+
+
+@rigged_router.get(
+    "/skeletons/{job_id}/mesh.glb", response_class=Response,
+    summary="The uploaded mesh as a plain GLB in its own coordinates (marker placement)",
+    responses={200: {"content": {"model/gltf-binary": {"schema": {"type": "string",
+                                                                    "format": "binary"}}},
+                     "description": "GLB: the job's mesh (its part, if one was chosen) in the "
+                                    "mesh's own coordinates and units, no skin; the surface's "
+                                    "reading of up/forward in the scene's extras.armature",
+                     "headers": {"ETag": {"schema": {"type": "string"}}}},
+               304: {"description": "Not Modified (If-None-Match matched)"},
+               **problem_responses(404, 422)})
+def mesh_glb(
+    request: Request,
+    job_id: Annotated[str, PathParam(max_length=36, description="a skeleton job id, in any "
+                                                                "state (a failed one too)")],
+    session: Session = Depends(session_dep), settings=Depends(settings_dep),
+    storage=Depends(storage_dep),
+):
+    """What the viewer's marker mode shows: a point picked on this mesh is a point in the
+    coordinates ``markers`` takes (``POST /v1/skeletons`` with ``mesh_from``). Served for
+    a job in any state, so that a job whose skeleton failed can still be marked. Computed
+    on first request, then served from storage (keyed by the upload's content and part)."""
+    from api_schemas.jobs import JobKind
+    from app import compute
+    from app.api import jobviews
+    from armature.errors import ArmatureError
+
+    job = jobviews.job_or_404(session, JobKind.skeleton, job_id)
+    part = (job.params or {}).get("part")
+    key = hashlib.sha256(f"{MESH_GLB_VERSION}\n{job.input_sha256}\n{job.input_ext}\n"
+                         f"{part or ''}".encode()).hexdigest()
+    storage_key = f"meshglb/{key[:2]}/{key}.glb"
+    if request.headers.get("if-none-match", "").strip().strip('"') == key and storage.exists(storage_key):
+        return Response(status_code=304, headers={"ETag": f'"{key}"'})
+    if not storage.exists(storage_key):
+        with _rig_guard:
+            lock = _rig_locks.setdefault(key, threading.Lock())
+        with lock:
+            if not storage.exists(storage_key):
+                settings.tmp_dir.mkdir(parents=True, exist_ok=True)
+                with tempfile.TemporaryDirectory(dir=settings.tmp_dir) as d:
+                    mesh = Path(d) / f"input{job.input_ext or '.bin'}"
+                    storage.fetch(job.input_key, mesh)
+                    out = Path(d) / "mesh.glb"
+                    try:
+                        compute.run(compute.surface_glb_to_file, str(mesh), str(out), part,
+                                    job.input_filename.rsplit(".", 1)[0] or "mesh")
+                    except ArmatureError as e:
+                        from app.problems import problem_from_core
+
+                        err = problem_from_core(e)
+                        detail = str(e).replace(str(mesh), job.input_filename)
+                        raise ProblemError(err.status, f"could not read this mesh: {detail}",
+                                           title=err.title, type=err.type) from None
+                    storage.put_file(storage_key, out)
+    return jobviews.serve_blob(storage, storage_key, key, "model/gltf-binary",
+                               f"mesh-{job_id[:8]}.glb")
 
 
 #: What the app includes: the viewer page and its assets (public), and the rigged GLB
