@@ -202,6 +202,9 @@ def test_markers_snap_joints_and_settle_the_facing(mannequin):
     res = skeleton_from_curve(m, curve, markers=swapped)
     assert res.report["forward"]["axis"] == "-z"
     assert res.joints["LeftShoulder"][0] < 0 < res.joints["RightShoulder"][0]
+    # the report stays strict JSON (a browser's JSON.parse refuses Infinity and NaN)
+    json.dumps(res.report["forward"], allow_nan=False)
+    assert res.report["forward"]["cues"][-1]["cue"] == "markers"
 
 
 def test_cli_markers(tmp_path, mannequin):

@@ -235,8 +235,10 @@ def skeleton_from_curve(mesh, curve, *, up="auto", forward="auto", naming="biovi
         flipped = sides_flipped(markers, V.mean(0), np.cross(up_vec, fw_vec)) \
             if markers else None
         if flipped is not None:
+            # weight None: the markers overrule the cues (no finite weight says so, and
+            # Infinity is not JSON: report.json would not parse in a browser)
             fw_cues.append({"cue": "markers", "vote": -1.0 if flipped else 1.0,
-                            "weight": float("inf"), "value": 0.0})
+                            "weight": None, "value": 0.0, "overrules": True})
             if flipped:  # the user's left/right markers overrule every cue
                 fw_vec = -fw_vec
                 if body is not None:
