@@ -1,10 +1,13 @@
 // Armature viewer: a skinned, animated glTF (from the Armature API) in three.js.
 // Controls: play/pause, scrub, skeleton on/off, playback frame rate; ?live=MOTION replays a
-// recording through WS /v1/live and poses the character live. State for tests and
+// recording through WS /v1/live and poses the character live. ?skeleton=ID first reads the
+// job (waiting while it runs): a failed job, a quality verdict of check/unusable, or
+// ?mode=markers opens marker placement (markers.js) instead of playing. State for tests and
 // scripts is on window.armatureViewer and <html data-state="loading|ready|error">.
 import * as THREE from 'three';
 import { GLTFLoader } from 'three/addons/loaders/GLTFLoader.js';
 import { OrbitControls } from 'three/addons/controls/OrbitControls.js';
+import { startMarkers } from './markers.js';
 
 const config = JSON.parse(document.getElementById('armature-config').textContent);
 const $ = (id) => document.getElementById(id);
@@ -12,7 +15,7 @@ const status = $('status');
 const state = {
   ready: false, error: null, src: config.src, clipDuration: 0, clipName: null,
   boneCount: 0, jointNames: [], frameCount: 0, nativeFps: 0, fps: 0, playing: false,
-  time: 0, renders: 0, vertexCount: 0,
+  time: 0, renders: 0, vertexCount: 0, mode: 'play',
 };
 window.armatureViewer = state;
 
@@ -101,6 +104,7 @@ function frame(now) {
   if (state.playing) setTime(state.time + dt);
   follow();
   controls.update();
+  for (const hook of frameHooks) hook();
   renderer.render(scene, camera);
   state.renders += 1;
   if (!state.ready && state.renders > 1 && !state.error && loaded) {
@@ -108,12 +112,13 @@ function frame(now) {
     if (gl && !gl.isContextLost()) {
       state.ready = true;
       document.documentElement.dataset.state = 'ready';
-      status.textContent = `${state.boneCount} bones` + (clip ? `, ${state.frameCount} frames at ${state.nativeFps.toFixed(1)} fps` : '');
+      if (state.mode === 'play') status.textContent = `${state.boneCount} bones` + (clip ? `, ${state.frameCount} frames at ${state.nativeFps.toFixed(1)} fps` : '');
     }
   }
   requestAnimationFrame(frame);
 }
 let loaded = false;
+const frameHooks = [];
 
 // The character's facing in the shown pose: forward = left × up, with "left" from the
 // hip (else shoulder) joints named Left*/Right* — the camera is put in front of it.
@@ -161,6 +166,7 @@ function loadModel(src, onLoad, onError) {
     .then((buf) => loader.parse(buf, new URL('./', url).href, onLoad, onError))
     .catch(onError);
 }
+function startPlay() {
 if (!config.src) {
   document.documentElement.dataset.state = 'empty';
   status.textContent = 'Nothing to show: open /v1/view?skeleton=JOB_ID&motion=JOB_ID (or ?src=/file.glb)';
@@ -217,7 +223,71 @@ loadModel(config.src, (gltf) => {
   if (config.live) startLive(root, skinned ? skinned.skeleton.bones : []).catch((e) => fail(e.message || e));
 }, (err) => fail(`could not load ${config.src}: ${err && err.message || err}`));
 }
+}
 requestAnimationFrame(frame);
+
+// -- API requests: the key (if any) as X-API-Key, to this origin only, no redirect -------
+async function apiFetch(path, init = {}) {
+  if (!sameOrigin(path)) throw new Error('only a path on this server is requested');
+  const r = await fetch(new URL(path, location.href), { ...init, credentials: 'same-origin',
+    redirect: 'error', headers: { ...(key ? { 'X-API-Key': key } : {}), ...(init.headers || {}) } });
+  if (!r.ok) {
+    let problem = null;
+    try { problem = await r.json(); } catch { problem = null; }
+    const e = new Error(problem && problem.detail ? problem.detail : `${r.status} ${r.statusText}`);
+    e.status = r.status; e.problem = problem;
+    throw e;
+  }
+  return r;
+}
+async function apiJson(path, init) { const r = await apiFetch(path, init); return { body: await r.json(), response: r }; }
+async function loadGLB(path) {
+  const buf = await (await apiFetch(path)).arrayBuffer();
+  return loader.parseAsync(buf, new URL('./', new URL(path, location.href)).href);
+}
+const FINISHED = ['succeeded', 'failed', 'canceled'];
+/** Poll a job until it is finished (Retry-After paced); onProgress(job) in between. */
+async function waitForJob(path, onProgress) {
+  for (;;) {
+    const { body, response } = await apiJson(path);
+    if (FINISHED.includes(body.status)) return body;
+    if (onProgress) onProgress(body);
+    const wait = Math.min(5, Math.max(0.25, parseFloat(response.headers.get('Retry-After')) || 1));
+    await new Promise((res) => setTimeout(res, wait * 1000));
+  }
+}
+/** The job's quality verdict {verdict, reason} (result, or a failed job's problem), or null. */
+function qualityOf(job) {
+  const q = (job.result && job.result.quality) || (job.error && job.error.quality) || null;
+  return q && typeof q.verdict === 'string' ? q : null;
+}
+const jobLine = (j) => `skeleton job ${j.status}` + (j.stage ? ` (${j.stage}, ${Math.round(100 * (j.progress || 0))} %)` : '');
+
+async function start() {
+  if (config.skeleton && config.mode !== 'play') {
+    status.textContent = 'Reading skeleton job ' + config.skeleton + ' …';
+    const job = await waitForJob(config.jobSrc, (j) => { status.textContent = jobLine(j); });
+    const q = qualityOf(job);
+    if (config.mode === 'markers' || job.status !== 'succeeded' || (q && q.verdict !== 'good')) {
+      state.mode = 'markers';
+      await startMarkers({ THREE, scene, camera, controls, renderer, stage, sun, state, status, config,
+        fail, apiFetch, apiJson, loadGLB, waitForJob, qualityOf, jobLine, frameHooks, resize,
+        setLoaded: () => { loaded = true; } }, job);
+      return;
+    }
+  }
+  startPlay();
+  if (config.skeleton) {
+    const b = $('markers-open');
+    b.hidden = false;
+    b.addEventListener('click', () => {
+      const u = new URL(location.href);
+      u.searchParams.set('mode', 'markers');
+      location.assign(u.href);  // the fragment (#key=…) stays in the browser
+    });
+  }
+}
+start().catch((e) => fail(e && e.message || e));
 
 // Live: replay motion job config.live's recording through WS /v1/live at its own rate and
 // pose the character with the answers (docs/live.md); the latency is the round trip from

@@ -1,0 +1,225 @@
+"""The viewer's marker mode (issue 24 part 3) in headless Chromium, against the real service
+(uvicorn on an ephemeral port, SQLite, local storage, API keys; jobs run by the worker's
+own function): a skeleton job of a generated mannequin whose stored quality verdict is
+``check`` opens in marker mode; markers are placed by clicking at the mannequin's known
+joints (projected to the page by the page itself), one is dragged, symmetry fills in the
+other side; submit makes a new skeleton job on the same upload, and its marked joints are
+within 1 % of the height of the markers (and the markers of the known joints)."""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import subprocess
+import time
+
+import httpx
+import numpy as np
+
+from app.main import create_app
+from app.settings import Settings
+from armature.rig.validate import node_modules_dir
+from tests.live_support import KEY1, Server
+from tests.test_viewer import BROWSER_LAUNCH, BROWSER_REQUIRE, CHROMIUM, needs_browser
+
+#: plan = {url, shot, doneShot, steps: [{select?, click?: [x,y,z], drag?: [[x,y,z], [x,y,z]]}]}
+DRIVER = BROWSER_REQUIRE + "const plan = JSON.parse(process.argv[1]);\n" + BROWSER_LAUNCH + r"""
+out.requests = [];
+try {
+  const page = await browser.newPage({ viewport: { width: 1100, height: 760 } });
+  page.on('pageerror', (e) => errors.push('pageerror: ' + e.message));
+  page.on('console', (m) => { if (m.type() === 'error') errors.push('console: ' + m.text()); });
+  page.on('requestfailed', (r) => errors.push('requestfailed: ' + r.url()));
+  page.on('response', (r) => { if (r.status() >= 400) errors.push(`http ${r.status()}: ${r.url()}`); });
+  page.on('request', (r) => out.requests.push({ url: r.url(), method: r.method(),
+    key: r.headers()['x-api-key'] || null }));
+  await page.goto(plan.url, { waitUntil: 'load' });
+  await page.waitForFunction(() => ['ready', 'error'].includes(document.documentElement.dataset.state),
+                             null, { timeout: 120000 });
+  const snap = () => page.evaluate(() => JSON.parse(JSON.stringify({
+    mode: window.armatureViewer.mode, error: window.armatureViewer.error,
+    markers: window.armatureViewer.markers || null,
+    status: document.getElementById('status').textContent,
+    message: (document.getElementById('markers-status') || {}).textContent })));
+  out.initial = await snap();
+  if (out.initial.mode === 'markers' && !out.initial.error) {
+    const at = (p) => page.evaluate((q) => window.armatureViewer.toScreen(q), p);
+    out.steps = [];
+    for (const step of plan.steps) {
+      if (step.select) await page.click(`[data-marker="${step.select}"]`);
+      if (step.click) {
+        const s = await at(step.click);
+        await page.mouse.click(s.x, s.y);
+      }
+      if (step.drag) {
+        const a = await at(step.drag[0]), b = await at(step.drag[1]);
+        await page.mouse.move(a.x, a.y);
+        await page.mouse.down();
+        await page.mouse.move(b.x, b.y, { steps: 10 });
+        await page.mouse.up();
+      }
+      await page.waitForTimeout(30);
+      out.steps.push(await page.evaluate(() => JSON.parse(JSON.stringify(window.armatureViewer.markers.placed))));
+    }
+    await page.waitForTimeout(200);
+    await page.screenshot({ path: plan.shot });
+    out.placed = await snap();
+    await page.click('#submit');
+    await page.waitForFunction(() => window.armatureViewer.markers.result || window.armatureViewer.markers.error,
+                               null, { timeout: 300000 });
+    await page.waitForTimeout(300);
+    out.after = await snap();
+    out.location = await page.evaluate(() => location.pathname + location.search);
+    await page.screenshot({ path: plan.doneShot });
+  }
+} finally {
+  await browser.close();
+}
+process.stdout.write(JSON.stringify(out));
+"""
+
+
+def _mannequin():
+    import trimesh
+
+    from armature.synthetic.mannequin import make_mannequin
+
+    m = make_mannequin("a", target_vertices=3000, resolution=100)
+    buf = io.BytesIO()
+    trimesh.Trimesh(m.vertices, m.faces, process=False).export(buf, file_type="ply")
+    return m, buf.getvalue()
+
+
+def _set_quality(settings, job_id: str, verdict: str, reason: str) -> None:
+    """Write the verdict into the stored job result through the real DB layer."""
+    from app.db.models import Job
+    from app.db.session import session_scope
+
+    with session_scope(settings.resolved_database_url) as s:
+        job = s.get(Job, job_id)
+        job.result = {**(job.result or {}), "quality": {"verdict": verdict, "reason": reason}}
+        s.commit()
+
+
+def _run_driver(plan: dict) -> subprocess.Popen:
+    env = dict(os.environ, ARMATURE_NODE_MODULES=str(node_modules_dir()), CHROMIUM=CHROMIUM)
+    return subprocess.Popen(["node", "--input-type=module", "-e", DRIVER, json.dumps(plan)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
+
+
+def _run_new_jobs(settings, known: set[str], proc: subprocess.Popen, deadline: float) -> list[str]:
+    """While the page runs: execute each skeleton job it submits (there is no worker)."""
+    from app.db.models import Job
+    from app.db.session import session_scope
+    from workers.tasks import execute
+
+    ran = []
+    while proc.poll() is None and time.time() < deadline:
+        with session_scope(settings.resolved_database_url) as s:
+            new = [j.id for j in s.query(Job).filter(Job.status == "queued") if j.id not in known]
+        for jid in new:
+            known.add(jid)
+            ran.append(jid)
+            execute(jid, settings)
+        time.sleep(0.2)
+    return ran
+
+
+@needs_browser
+def test_markers_placed_in_the_browser_make_the_new_skeleton(tmp_path):
+    from workers.tasks import execute
+
+    m, ply = _mannequin()
+    J = {k: v.tolist() for k, v in m.joints.items()}
+    height = float(np.ptp(m.vertices[:, 1]))
+    settings = Settings(data_dir=tmp_path / "var", api_keys=[KEY1])
+    app = create_app(settings)
+    with Server(app) as srv:
+        with httpx.Client(base_url=srv.http, headers={"X-API-Key": KEY1}, timeout=120) as c:
+            job = c.post("/v1/skeletons", files={"mesh": ("mannequin.ply", ply)}).json()
+            assert execute(job["id"], settings) == "succeeded"
+            _set_quality(settings, job["id"], "check",
+                         "the curve skeleton's reading is 31 % of the height away from the surface's")
+        mid_thigh = ((np.array(J["LeftHip"]) + np.array(J["LeftKnee"])) / 2).tolist()
+        plan = {
+            "url": f"{srv.http}/v1/view?skeleton={job['id']}#key={KEY1}",
+            "shot": str(tmp_path / "markers-placed.png"),
+            "doneShot": str(tmp_path / "markers-new-skeleton.png"),
+            "steps": [
+                {"select": "chin", "click": J["Neck"]},
+                {"select": "left_wrist", "click": J["LeftWrist"]},
+                {"select": "left_elbow", "click": J["LeftElbow"]},
+                {"select": "groin", "click": J["Hips"]},
+                # the knee first put on the thigh, then dragged onto the knee
+                {"select": "left_knee", "click": mid_thigh},
+                {"drag": [mid_thigh, J["LeftKnee"]]},
+            ],
+        }
+        proc = _run_driver(plan)
+        ran = _run_new_jobs(settings, {job["id"]}, proc, time.time() + 400)
+        stdout, stderr = proc.communicate(timeout=60)
+        assert proc.returncode == 0, stderr.decode(errors="replace")[-3000:]
+        out = json.loads(stdout)
+        print("marker screenshots:", plan["shot"], plan["doneShot"])
+        assert out["errors"] == [], out["errors"]
+        init = out["initial"]
+        assert init["mode"] == "markers", init  # the check verdict opened marker mode
+        assert init["markers"]["quality"]["verdict"] == "check"
+        assert init["markers"]["frame"]["source"] == "skeleton job"
+        assert init["markers"]["skeleton"] is not None  # the current skeleton is shown
+
+        # every step did what it says: symmetry placed the partner, the drag moved the knee
+        steps = out["steps"]
+        assert set(steps[1]) == {"chin", "left_wrist", "right_wrist"}
+        assert np.linalg.norm(np.subtract(steps[4]["left_knee"], mid_thigh)) < 0.02 * height
+        placed = out["placed"]["markers"]["placed"]
+        assert sorted(placed) == sorted(["chin", "groin", "left_wrist", "right_wrist",
+                                         "left_elbow", "right_elbow", "left_knee",
+                                         "right_knee"])
+        # each marker sits in the middle of the limb at the clicked joint (the truth)
+        truth = {"chin": "Neck", "groin": "Hips", "left_wrist": "LeftWrist",
+                 "right_wrist": "RightWrist", "left_elbow": "LeftElbow",
+                 "right_elbow": "RightElbow", "left_knee": "LeftKnee", "right_knee": "RightKnee"}
+        to_truth = {k: float(np.linalg.norm(np.subtract(placed[k], J[v]))) / height
+                    for k, v in truth.items()}
+        print("marker to mannequin joint, % of height:",
+              {k: round(100 * v, 2) for k, v in to_truth.items()})
+        assert max(to_truth.values()) < 0.02, to_truth
+
+        # the new job: same upload, these markers, finished, shown in the page
+        assert len(ran) == 1, ran
+        after = out["after"]["markers"]
+        assert after["error"] is None and after["result"]["status"] == "succeeded", after
+        new_id = after["result"]["id"]
+        assert new_id == ran[0] and out["location"].startswith(f"/v1/view?skeleton={new_id}")
+        with httpx.Client(base_url=srv.http, headers={"X-API-Key": KEY1}, timeout=60) as c:
+            new = c.get(f"/v1/skeletons/{new_id}").json()
+            rep = c.get(f"/v1/skeletons/{new_id}/report.json").json()
+        assert new["input"] == job["input"]
+        sent = after["submitted"]["markers"]
+        assert set(sent) == set(placed)
+        assert new["parameters"]["markers"] == {k.replace("_", ""): v for k, v in sent.items()}
+        joints = rep["joints"]
+        assert after["result"]["joints"] == joints  # the page shows the new skeleton
+        dist = {}
+        for k, v in truth.items():
+            d = np.subtract(joints[v], sent[k])
+            if k == "chin":  # the chin gives the neck its height only
+                d = d[1:2]
+            dist[k] = float(np.linalg.norm(d)) / height
+        print("new joint to its marker, % of height:",
+              {k: round(100 * v, 3) for k, v in dist.items()})
+        assert max(dist.values()) < 0.01, dist
+        # the key never went into a URL; every API request carried it as a header
+        for r in out["requests"]:
+            assert KEY1 not in r["url"], r
+            if "/v1/skeletons" in r["url"]:
+                assert r["key"] == KEY1, r
+        assert any(r["method"] == "POST" and r["url"].endswith("/v1/skeletons")
+                   for r in out["requests"])
+    from PIL import Image
+
+    img = np.asarray(Image.open(plan["shot"]).convert("RGB"), dtype=np.int16)
+    assert img.shape[:2] == (760, 1100)
+    assert (img.mean(axis=2) > 140).mean() > 0.02, "the mesh is on screen"
