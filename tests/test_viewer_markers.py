@@ -16,6 +16,7 @@ import time
 
 import httpx
 import numpy as np
+import pytest
 
 from app.main import create_app
 from app.settings import Settings
@@ -102,6 +103,26 @@ def _set_quality(settings, job_id: str, verdict: str, reason: str) -> None:
         s.commit()
 
 
+def _set_unusable(settings, job_id: str) -> None:
+    """The job failed as an ``unusable`` verdict fails it (issue 24 part 1): no result, no
+    artifacts, a problem naming the markers that would settle it — written through the
+    real DB layer."""
+    from app import jobs as Jb
+    from app.db.models import Job
+    from app.db.session import session_scope
+
+    with session_scope(settings.resolved_database_url) as s:
+        job = s.get(Job, job_id)
+        job.status, job.finished_at, job.stage, job.dedupe_key = "failed", Jb.utcnow(), "failed", None
+        job.result, job.artifacts = None, {}
+        job.error = {"type": "tag:armature,2026:problem:skeleton-unusable", "title": "Unusable skeleton",
+                     "status": 422, "detail": "the readings contradict each other: place the "
+                                              "groin, knee and wrist markers",
+                     "quality": {"verdict": "unusable", "reason": "the readings contradict "
+                                                                 "each other"}}
+        s.commit()
+
+
 def _run_driver(plan: dict) -> subprocess.Popen:
     env = dict(os.environ, ARMATURE_NODE_MODULES=str(node_modules_dir()), CHROMIUM=CHROMIUM)
     return subprocess.Popen(["node", "--input-type=module", "-e", DRIVER, json.dumps(plan)],
@@ -127,7 +148,10 @@ def _run_new_jobs(settings, known: set[str], proc: subprocess.Popen, deadline: f
 
 
 @needs_browser
-def test_markers_placed_in_the_browser_make_the_new_skeleton(tmp_path):
+@pytest.mark.parametrize("verdict", ["check", "unusable"])
+def test_markers_placed_in_the_browser_make_the_new_skeleton(tmp_path, verdict):
+    """check: a succeeded job with its skeleton shown; unusable: a failed job with no
+    skeleton and no frame of its own (the mesh GLB's surface reading turns it front-on)."""
     from workers.tasks import execute
 
     m, ply = _mannequin()
@@ -138,14 +162,18 @@ def test_markers_placed_in_the_browser_make_the_new_skeleton(tmp_path):
     with Server(app) as srv:
         with httpx.Client(base_url=srv.http, headers={"X-API-Key": KEY1}, timeout=120) as c:
             job = c.post("/v1/skeletons", files={"mesh": ("mannequin.ply", ply)}).json()
-            assert execute(job["id"], settings) == "succeeded"
-            _set_quality(settings, job["id"], "check",
-                         "the curve skeleton's reading is 31 % of the height away from the surface's")
+            if verdict == "check":
+                assert execute(job["id"], settings) == "succeeded"
+                _set_quality(settings, job["id"], "check", "the curve skeleton's reading is "
+                                                           "31 % of the height away from the surface's")
+            else:
+                _set_unusable(settings, job["id"])
+            job = c.get(f"/v1/skeletons/{job['id']}").json()
         mid_thigh = ((np.array(J["LeftHip"]) + np.array(J["LeftKnee"])) / 2).tolist()
         plan = {
             "url": f"{srv.http}/v1/view?skeleton={job['id']}#key={KEY1}",
-            "shot": str(tmp_path / "markers-placed.png"),
-            "doneShot": str(tmp_path / "markers-new-skeleton.png"),
+            "shot": str(tmp_path / f"markers-{verdict}-placed.png"),
+            "doneShot": str(tmp_path / f"markers-{verdict}-new-skeleton.png"),
             "steps": [
                 {"select": "chin", "click": J["Neck"]},
                 {"select": "left_wrist", "click": J["LeftWrist"]},
@@ -165,9 +193,16 @@ def test_markers_placed_in_the_browser_make_the_new_skeleton(tmp_path):
         assert out["errors"] == [], out["errors"]
         init = out["initial"]
         assert init["mode"] == "markers", init  # the check verdict opened marker mode
-        assert init["markers"]["quality"]["verdict"] == "check"
-        assert init["markers"]["frame"]["source"] == "skeleton job"
-        assert init["markers"]["skeleton"] is not None  # the current skeleton is shown
+        assert init["markers"]["quality"]["verdict"] == verdict
+        if verdict == "check":
+            assert init["markers"]["frame"]["source"] == "skeleton job"
+            assert init["markers"]["skeleton"] is not None  # the current skeleton is shown
+        else:  # no skeleton to show; turned front-on by the surface's own reading
+            assert init["markers"]["jobStatus"] == "failed"
+            assert init["markers"]["frame"]["source"].startswith("surface cues")
+            assert init["markers"]["skeleton"] is None
+        assert init["markers"]["frame"]["up"] == [0, 1, 0]
+        assert init["markers"]["frame"]["forward"] == [0, 0, 1]
 
         # every step did what it says: symmetry placed the partner, the drag moved the knee
         steps = out["steps"]
@@ -185,7 +220,8 @@ def test_markers_placed_in_the_browser_make_the_new_skeleton(tmp_path):
                     for k, v in truth.items()}
         print("marker to mannequin joint, % of height:",
               {k: round(100 * v, 2) for k, v in to_truth.items()})
-        assert max(to_truth.values()) < 0.02, to_truth
+        # (the surface hit itself would be 1.4-6 % off: wrist, neck and pelvis radii)
+        assert max(to_truth.values()) < 0.01, to_truth
 
         # the new job: same upload, these markers, finished, shown in the page
         assert len(ran) == 1, ran
@@ -211,6 +247,14 @@ def test_markers_placed_in_the_browser_make_the_new_skeleton(tmp_path):
         print("new joint to its marker, % of height:",
               {k: round(100 * v, 3) for k, v in dist.items()})
         assert max(dist.values()) < 0.01, dist
+        # ... and so within 1 % of the mannequin's joints where the clicks were made
+        end_to_end = {}
+        for k, v in truth.items():
+            d = np.subtract(joints[v], J[v])
+            end_to_end[k] = float(np.linalg.norm(d[1:2] if k == "chin" else d)) / height
+        print("new joint to the clicked mannequin joint, % of height:",
+              {k: round(100 * v, 3) for k, v in end_to_end.items()})
+        assert max(end_to_end.values()) < 0.01, end_to_end
         # the key never went into a URL; every API request carried it as a header
         for r in out["requests"]:
             assert KEY1 not in r["url"], r

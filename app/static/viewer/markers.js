@@ -94,6 +94,7 @@ export async function startMarkers(ctx, job) {
   const size = box.getSize(new THREE.Vector3()), centre = box.getCenter(new THREE.Vector3());
   m.height = size.y;
   const markerRadius = Math.max(size.y * 0.012, 1e-6);
+  const decimals = Math.max(0, Math.min(6, 3 - Math.floor(Math.log10(Math.max(size.y, 1e-9)))));
 
   function frontView() {
     const half = Math.max(size.y / 2, size.x / 2 / Math.max(camera.aspect, 1e-3)) * 1.08;
@@ -176,7 +177,8 @@ export async function startMarkers(ctx, job) {
       it.b.textContent = mk.label;
       it.b.classList.toggle('active', m.active === mk.name);
       it.b.setAttribute('aria-pressed', String(m.active === mk.name));
-      it.coords.textContent = p ? 'placed' : '—';
+      it.coords.textContent = p ? p.map((x) => (Math.abs(x) < 0.5 * 10 ** -decimals ? 0 : x).toFixed(decimals)).join(', ') : '—';
+      it.coords.title = p ? 'mesh coordinates' : 'not placed';
       it.rm.hidden = !p;
       const s = spheres.get(mk.name);
       s.visible = !!p;
@@ -199,7 +201,11 @@ export async function startMarkers(ctx, job) {
       lab.hidden = !p;
       if (!p) continue;
       const v = toWorld(p).project(camera);
-      lab.style.transform = `translate(${((v.x + 1) / 2) * rect.width + 10}px, ${((1 - v.y) / 2) * rect.height - 8}px)`;
+      // right-side labels to the left of their marker (the character's right is the
+      // screen's left), the others to the right: the two sides' labels never overlap
+      const x = ((v.x + 1) / 2) * rect.width, y = ((1 - v.y) / 2) * rect.height - 8;
+      lab.style.transform = sideOf(mk.name) === 'right'
+        ? `translate(calc(${x - 10}px - 100%), ${y}px)` : `translate(${x + 10}px, ${y}px)`;
     }
   });
 
