@@ -6,6 +6,12 @@ A small three.js page (three.js from npm, served from this app — no CDN) that 
 rigged GLB, plays its animation (play/pause, scrub, skeleton on/off, playback frame rate)
 and exposes its state on ``window.armatureViewer`` for scripts and tests.
 
+``?skeleton={id}`` first reads the job (waiting while it runs): when it failed, when its
+``result.quality.verdict`` is ``check`` or ``unusable``, or with ``mode=markers``, the page
+opens marker placement instead (``markers.js``: the upload, ``GET
+/v1/skeletons/{id}/mesh.glb``, front-on; the markers picked on it are submitted as a new
+skeleton job with ``mesh_from``).
+
 The page and its scripts hold no data and need no API key; the GLB request does. Give
 the key in the URL *fragment* (``/v1/view?skeleton=…#key=K``): browsers never send the
 fragment to the server, and the page passes it as ``X-API-Key`` on its own request.
