@@ -25,7 +25,7 @@ ARTIFACTS = {"skeleton.bvh": "skeleton", "curve_skeleton.json": "curve_skeleton"
              summary="Upload a mesh and queue a skeleton job",
              responses={200: {"model": JobOut, "description": "the same input and parameters "
                                                              "were already submitted"},
-                        **problem_responses(400, 413, 415, 422)})
+                        **problem_responses(400, 404, 413, 415, 422)})
 def create_skeleton(
     request: Request,
     mesh: Annotated[UploadFile | None, File(
