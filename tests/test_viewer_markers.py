@@ -44,7 +44,16 @@ try {
     status: document.getElementById('status').textContent,
     message: (document.getElementById('markers-status') || {}).textContent })));
   out.initial = await snap();
-  if (out.initial.mode === 'markers' && !out.initial.error) {
+  if (plan.openMarkers && out.initial.mode === 'play') {  // a good job plays; Markers… opens marking
+    out.playState = await page.evaluate(() => ({ ready: window.armatureViewer.ready,
+      bones: window.armatureViewer.boneCount, button: !document.getElementById('markers-open').hidden }));
+    await page.click('#markers-open');
+    await page.waitForURL(/mode=markers/);
+    await page.waitForFunction(() => ['ready', 'error'].includes(document.documentElement.dataset.state),
+                               null, { timeout: 120000 });
+    out.reopened = await snap();
+    out.location = await page.evaluate(() => location.href);
+  } else if (out.initial.mode === 'markers' && !out.initial.error) {
     const at = (p) => page.evaluate((q) => window.armatureViewer.toScreen(q), p);
     out.steps = [];
     for (const step of plan.steps) {
@@ -267,3 +276,30 @@ def test_markers_placed_in_the_browser_make_the_new_skeleton(tmp_path, verdict):
     img = np.asarray(Image.open(plan["shot"]).convert("RGB"), dtype=np.int16)
     assert img.shape[:2] == (760, 1100)
     assert (img.mean(axis=2) > 140).mean() > 0.02, "the mesh is on screen"
+
+
+@needs_browser
+def test_a_good_job_plays_and_its_markers_button_opens_marking(tmp_path):
+    from workers.tasks import execute
+
+    _, ply = _mannequin()
+    settings = Settings(data_dir=tmp_path / "var", api_keys=[KEY1])
+    with Server(create_app(settings)) as srv:
+        with httpx.Client(base_url=srv.http, headers={"X-API-Key": KEY1}, timeout=120) as c:
+            job = c.post("/v1/skeletons", files={"mesh": ("mannequin.ply", ply)}).json()
+            assert execute(job["id"], settings) == "succeeded"
+        _set_quality(settings, job["id"], "good", "")
+        plan = {"url": f"{srv.http}/v1/view?skeleton={job['id']}#key={KEY1}",
+                "openMarkers": True, "steps": []}
+        proc = _run_driver(plan)
+        stdout, stderr = proc.communicate(timeout=300)
+    assert proc.returncode == 0, stderr.decode(errors="replace")[-3000:]
+    out = json.loads(stdout)
+    assert out["errors"] == [], out["errors"]
+    assert out["initial"]["mode"] == "play", out["initial"]
+    assert out["playState"] == {"ready": True, "bones": 17, "button": True}
+    assert out["reopened"]["mode"] == "markers" and out["reopened"]["error"] is None
+    assert out["reopened"]["markers"]["quality"]["verdict"] == "good"
+    assert out["location"].endswith(f"mode=markers#key={KEY1}")  # the key stays in the fragment
+    for r in out["requests"]:
+        assert KEY1 not in r["url"], r

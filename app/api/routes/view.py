@@ -142,7 +142,9 @@ PAGE = """<!doctype html>
   <h2>Markers</h2>
   <p id="markers-why"></p>
   <p class="hint">Pick a marker, then click the mesh where that joint is (it lands in the
-  middle of the limb); drag a marker to move it. Right-drag or the wheel moves the view.</p>
+  middle of the limb); drag a marker to move it, Delete removes the selected one. Left and
+  right are the character's own (its left is on your right). Right-drag turns the view,
+  the wheel zooms.</p>
   <ul id="marker-list"></ul>
   <label><input id="symmetry" type="checkbox" checked> symmetry (mirror left ↔ right)</label>
   <div class="row"><button id="front" type="button">Front view</button>

@@ -299,17 +299,27 @@ export async function startMarkers(ctx, job) {
       depth: drag ? toWorld(m.placed[drag]).distanceTo(camera.position) : 0 };
     if (drag) { setActive(drag); el.setPointerCapture(e.pointerId); }
   });
+  // A drag ray-casts at most once a frame (a dense mesh costs milliseconds a cast); the
+  // last position is applied on release.
+  let pendingMove = null;
+  function applyDrag() {
+    if (!pendingMove || !press || !press.drag) return;
+    const ray = rayAt(pendingMove.x, pendingMove.y);
+    pendingMove = null;
+    // over the mesh: the limb under the pointer; off it, the marker keeps its depth
+    put(press.drag, centreOnRay(ray) || ray.at(press.depth, new THREE.Vector3()));
+    refresh();
+  }
+  ctx.frameHooks.push(applyDrag);
   el.addEventListener('pointermove', (e) => {
     if (!press || !press.drag) return;
     if (!press.moved && Math.hypot(e.clientX - press.x, e.clientY - press.y) < DRAG_PX) return;
     press.moved = true;
-    const ray = rayAt(e.clientX, e.clientY);
-    // over the mesh: the limb under the pointer; off it, the marker keeps its depth
-    put(press.drag, centreOnRay(ray) || ray.at(press.depth, new THREE.Vector3()));
-    refresh();
+    pendingMove = { x: e.clientX, y: e.clientY };
   });
   el.addEventListener('pointerup', (e) => {
     if (!press || e.button !== 0) return;
+    if (press.drag && press.moved) { pendingMove = { x: e.clientX, y: e.clientY }; applyDrag(); }
     const p = press;
     press = null;
     if (p.drag) { if (p.moved) msg.textContent = `${BY_NAME.get(p.drag).label} moved`; return; }
@@ -321,6 +331,13 @@ export async function startMarkers(ctx, job) {
     m.active = nextActive(placedName);
     msg.textContent = `${BY_NAME.get(placedName).label} placed`;
     refresh();
+  });
+  window.addEventListener('keydown', (e) => {  // Delete / Backspace: remove the active marker
+    if ((e.key === 'Delete' || e.key === 'Backspace') && !m.busy && m.placed[m.active]
+        && !(e.target && ['INPUT', 'SELECT', 'TEXTAREA'].includes(e.target.tagName))) {
+      e.preventDefault();
+      remove(m.active);
+    }
   });
   $('symmetry').addEventListener('change', (e) => { m.symmetry = e.target.checked; });
   $('front').addEventListener('click', frontView);
