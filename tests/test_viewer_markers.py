@@ -55,6 +55,8 @@ try {
     out.location = await page.evaluate(() => location.href);
   } else if (out.initial.mode === 'markers' && !out.initial.error) {
     const at = (p) => page.evaluate((q) => window.armatureViewer.toScreen(q), p);
+    out.screen = {};
+    for (const [n, p] of Object.entries(plan.joints || {})) out.screen[n] = await at(p);
     out.steps = [];
     for (const step of plan.steps) {
       if (step.select) await page.click(`[data-marker="${step.select}"]`);
@@ -90,15 +92,24 @@ process.stdout.write(JSON.stringify(out));
 """
 
 
-def _mannequin():
+#: Y-up, facing +Z, metres -> Z-up, facing -X, centimetres: the page must turn the file
+#: front-on by the frame it reads (the job's, else the surface's), not by glTF's convention.
+TURN = np.array([[0.0, 0.0, -1.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]) * 100.0
+
+
+def _mannequin(turned: bool = False):
+    """(joints in the file's coordinates, height, PLY bytes) of a generated mannequin."""
     import trimesh
 
     from armature.synthetic.mannequin import make_mannequin
 
     m = make_mannequin("a", target_vertices=3000, resolution=100)
+    R = TURN if turned else np.eye(3)
+    V = m.vertices @ R.T
     buf = io.BytesIO()
-    trimesh.Trimesh(m.vertices, m.faces, process=False).export(buf, file_type="ply")
-    return m, buf.getvalue()
+    trimesh.Trimesh(V, m.faces, process=False).export(buf, file_type="ply")
+    joints = {k: (R @ v).tolist() for k, v in m.joints.items()}
+    return joints, float(np.ptp(m.vertices[:, 1]) * abs(np.linalg.det(R)) ** (1 / 3)), buf.getvalue()
 
 
 def _set_quality(settings, job_id: str, verdict: str, reason: str) -> None:
@@ -163,9 +174,7 @@ def test_markers_placed_in_the_browser_make_the_new_skeleton(tmp_path, verdict):
     skeleton and no frame of its own (the mesh GLB's surface reading turns it front-on)."""
     from workers.tasks import execute
 
-    m, ply = _mannequin()
-    J = {k: v.tolist() for k, v in m.joints.items()}
-    height = float(np.ptp(m.vertices[:, 1]))
+    J, height, ply = _mannequin(turned=True)
     settings = Settings(data_dir=tmp_path / "var", api_keys=[KEY1])
     app = create_app(settings)
     with Server(app) as srv:
@@ -181,6 +190,7 @@ def test_markers_placed_in_the_browser_make_the_new_skeleton(tmp_path, verdict):
         mid_thigh = ((np.array(J["LeftHip"]) + np.array(J["LeftKnee"])) / 2).tolist()
         plan = {
             "url": f"{srv.http}/v1/view?skeleton={job['id']}#key={KEY1}",
+            "joints": {n: J[n] for n in ("Head", "Hips", "LeftKnee", "LeftWrist", "RightWrist")},
             "shot": str(tmp_path / f"markers-{verdict}-placed.png"),
             "doneShot": str(tmp_path / f"markers-{verdict}-new-skeleton.png"),
             "steps": [
@@ -210,8 +220,12 @@ def test_markers_placed_in_the_browser_make_the_new_skeleton(tmp_path, verdict):
             assert init["markers"]["jobStatus"] == "failed"
             assert init["markers"]["frame"]["source"].startswith("surface cues")
             assert init["markers"]["skeleton"] is None
-        assert init["markers"]["frame"]["up"] == [0, 1, 0]
-        assert init["markers"]["frame"]["forward"] == [0, 0, 1]
+        assert init["markers"]["frame"]["up"] == [0, 0, 1]  # Z-up, facing -X (TURN)
+        assert init["markers"]["frame"]["forward"] == [-1, 0, 0]
+        sc = out["screen"]  # front-on: head above hips, the character's left on our right
+        assert sc["Head"]["y"] < sc["Hips"]["y"] < sc["LeftKnee"]["y"]
+        assert sc["RightWrist"]["x"] < sc["Hips"]["x"] < sc["LeftWrist"]["x"]
+        assert abs(sc["Head"]["x"] - sc["Hips"]["x"]) < 5
 
         # every step did what it says: symmetry placed the partner, the drag moved the knee
         steps = out["steps"]
@@ -250,8 +264,8 @@ def test_markers_placed_in_the_browser_make_the_new_skeleton(tmp_path, verdict):
         dist = {}
         for k, v in truth.items():
             d = np.subtract(joints[v], sent[k])
-            if k == "chin":  # the chin gives the neck its height only
-                d = d[1:2]
+            if k == "chin":  # the chin gives the neck its height only (up: +Z)
+                d = d[2:3]
             dist[k] = float(np.linalg.norm(d)) / height
         print("new joint to its marker, % of height:",
               {k: round(100 * v, 3) for k, v in dist.items()})
@@ -260,7 +274,7 @@ def test_markers_placed_in_the_browser_make_the_new_skeleton(tmp_path, verdict):
         end_to_end = {}
         for k, v in truth.items():
             d = np.subtract(joints[v], J[v])
-            end_to_end[k] = float(np.linalg.norm(d[1:2] if k == "chin" else d)) / height
+            end_to_end[k] = float(np.linalg.norm(d[2:3] if k == "chin" else d)) / height
         print("new joint to the clicked mannequin joint, % of height:",
               {k: round(100 * v, 3) for k, v in end_to_end.items()})
         assert max(end_to_end.values()) < 0.01, end_to_end
@@ -282,7 +296,7 @@ def test_markers_placed_in_the_browser_make_the_new_skeleton(tmp_path, verdict):
 def test_a_good_job_plays_and_its_markers_button_opens_marking(tmp_path):
     from workers.tasks import execute
 
-    _, ply = _mannequin()
+    _, _, ply = _mannequin()
     settings = Settings(data_dir=tmp_path / "var", api_keys=[KEY1])
     with Server(create_app(settings)) as srv:
         with httpx.Client(base_url=srv.http, headers={"X-API-Key": KEY1}, timeout=120) as c:
