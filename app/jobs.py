@@ -69,6 +69,9 @@ def to_out(job: Job, base: str = "/v1") -> JobOut:
     links.update({a.name: a.href for a in arts})
     if job.kind == "skeleton" and "skeleton.bvh" in (job.artifacts or {}):  # issue 8: rig + viewer
         links.update({"rigged.glb": f"{route}/rigged.glb", "viewer": f"{base}/view?skeleton={job.id}"})
+    if job.kind == "skeleton":  # issue 24: the upload to mark, and the page to mark it on
+        links.update({"mesh.glb": f"{route}/mesh.glb",
+                      "markers": f"{base}/view?skeleton={job.id}&mode=markers"})
     return JobOut(
         id=job.id, kind=job.kind, status=job.status, progress=job.progress or 0.0,
         stage=job.stage, created_at=aware(job.created_at), started_at=aware(job.started_at),

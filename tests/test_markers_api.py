@@ -72,6 +72,8 @@ def test_mesh_from_reuses_the_upload_with_markers_for_its_owner_only(svc):
     assert new["parameters"]["markers"] == {"chin": [0.0, 1.5, 0.02],
                                             "leftwrist": [0.56, 1.03, -0.01]}
     assert new["parameters"]["target_vertices"] == 1500
+    assert new["links"]["mesh.glb"] == f"/v1/skeletons/{new['id']}/mesh.glb"
+    assert new["links"]["markers"] == f"/v1/view?skeleton={new['id']}&mode=markers"
     # the same source and markers again: the same job answers (200), as for an upload
     again = client.post("/v1/skeletons", data={"mesh_from": src["id"], "target_vertices": "1500",
                                                "markers": json.dumps(markers)}, headers=h(KEY1))

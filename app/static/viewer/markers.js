@@ -112,6 +112,7 @@ export async function startMarkers(ctx, job) {
   ctx.sun.position.copy(centre).add(new THREE.Vector3(0.5, 1.5, 3).multiplyScalar(size.y));
   // Left button: markers. Right: turn the view; middle: pan; wheel: zoom.
   controls.mouseButtons = { LEFT: null, MIDDLE: THREE.MOUSE.PAN, RIGHT: THREE.MOUSE.ROTATE };
+  controls.touches = { ONE: null, TWO: THREE.TOUCH.DOLLY_ROTATE };  // one finger: markers
 
   // -- the skeleton (mesh coordinates, inside holder) ----------------------------------
   const skeletonGroup = new THREE.Group();
