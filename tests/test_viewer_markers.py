@@ -53,6 +53,20 @@ try {
                                null, { timeout: 120000 });
     out.reopened = await snap();
     out.location = await page.evaluate(() => location.href);
+    // the user says it faces the other way: the view turns round, the job is told so
+    await page.selectOption('#facing-axis', '-z');
+    await page.waitForTimeout(100);
+    const at = (p) => page.evaluate((q) => window.armatureViewer.toScreen(q), p);
+    out.turned = { frame: await page.evaluate(() => window.armatureViewer.markers.frame),
+      forced: await page.evaluate(() => window.armatureViewer.markers.forced),
+      left: await at(plan.joints.LeftWrist), right: await at(plan.joints.RightWrist) };
+    await page.click('[data-marker="chin"]');
+    const c = await at(plan.joints.Neck);
+    await page.mouse.click(c.x, c.y);
+    await page.click('#submit');
+    await page.waitForFunction(() => window.armatureViewer.markers.result || window.armatureViewer.markers.error,
+                               null, { timeout: 300000 });
+    out.after = await snap();
   } else if (out.initial.mode === 'markers' && !out.initial.error) {
     const at = (p) => page.evaluate((q) => window.armatureViewer.toScreen(q), p);
     out.screen = {};
@@ -294,9 +308,11 @@ def test_markers_placed_in_the_browser_make_the_new_skeleton(tmp_path, verdict):
 
 @needs_browser
 def test_a_good_job_plays_and_its_markers_button_opens_marking(tmp_path):
+    """A good verdict plays; Markers… opens marking; up/facing set by hand turn the view
+    and are sent with the markers."""
     from workers.tasks import execute
 
-    _, _, ply = _mannequin()
+    J, _, ply = _mannequin()
     settings = Settings(data_dir=tmp_path / "var", api_keys=[KEY1])
     with Server(create_app(settings)) as srv:
         with httpx.Client(base_url=srv.http, headers={"X-API-Key": KEY1}, timeout=120) as c:
@@ -304,9 +320,13 @@ def test_a_good_job_plays_and_its_markers_button_opens_marking(tmp_path):
             assert execute(job["id"], settings) == "succeeded"
         _set_quality(settings, job["id"], "good", "")
         plan = {"url": f"{srv.http}/v1/view?skeleton={job['id']}#key={KEY1}",
-                "openMarkers": True, "steps": []}
+                "openMarkers": True, "steps": [],
+                "joints": {n: J[n] for n in ("Neck", "LeftWrist", "RightWrist")}}
         proc = _run_driver(plan)
+        ran = _run_new_jobs(settings, {job["id"]}, proc, time.time() + 400)
         stdout, stderr = proc.communicate(timeout=300)
+        with httpx.Client(base_url=srv.http, headers={"X-API-Key": KEY1}, timeout=60) as c:
+            new = c.get(f"/v1/skeletons/{ran[0]}").json() if ran else None
     assert proc.returncode == 0, stderr.decode(errors="replace")[-3000:]
     out = json.loads(stdout)
     assert out["errors"] == [], out["errors"]
@@ -315,5 +335,13 @@ def test_a_good_job_plays_and_its_markers_button_opens_marking(tmp_path):
     assert out["reopened"]["mode"] == "markers" and out["reopened"]["error"] is None
     assert out["reopened"]["markers"]["quality"]["verdict"] == "good"
     assert out["location"].endswith(f"mode=markers#key={KEY1}")  # the key stays in the fragment
+    turned = out["turned"]
+    assert turned["frame"]["forward"] == [0, 0, -1] and turned["frame"]["up"] == [0, 1, 0]
+    assert turned["forced"] == {"up": "+y", "forward": "-z"}
+    assert turned["left"]["x"] < turned["right"]["x"]  # seen from behind now
+    assert out["after"]["markers"]["result"]["status"] == "succeeded", out["after"]
+    assert len(ran) == 1 and new["parameters"]["up"] == "+y" and new["parameters"]["forward"] == "-z"
+    assert new["result"]["forward"]["axis"] == "-z"
+    assert list(new["parameters"]["markers"]) == ["chin"]
     for r in out["requests"]:
         assert KEY1 not in r["url"], r

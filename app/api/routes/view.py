@@ -147,6 +147,8 @@ PAGE = """<!doctype html>
   the wheel zooms.</p>
   <ul id="marker-list"></ul>
   <label><input id="symmetry" type="checkbox" checked> symmetry (mirror left ↔ right)</label>
+  <div class="row"><label>up <select id="up-axis"></select></label>
+    <label>facing <select id="facing-axis"></select></label></div>
   <div class="row"><button id="front" type="button">Front view</button>
     <button id="clear" type="button">Clear</button>
     <label><input id="show-skeleton" type="checkbox" checked> skeleton</label></div>

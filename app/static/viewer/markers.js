@@ -32,6 +32,18 @@ const COLOR = { left: 0x4fc3f7, right: 0xff8a65, centre: 0xffd54f };
 const sideOf = (name) => (name.startsWith('left') ? 'left' : name.startsWith('right') ? 'right' : 'centre');
 const DRAG_PX = 5, PICK_PX = 14;
 
+const AXES = { '+x': [1, 0, 0], '-x': [-1, 0, 0], '+y': [0, 1, 0], '-y': [0, -1, 0], '+z': [0, 0, 1], '-z': [0, 0, -1] };
+/** The axis name of a unit vector ('+z'), or null when it is off the axes (nearest: the
+ * axis closest to it). */
+function axisOf(v, nearest = false) {
+  let best = null, bestDot = nearest ? -2 : 0.999;
+  for (const [n, a] of Object.entries(AXES)) {
+    const d = v.x * a[0] + v.y * a[1] + v.z * a[2];
+    if (d > bestDot) { best = n; bestDot = d; }
+  }
+  return best;
+}
+
 /** Unit vectors (mesh coordinates) up, forward, left of the job, else of the surface. */
 function frameOf(THREE, job, extras) {
   const vec = (v) => (Array.isArray(v) && v.length === 3 && v.every(Number.isFinite) ? new THREE.Vector3(...v) : null);
@@ -73,14 +85,22 @@ export async function startMarkers(ctx, job) {
   // -- the mesh, front-on --------------------------------------------------------------
   const gltf = await ctx.loadGLB(config.meshSrc);
   const extras = (gltf.scene.userData && gltf.scene.userData.armature) || (gltf.userData && gltf.userData.armature) || null;
-  const fr = m.frame = frameOf(THREE, job, extras);
-  m.frame = { up: fr.up.toArray(), forward: fr.forward.toArray(), left: fr.left.toArray(), source: fr.source };
+  const fr = frameOf(THREE, job, extras);
   // holder: mesh coordinates -> display (left = +X, up = +Y, forward = +Z: facing the camera)
   const holder = new THREE.Group();
-  holder.quaternion.setFromRotationMatrix(new THREE.Matrix4().makeBasis(fr.left, fr.up, fr.forward).transpose());
   holder.add(gltf.scene);
   scene.add(holder);
-  holder.updateMatrixWorld(true);
+  const box = new THREE.Box3(), size = new THREE.Vector3(), centre = new THREE.Vector3();
+  /** Show the mesh with `up` (unit, mesh coordinates) up and `forward` towards the camera. */
+  function orient(up, forward, source) {
+    const left = new THREE.Vector3().crossVectors(up, forward).normalize();
+    holder.quaternion.setFromRotationMatrix(new THREE.Matrix4().makeBasis(left, up, forward).transpose());
+    holder.updateMatrixWorld(true);
+    box.setFromObject(holder); box.getSize(size); box.getCenter(centre);
+    m.height = size.y;
+    m.frame = { up: up.toArray(), forward: forward.toArray(), left: left.toArray(), source,
+      upAxis: axisOf(up), forwardAxis: axisOf(forward) };
+  }
   const surfaces = [];
   gltf.scene.traverse((o) => {
     if (o.isMesh) {
@@ -90,11 +110,10 @@ export async function startMarkers(ctx, job) {
       o.material.depthWrite = true;
     }
   });
-  const box = new THREE.Box3().setFromObject(holder);
-  const size = box.getSize(new THREE.Vector3()), centre = box.getCenter(new THREE.Vector3());
-  m.height = size.y;
-  const markerRadius = Math.max(size.y * 0.012, 1e-6);
-  const decimals = Math.max(0, Math.min(6, 3 - Math.floor(Math.log10(Math.max(size.y, 1e-9)))));
+  orient(fr.up, fr.forward, fr.source);
+  const extent = Math.max(size.x, size.y, size.z);  // the same whichever way it is turned
+  const markerRadius = Math.max(extent * 0.01, 1e-6);
+  const decimals = Math.max(0, Math.min(6, 3 - Math.floor(Math.log10(Math.max(extent, 1e-9)))));
 
   function frontView() {
     const half = Math.max(size.y / 2, size.x / 2 / Math.max(camera.aspect, 1e-3)) * 1.08;
@@ -110,6 +129,48 @@ export async function startMarkers(ctx, job) {
   }
   frontView();
   ctx.sun.position.copy(centre).add(new THREE.Vector3(0.5, 1.5, 3).multiplyScalar(size.y));
+
+  // Up and facing can be corrected by hand (a job that read them wrong shows the mesh
+  // lying down or from behind); a corrected axis is sent as up / forward with the markers.
+  const upSel = $('up-axis'), fwSel = $('facing-axis');
+  const detected = { up: fr.up.clone(), forward: fr.forward.clone() };
+  const detectedUp = m.frame.upAxis || 'detected', detectedFw = m.frame.forwardAxis || 'detected';
+  for (const [sel, own] of [[upSel, detectedUp], [fwSel, detectedFw]]) {
+    if (own === 'detected') sel.add(new Option('detected (off the axes)', 'detected'));
+    for (const n of Object.keys(AXES)) sel.add(new Option(n, n));
+    sel.value = own;
+  }
+  const vecOf = (sel, which) => (sel.value === 'detected' ? detected[which].clone() : new THREE.Vector3(...AXES[sel.value]));
+  /** The axis perpendicular to `keep` nearest `prefer`. */
+  function perpendicularAxis(keep, prefer) {
+    for (const c of [prefer, new THREE.Vector3(0, 0, 1), new THREE.Vector3(1, 0, 0), new THREE.Vector3(0, 1, 0)]) {
+      const p = c.clone().addScaledVector(keep, -c.dot(keep));
+      if (p.lengthSq() > 1e-6) {
+        const n = axisOf(p.normalize(), true);
+        if (Math.abs(new THREE.Vector3(...AXES[n]).dot(keep)) < 0.5) return n;
+      }
+    }
+    return '+z';
+  }
+  m.forced = {};
+  function reorient(changed) {
+    let up = vecOf(upSel, 'up'), fw = vecOf(fwSel, 'forward');
+    if (Math.abs(up.dot(fw)) > 0.5) {  // keep them perpendicular: the other one gives way
+      if (changed === 'up') fwSel.value = perpendicularAxis(up, new THREE.Vector3(...m.frame.forward));
+      else upSel.value = perpendicularAxis(fw, new THREE.Vector3(...m.frame.up));
+      up = vecOf(upSel, 'up'); fw = vecOf(fwSel, 'forward');
+    }
+    fw.addScaledVector(up, -fw.dot(up)).normalize();
+    // what the new job is told: both axes once either differs from the detected frame
+    const byHand = upSel.value !== detectedUp || fwSel.value !== detectedFw;
+    m.forced = byHand && upSel.value !== 'detected' && fwSel.value !== 'detected'
+      ? { up: upSel.value, forward: fwSel.value } : {};
+    orient(up, fw, byHand ? 'set by hand' : fr.source);
+    frontView();
+    refresh();
+  }
+  upSel.addEventListener('change', () => reorient('up'));
+  fwSel.addEventListener('change', () => reorient('forward'));
   // Left button: markers. Right: turn the view; middle: pan; wheel: zoom.
   controls.mouseButtons = { LEFT: null, MIDDLE: THREE.MOUSE.PAN, RIGHT: THREE.MOUSE.ROTATE };
   controls.touches = { ONE: null, TWO: THREE.TOUCH.DOLLY_ROTATE };  // one finger: markers
@@ -351,7 +412,7 @@ export async function startMarkers(ctx, job) {
     refresh();
     const form = new FormData();
     form.append('mesh_from', job.id);
-    const params = job.parameters || {};
+    const params = { ...(job.parameters || {}), ...m.forced };
     for (const k of ['up', 'forward', 'part', 'target_vertices', 'naming']) {
       if (params[k] !== undefined && params[k] !== null) form.append(k, String(params[k]));
     }
