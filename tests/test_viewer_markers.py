@@ -345,3 +345,72 @@ def test_a_good_job_plays_and_its_markers_button_opens_marking(tmp_path):
     assert list(new["parameters"]["markers"]) == ["chin"]
     for r in out["requests"]:
         assert KEY1 not in r["url"], r
+
+
+GT_NAMES = {"chin": "Neck", "groin": "Hip", "left_wrist": "LWrist", "right_wrist": "RWrist",
+            "left_elbow": "LElbow", "right_elbow": "RElbow", "left_knee": "LKnee",
+            "right_knee": "RKnee"}
+CANONICAL = {"chin": "Neck", "groin": "Hips", "left_wrist": "LeftWrist",
+             "right_wrist": "RightWrist", "left_elbow": "LeftElbow", "right_elbow": "RightElbow",
+             "left_knee": "LeftKnee", "right_knee": "RightKnee"}
+
+
+@needs_browser
+@pytest.mark.shared
+@pytest.mark.parametrize("case", ["cases/cesiumman", "cases/quaternius_adventurer",
+                                  "dev/cases/mixamo_custom_chibi_warrior"])
+def test_markers_on_artist_meshes_land_near_the_artists_joints(shared_data, tmp_path, case):
+    """Artist meshes (Z-up; open and multi-piece; a low-poly chibi): clicks at the artist's
+    own joints, with symmetry for the right side, make markers near those joints, and the
+    new skeleton's marked joints sit on the markers."""
+    from workers.tasks import execute
+
+    d = shared_data / case
+    gt = json.loads((d / "gt.json").read_text())
+    mesh = next(p for p in sorted(d.glob("mesh.*")))
+    G, height = gt["joints"], float(gt["height"])
+    up = "xyz".index(gt.get("up", "+y")[1])
+    settings = Settings(data_dir=tmp_path / "var", api_keys=[KEY1])
+    with Server(create_app(settings)) as srv:
+        with httpx.Client(base_url=srv.http, headers={"X-API-Key": KEY1}, timeout=120) as c:
+            job = c.post("/v1/skeletons", files={"mesh": (mesh.name, mesh.read_bytes())}).json()
+            status = execute(job["id"], settings)
+            if status == "succeeded":
+                _set_quality(settings, job["id"], "check", "generated for the test")
+            else:
+                _set_unusable(settings, job["id"])
+        plan = {"url": f"{srv.http}/v1/view?skeleton={job['id']}#key={KEY1}",
+                "shot": str(tmp_path / "placed.png"), "doneShot": str(tmp_path / "done.png"),
+                "steps": [{"select": k, "click": G[GT_NAMES[k]]}
+                          for k in ("chin", "left_wrist", "left_elbow", "groin", "left_knee")]}
+        proc = _run_driver(plan)
+        _run_new_jobs(settings, {job["id"]}, proc, time.time() + 400)
+        stdout, stderr = proc.communicate(timeout=60)
+        assert proc.returncode == 0, stderr.decode(errors="replace")[-3000:]
+        out = json.loads(stdout)
+        print(case, "screenshots:", plan["shot"], plan["doneShot"])
+        assert out["errors"] == [], out["errors"]
+        placed = out["placed"]["markers"]["placed"]
+        assert len(placed) == 8, placed
+        to_gt = {}
+        for k, g in GT_NAMES.items():
+            dv = np.subtract(placed[k], G[g])
+            to_gt[k] = float(np.linalg.norm(dv[up:up + 1] if k == "chin" else dv)) / height
+        print(case, "marker to the artist's joint, % of height:",
+              {k: round(100 * v, 2) for k, v in to_gt.items()})
+        after = out["after"]["markers"]
+        assert after["result"] and after["result"]["status"] == "succeeded", after
+        joints = after["result"]["joints"]
+        sent = after["submitted"]["markers"]
+        dist = {}
+        for k, j in CANONICAL.items():
+            dv = np.subtract(joints[j], sent[k])
+            dist[k] = float(np.linalg.norm(dv[up:up + 1] if k == "chin" else dv)) / height
+        print(case, "new joint to its marker, % of height:",
+              {k: round(100 * v, 3) for k, v in dist.items()})
+        assert max(dist.values()) < 0.01, dist
+        # the clicked side lands in its limb, near the artist's joint; the mirrored side
+        # as near as the character is symmetric
+        clicked = [k for k in to_gt if not k.startswith("right")]
+        assert max(to_gt[k] for k in clicked) < 0.03, to_gt
+        assert max(to_gt.values()) < 0.05, to_gt
