@@ -265,7 +265,9 @@ export async function startMarkers(ctx, job) {
       const v = toWorld(p).project(camera);
       // right-side labels to the left of their marker (the character's right is the
       // screen's left), the others to the right: the two sides' labels never overlap
-      const x = ((v.x + 1) / 2) * rect.width, y = ((1 - v.y) / 2) * rect.height - 8;
+      // wrists' labels a line below, elbows' a line above: in a T-pose they are in a row
+      const dy = mk.name.endsWith('wrist') ? 6 : mk.name.endsWith('elbow') ? -22 : -8;
+      const x = ((v.x + 1) / 2) * rect.width, y = ((1 - v.y) / 2) * rect.height + dy;
       lab.style.transform = sideOf(mk.name) === 'right'
         ? `translate(calc(${x - 10}px - 100%), ${y}px)` : `translate(${x + 10}px, ${y}px)`;
     }
