@@ -234,6 +234,9 @@ def test_markers_placed_in_the_browser_make_the_new_skeleton(tmp_path, verdict):
             assert init["markers"]["jobStatus"] == "failed"
             assert init["markers"]["frame"]["source"].startswith("surface cues")
             assert init["markers"]["skeleton"] is None
+            # the problem's "place the groin, knee and wrist markers", highlighted
+            assert init["markers"]["suggested"] == ["left_wrist", "groin", "left_knee",
+                                                    "right_wrist", "right_knee"]
         assert init["markers"]["frame"]["up"] == [0, 0, 1]  # Z-up, facing -X (TURN)
         assert init["markers"]["frame"]["forward"] == [-1, 0, 0]
         sc = out["screen"]  # front-on: head above hips, the character's left on our right

@@ -75,6 +75,15 @@ export async function startMarkers(ctx, job) {
     frame: null, height: 0, skeleton: null, submitted: null, result: null, error: null,
     busy: false,
   };
+  // The markers the job's verdict or problem asks for ("place the groin and knee markers";
+  // or a quality.markers list): highlighted in the list, the first one active.
+  const asked = [quality && quality.reason, job.error && job.error.detail,
+    ...((quality && Array.isArray(quality.markers)) ? quality.markers : [])].filter(Boolean).join(' ').toLowerCase();
+  m.suggested = MARKERS.map((x) => x.name).filter((n) => {
+    const part = n.replace(/^(left|right)_/, '');
+    return new RegExp(`\\b${part}s?\\b`).test(asked.replace(/[-_]/g, ' '));  // both sides
+  });
+  if (m.suggested.length) m.active = m.suggested[0];
   why.textContent = job.status === 'failed'
     ? `The skeleton could not be made: ${(job.error && job.error.detail) || 'the job failed'}. Mark the joints to try again.`
     : job.status === 'canceled' ? 'The job was canceled; mark the joints to make the skeleton.'
@@ -238,6 +247,8 @@ export async function startMarkers(ctx, job) {
       const p = m.placed[mk.name], it = items.get(mk.name);
       it.b.textContent = mk.label;
       it.b.classList.toggle('active', m.active === mk.name);
+      it.b.classList.toggle('asked', m.suggested.includes(mk.name));
+      it.b.title = m.suggested.includes(mk.name) ? 'the job asks for this marker' : '';
       it.b.setAttribute('aria-pressed', String(m.active === mk.name));
       it.coords.textContent = p ? p.map((x) => (Math.abs(x) < 0.5 * 10 ** -decimals ? 0 : x).toFixed(decimals)).join(', ') : '—';
       it.coords.title = p ? 'mesh coordinates' : 'not placed';
