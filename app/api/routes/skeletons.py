@@ -53,12 +53,12 @@ def create_skeleton(
     params = SkeletonParams(up=up, forward=forward, part=part or None,
                             target_vertices=target_vertices, naming=naming,
                             markers=_markers(markers))
-    if (mesh is None) == (mesh_from is None):
+    if mesh is not None and mesh_from is not None:
         raise ProblemError(422, "give either mesh (a file) or mesh_from (a skeleton job id), "
-                                "not both" if mesh is not None else
-                                "mesh is required: a mesh file, or mesh_from (the id of a "
-                                "skeleton job whose mesh to use again)",
-                           title="Invalid request")
+                                "not both", title="Invalid request")
+    if mesh is None and mesh_from is None:
+        raise ProblemError(422, "mesh is required: a mesh file, or mesh_from (the id of a "
+                                "skeleton job whose mesh to use again)", title="Invalid request")
     if mesh_from is not None:
         return _resubmit(request, mesh_from, params, force, session, celery)
     return jobviews.submit(request, kind=JobKind.skeleton, upload=mesh, field="mesh",
