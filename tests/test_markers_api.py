@@ -136,6 +136,11 @@ def test_mesh_glb_is_the_upload_in_its_own_coordinates_for_any_job_state(svc):
     acc = g.accessors[g.meshes[0].primitives[0].attributes.POSITION]
     assert acc.count == len(zup) and g.nodes[0].matrix is None and g.nodes[0].rotation is None
     assert np.allclose(acc.min, zup.min(0), atol=1e-6) and np.allclose(acc.max, zup.max(0), atol=1e-6)
+    from armature.rig.validate import validate_glb, validator_available
+
+    if validator_available():  # a valid glTF 2.0 file (Khronos' validator)
+        issues = validate_glb(r.content)["issues"]
+        assert issues["numErrors"] == 0 and issues["numWarnings"] == 0, issues["messages"][:5]
     extras = g.scenes[0].extras["armature"]
     assert extras["frame"]["up_axis"] == "+z" and extras["frame"]["source"] == "surface cues"
     assert extras["height"] == pytest.approx(np.ptp(zup[:, 2]), rel=1e-6)
