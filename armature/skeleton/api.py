@@ -132,24 +132,54 @@ def skeleton_from_curve(mesh, curve, *, up="auto", forward="auto", naming="biovi
     per mesh vertex, optional ``.stats``), both in the mesh's coordinates. A ``.radius``
     is not needed: each node's radius is measured here as its distance to the surface.
 
-    The curve skeleton is made a tree and its spurs pruned (armature.skeleton.graph); a
-    tree left with four extremities whose surface rises clearly above the thinner pair's
-    junction gets its lost head branch grafted back; then the body is recognized
-    (armature.skeleton.recognize) and the joints placed (armature.skeleton.placement).
+    The stages, in order (each function's docstring states its rule):
+    :func:`read_frame` (up from the surface cues), :func:`read_curve_skeleton` (the body
+    recognized on the curve skeleton's tree), :func:`orient` (the facing: cues, curve
+    skeleton, markers), :func:`place_curve_joints` (the curve skeleton's joints, refused
+    when they are no standing human), :func:`read_surface` (the second reading, from the
+    surface's slices), :func:`cross_check` (which reading, or their blend),
+    :func:`place` (joint pieces, markers), :func:`assess` (the verdict), then the BVH and
+    the report are assembled.
 
     up / forward: ``"auto"`` or an axis ``"+x" … "-z"`` to force it. naming:
     ``"biovision"`` or ``"mixamo"``. markers: parsed user markers
     (:func:`armature.skeleton.markers.parse_markers`): the marked joints snap to them and
-    left/right markers settle the facing. Raises NotHumanError when the curve skeleton is not a
+    left/right markers settle the facing. Raises NotHumanError when neither reading is a
     recognizable human (the message says what was found).
     """
-    from armature.bvh import bone_lengths, rest_motion, skeleton_from_positions
-
     timings = dict(_timings or {})
     up_v, fw_v = _axis_arg(up, "up"), _axis_arg(forward, "forward")
     if up_v is not None and fw_v is not None and abs(float(up_v @ fw_v)) > 0.99:
         raise ArmatureError(f"--forward {forward} cannot be parallel to --up {up}")
     joint_name("Hips", naming)  # validates the scheme before any work
+    V, F, nodes, edges, vnode = _inputs(mesh, curve)
+
+    t0 = time.perf_counter()
+    if progress:
+        progress("recognizing the body", 0.85)
+    fr = read_frame(V, F, up_v)
+    cur = read_curve_skeleton(fr, nodes, edges, V, F, vnode, fw_v)
+    ori = orient(fr, cur, V, vnode, fw_v, markers)
+    t1 = time.perf_counter()
+    timings["recognize_s"] = round(t1 - t0, 4)
+    if progress:
+        progress("placing joints", 0.9)
+    place_curve_joints(fr, cur, ori, V, F, vnode)
+    reading, slice_error = read_surface(fr, ori, V, F, curve_read=cur.body is not None)
+    choice = cross_check(fr, cur, ori, reading, slice_error)
+    pieces, marked = place(choice, V, F, ori.up, markers)
+    t2 = time.perf_counter()
+    timings["place_joints_s"] = round(t2 - t1, 4)
+    return _assemble(fr, cur, ori, choice, pieces, marked, V, F, nodes, edges, curve,
+                     naming, timings, t2)
+
+
+def _inputs(mesh, curve):
+    """The mesh's and curve skeleton's arrays ``V, F, nodes, edges, vertex_node``.
+
+    Rule: a curve skeleton of under 5 nodes or 4 edges is no human (NotHumanError); one
+    that maps another number of vertices than the mesh has is refused (ArmatureError);
+    vertices it left out (index -1 or past its nodes) go to their nearest node."""
     V = np.asarray(mesh.vertices, dtype=np.float64)
     F = np.asarray(mesh.faces, dtype=np.int64)
     nodes = np.asarray(curve.nodes, dtype=np.float64).reshape(-1, 3)
@@ -167,12 +197,75 @@ def skeleton_from_curve(mesh, curve, *, up="auto", forward="auto", naming="biovi
 
         vnode = vnode.copy()
         vnode[unmapped] = cKDTree(nodes).query(V[unmapped])[1]
+    return V, F, nodes, edges, vnode
 
-    t0 = time.perf_counter()
-    if progress:
-        progress("recognizing the body", 0.85)
-    samples = sample_surface(V, F, min(20000, 4 * len(V)), seed=0)
-    radius = surface_radius(nodes, np.vstack([V, samples]))
+
+@dataclass
+class FrameReading:
+    """Stage 1 (:func:`read_frame`): the surface samples and their frame.
+
+    surface: (SURFACE_SAMPLES, 3) area-uniform samples; frame: the surface cues'
+    :class:`~armature.skeleton.frame.SurfaceFrame`; aligned: the body is mirror-symmetric
+    about an axis plane; up / up_source: the up the pipeline reads the surface in (None:
+    to be read from the curve skeleton); warnings: the report's, gathered by every stage.
+    """
+
+    surface: np.ndarray
+    frame: Any
+    aligned: bool
+    up: np.ndarray | None
+    up_source: str
+    warnings: list[str] = field(default_factory=list)
+
+
+@dataclass
+class CurveReading:
+    """Stages 2 and 4 (:func:`read_curve_skeleton`, :func:`place_curve_joints`): the
+    curve skeleton's tree, its recognized body (None: not read as a human, ``error``
+    says why), the extremities found before a head graft, and the placed joints and end
+    sites (canonical name → (3,))."""
+
+    tree: Any
+    body: Any
+    found: int
+    error: Exception | None
+    joints: dict | None = None
+    ends: dict | None = None
+
+
+@dataclass
+class Orientation:
+    """Stage 3 (:func:`orient`): unit ``up`` and ``forward`` in mesh coordinates, what
+    decided the facing (``source``), its cue agreement (``confidence``, [0, 1]) and the
+    cues with their votes."""
+
+    up: np.ndarray
+    forward: np.ndarray
+    source: str
+    confidence: float
+    cues: list[dict]
+
+
+@dataclass
+class Choice:
+    """Stage 6 (:func:`cross_check`): the joints and end sites used, which reading gave
+    them (``method``), the curve skeleton's limb joints' mean distance from the surface
+    reading's (fraction of the height, None without both) and the surface reading (or
+    why there is none)."""
+
+    method: str
+    joints: dict
+    ends: dict
+    disagreement: float | None
+    reading: Any
+    slice_error: Exception | None
+
+
+def read_frame(V, F, up_v) -> FrameReading:
+    """Stage 1, read the frame. Rule: a forced ``up_v`` is used; otherwise the surface
+    cues' up when the body is mirror-symmetric about an axis plane (lateral asymmetry at
+    most ALIGNED_ASYMMETRY) and the cues do not read the file upside down; otherwise up is
+    left to the curve skeleton (feet to head), and the cues are read again in its frame."""
     # the surface cues and the surface reading need an even, dense sampling whatever the
     # vertex count: area-uniform samples only (a 500-vertex low-poly body has few
     # vertices but a whole surface; a dense mesh's vertices crowd where it is detailed)
@@ -180,114 +273,183 @@ def skeleton_from_curve(mesh, curve, *, up="auto", forward="auto", naming="biovi
     frame = surface_frame(surface, up=up_v, vertices=V, faces=F)
     aligned = frame.lateral_asymmetry <= ALIGNED_ASYMMETRY
     if up_v is not None:
-        up_use, up_src = up_v, "forced"
-    elif aligned and not frame.up_contested:
-        up_use, up_src = frame.up, "surface cues"
-    else:  # rotated off the axes, or the cues read the file upside down: up from the
-        # curve skeleton (feet to head), the surface cues read again in its frame
-        up_use, up_src = None, ""
-    warnings: list[str] = []
-    curve_error = None
+        return FrameReading(surface, frame, aligned, up_v, "forced")
+    if aligned and not frame.up_contested:
+        return FrameReading(surface, frame, aligned, frame.up, "surface cues")
+    # rotated off the axes, or the cues read the file upside down: up from the curve
+    # skeleton (feet to head), the surface cues read again in its frame
+    return FrameReading(surface, frame, aligned, None, "")
+
+
+def read_curve_skeleton(fr: FrameReading, nodes, edges, V, F, vnode, fw_v) -> CurveReading:
+    """Stage 2, read the curve skeleton: its tree and the body recognized on it
+    (:func:`_recognize_tree`), each node's radius measured as its distance to the surface.
+
+    Rules when it is no human: with up left to it (stage 1) and the body aligned but the
+    cues contested, the file's convention (the cues' up turned over) stands with a
+    warning; with up left to it otherwise, its NotHumanError is raised (no frame to read
+    the surface in either); else the error is kept and the surface reading decides.
+    When it read up itself, the surface frame is read again with its up and shoulder line
+    (a warning when the body is aligned: the cues and the convention disagreed)."""
+    samples = sample_surface(V, F, min(20000, 4 * len(V)), seed=0)
+    radius = surface_radius(nodes, np.vstack([V, samples]))
     try:
-        tree, body, found = _recognize_tree(nodes, edges, radius, V, vnode, up_use, fw_v,
-                                            up_src)
+        tree, body, found = _recognize_tree(nodes, edges, radius, V, vnode, fr.up, fw_v,
+                                            fr.up_source)
     except NotHumanError as e:
-        if up_use is None and aligned and frame.up_contested:
+        if fr.up is None and fr.aligned and fr.frame.up_contested:
             # the cues read the file upside down and the curve skeleton cannot say:
             # the file's convention (+Y/+Z up) stands, with a warning
-            up_use, up_src = -frame.up, "convention"
-            frame = surface_frame(surface, up=up_use, vertices=V, faces=F)
-            warnings.append(f"up {axis_name(up_use)} is the file's convention: the surface "
-                            "cues read the body upside down; pass --up to force it")
-        elif up_use is None:  # no frame to read the surface in either
+            fr.up, fr.up_source = -fr.frame.up, "convention"
+            fr.frame = surface_frame(fr.surface, up=fr.up, vertices=V, faces=F)
+            fr.warnings.append(f"up {axis_name(fr.up)} is the file's convention: the "
+                               "surface cues read the body upside down; pass --up to force "
+                               "it")
+        elif fr.up is None:  # no frame to read the surface in either
             raise
-        curve_error, tree, body, found = e, None, None, 0
-    if body is not None and up_use is None:
-        frame = surface_frame(surface, up=body.up, lateral=body.left, vertices=V, faces=F)
-        if up_v is None and aligned:
-            warnings.append("the surface cues and the file's convention disagree on up; "
-                            f"the curve skeleton's {body.up_axis or 'reading'} was used: "
-                            "pass --up to force it")
-    if fw_v is None:
-        curve_src = body.forward_source if body else ""
-        if curve_src == "head branch":
-            # a snout or trunk reaches out below the top of the head; a branch ending at
-            # the top (ears, hair buns, a hat) that leans forward says nothing
-            tip = float(tree.nodes[body.head] @ body.up)
-            hh = surface @ body.up
-            if tip > hh.min() + SNOUT_BELOW * float(np.ptp(hh)):
-                curve_src = "head branch at the top"
-        facing = decide_facing(frame, body.forward if body else None, curve_src)
-        if body is not None and (float(np.dot(facing.forward, body.forward)) < 0.99 or
-                                 body.forward_source in ("convention", "knees")):
-            # the surface cues outvote the curve skeleton's facing (a fused or lost leg
-            # turns its feet cue backwards): read left and right again for that facing
-            body = recognize(tree, V, vnode, up=body.up, forward=facing.forward,
-                             up_source=body.up_source,
-                             forward_source=f"cues ({facing.source})")
-        if facing.confidence < LOW_CONFIDENCE:
-            warnings.append(f"facing {facing.axis} is uncertain (cue agreement "
-                            f"{facing.confidence:.2f}): left and right may be swapped; "
-                            "pass --forward to force it")
-        fw_conf, fw_cues = facing.confidence, [c.as_dict() for c in facing.cues]
-        fw_vec = body.forward if body is not None else facing.forward
-        up_vec = body.up if body is not None else up_use
-        flipped = sides_flipped(markers, V.mean(0), np.cross(up_vec, fw_vec)) \
-            if markers else None
-        if flipped is not None:
-            fw_cues.append({"cue": "markers", "vote": -1.0 if flipped else 1.0,
-                            "weight": float("inf"), "value": 0.0})
-            if flipped:  # the user's left/right markers overrule every cue
-                fw_vec = -fw_vec
-                if body is not None:
-                    body = recognize(tree, V, vnode, up=body.up, forward=fw_vec,
-                                     up_source=body.up_source, forward_source="markers")
-                warnings[:] = [w for w in warnings if not w.startswith("facing")]
-        fw_src = body.forward_source if body is not None else f"cues ({facing.source})"
-    else:
-        fw_conf, fw_cues = 1.0, [{"cue": "forced", "vote": 1.0, "weight": 1.0, "value": 0.0}]
-        up_vec = body.up if body is not None else up_use
+        return CurveReading(None, None, 0, e)
+    if fr.up is None:
+        fr.frame = surface_frame(fr.surface, up=body.up, lateral=body.left, vertices=V,
+                                 faces=F)
+        if fr.aligned:
+            fr.warnings.append("the surface cues and the file's convention disagree on up; "
+                               f"the curve skeleton's {body.up_axis or 'reading'} was used: "
+                               "pass --up to force it")
+    return CurveReading(tree, body, found, None)
+
+
+def orient(fr: FrameReading, cur: CurveReading, V, vnode, fw_v, markers) -> Orientation:
+    """Stage 3, the facing. Rules: a forced ``fw_v`` is used (made perpendicular to up);
+    else the surface cues and the curve skeleton's own facing vote
+    (:func:`~armature.skeleton.frame.decide_facing`; a head branch ending at the top of
+    the head — ears, hair, a hat — has no vote) and, when the vote turns the curve
+    skeleton's facing (or it came from the convention or the knees), the body is
+    recognized again for the voted facing; a cue agreement under LOW_CONFIDENCE is
+    warned about. Left/right markers then overrule every cue (:func:`_markers_facing`)."""
+    body = cur.body
+    if fw_v is not None:
+        up_vec = body.up if body is not None else fr.up
         fw_vec = body.forward if body is not None else fw_v - np.dot(fw_v, up_vec) * up_vec
-        fw_src = "forced"
-    t1 = time.perf_counter()
-    timings["recognize_s"] = round(t1 - t0, 4)
-    if progress:
-        progress("placing joints", 0.9)
-    # the second reading, straight from the surface (armature.skeleton.slices): the
-    # fallback when the curve skeleton is not read as a human, and a cross-check of it
-    reading, slice_error = None, None
-    if up_use is not None:
+        return Orientation(up_vec, fw_vec, "forced", 1.0,
+                           [{"cue": "forced", "vote": 1.0, "weight": 1.0, "value": 0.0}])
+    curve_src = body.forward_source if body else ""
+    if curve_src == "head branch":
+        # a snout or trunk reaches out below the top of the head; a branch ending at
+        # the top (ears, hair buns, a hat) that leans forward says nothing
+        tip = float(cur.tree.nodes[body.head] @ body.up)
+        hh = fr.surface @ body.up
+        if tip > hh.min() + SNOUT_BELOW * float(np.ptp(hh)):
+            curve_src = "head branch at the top"
+    facing = decide_facing(fr.frame, body.forward if body else None, curve_src)
+    if body is not None and (float(np.dot(facing.forward, body.forward)) < 0.99 or
+                             body.forward_source in ("convention", "knees")):
+        # the surface cues outvote the curve skeleton's facing (a fused or lost leg
+        # turns its feet cue backwards): read left and right again for that facing
+        cur.body = body = recognize(cur.tree, V, vnode, up=body.up, forward=facing.forward,
+                                    up_source=body.up_source,
+                                    forward_source=f"cues ({facing.source})")
+    if facing.confidence < LOW_CONFIDENCE:
+        fr.warnings.append(f"facing {facing.axis} is uncertain (cue agreement "
+                           f"{facing.confidence:.2f}): left and right may be swapped; "
+                           "pass --forward to force it")
+    up_vec = body.up if body is not None else fr.up
+    ori = Orientation(up_vec, body.forward if body is not None else facing.forward,
+                      "", facing.confidence, [c.as_dict() for c in facing.cues])
+    if markers:
+        _markers_facing(fr, cur, ori, V, vnode, markers)
+    ori.source = cur.body.forward_source if cur.body is not None else \
+        f"cues ({facing.source})"
+    return ori
+
+
+def _markers_facing(fr: FrameReading, cur: CurveReading, ori: Orientation, V, vnode,
+                    markers) -> None:
+    """Left/right markers overrule every cue: a ``markers`` cue of infinite weight joins
+    ``ori.cues``, and when the markers sit on the other side than the facing's left, the
+    facing is turned round (the body recognized again for it, the facing warning
+    dropped)."""
+    flipped = sides_flipped(markers, V.mean(0), np.cross(ori.up, ori.forward))
+    if flipped is None:
+        return
+    ori.cues.append({"cue": "markers", "vote": -1.0 if flipped else 1.0,
+                     "weight": float("inf"), "value": 0.0})
+    if flipped:  # the user's left/right markers overrule every cue
+        ori.forward = -ori.forward
+        if cur.body is not None:
+            cur.body = recognize(cur.tree, V, vnode, up=cur.body.up, forward=ori.forward,
+                                 up_source=cur.body.up_source, forward_source="markers")
+        fr.warnings[:] = [w for w in fr.warnings if not w.startswith("facing")]
+
+
+def place_curve_joints(fr: FrameReading, cur: CurveReading, ori: Orientation, V, F,
+                       vnode) -> None:
+    """Stage 4, the curve skeleton's joints (armature.skeleton.placement) on its body.
+    Rule: a placement that is no standing human (:func:`standing_human_problem`; the
+    mirror test only in a frame read from an aligned surface) refuses the curve
+    skeleton's reading (``cur.body`` None, ``cur.error`` says why)."""
+    if cur.body is None:
+        return
+    cur.joints, cur.ends = place_joints(cur.tree, cur.body, V, F, vnode)
+    why = standing_human_problem(cur.joints, fr.surface, ori.up, ori.forward,
+                                 mirrored=fr.aligned and fr.up is not None)
+    if why is not None:
+        cur.body, cur.error = None, NotHumanError(f"not a recognizable human: {why}")
+
+
+def read_surface(fr: FrameReading, ori: Orientation, V, F, *, curve_read: bool):
+    """Stage 5, the second reading, straight from the surface's front silhouette and
+    slices (armature.skeleton.slices): the fallback when the curve skeleton is not read
+    as a human, and a cross-check of it. Returns ``(reading, error)``.
+
+    Rules: only in a frame not read from the curve skeleton alone (stage 1 or its
+    convention fallback); when the curve skeleton was not read and the arms were not
+    found, the silhouette is read again at FINE_ROWS (arms hanging close beside the
+    torso)."""
+    reading, error = None, None
+    if fr.up is not None:
         try:
-            reading = read_joints(surface, up_vec, fw_vec, (V, F))
+            reading = read_joints(fr.surface, ori.up, ori.forward, (V, F))
         except NotHumanError as e:
-            slice_error = e
-    method = "curve skeleton"
-    disagreement = None
-    if body is not None:
-        joints, ends = place_joints(tree, body, V, F, vnode)
-        why = standing_human_problem(joints, surface, up_vec, fw_vec,
-                                     mirrored=aligned and up_use is not None)
-        if why is not None:
-            body, curve_error = None, NotHumanError(f"not a recognizable human: {why}")
-    if body is None and isinstance(slice_error, ArmsNotFound):
+            error = e
+    if not curve_read and isinstance(error, ArmsNotFound):
         # no reading yet: the arms may hang too close beside the torso for the silhouette
         try:
-            reading = read_joints(surface, up_vec, fw_vec, (V, F), rows=FINE_ROWS)
+            reading = read_joints(fr.surface, ori.up, ori.forward, (V, F), rows=FINE_ROWS)
         except NotHumanError:
             pass
-    if body is not None:
+    return reading, error
+
+
+def cross_check(fr: FrameReading, cur: CurveReading, ori: Orientation, reading,
+                slice_error) -> Choice:
+    """Stage 6, cross-check and choose. Rules, with the curve skeleton's limb joints on
+    average ``d`` (fraction of the height) from the surface reading's:
+
+    - d > DISAGREE, or d > BLEND_MAX while the curve reading's sides are no mirror images
+      and the surface's are (:func:`_misread_sides`, aligned frames only): the surface
+      reading, with a warning;
+    - d <= BLEND_MAX: the two blended joint group by joint group (BLEND);
+    - otherwise the curve skeleton's; without a surface reading, the curve skeleton's;
+    - the curve skeleton not read: the surface reading with a warning; neither: the
+      curve skeleton's NotHumanError (naming what the surface reading found).
+    """
+    method, disagreement = "curve skeleton", None
+    if cur.body is not None:
+        joints, ends = cur.joints, cur.ends
         if reading is not None:
+            surface, up_vec, fw_vec = fr.surface, ori.up, ori.forward
             h = float(np.ptp(surface @ up_vec))
             disagreement = float(np.mean([np.linalg.norm(joints[j] - reading.joints[j])
                                           for j in LIMB_JOINTS]) / h)
-            lopsided = (disagreement > BLEND_MAX and aligned and up_use is not None and
+            lopsided = (disagreement > BLEND_MAX and fr.aligned and fr.up is not None and
                         _misread_sides(joints, reading.joints, surface, up_vec, fw_vec))
             if disagreement > DISAGREE or lopsided:
                 method = "surface slices"
-                warnings.append(f"the curve skeleton's reading is {100 * disagreement:.0f} % "
-                                "of the height away from the surface's"
-                                f"{' and its sides are no mirror images' if lopsided else ''}: "
-                                "the surface's was used; check the joints or pass --markers")
+                fr.warnings.append(f"the curve skeleton's reading is {100 * disagreement:.0f}"
+                                   " % of the height away from the surface's"
+                                   f"{' and its sides are no mirror images' if lopsided else ''}"
+                                   ": the surface's was used; check the joints or pass "
+                                   "--markers")
             elif disagreement <= BLEND_MAX:
                 method = BLENDED
                 for j in LIMB_JOINTS:
@@ -295,22 +457,38 @@ def skeleton_from_curve(mesh, curve, *, up="auto", forward="auto", naming="biovi
                     joints[j] = (1 - w) * joints[j] + w * np.asarray(reading.joints[j], float)
     elif reading is not None:
         method = "surface slices"
-        warnings.append(f"the curve skeleton was not read as a human ({curve_error}); the "
-                        "joints were read from the surface alone (less precise): check them "
-                        "or pass --markers")
+        fr.warnings.append(f"the curve skeleton was not read as a human ({cur.error}); the "
+                           "joints were read from the surface alone (less precise): check "
+                           "them or pass --markers")
     else:
-        raise curve_error if slice_error is None else NotHumanError(
-            f"{curve_error}; the surface reading found {str(slice_error).split(': ', 1)[-1]}")
+        raise cur.error if slice_error is None else NotHumanError(
+            f"{cur.error}; the surface reading found {str(slice_error).split(': ', 1)[-1]}")
     if method == "surface slices":
         joints = {j: np.asarray(reading.joints[j], float) for j in JOINTS}
         ends = {j: np.asarray(reading.end_sites[site], float)
                 for j, site in END_SITES.items()}
-    # on a character of rigid pieces, the pivots' own pieces (armature.skeleton.pieces)
-    pieces = snap_to_joint_pieces(joints, V, F)
-    marked = apply_markers(joints, markers, up_vec) if markers else []
-    t2 = time.perf_counter()
-    timings["place_joints_s"] = round(t2 - t1, 4)
+    return Choice(method, joints, ends, disagreement, reading, slice_error)
 
+
+def place(choice: Choice, V, F, up, markers) -> tuple[list[dict], list[str]]:
+    """Stage 7, place: on a character of rigid pieces the pivots move to their own
+    pieces (armature.skeleton.pieces), then the marked joints snap to the user's markers
+    (armature.skeleton.markers; ``up`` for the height-only ones). Changes
+    ``choice.joints`` in place; returns (the joint pieces, the marked joints)."""
+    pieces = snap_to_joint_pieces(choice.joints, V, F)
+    marked = apply_markers(choice.joints, markers, up) if markers else []
+    return pieces, marked
+
+
+def _assemble(fr: FrameReading, cur: CurveReading, ori: Orientation, choice: Choice,
+              pieces, marked, V, F, nodes, edges, curve, naming, timings,
+              t2) -> SkeletonResult:
+    """The BVH rest skeleton (ZXY rotations, End Sites) of the chosen joints, its
+    one-frame rest motion and the report."""
+    from armature.bvh import bone_lengths, rest_motion, skeleton_from_positions
+
+    joints, ends, body, tree = choice.joints, choice.ends, cur.body, cur.tree
+    up_vec, fw_vec, frame, reading = ori.up, ori.forward, fr.frame, choice.reading
     names = [joint_name(j, naming) for j in JOINTS]
     parents = [-1 if PARENTS[j] is None else JOINTS.index(PARENTS[j]) for j in JOINTS]
     pos = np.array([joints[j] for j in JOINTS])
@@ -331,38 +509,38 @@ def skeleton_from_curve(mesh, curve, *, up="auto", forward="auto", naming="biovi
         "end_sites": {k: [float(x) for x in v] for k, v in end_points.items()},
         "bone_lengths": {JOINTS[i]: float(lengths[skel.index(names[i])])
                          for i in range(len(JOINTS)) if parents[i] >= 0},
-        "method": method,
+        "method": choice.method,
         "up": {"vector": [float(x) for x in up_vec], "axis": axis_name(up_vec),
-               "source": body.up_source if body is not None else up_src,
+               "source": body.up_source if body is not None else fr.up_source,
                # not aligned with an axis: up read from the curve skeleton alone
-               "confidence": (1.0 if up_v is not None else
-                              round(frame.up_confidence, 3) if up_use is not None else None),
+               "confidence": (1.0 if fr.up_source == "forced" else
+                              round(frame.up_confidence, 3) if fr.up is not None else None),
                "cues": [c.as_dict() for c in frame.cues["up"]]},
         "forward": {"vector": [float(x) for x in fw_vec], "axis": axis_name(fw_vec),
-                    "source": fw_src, "confidence": round(fw_conf, 3),
-                    "cues": fw_cues},
+                    "source": ori.source, "confidence": round(ori.confidence, 3),
+                    "cues": ori.cues},
         "lateral_asymmetry_pct": round(frame.lateral_asymmetry, 3),
-        "warnings": warnings,
+        "warnings": fr.warnings,
         "markers": marked,
         "joint_pieces": pieces,
         "left": [float(x) for x in np.cross(up_vec, fw_vec)],
         "recognition": ({
-            "extremities_found": int(found),
-            "head_grafted": bool(len(tree.leaves) > found),
+            "extremities_found": int(cur.found),
+            "head_grafted": bool(len(tree.leaves) > cur.found),
             "spurs_pruned": int(tree.pruned),
             "curve_pieces": int(tree.components),
             "loops_opened": int(tree.loops),
             "cost": float(body.cost),
             "ratios_to_leg": {k: round(float(body.features[k]), 4)
                               for k in ("head", "torso", "arm", "arm_asym", "leg_asym")},
-        } if body is not None else {"refused": str(curve_error)}),
-        "surface_reading": ({"disagreement_pct": None if disagreement is None
-                             else round(100 * disagreement, 2),
-                             "blend": BLEND if method == BLENDED else None,
+        } if body is not None else {"refused": str(cur.error)}),
+        "surface_reading": ({"disagreement_pct": None if choice.disagreement is None
+                             else round(100 * choice.disagreement, 2),
+                             "blend": BLEND if choice.method == BLENDED else None,
                              "limb_joints": {j: [float(x) for x in reading.joints[j]]
                                              for j in LIMB_JOINTS},
                              **{k: round(float(v), 4) for k, v in reading.features.items()}}
-                            if reading is not None else {"refused": str(slice_error)}),
+                            if reading is not None else {"refused": str(choice.slice_error)}),
         "curve_skeleton": {"nodes": int(len(nodes)), "edges": int(len(edges)),
                            **_plain(getattr(curve, "stats", {}) or {})},
         "mesh": {"vertices": int(len(V)), "faces": int(len(F))},

@@ -145,9 +145,36 @@ def build_tree(nodes, edges, radius, *, points=None, vertex_node=None,
     :func:`loop_cut_candidates`); a pair whose removal would split the graph is kept.
     """
     nodes = np.asarray(nodes, dtype=np.float64)
-    edges = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
-    radius = np.asarray(radius, dtype=np.float64)
     n = len(nodes)
+    edges, ncomp, loops = _connected_edges(nodes, edges, drop_edges)
+    rad = _usable_radius(np.asarray(radius, dtype=np.float64), n)
+    adj = _spanning_tree(nodes, edges, rad, loops)
+    if points is not None and vertex_node is not None:
+        points = np.asarray(points, dtype=np.float64)
+        vertex_node = np.asarray(vertex_node, dtype=np.int64)
+    else:
+        points = vertex_node = None
+    alive, owner, nbrs, wts, pruned = _prune_spurs(nodes, adj, rad, points, vertex_node,
+                                                   min_leaves)
+    keep_rows, keep_cols, keep_w = [], [], []
+    for (i, j), w in wts.items():
+        if alive[i] and alive[j] and j in nbrs[i]:
+            keep_rows.append(i)
+            keep_cols.append(j)
+            keep_w.append(w)
+    pruned_adj = sp.csr_matrix((keep_w, (keep_rows, keep_cols)), shape=(n, n))
+    deg = np.diff(pruned_adj.indptr)
+    leaves = np.flatnonzero(alive & (deg == 1))
+    return Tree(nodes=nodes, radius=rad, adj=pruned_adj, alive=alive, owner=owner,
+                leaves=leaves, pruned=pruned, components=ncomp, loops=max(loops, 0))
+
+
+def _connected_edges(nodes: np.ndarray, edges, drop_edges):
+    """The edges without self-loops and duplicates, the pieces joined by their closest
+    nodes, then the ``drop_edges`` removed that do not split the graph. Returns
+    ``(edges (E, 2), pieces before joining, independent loops before dropping)``."""
+    n = len(nodes)
+    edges = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
     edges = edges[edges[:, 0] != edges[:, 1]]
     if len(edges):
         edges = np.unique(np.sort(edges, axis=1), axis=0)
@@ -160,17 +187,27 @@ def build_tree(nodes, edges, radius, *, points=None, vertex_node=None,
             if csgraph.connected_components(_edge_matrix(n, rest, nodes),
                                             directed=False)[0] == 1:
                 edges = rest
+    return edges, ncomp, loops
 
+
+def _usable_radius(radius: np.ndarray, n: int) -> np.ndarray:
+    """Node radii with the missing or non-positive ones set to the median of the others
+    (1e-9 everywhere when none is usable)."""
     rad = np.where(np.isfinite(radius) & (radius > 0), radius, np.nan)
     if np.isnan(rad).all():
-        rad = np.full(n, 1e-9)
-    else:
-        rad = np.where(np.isnan(rad), np.nanmedian(rad), rad)
+        return np.full(n, 1e-9)
+    return np.where(np.isnan(rad), np.nanmedian(rad), rad)
 
-    # Loops (a hand resting on a hip, an arm against the body) are opened at the edge that
-    # is longest for its thickness (weight length / min radius, so the minimum spanning
-    # tree drops it): a contact bridge between a thin wrist and a thigh goes, a long but
-    # thick torso edge stays.
+
+def _spanning_tree(nodes: np.ndarray, edges: np.ndarray, rad: np.ndarray,
+                   loops: int) -> sp.csr_matrix:
+    """The symmetric adjacency (edge lengths) of a spanning tree of the graph.
+
+    Loops (a hand resting on a hip, an arm against the body) are opened at the edge that
+    is longest for its thickness (weight length / min radius, so the minimum spanning
+    tree drops it): a contact bridge between a thin wrist and a thigh goes, a long but
+    thick torso edge stays."""
+    n = len(nodes)
     full = _edge_matrix(n, edges, nodes)
     if loops > 0:
         length = np.linalg.norm(nodes[edges[:, 0]] - nodes[edges[:, 1]], axis=1)
@@ -178,11 +215,16 @@ def build_tree(nodes, edges, radius, *, points=None, vertex_node=None,
             np.minimum(rad[edges[:, 0]], rad[edges[:, 1]]), 1e-300)
         w = sp.coo_matrix((thin, (edges[:, 0], edges[:, 1])), shape=(n, n))
         keep = csgraph.minimum_spanning_tree((w + w.T).tocsr()).tocoo()
-        adj = _edge_matrix(n, np.stack([keep.row, keep.col], axis=1), nodes)
-    else:
-        mst = csgraph.minimum_spanning_tree(full)
-        adj = (mst + mst.T).tocsr()
+        return _edge_matrix(n, np.stack([keep.row, keep.col], axis=1), nodes)
+    mst = csgraph.minimum_spanning_tree(full)
+    return (mst + mst.T).tocsr()
 
+
+def _prune_spurs(nodes, adj, rad, points, vertex_node, min_leaves):
+    """Prune the least protruding spur (see :func:`build_tree`) until none is left or
+    ``min_leaves`` leaves remain. Returns ``(alive (N,) bool, owner (N,): the node each
+    pruned node's surface now belongs to, neighbour sets, edge weights, spurs pruned)``."""
+    n = len(nodes)
     alive = np.ones(n, dtype=bool)
     owner = np.arange(n)
     lil = adj.tolil()
@@ -195,9 +237,6 @@ def build_tree(nodes, edges, radius, *, points=None, vertex_node=None,
     far = int(np.argmax(np.where(np.isfinite(d0), d0, -1)))
     diameter = float(np.max(csgraph.dijkstra(adj, directed=False, indices=far)))
     min_len = 0.06 * diameter
-    if points is not None and vertex_node is not None:
-        points = np.asarray(points, dtype=np.float64)
-        vertex_node = np.asarray(vertex_node, dtype=np.int64)
 
     def branch(leaf: int) -> tuple[list[int], float]:
         """Nodes from a leaf up to (excluding) its first junction, and the branch length."""
@@ -225,7 +264,7 @@ def build_tree(nodes, edges, radius, *, points=None, vertex_node=None,
             if junction is None or len(nbrs[junction]) < 3:
                 continue  # the tree is a single path: nothing to prune
             threshold = max(1.5 * rad[junction], min_len)
-            if points is not None and vertex_node is not None:
+            if points is not None:
                 in_path = np.zeros(n, dtype=bool)
                 in_path[path] = True
                 carried = in_path[owner[vertex_node]]
@@ -249,18 +288,7 @@ def build_tree(nodes, edges, radius, *, points=None, vertex_node=None,
                 nbrs[m].discard(k)
             nbrs[k] = set()
         pruned += 1
-
-    keep_rows, keep_cols, keep_w = [], [], []
-    for (i, j), w in wts.items():
-        if alive[i] and alive[j] and j in nbrs[i]:
-            keep_rows.append(i)
-            keep_cols.append(j)
-            keep_w.append(w)
-    pruned_adj = sp.csr_matrix((keep_w, (keep_rows, keep_cols)), shape=(n, n))
-    deg = np.diff(pruned_adj.indptr)
-    leaves = np.flatnonzero(alive & (deg == 1))
-    return Tree(nodes=nodes, radius=rad, adj=pruned_adj, alive=alive, owner=owner,
-                leaves=leaves, pruned=pruned, components=ncomp, loops=max(loops, 0))
+    return alive, owner, nbrs, wts, pruned
 
 
 def surface_radius(nodes: np.ndarray, surface_points: np.ndarray) -> np.ndarray:

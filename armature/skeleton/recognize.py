@@ -269,6 +269,60 @@ def recognize(tree: Tree, points: np.ndarray, vertex_node: np.ndarray, *,
         raise NotHumanError(f"not a recognizable human: found {k} extremities, expected 5 "
                             "(head, two hands, two feet)")
     dist, pred = tree.distances(leaves)
+    cost, h, a, b, c, d, f, pelvis = _best_naming(tree, leaves, dist, up)
+    nodes = tree.nodes
+    L = leaves
+
+    def path_between(i_leaf: int, target: int) -> np.ndarray:
+        return tree.path(pred[i_leaf], target)[::-1]  # target → leaf
+
+    shoulder_a = int(np.argmin(dist[h] + dist[a] + dist[c]))
+    shoulder_b = int(np.argmin(dist[h] + dist[b] + dist[c]))
+    neck = shoulder_a if dist[h][shoulder_a] <= dist[h][shoulder_b] else shoulder_b
+    head_tip = nodes[L[h]]
+    leg_paths = {c: path_between(c, pelvis), d: path_between(d, pelvis)}
+    feet_mid = _feet_mid(nodes, [leg_paths[c], leg_paths[d]], head_tip)
+    if up is not None:
+        up_v, up_name = _unit(np.asarray(up, float)), axis_name(up)
+    else:
+        up_v, up_name, up_source = _body_up(head_tip, nodes[neck], feet_mid)
+    fw, fw_name, fw_source = _body_forward(
+        tree, points, vertex_node, leg_paths, up_v, head_tip, nodes[neck],
+        _unit(nodes[L[a]] - nodes[L[b]]), forward, forward_source)
+    left_v = _unit(np.cross(up_v, fw))
+
+    # --- left / right --------------------------------------------------------------------
+    # decided near the shoulders and hips (a quarter of the way along each limb), so that
+    # crossed arms or legs do not swap sides
+    def side_point(x, start):
+        return _along(nodes[path_between(x, start)], 0.25)
+
+    if np.dot(side_point(a, shoulder_a) - side_point(b, shoulder_b), left_v) < 0:
+        a, b = b, a
+        shoulder_a, shoulder_b = shoulder_b, shoulder_a
+    if np.dot(side_point(c, pelvis) - side_point(d, pelvis), left_v) < 0:
+        c, d = d, c
+    paths = {
+        "torso": tree.path(csg_pred(tree, pelvis), neck),
+        "head": path_between(h, neck),
+        "LeftArm": path_between(a, shoulder_a),
+        "RightArm": path_between(b, shoulder_b),
+        "LeftLeg": path_between(c, pelvis),
+        "RightLeg": path_between(d, pelvis),
+    }
+    return Body(head=L[h], hands=(L[a], L[b]), feet=(L[c], L[d]), pelvis=pelvis, neck=neck,
+                shoulders=(shoulder_a, shoulder_b), paths=paths, up=up_v, forward=fw,
+                left=left_v, up_axis=up_name, forward_axis=fw_name, up_source=up_source,
+                forward_source=fw_source, cost=cost,
+                features={k2: float(v) for k2, v in f.items()}, extremities=k)
+
+
+def _best_naming(tree: Tree, leaves: list[int], dist: np.ndarray, up):
+    """The cheapest naming of five of the ``leaves`` as head, two hands and two feet
+    (:func:`naming_score`); returns ``(cost, h, a, b, c, d, features, pelvis)`` with
+    indices into ``leaves``. Raises NotHumanError when none is a human, or the cheapest
+    costs more than MAX_COST."""
+    k = len(leaves)
     M = dist[:, leaves]
     best = None
     reasons = []
@@ -297,49 +351,50 @@ def recognize(tree: Tree, points: np.ndarray, vertex_node: np.ndarray, *,
             raise NotHumanError(f"not a recognizable human: found 5 extremities but {why}")
         raise NotHumanError(f"not a recognizable human: found {k} extremities, expected 5 "
                             f"(no five of them read as head, hands and feet: {why})")
-    cost, _, subset, h, a, b, c, d, f, pelvis, neck = best
+    cost, _, _, h, a, b, c, d, f, pelvis, _ = best
+    return cost, h, a, b, c, d, f, pelvis
 
-    nodes = tree.nodes
-    L = leaves
 
-    def path_between(i_leaf: int, target: int) -> np.ndarray:
-        return tree.path(pred[i_leaf], target)[::-1]  # target → leaf
+def _along(pts: np.ndarray, frac: float) -> np.ndarray:
+    """The point ``frac`` of the way along the polyline ``pts`` (K, 3), by arc length."""
+    seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+    s = np.r_[0.0, np.cumsum(seg)]
+    return np.array([np.interp(frac * s[-1], s, pts[:, i]) for i in range(3)])
 
-    shoulder_a = int(np.argmin(dist[h] + dist[a] + dist[c]))
-    shoulder_b = int(np.argmin(dist[h] + dist[b] + dist[c]))
-    neck = shoulder_a if dist[h][shoulder_a] <= dist[h][shoulder_b] else shoulder_b
-    head_tip = nodes[L[h]]
-    # a standing body's head is above its ankles, not above its toes: measure up from the
-    # legs' paths at 80 % of the way from the pelvis to the toe tips
-    lower = []
-    for x in (c, d):
-        pts = nodes[path_between(x, pelvis)]
-        seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
-        s = np.r_[0.0, np.cumsum(seg)]
-        lower.append([np.interp(0.8 * s[-1], s, pts[:, i]) for i in range(3)])
+
+def _feet_mid(nodes: np.ndarray, leg_paths: list[np.ndarray], head_tip: np.ndarray):
+    """Where the body stands: a standing body's head is above its ankles, not above its
+    toes, so up is measured from the legs' paths at 80 % of the way from the pelvis to the
+    toe tips (their midpoint; with one leg raised — a dancer — the standing one's)."""
+    lower = [_along(nodes[p], 0.8).tolist() for p in leg_paths]
     feet_mid = np.mean(lower, axis=0)
-    # one leg raised (a dancer): measure from the standing one
     rough = _unit(head_tip - feet_mid)
     drop = float(np.dot(np.subtract(*lower), rough))
     if abs(drop) > 0.08 * float(np.linalg.norm(head_tip - feet_mid)):
         feet_mid = np.asarray(lower[1] if drop > 0 else lower[0])
+    return feet_mid
 
-    # --- up ------------------------------------------------------------------------------
-    if up is not None:
-        up_v, up_name, up_source = _unit(np.asarray(up, float)), axis_name(up), up_source
-    else:
-        raw = _unit(head_tip - feet_mid)
-        up_source = "feet to head"
-        # a head branch that ends far off the body's line (an elephant's trunk, a head
-        # bent forward on a long neck) would tilt that: then up is measured to the neck
-        to_neck = _unit(nodes[neck] - feet_mid)
-        if float(np.dot(raw, to_neck)) < np.cos(np.radians(20.0)):
-            raw, up_source = to_neck, "feet to neck"
-        up_v, up_name = snap_axis(raw)
 
-    # --- forward -------------------------------------------------------------------------
-    owner_of_vertex = tree.owner[vertex_node]
-    leg_paths = {c: path_between(c, pelvis), d: path_between(d, pelvis)}
+def _body_up(head_tip, neck, feet_mid):
+    """Up read on the curve skeleton: feet to head tip, snapped to an axis within
+    SNAP_DEGREES; a head branch ending far off the body's line (an elephant's trunk, a
+    head bent forward on a long neck: over 20 degrees off feet to neck) would tilt that,
+    so then up is measured to the neck. Returns ``(unit up, axis name or None, source)``."""
+    raw = _unit(head_tip - feet_mid)
+    up_source = "feet to head"
+    to_neck = _unit(neck - feet_mid)
+    if float(np.dot(raw, to_neck)) < np.cos(np.radians(20.0)):
+        raw, up_source = to_neck, "feet to neck"
+    up_v, up_name = snap_axis(raw)
+    return up_v, up_name, up_source
+
+
+def _body_forward(tree, points, vertex_node, leg_paths, up_v, head_tip, neck, hand_line,
+                  forward, forward_source):
+    """The facing perpendicular to ``up_v``: a forced ``forward`` (made perpendicular);
+    else a head branch reaching out in front of the neck by over 15 % of the height (a
+    trunk, a snout); else the feet and knees (:func:`_facing`). Snapped to an axis when
+    one is near. Returns ``(unit forward, axis name or None, source)``."""
     if forward is not None:
         fw = np.asarray(forward, float) - np.dot(forward, up_v) * up_v
         if np.linalg.norm(fw) < 1e-6:
@@ -348,48 +403,20 @@ def recognize(tree: Tree, points: np.ndarray, vertex_node: np.ndarray, *,
     else:
         # a head branch reaching far out in front of the neck (a trunk, a snout) faces
         # the way the character does; a human head tip sits above its neck
-        reach = head_tip - nodes[neck]
+        reach = head_tip - neck
         reach = reach - np.dot(reach, up_v) * up_v
         body_h = float(np.ptp(points @ up_v))
         if np.linalg.norm(reach) > 0.15 * body_h:
             fw, fw_source = _unit(reach), "head branch"
         else:
-            fw, fw_source = _facing(points, owner_of_vertex, leg_paths, nodes, up_v,
-                                    _unit(nodes[L[a]] - nodes[L[b]]))
+            fw, fw_source = _facing(points, tree.owner[vertex_node], leg_paths, tree.nodes,
+                                    up_v, hand_line)
     fw_snapped, fw_name = snap_axis(fw) if forward is None else (fw, axis_name(fw))
     if abs(np.dot(fw_snapped, up_v)) < 1e-9:
         fw = fw_snapped
     else:
         fw_name = None
-    left_v = _unit(np.cross(up_v, fw))
-
-    # --- left / right --------------------------------------------------------------------
-    # decided near the shoulders and hips (a quarter of the way along each limb), so that
-    # crossed arms or legs do not swap sides
-    def side_point(x, start):
-        pts = nodes[path_between(x, start)]
-        seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
-        s = np.r_[0.0, np.cumsum(seg)]
-        return np.array([np.interp(0.25 * s[-1], s, pts[:, i]) for i in range(3)])
-
-    if np.dot(side_point(a, shoulder_a) - side_point(b, shoulder_b), left_v) < 0:
-        a, b = b, a
-        shoulder_a, shoulder_b = shoulder_b, shoulder_a
-    if np.dot(side_point(c, pelvis) - side_point(d, pelvis), left_v) < 0:
-        c, d = d, c
-    paths = {
-        "torso": tree.path(csg_pred(tree, pelvis), neck),
-        "head": path_between(h, neck),
-        "LeftArm": path_between(a, shoulder_a),
-        "RightArm": path_between(b, shoulder_b),
-        "LeftLeg": path_between(c, pelvis),
-        "RightLeg": path_between(d, pelvis),
-    }
-    return Body(head=L[h], hands=(L[a], L[b]), feet=(L[c], L[d]), pelvis=pelvis, neck=neck,
-                shoulders=(shoulder_a, shoulder_b), paths=paths, up=up_v, forward=fw,
-                left=left_v, up_axis=up_name, forward_axis=fw_name, up_source=up_source,
-                forward_source=fw_source, cost=cost,
-                features={k2: float(v) for k2, v in f.items()}, extremities=k)
+    return fw, fw_name, fw_source
 
 
 def csg_pred(tree: Tree, source: int) -> np.ndarray:
