@@ -65,6 +65,24 @@ class SkeletonParams(BaseModel):
                           "name) → [x, y, z] in mesh coordinates")
 
 
+class SkeletonQuality(BaseModel):
+    """The verdict on a skeleton (``result["quality"]`` of a skeleton job; also the
+    ``quality`` member of the problem of a job failed as unusable).
+
+    ``good``: use it. ``check``: the skeleton is written but doubtful; ``reason`` says
+    what to look at. ``unusable``: its readings contradict each other beyond repair; the
+    job failed. ``markers`` names the markers (``SkeletonParams.markers`` keys) that
+    would settle the doubt: submit them with a new job."""
+
+    model_config = ConfigDict(extra="allow")
+
+    verdict: Literal["good", "check", "unusable"]
+    reason: str = Field(description="one line")
+    markers: list[str] = Field(default_factory=list)
+    signals: dict[str, Any] = Field(default_factory=dict,
+                                    description="the measurements it was decided on")
+
+
 class MotionParams(BaseModel):
     """Options of ``POST /v1/motions`` (the same as ``armature motion``)."""
 
@@ -114,7 +132,9 @@ class JobOut(BaseModel):
     attempts: int = 0
     input: InputInfo
     parameters: dict[str, Any]
-    result: dict[str, Any] | None = Field(None, description="summary (up, forward, joints, timings…)")
+    result: dict[str, Any] | None = Field(
+        None, description="summary (up, forward, joints, timings…); a skeleton job's "
+                          "``quality`` is a SkeletonQuality (also on a job failed as unusable)")
     error: Problem | None = None
     links: dict[str, str] = Field(default_factory=dict)
     artifacts: list[Artifact] = Field(default_factory=list)

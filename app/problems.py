@@ -54,6 +54,7 @@ def problem(status: int, detail: str | None = None, **kw) -> ProblemResponse:
 
 # core error class -> (status, slug, title); most specific first
 _CORE = [
+    (core_errors.UnusableSkeletonError, 422, "skeleton-unusable", "Skeleton unusable"),
     (core_errors.UnsupportedFormatError, 415, "unsupported-format", "Unsupported format"),
     (core_errors.LimitExceededError, 413, "limit-exceeded", "Input too large"),
     (core_errors.NotHumanError, 422, "not-human", "Not a human body"),
@@ -63,9 +64,14 @@ _CORE = [
 
 
 def problem_from_core(exc: core_errors.ArmatureError) -> ProblemError:
+    """The problem for a core error; an unusable skeleton's carries its verdict
+    (``quality``) and the ``markers`` that would settle it as extension members."""
+    extra = {}
+    if isinstance(exc, core_errors.UnusableSkeletonError):
+        extra = {"quality": exc.quality, "markers": list(exc.quality.get("markers", []))}
     for cls, status, slug, title in _CORE:
         if isinstance(exc, cls):
-            return ProblemError(status, str(exc), title=title, type=TYPE_BASE + slug)
+            return ProblemError(status, str(exc), title=title, type=TYPE_BASE + slug, **extra)
     raise TypeError(exc)  # pragma: no cover - ArmatureError is the last entry
 
 

@@ -24,3 +24,16 @@ class LimitExceededError(ArmatureError):
 
 class NotHumanError(ArmatureError):
     """A mesh or skeleton does not look like a human body (message says what was found)."""
+
+
+class UnusableSkeletonError(ArmatureError):
+    """The skeleton's readings contradict each other beyond repair (verdict ``unusable``):
+    the message says which markers would settle it. ``quality``: the verdict as a dict
+    (``verdict``, ``reason``, ``markers``, ``signals``); ``report``: the skeleton report
+    of the attempt (JSON-ready), or None."""
+
+    def __init__(self, message: str, *, quality: dict | None = None,
+                 report: dict | None = None):
+        super().__init__(message)
+        self.quality = quality or {}
+        self.report = report

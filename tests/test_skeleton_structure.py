@@ -40,7 +40,7 @@ def test_skeleton_from_curve_calls_the_named_stages_in_order():
                                        key=lambda c: (c.lineno, c.col_offset))
              if isinstance(c.func, ast.Name)]
     stages = ["read_frame", "read_curve_skeleton", "orient", "place_curve_joints",
-              "read_surface", "cross_check", "place"]
+              "read_surface", "cross_check", "place", "assess"]
     order = [s for s in calls if s in stages]
     assert order == stages
     assert fn.end_lineno - fn.lineno + 1 <= 60

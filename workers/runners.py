@@ -12,6 +12,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from api_schemas.jobs import SkeletonQuality
 from app.jsonutil import json_default, to_plain
 
 Progress = Callable[[str, float], None]
@@ -30,7 +31,7 @@ def _write_json(path: Path, data) -> Path:
 
 def run_skeleton(path: Path, params: dict, workdir: Path, progress: Progress):
     from armature.bvh import write_bvh
-    from armature.skeleton import build_skeleton
+    from armature.skeleton import build_skeleton, raise_if_unusable
     from armature.skeleton.markers import parse_markers
 
     t0 = time.perf_counter()
@@ -42,6 +43,8 @@ def run_skeleton(path: Path, params: dict, workdir: Path, progress: Progress):
                          markers=parse_markers(markers, "markers") if markers else None,
                          **params.get("_limits", {}))
     t_build = time.perf_counter() - t0
+    # unusable: the job fails; its problem names the markers that would settle it
+    raise_if_unusable(res, str(path))
     progress("writing", 0.97)
     arts: dict[str, Path] = {}
     arts["skeleton.bvh"] = workdir / "skeleton.bvh"
@@ -70,6 +73,7 @@ def run_skeleton(path: Path, params: dict, workdir: Path, progress: Progress):
         "up": report.get("up"), "forward": report.get("forward"),
         "warnings": report.get("warnings", []), "markers": report.get("markers", []),
         "method": report.get("method"),
+        "quality": SkeletonQuality.model_validate(report["quality"]).model_dump(mode="json"),
         "joint_pieces": [p["joint"] for p in report.get("joint_pieces", [])],
         "joints": len(res.skeleton.names), "joint_names": list(res.skeleton.names),
         "timings": report.get("timings"), "seconds": round(t_build, 3),

@@ -28,7 +28,7 @@ from app.db.session import init_db, reset_engines, session_scope
 from app.memory import NATIVE_MODULES, address_space_bytes, apply_memory_limit, load_native_modules
 from app.problems import TYPE_BASE, ProblemError, problem_from_core
 from app.storage import get_storage
-from armature.errors import ArmatureError
+from armature.errors import ArmatureError, UnusableSkeletonError
 from workers.celery_app import get_celery
 
 log = logging.getLogger("armature.worker")
@@ -202,6 +202,8 @@ def execute(job_id: str, settings=None) -> str:
             problem.detail = problem.detail.replace(str(input_path), client_name).replace(
                 str(work) + os.sep, "")
         error = problem.body()
+        if isinstance(e, UnusableSkeletonError):  # the verdict, where a pipeline reads it
+            result = {"quality": e.quality}
     except SoftTimeLimitExceeded:
         error = ProblemError(500, f"the job ran longer than {settings.soft_time_limit:g} s",
                              title="Time limit exceeded", type=TYPE_BASE + "time-limit").body()

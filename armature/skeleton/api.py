@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from armature.errors import ArmatureError, NotHumanError
+from armature.errors import ArmatureError, NotHumanError, UnusableSkeletonError
 from armature.skeleton.frame import ALIGNED_ASYMMETRY, decide_facing, surface_frame
 from armature.skeleton.graph import build_tree, graft_missing_head, surface_radius
 from armature.skeleton.markers import apply_markers, sides_flipped
@@ -21,7 +21,10 @@ from armature.skeleton.naming import joint_name
 from armature.skeleton.pieces import snap_to_joint_pieces
 from armature.skeleton.placement import END_SITES, JOINTS, PARENTS, place_joints, sample_surface
 from armature.skeleton.recognize import axis_name, parse_axis, recognize
+from armature.skeleton.referee import LIMBS, limb_gaps, referee_limbs
 from armature.skeleton.slices import FINE_ROWS, ArmsNotFound, read_joints
+from armature.skeleton.verdict import Quality, facing_body_support, joint_asymmetry
+from armature.skeleton.verdict import assess as assess_signals
 
 Progress = Callable[[str, float], Any]
 
@@ -106,7 +109,9 @@ class SkeletonResult:
     joints: canonical joint name → (3,) position in mesh coordinates and units (also the
     End Site points under ``HeadTop``, ``LeftHandTip``, …, in ``end_sites``).
     curve: the curve skeleton it was built from. report: a JSON-ready dict (joint
-    positions, bone lengths, up/forward, curve-skeleton statistics, timings per stage).
+    positions, bone lengths, up/forward, curve-skeleton statistics, timings per stage,
+    ``quality``). quality: the :class:`armature.skeleton.verdict.Quality` (``verdict``
+    good / check / unusable, ``reason``, ``markers`` that would settle a doubt).
     """
 
     skeleton: Any
@@ -115,6 +120,7 @@ class SkeletonResult:
     curve: Any
     report: dict
     end_sites: dict[str, np.ndarray] = field(default_factory=dict)
+    quality: Any = None
 
 
 def _axis_arg(spec, what: str) -> np.ndarray | None:
@@ -168,10 +174,14 @@ def skeleton_from_curve(mesh, curve, *, up="auto", forward="auto", naming="biovi
     reading, slice_error = read_surface(fr, ori, V, F, curve_read=cur.body is not None)
     choice = cross_check(fr, cur, ori, reading, slice_error)
     pieces, marked = place(choice, V, F, ori.up, markers)
+    quality = assess(fr, ori, choice, marked)
     t2 = time.perf_counter()
     timings["place_joints_s"] = round(t2 - t1, 4)
-    return _assemble(fr, cur, ori, choice, pieces, marked, V, F, nodes, edges, curve,
-                     naming, timings, t2)
+    res = _assemble(fr, cur, ori, choice, pieces, marked, V, F, nodes, edges, curve,
+                    naming, timings, t2)
+    res.quality = quality
+    res.report["quality"] = quality.as_dict()
+    return res
 
 
 def _inputs(mesh, curve):
@@ -259,6 +269,8 @@ class Choice:
     disagreement: float | None
     reading: Any
     slice_error: Exception | None
+    limbs: dict = field(default_factory=dict)
+    gaps: dict = field(default_factory=dict)
 
 
 def read_frame(V, F, up_v) -> FrameReading:
@@ -422,7 +434,11 @@ def read_surface(fr: FrameReading, ori: Orientation, V, F, *, curve_read: bool):
 
 def cross_check(fr: FrameReading, cur: CurveReading, ori: Orientation, reading,
                 slice_error) -> Choice:
-    """Stage 6, cross-check and choose. Rules, with the curve skeleton's limb joints on
+    """Stage 6, cross-check and choose. First, in a frame read from the surface, a limb
+    the two readings put further than LIMB_DISPUTED apart is refereed by the mirror image
+    of the opposite limb (armature.skeleton.referee): the reading it sides with gives
+    that limb (not blended), and the limb is left out of ``d``; limbs nobody decides stay
+    ``"disputed"`` for the verdict. Then, with the curve skeleton's other limb joints on
     average ``d`` (fraction of the height) from the surface reading's:
 
     - d > DISAGREE, or d > BLEND_MAX while the curve reading's sides are no mirror images
@@ -433,14 +449,20 @@ def cross_check(fr: FrameReading, cur: CurveReading, ori: Orientation, reading,
     - the curve skeleton not read: the surface reading with a warning; neither: the
       curve skeleton's NotHumanError (naming what the surface reading found).
     """
-    method, disagreement = "curve skeleton", None
+    method, disagreement, limbs, gaps = "curve skeleton", None, {}, {}
     if cur.body is not None:
         joints, ends = cur.joints, cur.ends
         if reading is not None:
             surface, up_vec, fw_vec = fr.surface, ori.up, ori.forward
             h = float(np.ptp(surface @ up_vec))
+            # a limb the readings disagree about: the mirror image of the other side decides
+            gaps = limb_gaps(joints, reading.joints, h)
+            limbs = (referee_limbs(joints, reading.joints, surface, up_vec, fw_vec)
+                     if fr.up is not None else {})
+            decided = {j for limb, who in limbs.items() if who != "disputed"
+                       for j in LIMBS[limb]}
             disagreement = float(np.mean([np.linalg.norm(joints[j] - reading.joints[j])
-                                          for j in LIMB_JOINTS]) / h)
+                                          for j in LIMB_JOINTS if j not in decided]) / h)
             lopsided = (disagreement > BLEND_MAX and fr.aligned and fr.up is not None and
                         _misread_sides(joints, reading.joints, surface, up_vec, fw_vec))
             if disagreement > DISAGREE or lopsided:
@@ -450,11 +472,16 @@ def cross_check(fr: FrameReading, cur: CurveReading, ori: Orientation, reading,
                                    f"{' and its sides are no mirror images' if lopsided else ''}"
                                    ": the surface's was used; check the joints or pass "
                                    "--markers")
-            elif disagreement <= BLEND_MAX:
-                method = BLENDED
-                for j in LIMB_JOINTS:
-                    w = BLEND[j.removeprefix("Left").removeprefix("Right")]
-                    joints[j] = (1 - w) * joints[j] + w * np.asarray(reading.joints[j], float)
+            else:
+                _take_refereed_limbs(fr, joints, ends, reading, limbs)
+                if disagreement <= BLEND_MAX:
+                    method = BLENDED
+                    for j in LIMB_JOINTS:
+                        if j in decided:
+                            continue
+                        w = BLEND[j.removeprefix("Left").removeprefix("Right")]
+                        joints[j] = (1 - w) * joints[j] + w * np.asarray(reading.joints[j],
+                                                                         float)
     elif reading is not None:
         method = "surface slices"
         fr.warnings.append(f"the curve skeleton was not read as a human ({cur.error}); the "
@@ -467,7 +494,30 @@ def cross_check(fr: FrameReading, cur: CurveReading, ori: Orientation, reading,
         joints = {j: np.asarray(reading.joints[j], float) for j in JOINTS}
         ends = {j: np.asarray(reading.end_sites[site], float)
                 for j, site in END_SITES.items()}
-    return Choice(method, joints, ends, disagreement, reading, slice_error)
+    return Choice(method, joints, ends, disagreement, reading, slice_error, limbs, gaps)
+
+
+def _take_refereed_limbs(fr: FrameReading, joints: dict, ends: dict, reading,
+                        limbs: dict) -> None:
+    """The limbs the mirror referee gave to the surface reading take its joints and end
+    site (the curve skeleton misread them), with a warning; those it gave to the curve
+    skeleton keep theirs unblended (the caller leaves them out of the blend)."""
+    for limb, who in limbs.items():
+        if who == "surface":
+            for j in LIMBS[limb]:
+                joints[j] = np.asarray(reading.joints[j], float).copy()
+            tip = LIMBS[limb][-1]
+            ends[tip] = np.asarray(reading.end_sites[END_SITES[tip]], float).copy()
+        if who != "disputed":
+            fr.warnings.append(f"the two readings of the {_limb_words(limb)} disagree; the "
+                               f"{'surface' if who == 'surface' else 'curve skeleton'}'s, "
+                               "which mirrors the other side, was used")
+
+
+def _limb_words(limb: str) -> str:
+    """``"LeftArm"`` → ``"left arm"``."""
+    side = "left" if limb.startswith("Left") else "right"
+    return f"{side} {limb.removeprefix('Left').removeprefix('Right').lower()}"
 
 
 def place(choice: Choice, V, F, up, markers) -> tuple[list[dict], list[str]]:
@@ -478,6 +528,33 @@ def place(choice: Choice, V, F, up, markers) -> tuple[list[dict], list[str]]:
     pieces = snap_to_joint_pieces(choice.joints, V, F)
     marked = apply_markers(choice.joints, markers, up) if markers else []
     return pieces, marked
+
+
+def assess(fr: FrameReading, ori: Orientation, choice: Choice, marked: list[str]) -> Quality:
+    """Stage 8, the verdict (armature.skeleton.verdict.assess): from how far the two
+    readings are apart (on average and limb by limb, after the mirror referee), whether
+    the joints of a mirror-symmetric body (aligned frame read from the surface) are mirror
+    images, and whether the body itself favours the facing (not judged when forced or set
+    by markers); the user's markers settle the doubts about the joints they pin."""
+    by_markers = any(c.get("cue") == "markers" for c in ori.cues)
+    judged = ori.source != "forced" and not by_markers
+    symmetric = fr.aligned and fr.up is not None
+    q = assess_signals(
+        method=choice.method, apart=choice.disagreement, limbs=choice.limbs,
+        limb_gaps=choice.gaps,
+        asymmetry=joint_asymmetry(choice.joints, fr.surface, ori.up, ori.forward)
+        if symmetric else None,
+        facing_confidence=ori.confidence if judged else None,
+        facing_body_support=facing_body_support(ori.cues) if judged else None,
+        marked=marked)
+    if q.verdict == "good":
+        q.reason = (f"the curve skeleton's and the surface's readings agree within "
+                    f"{100 * choice.disagreement:.1f} % of the height"
+                    if choice.disagreement is not None else
+                    f"one reading ({choice.method}), with plausible proportions and "
+                    "mirror-image sides" if symmetric else
+                    f"one reading ({choice.method}), with plausible proportions")
+    return q
 
 
 def _assemble(fr: FrameReading, cur: CurveReading, ori: Orientation, choice: Choice,
@@ -537,6 +614,7 @@ def _assemble(fr: FrameReading, cur: CurveReading, ori: Orientation, choice: Cho
         "surface_reading": ({"disagreement_pct": None if choice.disagreement is None
                              else round(100 * choice.disagreement, 2),
                              "blend": BLEND if choice.method == BLENDED else None,
+                             "limbs_refereed": choice.limbs,
                              "limb_joints": {j: [float(x) for x in reading.joints[j]]
                                              for j in LIMB_JOINTS},
                              **{k: round(float(v), 4) for k, v in reading.features.items()}}
@@ -707,7 +785,10 @@ def _retry_coarser(mesh, res: SkeletonResult, first: float, target_vertices: int
     # the second is kept only when it agrees as well as a good reading does (a body the
     # surface reading cannot fit — the elephant's trunk and ears: 19.1 and 18.4 % — keeps
     # its first reading, whose facing the second had turned round)
-    keep = res2 if second is not None and second <= RETRY_DISAGREE and second < first else res
+    # a first reading past DISAGREE (verdict unusable) also yields to a second that could
+    # be blended: two of the three readings then agree
+    keep = res2 if second is not None and second < first and (
+        second <= RETRY_DISAGREE or (first > DISAGREE and second <= BLEND_MAX)) else res
     keep.report["curve_skeleton"]["retry"] = {
         "first_proxy_vertices": res.report["curve_skeleton"].get("proxy_vertices"),
         "first_disagreement_pct": round(100 * first, 2),
@@ -718,6 +799,16 @@ def _retry_coarser(mesh, res: SkeletonResult, first: float, target_vertices: int
     }
     keep.report["timings"]["retry_s"] = round(time.perf_counter() - t0, 4)
     return keep
+
+
+def raise_if_unusable(res: SkeletonResult, source: str = "") -> None:
+    """Raise UnusableSkeletonError (its message the verdict's reason, which names the
+    markers that would settle it) when ``res``'s verdict is ``unusable``."""
+    q = res.quality
+    if q is not None and q.verdict == "unusable":
+        where = f"{source}: " if source else ""
+        raise UnusableSkeletonError(f"{where}skeleton unusable: {q.reason}",
+                                    quality=q.as_dict(), report=res.report)
 
 
 def build_skeleton(path, *, up="auto", forward="auto", part=None, target_vertices=5000,
