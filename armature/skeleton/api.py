@@ -23,7 +23,12 @@ from armature.skeleton.placement import END_SITES, JOINTS, PARENTS, place_joints
 from armature.skeleton.recognize import axis_name, parse_axis, recognize
 from armature.skeleton.referee import LIMBS, limb_gaps, referee_limbs
 from armature.skeleton.slices import FINE_ROWS, ArmsNotFound, read_joints
-from armature.skeleton.verdict import Quality, facing_body_support, joint_asymmetry
+from armature.skeleton.verdict import (
+    CHECK_APART,
+    Quality,
+    facing_body_support,
+    joint_asymmetry,
+)
 from armature.skeleton.verdict import assess as assess_signals
 
 Progress = Callable[[str, float], Any]
@@ -94,6 +99,13 @@ LIMB_JOINTS = [j for j in JOINTS if j.startswith(("Left", "Right"))]
 #: none is retried; a coarser proxy is no better in general (24 characters: 2.55 ->
 #: 2.64 %), only as a second opinion.
 RETRY_DISAGREE = 0.06
+#: Readings further apart than this (the verdict's CHECK_APART), or with a limb the mirror
+#: referee had to decide, are tried again on the coarser proxy: the third opinion
+#: (_retry_coarser). Development set: quaternius_mech_mike (4.90 % apart) reads 4.45 %
+#: apart there, limb error 3.46 -> 3.14 %; quaternius_bunny (4.66 %) is no human there,
+#: and its surface reading alone is better than the blend, 4.42 -> 3.47 %; the other 22
+#: are not retried (the elephant, 19 %, keeps its first reading). Dev mean 2.33 -> 2.28 %.
+RETRY_FAR = CHECK_APART
 RETRY_PROXY = 0.5
 
 
@@ -132,7 +144,8 @@ def _axis_arg(spec, what: str) -> np.ndarray | None:
 
 def skeleton_from_curve(mesh, curve, *, up="auto", forward="auto", naming="biovision",
                         markers: dict | None = None, progress: Progress | None = None,
-                        _timings: dict | None = None) -> SkeletonResult:
+                        _timings: dict | None = None,
+                        _curve_unstable: bool = False) -> SkeletonResult:
     """The 17-joint skeleton of ``mesh`` (``.vertices`` (V, 3), ``.faces`` (F, 3)) from its
     curve skeleton ``curve`` (``.nodes`` (N, 3), ``.edges`` (E, 2), ``.vertex_node`` (V,)
     per mesh vertex, optional ``.stats``), both in the mesh's coordinates. A ``.radius``
@@ -172,7 +185,7 @@ def skeleton_from_curve(mesh, curve, *, up="auto", forward="auto", naming="biovi
         progress("placing joints", 0.9)
     place_curve_joints(fr, cur, ori, V, F, vnode)
     reading, slice_error = read_surface(fr, ori, V, F, curve_read=cur.body is not None)
-    choice = cross_check(fr, cur, ori, reading, slice_error)
+    choice = cross_check(fr, cur, ori, reading, slice_error, unstable=_curve_unstable)
     pieces, marked = place(choice, V, F, ori.up, markers)
     quality = assess(fr, ori, choice, marked)
     t2 = time.perf_counter()
@@ -433,7 +446,7 @@ def read_surface(fr: FrameReading, ori: Orientation, V, F, *, curve_read: bool):
 
 
 def cross_check(fr: FrameReading, cur: CurveReading, ori: Orientation, reading,
-                slice_error) -> Choice:
+                slice_error, *, unstable: bool = False) -> Choice:
     """Stage 6, cross-check and choose. First, in a frame read from the surface, a limb
     the two readings put further than LIMB_DISPUTED apart is refereed by the mirror image
     of the opposite limb (armature.skeleton.referee): the reading it sides with gives
@@ -442,7 +455,8 @@ def cross_check(fr: FrameReading, cur: CurveReading, ori: Orientation, reading,
     average ``d`` (fraction of the height) from the surface reading's:
 
     - d > DISAGREE, or d > BLEND_MAX while the curve reading's sides are no mirror images
-      and the surface's are (:func:`_misread_sides`, aligned frames only): the surface
+      and the surface's are (:func:`_misread_sides`, aligned frames only), or ``unstable``
+      (the caller found the curve skeleton no human at another resolution): the surface
       reading, with a warning;
     - d <= BLEND_MAX: the two blended joint group by joint group (BLEND);
     - otherwise the curve skeleton's; without a surface reading, the curve skeleton's;
@@ -465,11 +479,12 @@ def cross_check(fr: FrameReading, cur: CurveReading, ori: Orientation, reading,
                                           for j in LIMB_JOINTS if j not in decided]) / h)
             lopsided = (disagreement > BLEND_MAX and fr.aligned and fr.up is not None and
                         _misread_sides(joints, reading.joints, surface, up_vec, fw_vec))
-            if disagreement > DISAGREE or lopsided:
+            if disagreement > DISAGREE or lopsided or unstable:
                 method = "surface slices"
+                why = (" and its sides are no mirror images" if lopsided else
+                       " and at another resolution it is no human" if unstable else "")
                 fr.warnings.append(f"the curve skeleton's reading is {100 * disagreement:.0f}"
-                                   " % of the height away from the surface's"
-                                   f"{' and its sides are no mirror images' if lopsided else ''}"
+                                   f" % of the height away from the surface's{why}"
                                    ": the surface's was used; check the joints or pass "
                                    "--markers")
             else:
@@ -775,30 +790,58 @@ def _retry_coarser(mesh, res: SkeletonResult, first: float, target_vertices: int
 
     t0 = time.perf_counter()
     coarse = max(500, int(RETRY_PROXY * target_vertices))
-    second, res2 = None, None
+    second, res2, refused = None, None, False
     try:
         curve2 = compute_curve_skeleton(mesh, target_vertices=coarse, prune_factor=PRUNE_FACTOR)
         res2 = skeleton_from_curve(mesh, curve2, _timings=dict(res.report["timings"]), **kw)
         second = _disagreement(res2)
+        refused = res2.report["method"] == "surface slices" and "refused" in \
+            res2.report.get("recognition", {})
     except NotHumanError:
-        pass
+        refused = True
     # the second is kept only when it agrees as well as a good reading does (a body the
     # surface reading cannot fit — the elephant's trunk and ears: 19.1 and 18.4 % — keeps
     # its first reading, whose facing the second had turned round)
     # a first reading past DISAGREE (verdict unusable) also yields to a second that could
     # be blended: two of the three readings then agree
-    keep = res2 if second is not None and second < first and (
+    # a first reading with a refereed limb yields to a second without one that agrees
+    # within RETRY_DISAGREE: the referee repairs, a consistent reading is better still
+    # (midpoint-subdivided CesiumMan: the referee's left arm left the arms 2.6 % of the
+    # height from mirror images, the coarser proxy's reading 0.5 %)
+    refereed = _refereed(res) and res2 is not None and not _refereed(res2)
+    keep = res2 if second is not None and (second < first or refereed) and (
         second <= RETRY_DISAGREE or (first > DISAGREE and second <= BLEND_MAX)) else res
+    if keep is res and refused and first <= DISAGREE and res.report["method"] != "surface slices":
+        # far from the surface's and no human at another resolution: the curve skeleton's
+        # reading is unstable, the surface's stands alone (quaternius_bunny 4.42 -> 3.47 %)
+        keep = skeleton_from_curve(mesh, res.curve, _timings=dict(res.report["timings"]),
+                                   _curve_unstable=True, **kw)
     keep.report["curve_skeleton"]["retry"] = {
         "first_proxy_vertices": res.report["curve_skeleton"].get("proxy_vertices"),
         "first_disagreement_pct": round(100 * first, 2),
         "second_proxy_vertices": res2.report["curve_skeleton"].get("proxy_vertices")
         if res2 is not None else None,
         "second_disagreement_pct": None if second is None else round(100 * second, 2),
-        "kept": "second" if keep is res2 else "first",
+        "second_refused": refused,
+        "kept": "second" if keep is res2 else "first" if keep is res else "surface reading",
     }
     keep.report["timings"]["retry_s"] = round(time.perf_counter() - t0, 4)
     return keep
+
+
+def _refereed(res: SkeletonResult) -> bool:
+    """A limb of ``res`` was refereed or stays disputed (armature.skeleton.referee)."""
+    return bool((res.report.get("surface_reading") or {}).get("limbs_refereed"))
+
+
+def _coarser_differs(res: SkeletonResult, target_vertices: int) -> bool:
+    """The RETRY_PROXY coarser proxy is another tessellation: not when the first proxy
+    was the input mesh itself, a closed mesh already below the coarser budget (a
+    560-vertex chibi: the same contraction twice, the same reading)."""
+    stats = res.report.get("curve_skeleton", {})
+    coarse = max(500, int(RETRY_PROXY * target_vertices))
+    n = stats.get("proxy_vertices")
+    return bool(stats.get("enveloped", True)) or n is None or n > 1.15 * coarse
 
 
 def raise_if_unusable(res: SkeletonResult, source: str = "") -> None:
@@ -855,7 +898,8 @@ def build_skeleton(path, *, up="auto", forward="auto", part=None, target_vertice
     except NotHumanError as e:
         raise NotHumanError(f"{path}: {e}") from None
     first = _disagreement(res)
-    if first is not None and first > RETRY_DISAGREE:
+    if first is not None and (first > RETRY_FAR or _refereed(res)) and \
+            _coarser_differs(res, target_vertices):
         res = _retry_coarser(mesh, res, first, target_vertices, up=up, forward=forward,
                              naming=naming, markers=markers)
     res.report["timings"]["total_s"] = round(time.perf_counter() - t0, 4)
