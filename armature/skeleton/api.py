@@ -515,14 +515,23 @@ def cross_check(fr: FrameReading, cur: CurveReading, ori: Orientation, reading,
 def _take_refereed_limbs(fr: FrameReading, joints: dict, ends: dict, reading,
                         limbs: dict) -> None:
     """The limbs the mirror referee gave to the surface reading take its joints and end
-    site (the curve skeleton misread them), with a warning; those it gave to the curve
-    skeleton keep theirs unblended (the caller leaves them out of the blend)."""
+    site (the curve skeleton misread them; for an arm, the neck and head as well), with a
+    warning; those it gave to the curve skeleton keep theirs unblended (the caller leaves
+    them out of the blend)."""
     for limb, who in limbs.items():
         if who == "surface":
             for j in LIMBS[limb]:
                 joints[j] = np.asarray(reading.joints[j], float).copy()
             tip = LIMBS[limb][-1]
             ends[tip] = np.asarray(reading.end_sites[END_SITES[tip]], float).copy()
+            if limb.endswith("Arm"):
+                # an arm misread by the curve skeleton was merged into its head branch: the
+                # neck and head are the surface's too (generated chibis whose right arm
+                # was: neck 9.2 / 11.5 % of the height off, the surface's 2.2 %; head
+                # 16.9 / 18.9 %, the surface's 7.3 / 6.7 %)
+                for j in ("Neck", "Head"):
+                    joints[j] = np.asarray(reading.joints[j], float).copy()
+                ends["Head"] = np.asarray(reading.end_sites[END_SITES["Head"]], float).copy()
         if who != "disputed":
             fr.warnings.append(f"the two readings of the {_limb_words(limb)} disagree; the "
                                f"{'surface' if who == 'surface' else 'curve skeleton'}'s, "
