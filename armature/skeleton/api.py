@@ -454,8 +454,9 @@ def cross_check(fr: FrameReading, cur: CurveReading, ori: Orientation, reading,
     ``"disputed"`` for the verdict. Then, with the curve skeleton's other limb joints on
     average ``d`` (fraction of the height) from the surface reading's:
 
-    - d > DISAGREE, or d > BLEND_MAX while the curve reading's sides are no mirror images
-      and the surface's are (:func:`_misread_sides`, aligned frames only), or ``unstable``
+    - d > DISAGREE, or every limb joint's mean distance over BLEND_MAX while the curve
+      reading's sides are no mirror images and the surface's are
+      (:func:`_misread_sides`, aligned frames only), or ``unstable``
       (the caller found the curve skeleton no human at another resolution): the surface
       reading, with a warning;
     - d <= BLEND_MAX: the two blended joint group by joint group (BLEND);
@@ -477,13 +478,18 @@ def cross_check(fr: FrameReading, cur: CurveReading, ori: Orientation, reading,
                        for j in LIMBS[limb]}
             disagreement = float(np.mean([np.linalg.norm(joints[j] - reading.joints[j])
                                           for j in LIMB_JOINTS if j not in decided]) / h)
-            lopsided = (disagreement > BLEND_MAX and fr.aligned and fr.up is not None and
+            # a side misread that far is the surface's whole (every limb joint counted:
+            # the turned dev chibi, 14 % apart, reads 3.0 % so and 4.6 % refereed)
+            raw = float(np.mean([np.linalg.norm(joints[j] - reading.joints[j])
+                                 for j in LIMB_JOINTS]) / h)
+            lopsided = (raw > BLEND_MAX and fr.aligned and fr.up is not None and
                         _misread_sides(joints, reading.joints, surface, up_vec, fw_vec))
             if disagreement > DISAGREE or lopsided or unstable:
                 method = "surface slices"
                 why = (" and its sides are no mirror images" if lopsided else
                        " and at another resolution it is no human" if unstable else "")
-                fr.warnings.append(f"the curve skeleton's reading is {100 * disagreement:.0f}"
+                far = raw if lopsided else disagreement
+                fr.warnings.append(f"the curve skeleton's reading is {100 * far:.0f}"
                                    f" % of the height away from the surface's{why}"
                                    ": the surface's was used; check the joints or pass "
                                    "--markers")
