@@ -10,8 +10,9 @@ written as a case folder (mesh.ply, gt.json transformed with it), the installed
 ../shared/tools/score_skeleton.py's own ``score`` scores it.
 
 Prints, per set and variant: characters scored, failures (a human refused, a non-human
-given a skeleton), left/right swaps, the mean limb error (% of the height) and the worst
-character; with ``--per-case`` each character's limb error under every variant; and, on
+given a skeleton), left/right swaps, the mean limb error (% of the height), how many
+verdicts were check / unusable, how many characters over 4 % were marked good (silent),
+and the worst character; with ``--per-case`` each character's limb error under every variant; and, on
 the first variant, each limb joint group's mean |error| across, forward and up in the body
 frame, with the mean limb error that removing each group's median offset would leave
 (fitted on these same characters: the most a constant correction could gain).
@@ -94,6 +95,15 @@ def body_frame_errors(ss, gt: dict, out: Path) -> dict[str, np.ndarray]:
     return errs
 
 
+def _verdict(out: Path) -> str | None:
+    """The run's verdict (``quality.verdict`` in its report; an unusable skeleton's report
+    is written too), None without a report."""
+    try:
+        return json.loads((out / "report.json").read_text())["quality"]["verdict"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("names", nargs="*", help="only these case folders (default: all)")
@@ -141,7 +151,7 @@ def main() -> None:
     results = {}  # (set, variant) -> {name: dict}
     for (set_name, var, name, case, out), (rc, why, sec) in zip(jobs, runs, strict=True):
         gt = json.loads((case / "gt.json").read_text())
-        row = {"sec": sec}
+        row = {"sec": sec, "verdict": _verdict(out)}
         if gt.get("negative"):
             row["failed"] = "a skeleton was made for a non-human" if rc == 0 else None
         elif rc != 0:
@@ -157,19 +167,25 @@ def main() -> None:
         results.setdefault((set_name, var), {})[name] = row
 
     print(f"\n{'set':6s} {'variant':11s} {'scored':>6s} {'failed':>6s} {'swapped':>7s} "
-          f"{'limb %':>7s} {'cd %':>6s}  worst")
+          f"{'limb %':>7s} {'cd %':>6s} {'check':>5s} {'unus.':>5s} {'silent>4':>8s}  worst")
     for (set_name, var), rows in results.items():
         limbs = {n: r["limb"] for n, r in rows.items() if r.get("limb") is not None}
         cds = [r["cd"] for r in rows.values() if "cd" in r]
         failed = [n for n, r in rows.items() if r["failed"]]
         swapped = [n for n, r in rows.items() if r.get("lr_swapped")]
         worst = max(limbs, key=limbs.get) if limbs else "-"
+        checks = sum(r.get("verdict") == "check" for r in rows.values())
+        unusable = sum(r.get("verdict") == "unusable" for r in rows.values())
+        # over 4 % of the height off and nobody told: what the verdict must never let by
+        silent = [n for n, v in limbs.items() if v > 4.0 and rows[n].get("verdict") == "good"]
         print(f"{set_name:6s} {var:11s} {len(limbs):6d} {len(failed):6d} {len(swapped):7d} "
               f"{np.mean(list(limbs.values())) if limbs else float('nan'):7.2f} "
-              f"{np.mean(cds) if cds else float('nan'):6.2f}  "
+              f"{np.mean(cds) if cds else float('nan'):6.2f} {checks:5d} {unusable:5d} "
+              f"{len(silent):8d}  "
               f"{worst} {limbs.get(worst, float('nan')):.2f}"
               + (f"; failed: {', '.join(failed)}" if failed else "")
-              + (f"; swapped: {', '.join(swapped)}" if swapped else ""))
+              + (f"; swapped: {', '.join(swapped)}" if swapped else "")
+              + (f"; silent: {', '.join(silent)}" if silent else ""))
         for n in failed:
             print(f"{'':19s}{n}: {rows[n]['failed']}")
 
@@ -181,11 +197,13 @@ def main() -> None:
                 cells = []
                 for v in variants:
                     r = results.get((set_name, v), {}).get(n)
-                    cells.append("-" if r is None else "FAILED" if r["failed"] else
-                                 f"{r['limb']:.2f}{'*' if r.get('lr_swapped') else ''}"
-                                 if "limb" in r else f"cd {r['cd']:.2f}")
+                    mark = {"check": "?", "unusable": "!"}.get(r.get("verdict"), "") \
+                        if r is not None else ""
+                    cells.append("-" if r is None else f"FAILED{mark}" if r["failed"] else
+                                 f"{r['limb']:.2f}{'*' if r.get('lr_swapped') else ''}{mark}"
+                                 if "limb" in r else f"cd {r['cd']:.2f}{mark}")
                 print(f"  {n[:30]:30s}" + "".join(f" {c:>10s}" for c in cells))
-            print("  (* left/right swapped)")
+            print("  (* left/right swapped, ? verdict check, ! verdict unusable)")
 
     first = variants[0]
     for set_name in a.sets.split(","):
