@@ -164,7 +164,9 @@ def skeleton_from_curve(mesh, curve, *, up="auto", forward="auto", naming="biovi
     ``"biovision"`` or ``"mixamo"``. markers: parsed user markers
     (:func:`armature.skeleton.markers.parse_markers`): the marked joints snap to them and
     left/right markers settle the facing. Raises NotHumanError when neither reading is a
-    recognizable human (the message says what was found).
+    recognizable human (the message says what was found). ``_curve_unstable`` (for
+    :func:`build_skeleton`'s retry): the curve skeleton was no human at another
+    resolution, so the surface reading is used whenever there is one.
     """
     timings = dict(_timings or {})
     up_v, fw_v = _axis_arg(up, "up"), _axis_arg(forward, "forward")
@@ -880,6 +882,10 @@ def build_skeleton(path, *, up="auto", forward="auto", part=None, target_vertice
     ``progress(stage, fraction)`` is called as the stages advance (fraction in [0, 1]).
     ``limits``: ``max_vertices`` / ``max_faces`` / ``max_bytes`` for
     :func:`armature.mesh.load_mesh` (LimitExceededError above them, before any heavy work).
+    Readings further apart than RETRY_FAR, or with a limb the mirror referee decided, are
+    tried again on a coarser proxy first (:func:`_retry_coarser`); the result's
+    ``quality`` is the kept reading's verdict, an ``unusable`` one included
+    (:func:`raise_if_unusable` is for the shells that must fail on it).
     Raises armature.errors.* for unreadable or non-human input (one-line messages).
     """
     from armature.curve_skeleton import STAGES, compute_curve_skeleton
