@@ -231,3 +231,33 @@ def test_failed_job_problem_names_the_markers(squashed_curve_skeleton, mannequin
     assert problem["markers"] == ALL_MARKERS
     assert job["result"]["quality"]["verdict"] == "unusable"
     assert job["result"]["quality"]["reason"] in problem["detail"]
+
+
+def test_succeeded_job_result_carries_the_verdict(monkeypatch, mannequin, tmp_path):
+    """What the viewer reads: ``result["quality"]["verdict"]`` and ``["reason"]`` of a
+    finished skeleton job (here a check: the curve skeleton squashed to 80 %)."""
+    from fastapi.testclient import TestClient
+
+    import armature.curve_skeleton as cs
+    from app.main import create_app
+    from app.settings import Settings
+    from workers.tasks import execute
+
+    def fake(mesh, **kw):
+        c = bone_curve(squashed(mannequin.joints, 0.8), np.asarray(mesh.vertices),
+                       mannequin.height)
+        c.to_json = lambda: json.dumps({"nodes": c.nodes.tolist(), "edges": c.edges.tolist()})
+        return c
+
+    monkeypatch.setattr(cs, "compute_curve_skeleton", fake)
+    settings = Settings(data_dir=tmp_path / "var", heartbeat_interval=0.2,
+                        heartbeat_timeout=1.0, queued_grace=0.0)
+    buf = io.BytesIO()
+    mannequin.to_trimesh().export(buf, file_type="ply")
+    with TestClient(create_app(settings)) as client:
+        r = client.post("/v1/skeletons", files={"mesh": ("m.ply", buf.getvalue())})
+        job_id = r.json()["id"]
+        assert execute(job_id, settings) == "succeeded"
+        job = client.get(f"/v1/skeletons/{job_id}").json()
+    q = job["result"]["quality"]
+    assert q["verdict"] == "check" and q["reason"] and q["markers"]
