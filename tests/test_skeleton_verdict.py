@@ -96,7 +96,7 @@ def test_an_ambiguous_curve_skeleton_is_not_good(mannequin):
     q = res.report["quality"]
     assert q["verdict"] == "check", q
     assert q["signals"]["readings_apart_pct"] > 100 * CHECK_APART
-    assert q["markers"] and "--markers" in q["reason"]
+    assert q["markers"] and "markers" in q["reason"]
 
 
 def test_contradicting_readings_are_unusable_and_markers_settle_them(mannequin):
@@ -126,16 +126,17 @@ def test_contradicting_readings_are_unusable_and_markers_settle_them(mannequin):
 
 
 def test_a_misread_arm_is_refereed_by_the_mirror_of_the_other(mannequin):
-    """The curve skeleton reads the right arm raised (an arm merged into the head, as
-    on low-poly chibis); the surface reading has it hanging like the left one. The
-    mirror image of the left arm sides with the surface: its right arm is used."""
+    """The curve skeleton reads the right arm reaching forward (an arm merged into
+    another branch, as on low-poly chibis); the surface reading has it hanging like the
+    left one. The mirror image of the left arm sides with the surface: its right arm is
+    used, the other limbs stay blended."""
     m = mannequin
     J = {k: np.asarray(v, float) for k, v in m.joints.items()}
     sh = J["RightShoulder"]
     for j in ("RightElbow", "RightWrist", "RightHandTip"):
-        d = J[j] - sh
-        J[j] = sh + np.array([-0.2 * d[0], abs(d[1]) + abs(d[0]), d[2]])
+        J[j] = sh + np.array([0.0, 0.0, np.linalg.norm(J[j] - sh)])
     res = skeleton_from_curve(m, bone_curve(J, m.vertices, m.height))
+    assert res.report["method"] == "curve skeleton and surface slices"
     assert res.report["surface_reading"]["limbs_refereed"] == {"RightArm": "surface"}
     err = np.linalg.norm(res.joints["RightWrist"] - m.joints["RightWrist"]) / m.height
     assert err < 0.03
@@ -175,7 +176,7 @@ def test_cli_unusable_exits_2_naming_the_markers(squashed_curve_skeleton, manneq
     err = capsys.readouterr().err.strip()
     assert code == 2
     assert err.count("\n") == 0 and err.startswith("armature skeleton: error: ")
-    assert "skeleton unusable" in err and "chin, groin" in err and "--markers" in err
+    assert "skeleton unusable" in err and "place chin, groin" in err and err.endswith("markers")
     assert not out.exists()  # no BVH for an unusable skeleton
     assert json.loads(rep.read_text())["quality"]["verdict"] == "unusable"
 

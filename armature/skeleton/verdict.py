@@ -77,8 +77,9 @@ class Quality:
 
 
 def marker_phrase(markers: list[str]) -> str:
-    """``["left_wrist", "groin"]`` → ``"place left_wrist, groin markers (--markers)"``."""
-    return f"place {', '.join(markers)} markers (--markers)"
+    """``["left_wrist", "groin"]`` → ``"place left_wrist, groin markers"`` (the names of
+    armature.skeleton.markers: the CLI's --markers file, the API's markers field)."""
+    return f"place {', '.join(markers)} markers"
 
 
 def joint_asymmetry(joints: dict, surface: np.ndarray, up: np.ndarray,
