@@ -391,8 +391,8 @@ def orient(fr: FrameReading, cur: CurveReading, V, vnode, fw_v, markers) -> Orie
 
 def _markers_facing(fr: FrameReading, cur: CurveReading, ori: Orientation, V, vnode,
                     markers) -> None:
-    """Left/right markers overrule every cue: a ``markers`` cue that overrules the others (weight None) joins
-    ``ori.cues``, and when the markers sit on the other side than the facing's left, the
+    """Left/right markers overrule every cue: a ``markers`` cue (weight None, "overrules")
+    joins ``ori.cues``, and when the markers sit on the other side than the facing's left, the
     facing is turned round (the body recognized again for it, the facing warning
     dropped)."""
     flipped = sides_flipped(markers, V.mean(0), np.cross(ori.up, ori.forward))
