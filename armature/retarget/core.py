@@ -273,7 +273,7 @@ def retarget(target: Skeleton, source: Motion, *, mapping=None, in_place: bool =
     try:
         up_t, right_t = axes.body_axes(rest_t, roles_t)
         up_s = axes.motion_up(pos_s, rest_s, roles_s)
-        _, right_s = axes.body_axes(rest_s, roles_s)
+        rest_up_s, right_s = axes.body_axes(rest_s, roles_s)
     except ValueError as e:
         raise NotHumanError(f"cannot find up and facing: {e}") from None
     frame_t = axes.world_frame(up_t, right_t)
@@ -303,49 +303,51 @@ def retarget(target: Skeleton, source: Motion, *, mapping=None, in_place: bool =
     P0 = _positions_from_globals(target, G, np.zeros((F, 3)))
     root_pos = want_hips - (P0[:, hips_t] - P0[:, root])
     feet_t, feet_s = _foot_points(target, roles_t), _foot_points(S, roles_s)
+    floor_t = float(_lowest(target, rest_t[None], None, feet_t, up_t)[0]) if feet_t else None
+
+    # -- foot contacts (read on the source), flat feet, floor ------------------------------
+    pts_t, contacts, pitch = _contacts(target, S, rest_t, rest_s, roles_t, pair, pos_s, rot_s,
+                                       up_t, axes.snap(rest_up_s), up_s, leg_s,
+                                       source.frame_time)
     floor_info = None
     if not same:
+        for s, c in contacts.items():
+            an = roles_t[s + "Ankle"]
+            sole = footlock.sole_vector(pts_t[s], rest_t, an)
+            if sole is not None:
+                pitch[s] = footlock.flatten_feet(G, an, _subtree(target, an), sole,
+                                                 footlock.flat_frames(c), up_t)
+        if any(pitch.values()):
+            P0 = _positions_from_globals(target, G, np.zeros((F, 3)))
         if feet_t and feet_s:
-            floor_s = float(np.percentile(_lowest(S, pos_s, rot_s, feet_s, up_s), 5))
-            floor_t = float(_lowest(target, rest_t[None], None, feet_t, up_t)[0])
             P1 = _shifted(target, G, P0, root_pos)
-            now = float(np.percentile(_lowest(target, P1, G, feet_t, up_t), 5))
+            found = footlock.floor_height(
+                {s: footlock.point_tracks(P1, G, pts_t[s]) for s in contacts}, contacts, up_t)
+            if found is None:  # no contacts (a body lying, swimming): its lowest 5 %
+                now, how = float(np.percentile(_lowest(target, P1, G, feet_t, up_t), 5)), \
+                    "lowest 5 %"
+            else:
+                now, how = found
             root_pos = root_pos + up_t * (floor_t - now)
-            floor_info = {"source": floor_s, "target": floor_t}
+            floor_info = {"target": floor_t, "placed_by": how}
         else:  # no feet: start at the target's rest height
             root_pos = root_pos + up_t * float((rest_t[hips_t] - want_hips[0] -
                                                 (P0[0, hips_t] - P0[0, root])) @ up_t)
     P = _shifted(target, G, P0, root_pos)
 
-    # -- feet ---------------------------------------------------------------------------
-    contacts = {}
-    skate_before = skate_after = None
-    for s in SIDES:
-        chain_t = [roles_t.get(s + r) for r in ("UpperLeg", "LowerLeg", "Ankle")]
-        a_s = pair.get(chain_t[2]) if chain_t[2] is not None else None
-        if None in chain_t or a_s is None or not leg_s:
-            continue
-        c = footlock.detect_contacts(pos_s[:, a_s], up_s, leg_s, source.frame_time)
-        contacts[s] = c
-    if contacts:
-        skate_before = _skate(P, roles_t, contacts, up_t)
+    # -- foot lock ------------------------------------------------------------------------
+    skate_before = _skate(P, G, pts_t, contacts, up_t) if contacts else None
+    skate_after, drop_max = None, 0.0
     if feet == "lock" and contacts:
-        for s, c in contacts.items():
-            th, kn, an = (roles_t[s + r] for r in ("UpperLeg", "LowerLeg", "Ankle"))
-            goal, w = footlock.pinned_goal(P[:, an], c, up_t, source.frame_time)
-            act = w > 0
-            if not act.any():
-                continue
-            r1, r2 = footlock.two_bone_ik(P[act, th], P[act, kn], P[act, an], goal[act])
-            below_knee = set(_subtree(target, kn))
-            below_ankle = set(_subtree(target, an))
-            for j in _subtree(target, th):
-                if j in below_ankle:
-                    continue
-                r = r2 if j in below_knee else r1
-                G[act, j] = r @ G[act, j]
-        P = _positions_from_globals(target, G, root_pos)
-        skate_after = _skate(P, roles_t, contacts, up_t)
+        floor = floor_t
+        if same or floor is None:
+            found = footlock.floor_height(
+                {s: footlock.point_tracks(P, G, pts_t[s]) for s in contacts}, contacts, up_t)
+            floor = found[0] if found else float(np.percentile(
+                _lowest(target, P, G, feet_t, up_t), 5))
+        root_pos, P, drop_max = _lock_feet(target, G, P, root_pos, roles_t, pts_t, contacts,
+                                           floor, up_t, source.frame_time)
+        skate_after = _skate(P, G, pts_t, contacts, up_t)
 
     # In place: the horizontal travel is removed after the feet are pinned, so the motion
     # plays without skating when an engine moves the character along the source's path.
@@ -400,10 +402,15 @@ def retarget(target: Skeleton, source: Motion, *, mapping=None, in_place: bool =
                                "max": float(e.max())} for b, e in errors.items()},
         "mean_bone_error_deg": float(np.mean([e.mean() for e in errors.values()]))
         if errors else 0.0,
-        "contacts": {s: {"frames": int(c.sum()), "segments": int(_segments(c))}
+        "contacts": {s: {"frames": int(footlock.any_contact(c).sum()),
+                         "segments": _segments(footlock.any_contact(c)),
+                         **{k + "_frames": int(v.sum()) for k, v in c.items()}}
                      for s, c in contacts.items()},
+        "foot_pitch_deg": {s: round(v, 3) for s, v in pitch.items()},
+        "hip_drop_max": float(drop_max),
         "foot_skate": {"before": skate_before, "after": skate_after,
-                       "units": "target units per frame (mean horizontal ankle speed in contact)"},
+                       "units": "target units per frame (mean horizontal speed of each heel, "
+                                "ball and toe tip while it is down)"},
     }
     return motion, report
 
@@ -421,15 +428,117 @@ def _segments(c: np.ndarray) -> int:
     return int(np.count_nonzero(np.diff(np.concatenate([[0], c.astype(int)])) == 1))
 
 
-def _skate(P: np.ndarray, roles: dict[str, int], contacts: dict[str, np.ndarray],
-           up: np.ndarray) -> float | None:
-    """Mean horizontal ankle speed over contact frames (units per frame)."""
+def _contacts(target: Skeleton, S: Skeleton, rest_t: np.ndarray, rest_s: np.ndarray,
+              roles_t: dict[str, int], pair: dict[int, int], pos_s: np.ndarray,
+              rot_s: np.ndarray, rest_up_t: np.ndarray, rest_up_s: np.ndarray,
+              up_s: np.ndarray, leg_s: float | None, frame_time: float):
+    """(target contact points {side: {kind: (joint, offset)}}, contact flags {side: {kind:
+    (F,)}} read on the source's matching points, {side: 0.0}) for the sides whose ankle
+    maps to the source's."""
+    ch_t = [target.children(j) for j in range(target.num_joints)]
+    ch_s = [S.children(j) for j in range(S.num_joints)]
+    tracks_s, pts_t = {}, {}
+    for s in SIDES:
+        chain = [roles_t.get(s + r) for r in ("UpperLeg", "LowerLeg", "Ankle")]
+        if None in chain or chain[2] not in pair or not leg_s:
+            continue
+        a_s = pair[chain[2]]
+        pts_t[s] = footlock.foot_points(ch_t, target.end_sites, rest_t, chain[2], rest_up_t)
+        tracks_s[s] = footlock.point_tracks(pos_s, rot_s, footlock.foot_points(
+            ch_s, S.end_sites, rest_s, a_s, rest_up_s))
+    if not tracks_s:
+        return {}, {}, {}
+    lowest = min(float(np.percentile(x @ up_s, 1)) for tr in tracks_s.values()
+                 for x in tr.values())
+    contacts = {}
+    for s, tr in tracks_s.items():
+        c_s = footlock.detect_contacts(tr, up_s, leg_s, frame_time, lowest)
+        c_t = {}
+        for k in pts_t[s]:
+            other = {"ball": "tip", "tip": "ball"}.get(k)
+            if k in c_s:
+                c_t[k] = c_s[k]
+            elif other in c_s:
+                c_t[k] = c_s[other]
+        if c_t and footlock.any_contact(c_t).any():
+            contacts[s] = c_t
+    pts_t = {s: p for s, p in pts_t.items() if s in contacts}
+    return pts_t, contacts, {s: 0.0 for s in contacts}
+
+
+def _lock_feet(target: Skeleton, G: np.ndarray, P: np.ndarray, root_pos: np.ndarray,
+               roles_t: dict[str, int], pts_t: dict, contacts: dict, floor: float,
+               up: np.ndarray, frame_time: float):
+    """Pin each foot's contact point that is down (see :mod:`armature.retarget.feet`); G is
+    changed in place. Returns (root_pos, positions, largest hip drop)."""
+    sides = list(contacts)
+    legs = {s: [roles_t[s + r] for r in ("UpperLeg", "LowerLeg", "Ankle")] for s in sides}
+
+    def state(P):
+        out = {}
+        for s in sides:
+            th, kn, an = legs[s]
+            tr = footlock.point_tracks(P, G, pts_t[s])
+            low = np.minimum(_lowest(target, P, G, _subtree(target, an), up),
+                             np.min([x @ up for x in tr.values()], axis=0))
+            out[s] = (tr, low)
+        return out
+
+    st = state(P)
+    locked = {}
+    for s in sides:
+        tr, low = st[s]
+        locked[s] = footlock.lock_targets(P[:, legs[s][2]], tr, contacts[s], floor, up, low)
+
+    def goals(P, st):
+        out = {}
+        for s in sides:
+            an = legs[s][2]
+            g, w = footlock.blend_goal(P[:, an], *locked[s], frame_time)
+            out[s] = (footlock.above_floor(g, P[:, an], st[s][1], floor, up), w)
+        return out
+
+    gw = goals(P, st)
+    lengths = [float(sum(np.linalg.norm(target.offsets[j]) for j in legs[s][1:])) for s in sides]
+    drop = footlock.hip_drop([P[:, legs[s][0]] for s in sides], [gw[s][0] for s in sides],
+                             lengths, [P[:, legs[s][2]] for s in sides],
+                             [gw[s][1] for s in sides], up, frame_time)
+    if drop.any():
+        root_pos = root_pos - np.outer(drop, up)
+        P = _positions_from_globals(target, G, root_pos)
+        st = state(P)
+        gw = goals(P, st)
+    for s in sides:
+        th, kn, an = legs[s]
+        goal, _ = gw[s]
+        act = np.linalg.norm(goal - P[:, an], axis=1) > 1e-9 * max(lengths)
+        if not act.any():
+            continue
+        tr = st[s][0]
+        fwd = tr["tip"] - tr["heel"] if "tip" in tr and "heel" in tr else None
+        r1, r2 = footlock.two_bone_ik(P[act, th], P[act, kn], P[act, an], goal[act],
+                                      None if fwd is None else fwd[act])
+        below_knee = set(_subtree(target, kn))
+        below_ankle = set(_subtree(target, an))
+        for j in _subtree(target, th):
+            if j in below_ankle:
+                continue
+            G[act, j] = (r2 if j in below_knee else r1) @ G[act, j]
+    P = _positions_from_globals(target, G, root_pos)
+    return root_pos, P, float(drop.max(initial=0.0))
+
+
+def _skate(P: np.ndarray, G: np.ndarray, pts: dict, contacts: dict, up: np.ndarray
+           ) -> float | None:
+    """Mean horizontal speed of each contact point over its contact frames (units/frame)."""
     speeds = []
     for s, c in contacts.items():
-        v = footlock.horizontal_speed(P[:, roles[s + "Ankle"]], up)
-        inside = c.copy()
-        inside[0] = False
-        inside[1:] &= c[:-1]  # frame-to-frame moves within a contact
-        speeds.append(v[inside])
+        tr = footlock.point_tracks(P, G, pts[s])
+        for k, flags in c.items():
+            v = footlock.horizontal_speed(tr[k], up)
+            inside = flags.copy()
+            inside[0] = False
+            inside[1:] &= flags[:-1]  # frame-to-frame moves within a contact
+            speeds.append(v[inside])
     v = np.concatenate(speeds) if speeds else np.zeros(0)
     return float(v.mean()) if len(v) else None
