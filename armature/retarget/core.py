@@ -471,8 +471,25 @@ def _lock_feet(target: Skeleton, G: np.ndarray, P: np.ndarray, root_pos: np.ndar
                up: np.ndarray, frame_time: float):
     """Pin each foot's contact point that is down (see :mod:`armature.retarget.feet`); G is
     changed in place. Returns (root_pos, positions, largest hip drop)."""
+    from scipy.spatial.transform import Rotation
+
     sides = list(contacts)
     legs = {s: [roles_t[s + r] for r in ("UpperLeg", "LowerLeg", "Ankle")] for s in sides}
+    turned = False
+    for s in sides:  # a flat planted foot keeps its heading: heel and toe both stay put
+        an = legs[s][2]
+        sole = footlock.sole_vector(pts_t[s], _rest_of(target), an)
+        if sole is None:
+            continue
+        psi = footlock.planted_yaw(G[:, an], sole, footlock.flat_frames(contacts[s]), up,
+                                   frame_time)
+        if np.any(psi):
+            R = Rotation.from_rotvec(psi[:, None] * up).as_matrix()
+            for j in _subtree(target, an):
+                G[:, j] = R @ G[:, j]
+            turned = True
+    if turned:
+        P = _positions_from_globals(target, G, root_pos)
 
     def state(P):
         out = {}

@@ -50,6 +50,7 @@ FLOOR_WINDOW_S = 1.0
 SMOOTH_S = 0.02
 MIN_CONTACT_S, MAX_GAP_S, FADE_S = 0.05, 0.03, 0.1
 MAX_PITCH_DEG = 35.0
+MAX_YAW_DEG = 25.0
 REACH = 0.999  # of the full leg length: the most a pinned leg is stretched
 DROP_SMOOTH_S = 0.06
 KINDS = ("heel", "ball", "tip")
@@ -251,24 +252,61 @@ def lock_targets(ankle: np.ndarray, tracks: dict[str, np.ndarray],
     return locked, inside
 
 
-def blend_goal(ankle: np.ndarray, locked: np.ndarray, inside: np.ndarray, frame_time: float
-               ) -> tuple[np.ndarray, np.ndarray]:
-    """(goal (F, 3), weight (F,)): the locked position inside contacts; outside, the
-    correction interpolated between the neighbouring contacts' and faded out with a
-    smoothstep over FADE_S."""
-    F = len(ankle)
+def faded(values: np.ndarray, inside: np.ndarray, frame_time: float
+          ) -> tuple[np.ndarray, np.ndarray]:
+    """(values (F, ...), weight (F,)): ``values`` on the ``inside`` frames; outside, linearly
+    interpolated between the neighbouring inside frames' values and faded to zero with a
+    smoothstep over FADE_S, so the result is continuous with a continuous slope."""
+    F = len(values)
     if not inside.any():
-        return ankle.copy(), np.zeros(F)
+        return np.zeros_like(values), np.zeros(F)
     t = np.arange(F)
-    offset = locked - ankle
     idx = np.nonzero(inside)[0]
-    full = np.stack([np.interp(t, idx, offset[idx, c]) for c in range(3)], axis=1)
-    full[inside] = offset[inside]
+    flat = values.reshape(F, -1)
+    full = np.stack([np.interp(t, idx, flat[idx, c]) for c in range(flat.shape[1])], axis=1)
+    full = full.reshape(values.shape)
+    full[inside] = values[inside]
     dist = ndimage.distance_transform_edt(~inside)
     fade = max(1, int(round(FADE_S / frame_time)))
     s = np.clip(1.0 - dist / (fade + 1), 0.0, 1.0)
     weight = s * s * (3 - 2 * s)
-    return ankle + full * weight[:, None], weight
+    return full * weight.reshape((F,) + (1,) * (values.ndim - 1)), weight
+
+
+def blend_goal(ankle: np.ndarray, locked: np.ndarray, inside: np.ndarray, frame_time: float
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """(goal (F, 3), weight (F,)): the locked position inside contacts; outside, the
+    correction interpolated between the neighbouring contacts' and faded out (:func:`faded`)."""
+    off, weight = faded(locked - ankle, inside, frame_time)
+    return ankle + off, weight
+
+
+def _heading(v: np.ndarray, up: np.ndarray) -> np.ndarray:
+    e1 = np.eye(3)[int(np.argmin(np.abs(up)))]
+    e1 = normalize(e1 - (e1 @ up) * up)
+    e2 = np.cross(up, e1)
+    return np.arctan2(v @ e2, v @ e1)
+
+
+def planted_yaw(G_ankle: np.ndarray, sole: np.ndarray, flat: np.ndarray, up: np.ndarray,
+                frame_time: float) -> np.ndarray:
+    """(F,) turn (radians, about up) that holds a flat planted foot's heading still: on each
+    run of ``flat`` frames the foot keeps its mean heading over the run (so the heel and the
+    toe both stay put), faded in and out around it; at most MAX_YAW_DEG (softly)."""
+    F = len(G_ankle)
+    psi = np.zeros(F)
+    if not flat.any():
+        return psi
+    w = G_ankle @ sole
+    theta = _heading(w - np.outer(w @ up, up), up)
+    labels, n = ndimage.label(flat)
+    for (sl,) in ndimage.find_objects(labels):
+        mean = np.arctan2(np.sin(theta[sl]).mean(), np.cos(theta[sl]).mean())
+        psi[sl] = np.angle(np.exp(1j * (mean - theta[sl])))
+    limit = np.radians(MAX_YAW_DEG)
+    psi = limit * np.tanh(psi / limit)
+    out, _ = faded(psi, flat, frame_time)
+    return out
 
 
 def above_floor(goal: np.ndarray, ankle: np.ndarray, lowest: np.ndarray, floor: float,
