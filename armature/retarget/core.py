@@ -454,12 +454,12 @@ def _contacts(target: Skeleton, S: Skeleton, rest_t: np.ndarray, rest_s: np.ndar
     for s, tr in tracks_s.items():
         c_s = footlock.detect_contacts(tr, up_s, leg_s, frame_time, lowest)
         c_t = {}
+        toe_s = [c_s[k] for k in ("ball", "tip") if k in c_s]
         for k in pts_t[s]:
-            other = {"ball": "tip", "tip": "ball"}.get(k)
-            if k in c_s:
+            if k == "heel" or ("ball" in pts_t[s] and k in c_s):
                 c_t[k] = c_s[k]
-            elif other in c_s:
-                c_t[k] = c_s[other]
+            elif toe_s:  # the target's one toe point stands for the source's forefoot
+                c_t[k] = np.logical_or.reduce(toe_s)
         if c_t and footlock.any_contact(c_t).any():
             contacts[s] = c_t
     pts_t = {s: p for s, p in pts_t.items() if s in contacts}
