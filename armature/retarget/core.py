@@ -448,11 +448,11 @@ def _contacts(target: Skeleton, S: Skeleton, rest_t: np.ndarray, rest_s: np.ndar
             ch_s, S.end_sites, rest_s, a_s, rest_up_s))
     if not tracks_s:
         return {}, {}, {}
-    lowest = min(float(np.percentile(x @ up_s, 1)) for tr in tracks_s.values()
-                 for x in tr.values())
+    floor = footlock.local_floor(np.min([x @ up_s for tr in tracks_s.values()
+                                         for x in tr.values()], axis=0), frame_time)
     contacts = {}
     for s, tr in tracks_s.items():
-        c_s = footlock.detect_contacts(tr, up_s, leg_s, frame_time, lowest)
+        c_s = footlock.detect_contacts(tr, up_s, leg_s, frame_time, floor)
         c_t = {}
         toe_s = [c_s[k] for k in ("ball", "tip") if k in c_s]
         for k in pts_t[s]:
@@ -482,7 +482,7 @@ def _lock_feet(target: Skeleton, G: np.ndarray, P: np.ndarray, root_pos: np.ndar
         if sole is None:
             continue
         psi = footlock.planted_yaw(G[:, an], sole, footlock.flat_frames(contacts[s]), up,
-                                   frame_time)
+                                   frame_time, footlock.any_contact(contacts[s]))
         if np.any(psi):
             R = Rotation.from_rotvec(psi[:, None] * up).as_matrix()
             for j in _subtree(target, an):

@@ -8,9 +8,12 @@ weight passes heel → ball → tip; each point has its own contact flags.
 
 Contacts are read on the **source** (:func:`detect_contacts`): a point is down on frames
 where it is slow (smoothed speed under SLOW_LEGS_PER_S leg lengths per second) and low
-(within LOW_LEGS leg lengths of its own lowest height in a window of ±FLOOR_WINDOW_S: capture
-floors are not level to a centimetre, CMU's drifts by ~2 % of a leg along a walk; and within
-HIGH_LEGS of the clip's lowest foot point, so a leg held still in the air is not "down").
+(within LOW_LEGS leg lengths of its own low level near that frame, and within HIGH_LEGS of
+the floor near that frame, so a raised heel or a leg held still in the air is not "down").
+Both levels are :func:`local_floor`: a low percentile within ±FLOOR_WINDOW_S, of the point's
+own height and of the lowest point of both feet. The point's own level is what makes the
+contact read right whatever the point's height above the sole (a heel point is estimated
+from the rest pose, and a captured foot does not stand as its rest pose does).
 Flickers shorter than MAX_GAP_S are closed and contacts shorter than MIN_CONTACT_S dropped.
 
 The **floor** (:func:`floor_height`) is put under the *flat* planted foot: the median, over
@@ -45,8 +48,9 @@ from .rotations import min_rotation, normalize
 
 SLOW_LEGS_PER_S = 0.4
 LOW_LEGS = 0.035
-HIGH_LEGS = 0.25
+HIGH_LEGS = 0.08
 FLOOR_WINDOW_S = 1.0
+FLOOR_PERCENTILE = 10
 SMOOTH_S = 0.02
 MIN_CONTACT_S, MAX_GAP_S, FADE_S = 0.05, 0.03, 0.1
 MAX_PITCH_DEG = 60.0
@@ -99,25 +103,35 @@ def _clean(c: np.ndarray, frame_time: float) -> np.ndarray:
     return ndimage.binary_opening(np.pad(c, short), structure=np.ones(short))[short:-short]
 
 
+def local_floor(lowest: np.ndarray, frame_time: float) -> np.ndarray:
+    """(F,) the floor's height near each frame: the FLOOR_PERCENTILE-th percentile, within
+    ±FLOOR_WINDOW_S, of ``lowest`` (F,), the lowest foot point of both feet per frame. A
+    toe dipping through the floor for a moment, a flight phase or a raised leg do not move
+    it; a capture floor that is not level (CMU's drifts by ~2 % of a leg along a walk) is
+    followed."""
+    window = min(2 * int(round(FLOOR_WINDOW_S / frame_time)) + 1, 2 * len(lowest) + 1)
+    return ndimage.percentile_filter(lowest, FLOOR_PERCENTILE, size=window, mode="nearest")
+
+
 def detect_contacts(tracks: dict[str, np.ndarray], up: np.ndarray, leg: float,
-                    frame_time: float, lowest: float | None = None) -> dict[str, np.ndarray]:
+                    frame_time: float, floor: np.ndarray | None = None
+                    ) -> dict[str, np.ndarray]:
     """{kind: (F,) bool} contact flags of one source foot's points (see the module
-    docstring); ``lowest``: the clip's lowest foot height (default: these points')."""
+    docstring); ``floor``: (F,) :func:`local_floor` (default: from these points alone)."""
     out = {}
     F = len(next(iter(tracks.values()))) if tracks else 0
     if F < 3 or leg <= 0:
         return {k: np.zeros(F, bool) for k in tracks}
-    if lowest is None:
-        lowest = min(float(np.percentile(x @ up, 1)) for x in tracks.values())
-    window = 2 * int(round(FLOOR_WINDOW_S / frame_time)) + 1
+    if floor is None:
+        floor = local_floor(np.min([x @ up for x in tracks.values()], axis=0), frame_time)
     sigma = max(SMOOTH_S / frame_time, 0.5)
     for k, x in tracks.items():
         h = x @ up
         xs = ndimage.gaussian_filter1d(x, sigma, axis=0, mode="nearest")
         speed = np.linalg.norm(np.gradient(xs, axis=0), axis=1) / frame_time
-        local = ndimage.minimum_filter1d(h, window, mode="nearest")
-        c = (speed < SLOW_LEGS_PER_S * leg) & (h - local < LOW_LEGS * leg) & \
-            (h - lowest < HIGH_LEGS * leg)
+        own = local_floor(h, frame_time)
+        c = (speed < SLOW_LEGS_PER_S * leg) & (h - own < LOW_LEGS * leg) & \
+            (h - floor < HIGH_LEGS * leg)
         out[k] = _clean(c, frame_time)
     return out
 
@@ -289,14 +303,25 @@ def _heading(v: np.ndarray, up: np.ndarray) -> np.ndarray:
 
 
 def planted_yaw(G_ankle: np.ndarray, sole: np.ndarray, flat: np.ndarray, up: np.ndarray,
-                frame_time: float) -> np.ndarray:
+                frame_time: float, planted: np.ndarray | None = None) -> np.ndarray:
     """(F,) turn (radians, about up) that holds a flat planted foot's heading still: on each
     run of ``flat`` frames the foot keeps its mean heading over the run (so the heel and the
-    toe both stay put), faded in and out around it; at most MAX_YAW_DEG (softly)."""
+    toe both stay put), faded in and out around it; at most MAX_YAW_DEG (softly). With
+    ``planted`` (F,) (any point of the foot down), flat runs within one contact are held as
+    one, the frames between them included (a flat foot whose heel or toe reads as lifted
+    for a moment does not turn)."""
     F = len(G_ankle)
     psi = np.zeros(F)
     if not flat.any():
         return psi
+    if planted is not None:  # one hold from the first to the last flat frame of a contact
+        labels, _ = ndimage.label(planted)
+        held = np.zeros(F, bool)
+        for (sl,) in ndimage.find_objects(labels):
+            idx = np.nonzero(flat[sl])[0]
+            if len(idx):
+                held[sl.start + idx[0]:sl.start + idx[-1] + 1] = True
+        flat = held
     w = G_ankle @ sole
     theta = _heading(w - np.outer(w @ up, up), up)
     labels, n = ndimage.label(flat)
