@@ -8,12 +8,14 @@ weight passes heel → ball → tip; each point has its own contact flags.
 
 Contacts are read on the **source** (:func:`detect_contacts`): a point is down on frames
 where it is slow (smoothed speed under SLOW_LEGS_PER_S leg lengths per second) and low
-(within LOW_LEGS leg lengths of its own low level near that frame, and within HIGH_LEGS of
-the floor near that frame, so a raised heel or a leg held still in the air is not "down").
-Both levels are :func:`local_floor`: a low percentile within ±FLOOR_WINDOW_S, of the point's
+(within LOW_LEGS leg lengths of its own low level near that frame; within FOOT_LEGS of its
+foot's lowest point, so a raised heel is not down while the toe carries the weight; and
+within HIGH_LEGS of the floor near that frame, so a leg held still in the air is not down).
+The levels are :func:`local_floor`: a low percentile within ±FLOOR_WINDOW_S, of the point's
 own height and of the lowest point of both feet. The point's own level is what makes the
 contact read right whatever the point's height above the sole (a heel point is estimated
-from the rest pose, and a captured foot does not stand as its rest pose does).
+from the rest pose, a captured foot does not stand as its rest pose does, and the two feet
+of a capture can stand centimetres apart in height).
 Flickers shorter than MAX_GAP_S are closed and contacts shorter than MIN_CONTACT_S dropped.
 
 The **floor** (:func:`floor_height`) is put under the *flat* planted foot: the median, over
@@ -48,7 +50,8 @@ from .rotations import min_rotation, normalize
 
 SLOW_LEGS_PER_S = 0.4
 LOW_LEGS = 0.035
-HIGH_LEGS = 0.08
+FOOT_LEGS = 0.09
+HIGH_LEGS = 0.25
 FLOOR_WINDOW_S = 1.0
 FLOOR_PERCENTILE = 10
 SMOOTH_S = 0.02
@@ -125,13 +128,14 @@ def detect_contacts(tracks: dict[str, np.ndarray], up: np.ndarray, leg: float,
     if floor is None:
         floor = local_floor(np.min([x @ up for x in tracks.values()], axis=0), frame_time)
     sigma = max(SMOOTH_S / frame_time, 0.5)
+    foot = np.min([x @ up for x in tracks.values()], axis=0)
     for k, x in tracks.items():
         h = x @ up
         xs = ndimage.gaussian_filter1d(x, sigma, axis=0, mode="nearest")
         speed = np.linalg.norm(np.gradient(xs, axis=0), axis=1) / frame_time
         own = local_floor(h, frame_time)
         c = (speed < SLOW_LEGS_PER_S * leg) & (h - own < LOW_LEGS * leg) & \
-            (h - floor < HIGH_LEGS * leg)
+            (h - foot < FOOT_LEGS * leg) & (h - floor < HIGH_LEGS * leg)
         out[k] = _clean(c, frame_time)
     return out
 
