@@ -370,3 +370,57 @@ def test_detect_contacts_per_point_and_the_raised_leg_is_not_down():
     c = footlock.detect_contacts({"heel": heel, "tip": tip}, UP, 0.9, dt)
     assert c["heel"][:115].all() and not c["heel"][128:].any()
     assert c["tip"][:170].all() and not c["tip"][185:].any()
+
+
+# -- hands clear of the hips ------------------------------------------------------------------
+
+def _hands_inside(skel, motion):
+    """Frames where a wrist or hand tip is inside the hip joints' line, at the hips' height
+    and within the hip spacing front to back."""
+    pos, quat = forward_kinematics(motion)
+    lh, rh = pos[:, skel.index("LeftHip")], pos[:, skel.index("RightHip")]
+    mid = 0.5 * (lh + rh)
+    half = 0.5 * np.abs(rh[:, 0] - lh[:, 0])
+    knee = pos[:, skel.index("LeftKnee")]
+    thigh = np.linalg.norm(knee - lh, axis=1)
+    inside = np.zeros(len(pos), bool)
+    for s in ("Left", "Right"):
+        w = skel.index(s + "Wrist")
+        for p in (pos[:, w], pos[:, w] + Rotation.from_quat(quat[:, w]).apply(skel.end_sites[w])):
+            d = p - mid
+            band = (p[:, 1] > mid[:, 1] - 0.1 * thigh) & (p[:, 1] < pos[:, 0, 1] + 0.1 * thigh)
+            inside |= band & (np.abs(d[:, 0]) < half) & (np.abs(d[:, 2]) < 2 * half)
+    return inside
+
+
+def _walk_with_hanging_arms(skel):
+    walk, st = gait(skel, "walk")
+    rot = walk.rotations.copy()
+    t = np.arange(walk.num_frames) / FPS
+    swing = 15 * np.sin(2 * np.pi * t)
+    for s, sign in (("Left", -1), ("Right", 1)):
+        down = Rotation.from_euler("z", sign * 88, degrees=True)
+        fwd = Rotation.from_rotvec(np.radians(sign * swing)[:, None] * [1.0, 0.0, 0.0])
+        rot[:, skel.index(s + "Shoulder")] = (fwd * down).as_quat()
+    return Motion(skel, walk.frame_time, rot, walk.translations)
+
+
+def test_hands_do_not_pass_through_wide_hips(source_skel, monkeypatch):
+    """The bug: a wide-hipped, narrow-shouldered character swung its hands through its hips
+    on a walk captured with the arms hanging close to the thighs. Now the arms turn outward
+    just enough; a character of ordinary build is left alone."""
+    walk = _walk_with_hanging_arms(source_skel)
+    assert not _hands_inside(source_skel, walk).any()  # the source's hands are clear
+    wide = mannequin_skeleton("down", hip_width=2.2, shoulder_width=0.6)
+    out, rep = retarget(wide, walk)
+    assert not _hands_inside(wide, out).any()
+    assert 0 < max(rep["arm_abduction_max_deg"].values()) < 25
+    from armature.retarget import arms
+
+    monkeypatch.setattr(arms, "abduction", lambda P, *a, **k: np.zeros(len(P)))
+    plain, _ = retarget(wide, walk)
+    assert _hands_inside(wide, plain).mean() > 0.2  # without it they go through
+    monkeypatch.undo()
+    normal = mannequin_skeleton("down", height=1.5)
+    _, rep = retarget(normal, walk)
+    assert rep["arm_abduction_max_deg"] == {}

@@ -23,7 +23,7 @@ from armature.bvh.model import POSITION_CHANNELS, Motion, Skeleton
 from armature.errors import InputFormatError, NotHumanError
 from armature.limits import MAX_JOINT_FRAMES, check_count
 
-from . import align, axes
+from . import align, arms, axes
 from . import feet as footlock
 from .mapping import map_joints
 from .names import SIDES
@@ -335,6 +335,19 @@ def retarget(target: Skeleton, source: Motion, *, mapping=None, in_place: bool =
                                                 (P0[0, hips_t] - P0[0, root])) @ up_t)
     P = _shifted(target, G, P0, root_pos)
 
+    # -- hands clear of the hips ----------------------------------------------------------
+    abducted = {}
+    if not same:
+        for s in SIDES:
+            alpha = arms.abduction(P, G, target.end_sites, roles_t, s, up_t, source.frame_time)
+            if alpha.any():
+                R = arms.rotation_about(arms.abduction_axis(P, roles_t, s, up_t), alpha)
+                for j in _subtree(target, roles_t[s + "UpperArm"]):
+                    G[:, j] = R @ G[:, j]
+                abducted[s] = round(float(np.degrees(alpha.max())), 3)
+        if abducted:
+            P = _positions_from_globals(target, G, root_pos)
+
     # -- foot lock ------------------------------------------------------------------------
     skate_before = _skate(P, G, pts_t, contacts, up_t) if contacts else None
     skate_after, drop_max = None, 0.0
@@ -408,6 +421,7 @@ def retarget(target: Skeleton, source: Motion, *, mapping=None, in_place: bool =
                      for s, c in contacts.items()},
         "foot_pitch_deg": {s: round(v, 3) for s, v in pitch.items()},
         "hip_drop_max": float(drop_max),
+        "arm_abduction_max_deg": abducted,
         "foot_skate": {"before": skate_before, "after": skate_after,
                        "units": "target units per frame (mean horizontal speed of each heel, "
                                 "ball and toe tip while it is down)"},
