@@ -7,7 +7,9 @@ between the two hip joints, in the body's own frame (right: hip → hip, level; 
 up × right), at the hips' height (from a tenth of the thigh below the hip joints to a
 tenth above the hips' root), and no deeper front to back than the hip spacing. A hand
 point (the wrist and its End Site) inside that slab must stay CLEARANCE × the half hip
-spacing out from the body's centre line; where it would not, the whole arm turns outward
+spacing out from the body's centre line (or as far as the source's own hand is out from its
+hips, in its own hip spacings, when that is less; a hand the source itself holds inside its
+hip line — in front of the belly, across the body — is left alone); where it would not, the whole arm turns outward
 (abduction about the body's forward axis at the shoulder) by the least angle that clears
 it, at most MAX_ABDUCTION_DEG, smoothed in time (a running maximum, then a Gaussian over
 SMOOTH_S) so the arm eases out and back. Rotations are (…, 3, 3) matrices on column
@@ -38,10 +40,35 @@ def pelvis_frame(P: np.ndarray, hips: int, left_hip: int, right_hip: int, up: np
     return 0.5 * (lh + rh), right, np.cross(up, right), half
 
 
+def source_clearance(pos: np.ndarray, rot: np.ndarray, end_sites: dict,
+                     roles: dict[str, int], side: str, up: np.ndarray
+                     ) -> list[np.ndarray] | None:
+    """[wrist, hand tip] (each (F,)): how far out from the centre line the source's wrist
+    and hand tip (its HandTip or Hand joint, else the wrist's End Site, else the wrist) are,
+    in its own half hip spacings; None when the source lacks the joints. pos (F, J, 3) and
+    rot (F, J, 3, 3) are the source's global positions and rotations."""
+    need = ["LeftUpperLeg", "RightUpperLeg", "Hips", side + "Wrist"]
+    if any(r not in roles for r in need):
+        return None
+    mid, right, _, half = pelvis_frame(pos, roles["Hips"], roles["LeftUpperLeg"],
+                                       roles["RightUpperLeg"], up)
+    out = right if side == "Right" else -right
+    w = roles[side + "Wrist"]
+    tip = next((pos[:, roles[side + r]] for r in ("HandTip", "Hand") if side + r in roles), None)
+    if tip is None:
+        tip = pos[:, w] + rot[:, w] @ np.asarray(end_sites[w], float) if w in end_sites \
+            else pos[:, w]
+    return [np.einsum("fi,fi->f", p - mid, out) / np.maximum(half, 1e-12)
+            for p in (pos[:, w], tip)]
+
+
 def abduction(P: np.ndarray, G: np.ndarray, end_sites: dict, roles: dict[str, int],
-              side: str, up: np.ndarray, frame_time: float) -> np.ndarray:
+              side: str, up: np.ndarray, frame_time: float,
+              source: list[np.ndarray] | None = None) -> np.ndarray:
     """(F,) outward turn (radians) of one arm about the body's forward axis at its shoulder
-    that keeps its hand out of the pelvis (0 where it is clear)."""
+    that keeps its hand out of the pelvis (0 where it is clear). ``source`` (F,)
+    (:func:`source_clearance`) lowers the clearance asked for to what the source's own hand
+    keeps: a hand the actor holds against or in front of the hips stays there."""
     need = ["Hips", "LeftUpperLeg", "RightUpperLeg", "LeftLowerLeg",
             side + "UpperArm", side + "Wrist"]
     if any(r not in roles for r in need):
@@ -57,9 +84,11 @@ def abduction(P: np.ndarray, G: np.ndarray, end_sites: dict, roles: dict[str, in
     points = [P[:, w]]
     if w in end_sites:
         points.append(P[:, w] + G[:, w] @ np.asarray(end_sites[w], float))
-    want = CLEARANCE * half
     alpha = np.zeros(len(P))
-    for p in points:
+    for i, p in enumerate(points):
+        want = CLEARANCE * half
+        if source is not None:  # only a hand the source keeps clear of its own hips
+            want = np.where(source[i] >= 1.0, np.minimum(CLEARANCE, source[i]), -np.inf) * half
         h = p @ up
         inside = (h > lo) & (h < hi) & (np.abs(np.einsum("fi,fi->f", p - mid, fwd)) < 2 * half)
         lateral = np.einsum("fi,fi->f", p - mid, out)

@@ -339,7 +339,9 @@ def retarget(target: Skeleton, source: Motion, *, mapping=None, in_place: bool =
     abducted = {}
     if not same:
         for s in SIDES:
-            alpha = arms.abduction(P, G, target.end_sites, roles_t, s, up_t, source.frame_time)
+            alpha = arms.abduction(P, G, target.end_sites, roles_t, s, up_t, source.frame_time,
+                                   arms.source_clearance(pos_s, rot_s, S.end_sites, roles_s,
+                                                         s, up_s))
             if alpha.any():
                 R = arms.rotation_about(arms.abduction_axis(P, roles_t, s, up_t), alpha)
                 for j in _subtree(target, roles_t[s + "UpperArm"]):

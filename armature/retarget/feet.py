@@ -7,7 +7,7 @@ End Site furthest from the ankle: the canonical skeleton's toe tip). As the foot
 weight passes heel → ball → tip; each point has its own contact flags.
 
 Contacts are read on the **source** (:func:`detect_contacts`): a point is down on frames
-where it is slow (smoothed speed under SLOW_LEGS_PER_S leg lengths per second) and low
+where it is slow (smoothed speed under POINT_SLOW_LEGS_PER_S leg lengths per second) and low
 (within LOW_LEGS leg lengths of its own low level near that frame; within FOOT_LEGS of its
 foot's lowest point, so a raised heel is not down while the toe carries the weight; and
 within HIGH_LEGS of the floor near that frame, so a leg held still in the air is not down).
@@ -48,7 +48,9 @@ from scipy import ndimage
 
 from .rotations import min_rotation, normalize
 
-SLOW_LEGS_PER_S = 0.4
+POINT_SLOW_LEGS_PER_S = 0.4
+# The live poser's one-frame ankle test (armature.live.poser: no window to look at)
+LOW_FRACTION, SLOW_LEGS_PER_S = 0.06, 0.5
 LOW_LEGS = 0.035
 FOOT_LEGS = 0.09
 HIGH_LEGS = 0.25
@@ -134,7 +136,7 @@ def detect_contacts(tracks: dict[str, np.ndarray], up: np.ndarray, leg: float,
         xs = ndimage.gaussian_filter1d(x, sigma, axis=0, mode="nearest")
         speed = np.linalg.norm(np.gradient(xs, axis=0), axis=1) / frame_time
         own = local_floor(h, frame_time)
-        c = (speed < SLOW_LEGS_PER_S * leg) & (h - own < LOW_LEGS * leg) & \
+        c = (speed < POINT_SLOW_LEGS_PER_S * leg) & (h - own < LOW_LEGS * leg) & \
             (h - foot < FOOT_LEGS * leg) & (h - floor < HIGH_LEGS * leg)
         out[k] = _clean(c, frame_time)
     return out
