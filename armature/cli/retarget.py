@@ -25,7 +25,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help='joint pairs overriding the automatic mapping: {"target": "source" | null}')
     p.add_argument("--in-place", action="store_true", help="no horizontal root travel")
     p.add_argument("--feet", default="none", choices=("lock", "none"),
-                   help="lock: pin the feet with two-bone IK during foot contacts (default none)")
+                   help="lock: pin the heel, ball or toe that is down during foot contacts "
+                        "(two-bone leg IK, feet kept on the floor; default none)")
     p.add_argument("--fps", type=options.fps, default=None,
                    help="output frame rate (default: the motion's own)")
     p.add_argument("--report", default=None, metavar="R.json",

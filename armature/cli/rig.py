@@ -40,7 +40,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="frame rate of the animation (default: the motion's own)")
     p.add_argument("--in-place", action="store_true", help="retarget with no horizontal root travel")
     p.add_argument("--feet", default="none", choices=("lock", "none"),
-                   help="lock: pin the feet during foot contacts when retargeting (default none)")
+                   help="lock: pin the heel, ball or toe that is down during foot contacts when "
+                        "retargeting (two-bone leg IK, feet kept on the floor; default none)")
     p.add_argument("--report", default=None, metavar="R.json", help="write a JSON report here")
     p.set_defaults(func=run)
 

@@ -4,7 +4,8 @@
 entry point (the CLI and the HTTP service call it); see :mod:`armature.retarget.core`.
 Joint names are read through :mod:`armature.retarget.names` (alias tables and the
 hierarchy), paired by :mod:`armature.retarget.mapping`, bones aimed by
-:mod:`armature.retarget.align`, feet pinned by :mod:`armature.retarget.feet`.
+:mod:`armature.retarget.align`, feet placed and pinned by :mod:`armature.retarget.feet`,
+hands kept clear of the hips by :mod:`armature.retarget.arms`.
 """
 
 from armature.retarget.core import retarget

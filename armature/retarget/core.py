@@ -9,7 +9,12 @@ target skeleton with a report.
 Root placement: the target's hips follow the source's hips scaled by the ratio of leg
 lengths (hip → knee → ankle; torso length when a body has no legs), turned into the
 target's world by ``A``; the target's feet rest on its own rest-pose floor where the
-source's feet rest on theirs (the 5th percentile of the lowest foot point over the motion).
+source's feet stand flat (:mod:`armature.retarget.feet`: foot contacts are read on the
+source per contact point — heel, ball, toe tip —, the target's feet are made flat where the
+source's are, and the floor goes under the flat planted feet, not under the toe tip dipping
+at toe-off; a motion without foot contacts falls back to the 5th percentile of the lowest
+foot point). The arms turn outward where a wide-hipped target would swing its hands through
+its hips (:mod:`armature.retarget.arms`).
 The horizontal path keeps the source's world placement (scaled), so several characters
 retargeted from one scene keep their relative places. When the target skeleton is the
 source's own skeleton nothing is moved: the motion is returned as it was.
@@ -215,8 +220,10 @@ def retarget(target: Skeleton, source: Motion, *, mapping=None, in_place: bool =
     in_place: no horizontal root travel (the height still moves); feet are pinned before
               the travel is removed, so an engine moving the character along the path
               sees no skating.
-    feet:     "lock" pins the target's feet during the source's foot contacts; None/"none"
-              leaves them.
+    feet:     "lock" pins, during the source's foot contacts, the contact point that is
+              down (heel, ball or toe tip as the foot rolls) with two-bone leg IK, puts the
+              planted foot on the floor, keeps every foot above it and lowers the hips where
+              a pinned leg is out of reach; None/"none" leaves the legs as aimed.
     fps:      resample the output to this frame rate (default: the source's frame time).
     max_joint_frames: the output's frames × (source + target joints) are checked against
               it before any work (LimitExceededError; None: no limit), see
@@ -226,7 +233,8 @@ def retarget(target: Skeleton, source: Motion, *, mapping=None, in_place: bool =
     position channels on the root and 3 rotation channels per joint (the target's order,
     ZXY where it has none, another order where that one would pass near gimbal lock:
     listed in the report); the report is JSON-ready (mapping used, unmapped joints, axes,
-    scale, per-bone direction error in degrees, foot contacts).
+    scale, per-bone direction error in degrees, floor placement, foot contacts per
+    contact point, foot pitch corrections, hip drop, arm abductions).
     Raises NotHumanError when either skeleton lacks a body (hips plus legs or arms) and
     InputFormatError when the source's mapped bones have zero length.
     """
