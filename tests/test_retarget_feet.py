@@ -424,3 +424,23 @@ def test_hands_do_not_pass_through_wide_hips(source_skel, monkeypatch):
     normal = mannequin_skeleton("down", height=1.5)
     _, rep = retarget(normal, walk)
     assert rep["arm_abduction_max_deg"] == {}
+
+
+def test_flat_planted_foot_that_turns_in_the_source_stays_put(source_skel, target_skel):
+    """The bug: the lock pinned one point and let the foot turn about it as the source's
+    foot wobbles (a captured flat foot turns a few degrees in place), so the toe slid while
+    the heel was pinned. Now a flat planted foot keeps its heading."""
+    walk, st = gait(source_skel, "walk")
+    rot = walk.rotations.copy()
+    t = np.arange(walk.num_frames) / FPS
+    for s in ("Left", "Right"):
+        a = source_skel.index(s + "Ankle")
+        wobble = Rotation.from_rotvec(np.radians(5 * np.sin(2 * np.pi * 3 * t))[:, None]
+                                      * [0.0, 1.0, 0.0])
+        rot[:, a] = (wobble * Rotation.from_quat(rot[:, a])).as_quat()
+    turning = Motion(source_skel, walk.frame_time, rot, walk.translations)
+    H, _ = rest_height(target_skel)
+    assert np.percentile(planted_slide(source_skel, turning, st, _toe_tip), 95) > 0.005 * H
+    locked, _ = retarget(target_skel, turning, feet="lock")
+    for point in (_heel, _toe_tip):
+        assert np.percentile(planted_slide(target_skel, locked, st, point), 95) < 0.002 * H
