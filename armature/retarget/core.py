@@ -514,6 +514,20 @@ def _lock_feet(target: Skeleton, G: np.ndarray, P: np.ndarray, root_pos: np.ndar
             turned = True
     if turned:
         P = _positions_from_globals(target, G, root_pos)
+    toe_up = {}
+    for s in sides:  # a long foot rolls less rather than digging its toe into the floor
+        an = legs[s][2]
+        toe = pts_t[s].get("tip", pts_t[s].get("ball"))
+        if toe is None or toe[0] != an:
+            continue
+        beta, axis = footlock.toe_clearance(P[:, an], G[:, an], toe[1], floor, up, frame_time)
+        if beta.any():
+            R = Rotation.from_rotvec(axis * beta[:, None]).as_matrix()
+            for j in _subtree(target, an):
+                G[:, j] = R @ G[:, j]
+            toe_up[s] = float(np.degrees(beta.max()))
+    if toe_up:
+        P = _positions_from_globals(target, G, root_pos)
 
     def state(P):
         out = {}

@@ -29,8 +29,10 @@ alike at rest (the CMU foot bone points ~30° down in stance, a game character's
 contact starts on the first point down, pinned at its mean horizontal position over its
 own contact; when it lifts, the next point still down takes over, pinned where the locked
 foot puts it at that frame (so the hand-over is continuous: heel strike → flat foot →
-toe-off). The foot keeps the source's orientation; vertically the lowest foot point is put
-on the floor. Outside contacts the correction is interpolated between the neighbouring
+toe-off). The foot keeps the source's orientation — but for a turn up of the toe where it
+would dig into the floor (:func:`toe_clearance`: a foot longer than the source's rolls
+less, rather than the knee bending far from the source's pose to lift it); vertically the
+lowest foot point is put on the floor. Outside contacts the correction is interpolated between the neighbouring
 contacts and faded with a smoothstep over FADE_S (no pops), and a foot never goes through
 the floor. When a pinned ankle is out of the leg's reach the hips are lowered just enough
 (:func:`hip_drop`), smoothly. The hip–knee–ankle chain reaches its goal with analytic
@@ -60,6 +62,7 @@ SMOOTH_S = 0.02
 MIN_CONTACT_S, MAX_GAP_S, FADE_S = 0.05, 0.03, 0.1
 MAX_PITCH_DEG = 60.0
 MAX_YAW_DEG = 25.0
+MAX_TOE_UP_DEG = 45.0
 REACH = 0.999  # of the full leg length: the most a pinned leg is stretched
 DROP_SMOOTH_S = 0.06
 KINDS = ("heel", "ball", "tip")
@@ -338,6 +341,36 @@ def planted_yaw(G_ankle: np.ndarray, sole: np.ndarray, flat: np.ndarray, up: np.
     psi = limit * np.tanh(psi / limit)
     out, _ = faded(psi, flat, frame_time)
     return out
+
+
+def toe_clearance(ankle: np.ndarray, G_ankle: np.ndarray, toe: np.ndarray, floor: float,
+                  up: np.ndarray, frame_time: float) -> tuple[np.ndarray, np.ndarray]:
+    """(angle (F,), axis (F, 3)): the least turn of the foot about its lateral axis at the
+    ankle (+ = toe up) that keeps its toe point (``toe``: offset in the ankle's frame) out of
+    the floor, at most MAX_TOE_UP_DEG, smoothed like :func:`hip_drop`.
+
+    A foot much longer than the source's (a cartoon character's) rolled as far as the
+    source's would dig its toe into the floor; turning the foot keeps the legs as the source
+    moves them, where lifting the ankle would bend the knee far from the source's pose."""
+    F = len(ankle)
+    v = G_ankle @ toe
+    level = v - np.outer(v @ up, up)
+    fwd = normalize(level)
+    axis = normalize(np.cross(fwd, up))
+    x = np.einsum("fi,fi->f", v, fwd)
+    y = v @ up
+    c = floor - ankle @ up  # the height the toe must keep, relative to the ankle
+    r = np.hypot(x, y)
+    # turning by b towards up: y' = x sin b + y cos b = r sin(b + theta)
+    theta = np.arctan2(y, x)
+    b = np.arcsin(np.clip(c / np.maximum(r, 1e-12), -1.0, 1.0)) - theta
+    b = np.where((y < c) & (x > 0) & (np.linalg.norm(level, axis=1) > 1e-9 * r),
+                 np.clip(b, 0.0, np.radians(MAX_TOE_UP_DEG)), 0.0)
+    if not b.any():
+        return np.zeros(F), axis
+    k = max(1, int(round(DROP_SMOOTH_S / frame_time)))
+    b = ndimage.maximum_filter1d(b, 2 * k + 1, mode="nearest")
+    return ndimage.gaussian_filter1d(b, k / 2.0, mode="nearest"), axis
 
 
 def above_floor(goal: np.ndarray, ankle: np.ndarray, lowest: np.ndarray, floor: float,
