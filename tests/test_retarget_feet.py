@@ -444,3 +444,25 @@ def test_flat_planted_foot_that_turns_in_the_source_stays_put(source_skel, targe
     locked, _ = retarget(target_skel, turning, feet="lock")
     for point in (_heel, _toe_tip):
         assert np.percentile(planted_slide(target_skel, locked, st, point), 95) < 0.002 * H
+
+
+def test_a_long_foot_rolls_less_instead_of_hiking_the_leg(source_skel, monkeypatch):
+    """A cartoon foot twice as long as the source's: where the source's toe dips, the lock
+    turns the foot's toe up rather than bending the knee to lift the ankle."""
+    walk, st = gait(source_skel, "walk")
+    big = mannequin_skeleton("a", height=1.3)
+    for s in ("Left", "Right"):
+        a = big.index(s + "Ankle")
+        big.end_sites[a] = np.asarray(big.end_sites[a]) * [1.0, 1.0, 2.2]
+    H, floor = rest_height(big)
+
+    def shin_error(rep):
+        return max(rep["bone_error_deg"][f"{s}Knee->{s}Ankle"]["p95"] for s in ("Left", "Right"))
+
+    locked, rep = retarget(big, walk, feet="lock")
+    assert (lowest_foot(big, locked) - floor).min() > -0.002 * H
+    monkeypatch.setattr(footlock, "toe_clearance",
+                        lambda ankle, *a, **k: (np.zeros(len(ankle)), np.zeros((len(ankle), 3))))
+    hiked, rep_hiked = retarget(big, walk, feet="lock")
+    assert (lowest_foot(big, hiked) - floor).min() > -0.002 * H  # also clear, but
+    assert shin_error(rep) < 0.5 * shin_error(rep_hiked)  # by bending the knee
