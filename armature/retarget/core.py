@@ -360,7 +360,7 @@ def retarget(target: Skeleton, source: Motion, *, mapping=None, in_place: bool =
 
     # -- foot lock ------------------------------------------------------------------------
     skate_before = _skate(P, G, pts_t, contacts, up_t) if contacts else None
-    skate_after, drop_max = None, 0.0
+    skate_after, drop_max, toe_up = None, 0.0, {}
     if feet == "lock" and contacts:
         floor = floor_t
         if same or floor is None:
@@ -368,7 +368,7 @@ def retarget(target: Skeleton, source: Motion, *, mapping=None, in_place: bool =
                 {s: footlock.point_tracks(P, G, pts_t[s]) for s in contacts}, contacts, up_t)
             floor = found[0] if found else float(np.percentile(
                 _lowest(target, P, G, feet_t, up_t), 5))
-        root_pos, P, drop_max = _lock_feet(target, G, P, root_pos, roles_t, pts_t, contacts,
+        root_pos, P, drop_max, toe_up = _lock_feet(target, G, P, root_pos, roles_t, pts_t, contacts,
                                            floor, up_t, source.frame_time)
         skate_after = _skate(P, G, pts_t, contacts, up_t)
 
@@ -431,6 +431,7 @@ def retarget(target: Skeleton, source: Motion, *, mapping=None, in_place: bool =
                      for s, c in contacts.items()},
         "foot_pitch_deg": {s: round(v, 3) for s, v in pitch.items()},
         "hip_drop_max": float(drop_max),
+        "toe_up_max_deg": {s: round(v, 3) for s, v in toe_up.items()},
         "arm_abduction_max_deg": abducted,
         "foot_skate": {"before": skate_before, "after": skate_after,
                        "units": "target units per frame (mean horizontal speed of each heel, "
@@ -494,7 +495,8 @@ def _lock_feet(target: Skeleton, G: np.ndarray, P: np.ndarray, root_pos: np.ndar
                roles_t: dict[str, int], pts_t: dict, contacts: dict, floor: float,
                up: np.ndarray, frame_time: float):
     """Pin each foot's contact point that is down (see :mod:`armature.retarget.feet`); G is
-    changed in place. Returns (root_pos, positions, largest hip drop)."""
+    changed in place. Returns (root_pos, positions, largest hip drop, {side: largest turn
+    of the toe up, degrees})."""
     from scipy.spatial.transform import Rotation
 
     sides = list(contacts)
@@ -580,7 +582,7 @@ def _lock_feet(target: Skeleton, G: np.ndarray, P: np.ndarray, root_pos: np.ndar
                 continue
             G[act, j] = (r2 if j in below_knee else r1) @ G[act, j]
     P = _positions_from_globals(target, G, root_pos)
-    return root_pos, P, float(drop.max(initial=0.0))
+    return root_pos, P, float(drop.max(initial=0.0)), toe_up
 
 
 def _skate(P: np.ndarray, G: np.ndarray, pts: dict, contacts: dict, up: np.ndarray
