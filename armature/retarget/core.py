@@ -361,6 +361,10 @@ def retarget(target: Skeleton, source: Motion, *, mapping=None, in_place: bool =
     # -- foot lock ------------------------------------------------------------------------
     skate_before = _skate(P, G, pts_t, contacts, up_t) if contacts else None
     skate_after, drop_max, toe_up = None, 0.0, {}
+    if feet != "lock" and contacts and not same and floor_t is not None:
+        # unlocked legs stay as aimed, but a toe does not dig into the floor
+        P, toe_up = _toes_up(target, G, P, root_pos, roles_t, pts_t, list(contacts), floor_t,
+                             up_t, source.frame_time)
     if feet == "lock" and contacts:
         floor = floor_t
         if same or floor is None:
@@ -516,20 +520,7 @@ def _lock_feet(target: Skeleton, G: np.ndarray, P: np.ndarray, root_pos: np.ndar
             turned = True
     if turned:
         P = _positions_from_globals(target, G, root_pos)
-    toe_up = {}
-    for s in sides:  # a long foot rolls less rather than digging its toe into the floor
-        an = legs[s][2]
-        toe = pts_t[s].get("tip", pts_t[s].get("ball"))
-        if toe is None or toe[0] != an:
-            continue
-        beta, axis = footlock.toe_clearance(P[:, an], G[:, an], toe[1], floor, up, frame_time)
-        if beta.any():
-            R = Rotation.from_rotvec(axis * beta[:, None]).as_matrix()
-            for j in _subtree(target, an):
-                G[:, j] = R @ G[:, j]
-            toe_up[s] = float(np.degrees(beta.max()))
-    if toe_up:
-        P = _positions_from_globals(target, G, root_pos)
+    P, toe_up = _toes_up(target, G, P, root_pos, roles_t, pts_t, sides, floor, up, frame_time)
 
     def state(P):
         out = {}
@@ -583,6 +574,33 @@ def _lock_feet(target: Skeleton, G: np.ndarray, P: np.ndarray, root_pos: np.ndar
             G[act, j] = (r2 if j in below_knee else r1) @ G[act, j]
     P = _positions_from_globals(target, G, root_pos)
     return root_pos, P, float(drop.max(initial=0.0)), toe_up
+
+
+def _toes_up(target: Skeleton, G: np.ndarray, P: np.ndarray, root_pos: np.ndarray,
+             roles_t: dict[str, int], pts_t: dict, sides, floor: float, up: np.ndarray,
+             frame_time: float):
+    """A long foot rolls less rather than digging its toe into the floor
+    (:func:`armature.retarget.feet.toe_clearance`); G is changed in place. Returns
+    (positions, {side: largest turn of the toe up, degrees})."""
+    from scipy.spatial.transform import Rotation
+
+    toe_up = {}
+    for s in sides:
+        an = roles_t[s + "Ankle"]
+        toe = pts_t[s].get("tip", pts_t[s].get("ball"))
+        if toe is None or toe[0] != an:
+            continue
+        heel = pts_t[s]["heel"][1] if "heel" in pts_t[s] else None
+        beta, axis = footlock.toe_clearance(P[:, an], G[:, an], toe[1], floor, up, frame_time,
+                                            heel)
+        if beta.any():
+            R = Rotation.from_rotvec(axis * beta[:, None]).as_matrix()
+            for j in _subtree(target, an):
+                G[:, j] = R @ G[:, j]
+            toe_up[s] = float(np.degrees(beta.max()))
+    if toe_up:
+        P = _positions_from_globals(target, G, root_pos)
+    return P, toe_up
 
 
 def _skate(P: np.ndarray, G: np.ndarray, pts: dict, contacts: dict, up: np.ndarray

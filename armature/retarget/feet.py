@@ -65,6 +65,7 @@ MAX_YAW_DEG = 25.0
 MAX_TOE_UP_DEG = 45.0
 REACH = 0.999  # of the full leg length: the most a pinned leg is stretched
 DROP_SMOOTH_S = 0.06
+TOE_SMOOTH_S = 0.03
 KINDS = ("heel", "ball", "tip")
 
 
@@ -344,10 +345,12 @@ def planted_yaw(G_ankle: np.ndarray, sole: np.ndarray, flat: np.ndarray, up: np.
 
 
 def toe_clearance(ankle: np.ndarray, G_ankle: np.ndarray, toe: np.ndarray, floor: float,
-                  up: np.ndarray, frame_time: float) -> tuple[np.ndarray, np.ndarray]:
+                  up: np.ndarray, frame_time: float, heel: np.ndarray | None = None
+                  ) -> tuple[np.ndarray, np.ndarray]:
     """(angle (F,), axis (F, 3)): the least turn of the foot about its lateral axis at the
     ankle (+ = toe up) that keeps its toe point (``toe``: offset in the ankle's frame) out of
-    the floor, at most MAX_TOE_UP_DEG, smoothed like :func:`hip_drop`.
+    the floor — but no higher than its ``heel`` point (offset; a foot sunk as a whole is not
+    tilted) —, at most MAX_TOE_UP_DEG, smoothed like :func:`hip_drop` (over TOE_SMOOTH_S).
 
     A foot much longer than the source's (a cartoon character's) rolled as far as the
     source's would dig its toe into the floor; turning the foot keeps the legs as the source
@@ -360,6 +363,8 @@ def toe_clearance(ankle: np.ndarray, G_ankle: np.ndarray, toe: np.ndarray, floor
     x = np.einsum("fi,fi->f", v, fwd)
     y = v @ up
     c = floor - ankle @ up  # the height the toe must keep, relative to the ankle
+    if heel is not None:
+        c = np.minimum(c, (G_ankle @ heel) @ up)
     r = np.hypot(x, y)
     # turning by b towards up: y' = x sin b + y cos b = r sin(b + theta)
     theta = np.arctan2(y, x)
@@ -368,7 +373,7 @@ def toe_clearance(ankle: np.ndarray, G_ankle: np.ndarray, toe: np.ndarray, floor
                  np.clip(b, 0.0, np.radians(MAX_TOE_UP_DEG)), 0.0)
     if not b.any():
         return np.zeros(F), axis
-    k = max(1, int(round(DROP_SMOOTH_S / frame_time)))
+    k = max(1, int(round(TOE_SMOOTH_S / frame_time)))
     b = ndimage.maximum_filter1d(b, 2 * k + 1, mode="nearest")
     return ndimage.gaussian_filter1d(b, k / 2.0, mode="nearest"), axis
 
