@@ -29,12 +29,14 @@ alike at rest (the CMU foot bone points ~30° down in stance, a game character's
 contact starts on the first point down, pinned at its mean horizontal position over its
 own contact; when it lifts, the next point still down takes over, pinned where the locked
 foot puts it at that frame (so the hand-over is continuous: heel strike → flat foot →
-toe-off). The foot keeps the source's orientation — but for a turn up of the toe where it
-would dig into the floor (:func:`toe_clearance`: a foot longer than the source's rolls
-less, rather than the knee bending far from the source's pose to lift it); vertically the
-lowest foot point is put on the floor. Outside contacts the correction is interpolated between the neighbouring
-contacts and faded with a smoothstep over FADE_S (no pops), and a foot never goes through
-the floor. When a pinned ankle is out of the leg's reach the hips are lowered just enough
+toe-off). The foot keeps the source's orientation, except that a flat planted foot keeps
+its heading (:func:`planted_yaw`: a captured flat foot turns a few degrees in place, which
+would drag the toe round the pinned heel) and a toe that would dig into the floor is turned
+up (:func:`toe_clearance`: a foot longer than the source's rolls less, rather than the knee
+bending far from the source's pose to lift it; unlocked feet get this too). Vertically the
+lowest foot point is put on the floor. Outside contacts the correction is interpolated
+between the neighbouring contacts and faded with a smoothstep over FADE_S (no pops), and a
+foot never goes through the floor. When a pinned ankle is out of the leg's reach the hips are lowered just enough
 (:func:`hip_drop`), smoothly. The hip–knee–ankle chain reaches its goal with analytic
 two-bone IK (:func:`two_bone_ik`) that keeps the knee in the source's plane of bending and
 never bends it past straight.
