@@ -466,3 +466,46 @@ def test_a_long_foot_rolls_less_instead_of_hiking_the_leg(source_skel, monkeypat
     hiked, rep_hiked = retarget(big, walk, feet="lock")
     assert (lowest_foot(big, hiked) - floor).min() > -0.002 * H  # also clear, but
     assert shin_error(rep) < 0.5 * shin_error(rep_hiked)  # by bending the knee
+
+
+def test_a_foot_resting_on_a_step_is_not_pulled_down(source_skel, target_skel, monkeypatch):
+    """The bug: the lock put every planted foot on the one floor, so a foot the actor rests
+    higher (on a step; captures whose two feet stand centimetres apart) was pulled down,
+    bending the knees and dropping the hips far from the source's pose."""
+    F = 180
+    sk = source_skel
+    rot = np.zeros((F, sk.num_joints, 4))
+    rot[..., 3] = 1.0
+    tr = np.broadcast_to(sk.offsets, (F, sk.num_joints, 3)).copy()
+    t = np.arange(F) / FPS
+    hip, knee = 45.0 + 0 * t, 60.0 + 0 * t  # the right foot up on a step, flat
+    rot[:, sk.index("RightHip")] = _rx(-hip)
+    rot[:, sk.index("RightKnee")] = _rx(knee)
+    rot[:, sk.index("RightAnkle")] = _rx(hip - knee)
+    tr[:, 0] = 0.0
+    m0 = Motion(sk, 1 / FPS, rot, tr.copy())
+    pos, quat = forward_kinematics(m0)
+    left = _heel(sk, pos, quat, "Left")
+    tr[:, 0] = -left + [0.0, 0.0, 0.0]  # the left foot on the floor (y = 0)
+    tr[:, 0, 0] += 0.02 * np.sin(2 * np.pi * 0.5 * t)  # a slow sway
+    stand = Motion(sk, 1 / FPS, rot, tr)
+    pos, quat = forward_kinematics(stand)
+    step = float(_heel(sk, pos, quat, "Right")[:, 1].min())
+    H_s, _ = rest_height(sk)
+    assert step > 0.08 * H_s  # about a stair step: 0.17 leg lengths
+    H, floor = rest_height(target_skel)
+
+    def right_up(motion):
+        po, qo = forward_kinematics(motion)
+        return np.minimum(_heel(target_skel, po, qo, "Right")[:, 1],
+                          _toe_tip(target_skel, po, qo, "Right")[:, 1]) - floor
+
+    free, _ = retarget(target_skel, stand)
+    out, rep = retarget(target_skel, stand, feet="lock")
+    assert rep["contacts"]["Right"]["frames"] > 0.9 * F  # it is planted, only higher
+    assert rep["hip_drop_max"] < 0.002 * H
+    assert np.median(right_up(free)) > 0.02 * H
+    assert right_up(out).min() > 0.9 * np.median(right_up(free))
+    monkeypatch.setattr(footlock, "settled", lambda e: np.ones_like(e))
+    pulled, rep = retarget(target_skel, stand, feet="lock")
+    assert np.median(right_up(pulled)) < 0.3 * np.median(right_up(free))

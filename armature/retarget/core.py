@@ -314,7 +314,7 @@ def retarget(target: Skeleton, source: Motion, *, mapping=None, in_place: bool =
     floor_t = float(_lowest(target, rest_t[None], None, feet_t, up_t)[0]) if feet_t else None
 
     # -- foot contacts (read on the source), flat feet, floor ------------------------------
-    pts_t, contacts, pitch = _contacts(target, S, rest_t, rest_s, roles_t, pair, pos_s, rot_s,
+    pts_t, contacts, pitch, elevation = _contacts(target, S, rest_t, rest_s, roles_t, pair, pos_s, rot_s,
                                        up_t, axes.snap(rest_up_s), up_s, leg_s,
                                        source.frame_time)
     floor_info = None
@@ -372,8 +372,9 @@ def retarget(target: Skeleton, source: Motion, *, mapping=None, in_place: bool =
                 {s: footlock.point_tracks(P, G, pts_t[s]) for s in contacts}, contacts, up_t)
             floor = found[0] if found else float(np.percentile(
                 _lowest(target, P, G, feet_t, up_t), 5))
-        root_pos, P, drop_max, toe_up = _lock_feet(target, G, P, root_pos, roles_t, pts_t, contacts,
-                                           floor, up_t, source.frame_time)
+        root_pos, P, drop_max, toe_up = _lock_feet(target, G, P, root_pos, roles_t, pts_t,
+                                                   contacts, floor, up_t, source.frame_time,
+                                                   elevation)
         skate_after = _skate(P, G, pts_t, contacts, up_t)
 
     # In place: the horizontal travel is removed after the feet are pinned, so the motion
@@ -462,7 +463,8 @@ def _contacts(target: Skeleton, S: Skeleton, rest_t: np.ndarray, rest_s: np.ndar
               rot_s: np.ndarray, rest_up_t: np.ndarray, rest_up_s: np.ndarray,
               up_s: np.ndarray, leg_s: float | None, frame_time: float):
     """(target contact points {side: {kind: (joint, offset)}}, contact flags {side: {kind:
-    (F,)}} read on the source's matching points, {side: 0.0}) for the sides whose ankle
+    (F,)}} read on the source's matching points, {side: 0.0}, {side: (F,) the source foot's
+    lowest point above the source's local floor, in leg lengths}) for the sides whose ankle
     maps to the source's."""
     ch_t = [target.children(j) for j in range(target.num_joints)]
     ch_s = [S.children(j) for j in range(S.num_joints)]
@@ -476,12 +478,13 @@ def _contacts(target: Skeleton, S: Skeleton, rest_t: np.ndarray, rest_s: np.ndar
         tracks_s[s] = footlock.point_tracks(pos_s, rot_s, footlock.foot_points(
             ch_s, S.end_sites, rest_s, a_s, rest_up_s))
     if not tracks_s:
-        return {}, {}, {}
+        return {}, {}, {}, {}
     floor = footlock.local_floor(np.min([x @ up_s for tr in tracks_s.values()
                                          for x in tr.values()], axis=0), frame_time)
-    contacts = {}
+    contacts, elevation = {}, {}
     for s, tr in tracks_s.items():
         c_s = footlock.detect_contacts(tr, up_s, leg_s, frame_time, floor)
+        elevation[s] = (np.min([x @ up_s for x in tr.values()], axis=0) - floor) / leg_s
         c_t = {}
         toe_s = [c_s[k] for k in ("ball", "tip") if k in c_s]
         for k in pts_t[s]:
@@ -492,12 +495,12 @@ def _contacts(target: Skeleton, S: Skeleton, rest_t: np.ndarray, rest_s: np.ndar
         if c_t and footlock.any_contact(c_t).any():
             contacts[s] = c_t
     pts_t = {s: p for s, p in pts_t.items() if s in contacts}
-    return pts_t, contacts, {s: 0.0 for s in contacts}
+    return pts_t, contacts, {s: 0.0 for s in contacts}, {s: elevation[s] for s in contacts}
 
 
 def _lock_feet(target: Skeleton, G: np.ndarray, P: np.ndarray, root_pos: np.ndarray,
                roles_t: dict[str, int], pts_t: dict, contacts: dict, floor: float,
-               up: np.ndarray, frame_time: float):
+               up: np.ndarray, frame_time: float, elevation: dict):
     """Pin each foot's contact point that is down (see :mod:`armature.retarget.feet`); G is
     changed in place. Returns (root_pos, positions, largest hip drop, {side: largest turn
     of the toe up, degrees})."""
@@ -536,7 +539,8 @@ def _lock_feet(target: Skeleton, G: np.ndarray, P: np.ndarray, root_pos: np.ndar
     locked = {}
     for s in sides:
         tr, low = st[s]
-        locked[s] = footlock.lock_targets(P[:, legs[s][2]], tr, contacts[s], floor, up, low)
+        locked[s] = footlock.lock_targets(P[:, legs[s][2]], tr, contacts[s], floor, up, low,
+                                          footlock.settled(elevation[s]))
 
     def goals(P, st):
         out = {}

@@ -235,14 +235,25 @@ def _runs(flags: np.ndarray) -> list[tuple[int, int]]:
     return [(int(s.start), int(s.stop)) for (s,) in ndimage.find_objects(labels)] if n else []
 
 
+def settled(elevation: np.ndarray) -> np.ndarray:
+    """(F,) how far (0..1) a planted foot is put down on the floor, from the source foot's
+    ``elevation`` (F,) above the source's local floor, in leg lengths: fully up to
+    2 × LOW_LEGS, not at all from 4 × LOW_LEGS (a foot the actor rests on a step, or a capture
+    whose two feet stand centimetres apart: pulling it down would bend the other leg's
+    knee or drop the hips far from the source's pose)."""
+    return np.clip(2.0 - elevation / (2.0 * LOW_LEGS), 0.0, 1.0)
+
+
 def lock_targets(ankle: np.ndarray, tracks: dict[str, np.ndarray],
                  contacts: dict[str, np.ndarray], floor: float, up: np.ndarray,
-                 lowest: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                 lowest: np.ndarray, settle: np.ndarray | None = None
+                 ) -> tuple[np.ndarray, np.ndarray]:
     """(locked (F, 3), inside (F,)): where the ankle must be on contact frames so that the
     point that is down stays put and the foot's lowest point is on the floor.
 
     ankle: (F, 3) free ankle track; tracks: {kind: (F, 3)} its contact points (rigid with
-    the ankle); contacts: {kind: (F,)} flags; lowest: (F,) the foot's lowest height."""
+    the ankle); contacts: {kind: (F,)} flags; lowest: (F,) the foot's lowest height;
+    settle: (F,) :func:`settled` (default: all the way down)."""
     kinds = [k for k in KINDS if k in tracks and k in contacts]
     F = len(ankle)
     locked = ankle.copy()
@@ -273,7 +284,8 @@ def lock_targets(ankle: np.ndarray, tracks: dict[str, np.ndarray],
                 pivot = new
             locked[f] = pin - flat_rel[kinds[pivot]][f]
     locked = locked - np.outer(locked @ up, up)  # horizontal part only, then the height:
-    locked += np.outer(ankle @ up + (floor - lowest), up)
+    down = floor - lowest if settle is None else (floor - lowest) * settle
+    locked += np.outer(ankle @ up + down, up)
     locked[~inside] = ankle[~inside]
     return locked, inside
 
