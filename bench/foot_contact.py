@@ -35,23 +35,25 @@ acceleration stays within 1.5 × the clip's own 99th percentile, and at least fr
 ``ARMATURE_BENCH_CODE=installed`` measures the ``armature`` on ``sys.path`` (e.g. an export
 of an older commit on PYTHONPATH) instead of this tree.
 
-Measured 2026-12-25 (25 characters × 10 clips = 250 pairs; before = commit 6578cd2):
+Measured 2026-12-25 (25 characters × 10 clips = 250 pairs; before = commit 6578cd2), % of
+the character's height:
 
-=================  ====================  ====================
-lock on            before                after
-=================  ====================  ====================
-slide p95          median 1.51, max 4.05 median 0.10, max 0.58
-stance float p95   median 2.13, max 10.17 median 0.00, max 0.03
-penetration max    median 0.88, max 6.55 median 0.00, max 0.00
-pairs meeting all  1                     250
-lock slide > off   51 pairs              0 pairs
-=================  ====================  ====================
+=================  ======================  ======================
+lock on            before                  after
+=================  ======================  ======================
+slide p95          median 1.51, max 4.05   median 0.08, max 0.51
+stance float p95   median 2.13, max 10.17  median 0.00, max 0.02
+penetration max    median 0.88, max 6.55   median 0.00, max 0.00
+pairs meeting all  1                       250
+lock slide > off   51 pairs (14/25 runs)   0 pairs
+=================  ======================  ======================
 
-Without the lock the floor now goes under the flat feet too (stance float p95 median 2.13
-→ 0.24), which leaves the source's own toe dips and floor drift under it (penetration max
-median 0.88 → 2.70, worst 10.4 on a chibi with feet twice as long as the actor's): the lock
-is what keeps feet on the floor. Hands inside the pelvis on the walks: up to 80 % of the
-frames before (quaternius_witch_zup, mb2 walk), 0 after.
+Without the lock (the legs as aimed; the floor now goes under the flat feet, and a toe that
+would dig in turns up): stance float p95 median 2.13 → 0.54 (max 10.17 → 4.65), penetration
+max median 0.88 → 0.89 (max 6.55 → 6.03), slide unchanged (median 2.2: the source's own,
+scaled, plus the proportions'). The lock is what keeps feet planted and on the floor.
+Hands inside the pelvis on the walks: up to 80 % of the frames before (quaternius_witch_zup,
+mb2 walk), 0 after.
 """
 
 from __future__ import annotations
