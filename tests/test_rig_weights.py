@@ -227,17 +227,19 @@ def test_mannequin_weights_are_valid_and_dominated_by_the_true_bone(rigged_manne
     # weights prefer (score_skin.py, development set: hip regions 0.52 / 0.57 % against the
     # straight-line rigid baseline's 0.76 / 0.89). They differ where the bisector is
     # shallow: the top of the thigh above the hip joint (Hips), the armpit, the neck.
-    # Measured (4k vertices, t / a / down): all 0.934 / 0.937 / 0.919, within the bone's
-    # span 0.976 / 0.976 / 0.962, limbs 0.882 / 0.889 / 0.869, mid-bone 0.999 / 1.0 / 0.991,
-    # mid-limb 1.0. (Issue 8's bone heat: 0.964-0.970 overall, limbs 0.994-0.998.)
-    assert dominated.mean() >= 0.91
+    # Measured (4k vertices, t / a / down; the mannequin as decimated since the proxy's
+    # pymeshlab fallback, 6578cd2): all 0.912 / 0.917 / 0.893, within the bone's span
+    # 0.969 / 0.973 / 0.956, limbs 0.885 / 0.882 / 0.855, mid-bone 0.998 / 1.0 / 0.991,
+    # mid-limb 1.0 (the earlier decimation: 0.934 / 0.937 / 0.919 overall). (Issue 8's bone
+    # heat: 0.964-0.970 overall, limbs 0.994-0.998.)
+    assert dominated.mean() >= 0.88
     ends = m.segment_endpoints()[m.vertex_bone]
     ab = ends[:, 1] - ends[:, 0]
     t = np.einsum("vk,vk->v", m.vertices - ends[:, 0], ab) / np.einsum("vk,vk->v", ab, ab)
     within = (t >= 0) & (t <= 1)
     assert dominated[within].mean() >= 0.95
     limb = np.array([tuple(m.segments[b]) in LIMB_SEGMENTS for b in m.vertex_bone])
-    assert dominated[limb].mean() >= 0.85
+    assert dominated[limb].mean() >= 0.84
     mid = (t > 0.2) & (t < 0.8)
     assert dominated[mid].mean() >= 0.98
     assert dominated[mid & limb].mean() >= 0.99

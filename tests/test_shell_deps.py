@@ -30,6 +30,8 @@ JOB_OPERATIONS = [
      "get_motion_motion_v1_motions__job_id__motion_bvh_get"),
     ("GET", "/v1/motions/{job_id}/report.json",
      "get_motion_report_v1_motions__job_id__report_json_get"),
+    ("GET", "/v1/skeletons/{job_id}/mesh.glb",
+     "get_skeleton_mesh_v1_skeletons__job_id__mesh_glb_get"),
 ]
 
 

@@ -374,7 +374,7 @@ MESH_GLB_VERSION = "1"  # bump when compute.surface_glb_to_file changes its outp
                      "headers": {"ETag": {"schema": {"type": "string"}}}},
                304: {"description": "Not Modified (If-None-Match matched)"},
                **problem_responses(404, 422)})
-def mesh_glb(
+def get_skeleton_mesh(
     request: Request,
     job_id: Annotated[str, PathParam(max_length=36, description="a skeleton job id, in any "
                                                                 "state (a failed one too)")],
