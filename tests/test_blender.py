@@ -242,8 +242,8 @@ def test_curve_skeleton_files_import_with_their_counts(outputs):
 
 
 def test_a_rigged_glb_playing_clip_walk_stays_on_the_floor_in_blender(tmp_path):
-    """Issue 23: `armature rig CHARACTER --motion clip:walk` (the generated mannequin, the
-    whole pipeline) imported by Blender: the walk arrives as the armature's action, spans
+    """Issue 23: `armature rig CHARACTER --motion clip:walk --feet lock` (the generated
+    mannequin, the whole pipeline) imported by Blender: the walk arrives as the armature's action, spans
     the clip, moves the skin along +Y (glTF +Z, the walk's direction) and keeps the character
     on the floor: the lowest skinned vertex, sampled through the walk, is near 0 at every
     sample (one foot is always down in a walk) and never far below it."""
@@ -258,7 +258,8 @@ def test_a_rigged_glb_playing_clip_walk_stays_on_the_floor_in_blender(tmp_path):
     ply = tmp_path / "body.ply"
     trimesh.Trimesh(m.vertices, m.faces, process=False).export(ply)
     glb = tmp_path / "walk.glb"
-    assert main(["rig", str(ply), "--motion", "clip:walk", "--height", "1.75", "-o", str(glb)]) == 0
+    assert main(["rig", str(ply), "--motion", "clip:walk", "--feet", "lock", "--height", "1.75",
+                 "-o", str(glb)]) == 0
     walk = library()["walk"].info()
     duration = (walk["frames"] - 1) / walk["fps"]
     times = [round(float(t), 4) for t in np.linspace(0.0, duration, 24)]
@@ -281,9 +282,10 @@ def test_a_rigged_glb_playing_clip_walk_stays_on_the_floor_in_blender(tmp_path):
         travel.append(v[:, 1].mean())
     lows = np.array(lows) / height
     print("lowest vertex over the walk, % of height:", np.round(100 * lows, 2))
-    # the lowest vertex over the animation is on the floor (within 1 % of the height), it
-    # never sinks through it by more than 1 %, and no sample floats more than 2 % (3.5 cm:
-    # the stance float issue 23 part 4 measures and removes; tighten to 0.5 % with it)
-    assert abs(lows.min()) <= 0.01, lows
-    assert lows.min() >= -0.01 and lows.max() <= 0.02, lows
+    # with the feet locked (issue 23 part 4: the floor under the flat planted foot), the
+    # lowest vertex is on the floor at every sample: never more than 0.5 % of the height
+    # (9 mm) above it (without the lock the stance float was up to 2 %), and below it at
+    # most the skin's bulge under a rolling foot (measured -0.51 % at toe-off; the foot's
+    # joints themselves stay on the floor, bench/foot_contact.py)
+    assert lows.max() <= 0.005 and lows.min() >= -0.0075, lows
     assert abs(travel[-1] - travel[0]) > 2.5, travel  # metres: it walks (~4 m in the take)
