@@ -265,6 +265,17 @@ def test_the_in_place_loop_stays_put_and_the_loop_goes_straight(name):
 
 # -- the files are the build's output ---------------------------------------------------------
 
+def _approx(value):
+    """``value`` with every float compared at a relative 1e-3 (absolute 1e-5)."""
+    if isinstance(value, dict):
+        return {k: _approx(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_approx(v) for v in value]
+    if isinstance(value, float):
+        return pytest.approx(value, rel=1e-3, abs=1e-5)
+    return value
+
+
 @pytest.mark.shared
 def test_the_shipped_files_are_what_the_build_makes(shared_data, tmp_path):
     src = shared_data / "clips"
@@ -273,7 +284,9 @@ def test_the_shipped_files_are_what_the_build_makes(shared_data, tmp_path):
     B.build(src, tmp_path)
     for e in MANIFEST:
         assert (tmp_path / e["file"]).read_bytes() == (C.BUILTIN / e["file"]).read_bytes(), e["file"]
-    assert json.loads((tmp_path / "clips.json").read_text())["clips"] == MANIFEST
+    # the manifest's measured figures (seam jumps, match distances, timings) may differ in
+    # their last rounded digit with the process's BLAS state; everything else is exact
+    assert _approx(json.loads((tmp_path / "clips.json").read_text())["clips"]) == MANIFEST
     assert (tmp_path / "LICENSE-CMU.txt").read_bytes() == (src / "LICENSE-CMU.txt").read_bytes()
 
 
