@@ -88,33 +88,13 @@ def _get_pool() -> ProcessPoolExecutor:
         return _pool
 
 
-def run(fn, *args):
-    """``fn(*args)`` in a child process; blocks the calling (threadpool) thread. The
-    child's ArmatureError is raised as is; MemoryError and a child that died are 503
-    problems."""
+@contextlib.contextmanager
+def _as_problems(pool: ProcessPoolExecutor, fn):
+    """A child's MemoryError and a child that died become 503 problems (the broken pool
+    is dropped, the next call starts a new one); its ArmatureError passes as is."""
     global _pool
     try:
-        return _get_pool().submit(fn, *args).result()
-    except MemoryError:
-        raise ProblemError(503, "the computation needed more memory than the server's "
-                                "budget allows (ARMATURE_API_MEMORY_LIMIT_MB)",
-                           title="Out of memory") from None
-    except BrokenProcessPool:
-        with _guard:
-            _pool = None
-        log.warning("compute: a child process died running %s", getattr(fn, "__name__", fn))
-        raise ProblemError(503, "the computation's process ended abruptly (out of memory?)",
-                           title="Computation failed") from None
-
-
-async def run_async(fn, *args):
-    """As :func:`run`, awaited on the event loop instead of blocking a thread."""
-    import asyncio
-
-    global _pool
-    pool = _get_pool()
-    try:
-        return await asyncio.wrap_future(pool.submit(fn, *args))
+        yield
     except MemoryError:
         raise ProblemError(503, "the computation needed more memory than the server's "
                                 "budget allows (ARMATURE_API_MEMORY_LIMIT_MB)",
@@ -126,6 +106,24 @@ async def run_async(fn, *args):
         log.warning("compute: a child process died running %s", getattr(fn, "__name__", fn))
         raise ProblemError(503, "the computation's process ended abruptly (out of memory?)",
                            title="Computation failed") from None
+
+
+def run(fn, *args):
+    """``fn(*args)`` in a child process; blocks the calling (threadpool) thread. The
+    child's ArmatureError is raised as is; MemoryError and a child that died are 503
+    problems."""
+    pool = _get_pool()
+    with _as_problems(pool, fn):
+        return pool.submit(fn, *args).result()
+
+
+async def run_async(fn, *args):
+    """As :func:`run`, awaited on the event loop instead of blocking a thread."""
+    import asyncio
+
+    pool = _get_pool()
+    with _as_problems(pool, fn):
+        return await asyncio.wrap_future(pool.submit(fn, *args))
 
 
 def shutdown() -> None:

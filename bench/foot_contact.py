@@ -137,6 +137,8 @@ def cut(motion: Motion, start: int) -> Motion:
 
 # -- geometry ---------------------------------------------------------------------------
 
+# (rest_positions and subtree are spelled out here, not taken from armature: with
+# ARMATURE_BENCH_CODE=installed this bench measures older trees that lack them)
 def rest_positions(skel) -> np.ndarray:
     pos = np.zeros((skel.num_joints, 3))
     for j, p in enumerate(skel.parents.tolist()):

@@ -57,13 +57,14 @@ def _sqlite_value(name: str, v):
     return v
 
 
-class JobReader:
-    """``await reader.get(url, job_id)`` -> :class:`JobRecord` or None (no such job)."""
+class SqliteReaders:
+    """One read-only autocommit connection per SQLite database file (the newest
+    ``max_databases``), outside the SQLAlchemy pool, for primary-key reads on the event
+    loop; callers hold ``lock`` while using one."""
 
     def __init__(self, max_databases: int = 8):
         self.conns: OrderedDict[str, sqlite3.Connection] = OrderedDict()
         self.max_databases, self.lock = max_databases, threading.Lock()
-        self._sql = f"SELECT {', '.join(COLUMNS)} FROM jobs WHERE id = ?"
 
     @staticmethod
     def inline(url: str) -> bool:
@@ -79,6 +80,14 @@ class JobReader:
             while len(self.conns) > self.max_databases:
                 self.conns.popitem(last=False)[1].close()
         return conn
+
+
+class JobReader(SqliteReaders):
+    """``await reader.get(url, job_id)`` -> :class:`JobRecord` or None (no such job)."""
+
+    def __init__(self, max_databases: int = 8):
+        super().__init__(max_databases)
+        self._sql = f"SELECT {', '.join(COLUMNS)} FROM jobs WHERE id = ?"
 
     def sqlite_get(self, url: str, job_id: str) -> JobRecord | None:
         with self.lock:  # autocommit: each SELECT reads the newest committed state

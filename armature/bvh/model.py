@@ -77,6 +77,15 @@ class Skeleton:
     def children(self, j: int) -> list[int]:
         return [int(c) for c in np.flatnonzero(self.parents == j)]
 
+    def subtree(self, j: int) -> list[int]:
+        """Joint ``j`` and every joint below it (depth first, ``j`` first)."""
+        out, stack = [], [j]
+        while stack:
+            k = stack.pop()
+            out.append(k)
+            stack.extend(self.children(k))
+        return out
+
     def rotation_order(self, j: int) -> str | None:
         """The joint's rotation channel order as scipy intrinsic axes, e.g. ``"ZXY"``, or None."""
         axes = "".join(c[0] for c in self.channels[j] if c in ROTATION_CHANNELS)

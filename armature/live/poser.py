@@ -30,7 +30,6 @@ from armature.errors import NotHumanError
 from armature.motion.rig import build_rig
 from armature.retarget import align, axes
 from armature.retarget import feet as footlock
-from armature.retarget.core import _subtree
 from armature.retarget.mapping import map_joints
 from armature.retarget.names import SIDES
 
@@ -127,7 +126,7 @@ class LivePoser:
                                    (int(rig.source[chain[2]]), int(rig.source[chain[1]]))]
         self.n_legs = max(1, len(self.leg_bones) // 2)
         self.feet_t = [j for s in SIDES if (a := roles_t.get(s + "Ankle")) is not None
-                       for j in _subtree(target, a)]
+                       for j in target.subtree(a)]
         self.prev_q: np.ndarray | None = None
         self.parents_arr = np.asarray(target.parents, dtype=np.int64)
         self.offsets_t = np.ascontiguousarray(target.offsets, dtype=float)
@@ -257,8 +256,8 @@ class LivePoser:
             hgt = P[an] @ self.up_t
             goal = pin - (pin @ self.up_t) * self.up_t + hgt * self.up_t
             r1, r2 = footlock.two_bone_ik(P[th][None], P[kn][None], P[an][None], goal[None])
-            below_knee, below_ankle = set(_subtree(self.target, kn)), set(_subtree(self.target, an))
-            for j in _subtree(self.target, th):
+            below_knee, below_ankle = set(self.target.subtree(kn)), set(self.target.subtree(an))
+            for j in self.target.subtree(th):
                 if j not in below_ankle:
                     G[j] = (r2[0] if j in below_knee else r1[0]) @ G[j]
             changed = True

@@ -323,7 +323,7 @@ def retarget(target: Skeleton, source: Motion, *, mapping=None, in_place: bool =
             an = roles_t[s + "Ankle"]
             sole = footlock.sole_vector(pts_t[s], rest_t, an)
             if sole is not None:
-                pitch[s] = footlock.flatten_feet(G, an, _subtree(target, an), sole,
+                pitch[s] = footlock.flatten_feet(G, an, target.subtree(an), sole,
                                                  footlock.flat_frames(c), up_t)
         if any(pitch.values()):
             P0 = _positions_from_globals(target, G, np.zeros((F, 3)))
@@ -352,7 +352,7 @@ def retarget(target: Skeleton, source: Motion, *, mapping=None, in_place: bool =
                                                          s, up_s))
             if alpha.any():
                 R = arms.rotation_about(arms.abduction_axis(P, roles_t, s, up_t), alpha)
-                for j in _subtree(target, roles_t[s + "UpperArm"]):
+                for j in target.subtree(roles_t[s + "UpperArm"]):
                     G[:, j] = R @ G[:, j]
                 abducted[s] = round(float(np.degrees(alpha.max())), 3)
         if abducted:
@@ -445,15 +445,6 @@ def retarget(target: Skeleton, source: Motion, *, mapping=None, in_place: bool =
     return motion, report
 
 
-def _subtree(skel: Skeleton, j: int) -> list[int]:
-    out, stack = [], [j]
-    while stack:
-        k = stack.pop()
-        out.append(k)
-        stack.extend(skel.children(k))
-    return out
-
-
 def _segments(c: np.ndarray) -> int:
     return int(np.count_nonzero(np.diff(np.concatenate([[0], c.astype(int)])) == 1))
 
@@ -518,7 +509,7 @@ def _lock_feet(target: Skeleton, G: np.ndarray, P: np.ndarray, root_pos: np.ndar
                                    frame_time, footlock.any_contact(contacts[s]))
         if np.any(psi):
             R = Rotation.from_rotvec(psi[:, None] * up).as_matrix()
-            for j in _subtree(target, an):
+            for j in target.subtree(an):
                 G[:, j] = R @ G[:, j]
             turned = True
     if turned:
@@ -530,7 +521,7 @@ def _lock_feet(target: Skeleton, G: np.ndarray, P: np.ndarray, root_pos: np.ndar
         for s in sides:
             th, kn, an = legs[s]
             tr = footlock.point_tracks(P, G, pts_t[s])
-            low = np.minimum(_lowest(target, P, G, _subtree(target, an), up),
+            low = np.minimum(_lowest(target, P, G, target.subtree(an), up),
                              np.min([x @ up for x in tr.values()], axis=0))
             out[s] = (tr, low)
         return out
@@ -570,9 +561,9 @@ def _lock_feet(target: Skeleton, G: np.ndarray, P: np.ndarray, root_pos: np.ndar
         fwd = tr["tip"] - tr["heel"] if "tip" in tr and "heel" in tr else None
         r1, r2 = footlock.two_bone_ik(P[act, th], P[act, kn], P[act, an], goal[act],
                                       None if fwd is None else fwd[act])
-        below_knee = set(_subtree(target, kn))
-        below_ankle = set(_subtree(target, an))
-        for j in _subtree(target, th):
+        below_knee = set(target.subtree(kn))
+        below_ankle = set(target.subtree(an))
+        for j in target.subtree(th):
             if j in below_ankle:
                 continue
             G[act, j] = (r2 if j in below_knee else r1) @ G[act, j]
@@ -599,7 +590,7 @@ def _toes_up(target: Skeleton, G: np.ndarray, P: np.ndarray, root_pos: np.ndarra
                                             heel)
         if beta.any():
             R = Rotation.from_rotvec(axis * beta[:, None]).as_matrix()
-            for j in _subtree(target, an):
+            for j in target.subtree(an):
                 G[:, j] = R @ G[:, j]
             toe_up[s] = float(np.degrees(beta.max()))
     if toe_up:

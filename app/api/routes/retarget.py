@@ -17,7 +17,7 @@ from pathlib import Path as FsPath
 from typing import Annotated, Literal
 
 from fastapi import APIRouter, Depends, Query, Request, Response
-from sqlalchemy import make_url, select
+from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 from starlette.concurrency import run_in_threadpool
@@ -26,6 +26,7 @@ from api_schemas.jobs import JobKind, JobStatus
 from app.api import jobviews
 from app.api.deps import api_key_dep, current_owner, database_url, settings_dep, storage_dep
 from app.db.models import Job, RetargetEntry
+from app.db.read import SqliteReaders
 from app.db.session import get_engine, session_scope
 from app.jsonutil import to_plain
 from app.problems import ProblemError, problem_responses
@@ -95,7 +96,7 @@ _bodies = _LRU(4096, 64 * 1024 * 1024, weight=lambda v: len(v[1]))
 BODY_CACHE_MAX = 4 * 1024 * 1024  # larger results are streamed from storage each time
 
 
-class _JobProbe:
+class _JobProbe(SqliteReaders):
     """``{id: (kind, status, owner)}`` of a few jobs, as cheaply as the database allows.
 
     SQLite: one read-only connection per database file, outside the SQLAlchemy pool, used
@@ -105,24 +106,6 @@ class _JobProbe:
     the rare wait (WAL recovery), and then the caller takes the ordinary threadpool path.
     Other databases: a SQLAlchemy Core query in the threadpool (a network round trip must
     not block the loop)."""
-
-    def __init__(self, max_databases: int = 8):
-        self.conns: OrderedDict[str, sqlite3.Connection] = OrderedDict()
-        self.max_databases, self.lock = max_databases, threading.Lock()
-
-    def inline(self, url: str) -> bool:
-        return url.startswith("sqlite") and ":memory:" not in url
-
-    def _conn(self, url: str) -> sqlite3.Connection:
-        conn = self.conns.get(url)
-        if conn is None:
-            conn = sqlite3.connect(make_url(url).database, timeout=0.2,
-                                   check_same_thread=False, isolation_level=None)
-            conn.execute("PRAGMA query_only=1")  # this connection only ever reads
-            self.conns[url] = conn
-            while len(self.conns) > self.max_databases:
-                self.conns.popitem(last=False)[1].close()
-        return conn
 
     def sqlite_states(self, url: str, ids: tuple[str, str]) -> dict[str, tuple]:
         with self.lock:  # autocommit: each SELECT reads the newest committed state

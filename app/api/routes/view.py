@@ -293,7 +293,6 @@ def rigged_response(request: Request, session: Session, settings, storage, skele
     a matching If-None-Match. Shared by ``/v1/skeletons/{id}/rigged.glb`` and (for the
     service) ``/v1/retarget?...&format=glb``."""
     from api_schemas.jobs import JobKind
-    from app.api import jobviews
 
     job, skel_art = _succeeded(session, JobKind.skeleton, skeleton_id, "skeleton.bvh")
     mot_art, clip_name = None, None
@@ -313,7 +312,19 @@ def rigged_response(request: Request, session: Session, settings, storage, skele
     key = hashlib.sha256(f"{RIG_VERSION}\n{job.input_sha256}\n{skel_art['sha256']}\n"
                          f"{mot_art['sha256'] if mot_art else ''}\n{part or ''}\n{int(in_place)}\n{feet}"
                          f"\n{json.dumps(opts, sort_keys=True)}".encode()).hexdigest()
-    storage_key = f"rigged/{key[:2]}/{key}.glb"
+    name = f"rigged-{skeleton_id[:8]}" + (f"-{motion_id[:8]}" if motion_id else "") + ".glb"
+    return _stored_glb(request, storage, key, f"rigged/{key[:2]}/{key}.glb", name,
+                       lambda storage_key: _compute_rig(storage, settings, storage_key, job,
+                                                        skel_art, mot_art, part, in_place,
+                                                        feet, opts))
+
+
+def _stored_glb(request, storage, key: str, storage_key: str, name: str, compute_into):
+    """A GLB kept in storage under its content ``key``: 304 for a client that has it,
+    else computed once per key in this process (``compute_into(storage_key)`` stores it)
+    and served with the key as its ETag."""
+    from app.api import jobviews
+
     if request.headers.get("if-none-match", "").strip().strip('"') == key and storage.exists(storage_key):
         return Response(status_code=304, headers={"ETag": f'"{key}"'})
     if not storage.exists(storage_key):
@@ -321,9 +332,7 @@ def rigged_response(request: Request, session: Session, settings, storage, skele
             lock = _rig_locks.setdefault(key, threading.Lock())
         with lock:  # one computation per input set in this process
             if not storage.exists(storage_key):
-                _compute_rig(storage, settings, storage_key, job, skel_art, mot_art, part,
-                             in_place, feet, opts)
-    name = f"rigged-{skeleton_id[:8]}" + (f"-{motion_id[:8]}" if motion_id else "") + ".glb"
+                compute_into(storage_key)
     return jobviews.serve_blob(storage, storage_key, key, "model/gltf-binary", name)
 
 
@@ -394,32 +403,27 @@ def get_skeleton_mesh(
     part = (job.params or {}).get("part")
     key = hashlib.sha256(f"{MESH_GLB_VERSION}\n{job.input_sha256}\n{job.input_ext}\n"
                          f"{part or ''}".encode()).hexdigest()
-    storage_key = f"meshglb/{key[:2]}/{key}.glb"
-    if request.headers.get("if-none-match", "").strip().strip('"') == key and storage.exists(storage_key):
-        return Response(status_code=304, headers={"ETag": f'"{key}"'})
-    if not storage.exists(storage_key):
-        with _rig_guard:
-            lock = _rig_locks.setdefault(key, threading.Lock())
-        with lock:
-            if not storage.exists(storage_key):
-                settings.tmp_dir.mkdir(parents=True, exist_ok=True)
-                with tempfile.TemporaryDirectory(dir=settings.tmp_dir) as d:
-                    mesh = Path(d) / f"input{job.input_ext or '.bin'}"
-                    storage.fetch(job.input_key, mesh)
-                    out = Path(d) / "mesh.glb"
-                    try:
-                        compute.run(compute.surface_glb_to_file, str(mesh), str(out), part,
-                                    job.input_filename.rsplit(".", 1)[0] or "mesh")
-                    except ArmatureError as e:
-                        from app.problems import problem_from_core
 
-                        err = problem_from_core(e)
-                        detail = str(e).replace(str(mesh), job.input_filename)
-                        raise ProblemError(err.status, f"could not read this mesh: {detail}",
-                                           title=err.title, type=err.type) from None
-                    storage.put_file(storage_key, out)
-    return jobviews.serve_blob(storage, storage_key, key, "model/gltf-binary",
-                               f"mesh-{job_id[:8]}.glb")
+    def compute_into(storage_key: str) -> None:
+        settings.tmp_dir.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryDirectory(dir=settings.tmp_dir) as d:
+            mesh = Path(d) / f"input{job.input_ext or '.bin'}"
+            storage.fetch(job.input_key, mesh)
+            out = Path(d) / "mesh.glb"
+            try:
+                compute.run(compute.surface_glb_to_file, str(mesh), str(out), part,
+                            job.input_filename.rsplit(".", 1)[0] or "mesh")
+            except ArmatureError as e:
+                from app.problems import problem_from_core
+
+                err = problem_from_core(e)
+                detail = str(e).replace(str(mesh), job.input_filename)
+                raise ProblemError(err.status, f"could not read this mesh: {detail}",
+                                   title=err.title, type=err.type) from None
+            storage.put_file(storage_key, out)
+
+    return _stored_glb(request, storage, key, f"meshglb/{key[:2]}/{key}.glb",
+                       f"mesh-{job_id[:8]}.glb", compute_into)
 
 
 #: What the app includes: the viewer page and its assets (public), and the rigged GLB
