@@ -17,12 +17,11 @@ from __future__ import annotations
 
 import contextlib
 import logging
-import multiprocessing
-import os
 import threading
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 
+from app.childproc import new_pool, stop_pool
 from app.problems import ProblemError
 
 log = logging.getLogger("armature.compute")
@@ -46,45 +45,12 @@ def configure(settings) -> None:
     _memory_mb = int(settings.api_memory_limit_mb)
 
 
-def _die_with_parent() -> None:
-    """This child ends when the API process does, however that ends: a daemon thread
-    watches for the child being handed to another parent. (Not ``PR_SET_PDEATHSIG``: it
-    fires when the *thread* that spawned the child ends, and a request's threadpool
-    thread or a test client's event-loop thread ends long before the API process.)"""
-    import threading
-    import time
-
-    parent = os.getppid()
-
-    def watch():
-        while True:
-            time.sleep(1.0)
-            if os.getppid() != parent:
-                os._exit(0)
-
-    threading.Thread(target=watch, name="parent-watch", daemon=True).start()
-
-
-def _init(memory_mb: int) -> None:
-    _die_with_parent()
-    with contextlib.suppress(OSError, AttributeError):
-        os.nice(NICE)
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
-    if memory_mb:
-        from app.memory import apply_memory_limit, load_native_modules
-
-        load_native_modules()
-        apply_memory_limit(memory_mb)
-
-
 def _get_pool() -> ProcessPoolExecutor:
     global _pool
     with _guard:
         if _pool is None:
-            _pool = ProcessPoolExecutor(max_workers=PROCESSES, initializer=_init,
-                                        initargs=(_memory_mb,),
-                                        mp_context=multiprocessing.get_context("spawn"),
-                                        max_tasks_per_child=TASKS_PER_CHILD)
+            _pool = new_pool(PROCESSES, nice=NICE, memory_mb=_memory_mb,
+                             max_tasks_per_child=TASKS_PER_CHILD)
         return _pool
 
 
@@ -127,11 +93,12 @@ async def run_async(fn, *args):
 
 
 def shutdown() -> None:
+    """End the children (the API's shutdown): see :func:`app.childproc.stop_pool`."""
     global _pool
     with _guard:
-        if _pool is not None:
-            _pool.shutdown(wait=False, cancel_futures=True)
-            _pool = None
+        pool, _pool = _pool, None
+    if pool is not None:
+        stop_pool(pool)
 
 
 # -- the computations ------------------------------------------------------------------

@@ -18,11 +18,9 @@ most (a first build slowed by many streams starting at once skips none).
 from __future__ import annotations
 
 import asyncio
-import atexit
 import contextlib
 import json
 import logging
-import os
 import threading
 import time
 import uuid
@@ -147,19 +145,26 @@ def _builder_pool():
     """BUILDERS worker processes for rig builds (and the final conversion of a take): a
     build is tens of ms of Python, and in a thread it would share the GIL with the event
     loop (sessions started together rebuild together: hundreds of ms of every stream's
-    poses held back). Spawned, so nothing of the server's threads or sockets is
-    inherited."""
+    poses held back). Spawned (nothing of the server's threads or sockets inherited),
+    niced, with a memory budget, ended with the API (:func:`shutdown`)."""
     global _pool
     with _pool_guard:
         if _pool is None:
-            import multiprocessing
-            from concurrent.futures import ProcessPoolExecutor
+            from app.childproc import new_pool
 
-            _pool = ProcessPoolExecutor(max_workers=BUILDERS, initializer=_init_builder,
-                                        initargs=(builder_memory_mb,),
-                                        mp_context=multiprocessing.get_context("spawn"))
-            atexit.register(_pool.shutdown, wait=False, cancel_futures=True)
+            _pool = new_pool(BUILDERS, nice=BUILDER_NICE, memory_mb=builder_memory_mb)
         return _pool
+
+
+def shutdown() -> None:
+    """End the builder processes (the API's shutdown)."""
+    global _pool
+    with _pool_guard:
+        pool, _pool = _pool, None
+    if pool is not None:
+        from app.childproc import stop_pool
+
+        stop_pool(pool)
 
 
 #: Scheduling niceness of the builder processes: ten sessions rebuilding together (at the
@@ -179,16 +184,6 @@ def configure(settings) -> None:
     """Take the builder processes' memory budget from the app's settings (``create_app``)."""
     global builder_memory_mb
     builder_memory_mb = int(settings.api_memory_limit_mb)
-
-
-def _init_builder(memory_mb: int = 0) -> None:
-    with contextlib.suppress(OSError, AttributeError):  # not on every platform
-        os.nice(BUILDER_NICE)
-    if memory_mb:
-        from app.memory import apply_memory_limit, load_native_modules
-
-        load_native_modules()
-        apply_memory_limit(memory_mb)
 
 
 async def _in_builder(name: str, args: tuple, *, fallback: bool = True):
