@@ -28,9 +28,13 @@ log = logging.getLogger("armature.compute")
 
 #: Child processes (two computations at once on a 2-core machine; more wait for one).
 PROCESSES = 2
-#: A child is replaced after this many computations (what numpy and the mesh libraries
-#: keep cached does not pile up).
-TASKS_PER_CHILD = 20
+#: A child is replaced after this many computations (a safety net: what numpy and the
+#: mesh libraries keep cached does not pile up). Measured: 500 retargets in one process
+#: stay at 199 MB resident, 48 rigged GLBs of four characters at 280-300 MB, no growth.
+#: It was 20: under bench/load.py (13 first-time retargets a second) a replacement every
+#: ~1.5 s, each a spawned Python importing numpy and scipy again (~1 s of CPU), about
+#: half the API side's CPU (2.0 -> 3.8 ms a request); the load's p99 1.96 -> 0.85 s.
+TASKS_PER_CHILD = 500
 #: Scheduling niceness of the children (the API's own requests come first).
 NICE = 10
 
