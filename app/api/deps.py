@@ -48,6 +48,29 @@ def session_dep(request: Request) -> Iterator[Session]:
         session.close()
 
 
+async def in_session(request: Request, fn):
+    """``fn(session)`` in one threadpool hop with its own session (committed after it,
+    rolled back on an error, closed): what a ``def`` route with :func:`session_dep` does in
+    three (the dependency's enter, the route, the dependency's exit). Under load each hop
+    waits for the event loop's next turn; an upload spent ~300 ms (p50) before its route
+    began (bench/load.py, 100 clients)."""
+    from starlette.concurrency import run_in_threadpool
+
+    def run():
+        session = get_sessionmaker(database_url(request))()
+        try:
+            out = fn(session)
+            session.commit()
+            return out
+        except BaseException:
+            session.rollback()
+            raise
+        finally:
+            session.close()
+
+    return await run_in_threadpool(run)
+
+
 async def storage_dep(request: Request) -> Storage:
     return request.app.state.storage
 

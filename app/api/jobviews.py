@@ -11,7 +11,7 @@ from urllib.parse import quote
 from fastapi import Depends, Path, Request, Response, UploadFile
 from fastapi.responses import FileResponse, JSONResponse, StreamingResponse
 from pydantic import BaseModel
-from sqlalchemy import update
+from sqlalchemy import select, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
@@ -83,18 +83,19 @@ def submit_stored(request: Request, *, kind: JobKind, stored, name: str, ext: st
         existing = session.query(Job).filter(Job.dedupe_key == digest).one_or_none()
         if existing is not None:
             return _job_response(existing, 200)
-    else:
-        session.execute(update(Job).where(Job.dedupe_key == digest).values(dedupe_key=None))
     now = J.utcnow()
     # enqueued_at is written with the row (the message goes out right after the commit),
     # so a submission is one write transaction; only a failed send clears it below
     job = Job(id=J.new_id(), kind=kind, status=JobStatus.queued, progress=0.0, stage="queued",
               created_at=now, enqueued_at=now, attempts=0, input_filename=name, input_ext=ext,
               input_size=stored.size, input_sha256=stored.sha256, input_key=stored.key,
-              params=params.model_dump(mode="json"), dedupe_key=digest, artifacts={},
-              owner=owner)
+              params=params.model_dump(mode="json"), dedupe_key=None if force else digest,
+              artifacts={}, owner=owner)
     session.add(job)
     try:
+        if force:
+            session.flush()
+            _take_dedupe_slot(session, job, digest)
         session.commit()
     except IntegrityError:  # a concurrent identical submission won the race
         session.rollback()
@@ -108,6 +109,33 @@ def submit_stored(request: Request, *, kind: JobKind, stored, name: str, ext: st
     resp = _job_response(job, 202)
     resp.headers["Location"] = f"/v1/{route}/{job.id}"
     return resp
+
+
+def _take_dedupe_slot(session: Session, job: Job, digest: str) -> None:
+    """A forced job (already inserted, without a key) becomes the one that answers later
+    identical submissions, when it can do so without waiting: the key moves to it inside
+    a savepoint. A forced submission is always a new job (the README's promise); while a
+    concurrent forced twin is moving the key (its row locked: PostgreSQL's ``SKIP
+    LOCKED``), or takes it first (the unique index refuses the second), the twin answers
+    and this job stays without a key.
+
+    Before: the key was cleared *before* the insert, and the old row's lock was held
+    through it; identical forced uploads queued on that row (PostgreSQL: ``UPDATE
+    waiting``, holding pooled connections) and a third of them got the twin's job back
+    with 200 (bench/load.py --setup servers). SQLite has one writer: no twin is ever
+    half-way, and FOR UPDATE is left out."""
+    holder = select(Job.id).where(Job.dedupe_key == digest)
+    try:
+        with session.begin_nested():
+            old = session.scalars(holder.with_for_update(skip_locked=True)).all()
+            if not old and session.scalars(holder).first() is not None:
+                return  # a twin is moving the key right now
+            if old:
+                session.execute(update(Job).where(Job.id.in_(old)).values(dedupe_key=None))
+            session.execute(update(Job).where(Job.id == job.id).values(dedupe_key=digest))
+    except IntegrityError:
+        return
+    job.dedupe_key = digest
 
 
 def _job_response(job: Job, status: int) -> JSONResponse:

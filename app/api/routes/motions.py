@@ -5,11 +5,10 @@ from __future__ import annotations
 from typing import Annotated, Literal
 
 from fastapi import APIRouter, Depends, File, Form, Query, Request, UploadFile
-from sqlalchemy.orm import Session
 
 from api_schemas.jobs import JobKind, JobOut, MotionParams
 from app.api import jobviews
-from app.api.deps import api_key_dep, celery_dep, session_dep, settings_dep, storage_dep
+from app.api.deps import api_key_dep, celery_dep, in_session, settings_dep, storage_dep
 from app.problems import ProblemError, problem_responses
 from armature.limits import MAX_FPS, MIN_FPS
 
@@ -35,7 +34,7 @@ def known_formats() -> list[str]:
              responses={200: {"model": JobOut, "description": "the same input and parameters "
                                                              "were already submitted"},
                         **problem_responses(400, 413, 415, 422)})
-def create_motion(
+async def create_motion(
     request: Request,
     recording: Annotated[UploadFile, File(description="the recording: " + ", ".join(RECORDING_TYPES))],
     format: Annotated[str, Form(max_length=40, description="reader name or 'auto'")] = "auto",
@@ -48,8 +47,7 @@ def create_motion(
         description="floor: at frame 0 the root stands above the origin on the floor, facing "
                     "+Z; keep: the sensor's own placement", examples=["floor"])] = "floor",
     force: Annotated[bool, Query(description="queue a new job even if an identical one exists")] = False,
-    session: Session = Depends(session_dep), settings=Depends(settings_dep),
-    storage=Depends(storage_dep), celery=Depends(celery_dep),
+    settings=Depends(settings_dep), storage=Depends(storage_dep), celery=Depends(celery_dep),
 ):
     formats = known_formats()
     if format != "auto" and formats and format not in formats:
@@ -57,9 +55,10 @@ def create_motion(
                                 f"{', '.join(formats)}", title="Invalid request")
     params = MotionParams(format=format, body=body, filter=filter, fps=fps, units=units,
                           origin=origin)
-    return jobviews.submit(request, kind=JobKind.motion, upload=recording, field="recording",
-                           allowed=RECORDING_TYPES, params=params, force=force,
-                           session=session, settings=settings, storage=storage, celery=celery)
+    return await in_session(request, lambda session: jobviews.submit(
+        request, kind=JobKind.motion, upload=recording, field="recording",
+        allowed=RECORDING_TYPES, params=params, force=force, session=session,
+        settings=settings, storage=storage, celery=celery))
 
 
 jobviews.add_job_routes(router, JobKind.motion, ARTIFACTS, default_stem="recording")

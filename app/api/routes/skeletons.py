@@ -9,7 +9,7 @@ from sqlalchemy.orm import Session
 
 from api_schemas.jobs import Axis, JobKind, JobOut, SkeletonParams
 from app.api import jobviews
-from app.api.deps import api_key_dep, celery_dep, session_dep, settings_dep, storage_dep
+from app.api.deps import api_key_dep, celery_dep, in_session, settings_dep, storage_dep
 from app.problems import ProblemError, problem_responses
 
 router = APIRouter(prefix="/v1/skeletons", tags=["skeletons"], dependencies=[Depends(api_key_dep)])
@@ -26,7 +26,7 @@ ARTIFACTS = {"skeleton.bvh": "skeleton", "curve_skeleton.json": "curve_skeleton"
              responses={200: {"model": JobOut, "description": "the same input and parameters "
                                                              "were already submitted"},
                         **problem_responses(400, 404, 413, 415, 422)})
-def create_skeleton(
+async def create_skeleton(
     request: Request,
     mesh: Annotated[UploadFile | None, File(
         description="the mesh: " + ", ".join(MESH_TYPES) + " (or mesh_from)")] = None,
@@ -47,8 +47,7 @@ def create_skeleton(
         examples=['{"chin": [0, 1.52, 0.05], "left_wrist": [0.71, 1.38, 0], '
                   '"right_wrist": [-0.71, 1.38, 0]}'])] = None,
     force: Annotated[bool, Query(description="queue a new job even if an identical one exists")] = False,
-    session: Session = Depends(session_dep), settings=Depends(settings_dep),
-    storage=Depends(storage_dep), celery=Depends(celery_dep),
+    settings=Depends(settings_dep), storage=Depends(storage_dep), celery=Depends(celery_dep),
 ):
     params = SkeletonParams(up=up, forward=forward, part=part or None,
                             target_vertices=target_vertices, naming=naming,
@@ -60,10 +59,12 @@ def create_skeleton(
         raise ProblemError(422, "mesh is required: a mesh file, or mesh_from (the id of a "
                                 "skeleton job whose mesh to use again)", title="Invalid request")
     if mesh_from is not None:
-        return _resubmit(request, mesh_from, params, force, session, celery)
-    return jobviews.submit(request, kind=JobKind.skeleton, upload=mesh, field="mesh",
-                           allowed=MESH_TYPES, params=params, force=force, session=session,
-                           settings=settings, storage=storage, celery=celery)
+        return await in_session(request, lambda session: _resubmit(
+            request, mesh_from, params, force, session, celery))
+    return await in_session(request, lambda session: jobviews.submit(
+        request, kind=JobKind.skeleton, upload=mesh, field="mesh", allowed=MESH_TYPES,
+        params=params, force=force, session=session, settings=settings, storage=storage,
+        celery=celery))
 
 
 def _resubmit(request: Request, source_id: str, params: SkeletonParams, force: bool,
