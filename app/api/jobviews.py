@@ -79,21 +79,27 @@ def submit_stored(request: Request, *, kind: JobKind, stored, name: str, ext: st
     if owner is not None:  # identical uploads of two keys are two jobs
         digest = hashlib.sha256(f"{owner}\n{digest}".encode()).hexdigest()
     route = J.ROUTE_OF[kind]
+    # SQLite has one writer: the key moves in the same statements that insert (nothing can
+    # come between); a server database moves it after the insert (_take_dedupe_slot)
+    serialized = session.get_bind().dialect.name == "sqlite"
     if not force:
         existing = session.query(Job).filter(Job.dedupe_key == digest).one_or_none()
         if existing is not None:
             return _job_response(existing, 200)
+    elif serialized:
+        session.execute(update(Job).where(Job.dedupe_key == digest).values(dedupe_key=None))
     now = J.utcnow()
     # enqueued_at is written with the row (the message goes out right after the commit),
     # so a submission is one write transaction; only a failed send clears it below
     job = Job(id=J.new_id(), kind=kind, status=JobStatus.queued, progress=0.0, stage="queued",
               created_at=now, enqueued_at=now, attempts=0, input_filename=name, input_ext=ext,
               input_size=stored.size, input_sha256=stored.sha256, input_key=stored.key,
-              params=params.model_dump(mode="json"), dedupe_key=None if force else digest,
+              params=params.model_dump(mode="json"),
+              dedupe_key=None if force and not serialized else digest,
               artifacts={}, owner=owner)
     session.add(job)
     try:
-        if force:
+        if force and not serialized:
             session.flush()
             _take_dedupe_slot(session, job, digest)
         session.commit()
@@ -122,8 +128,9 @@ def _take_dedupe_slot(session: Session, job: Job, digest: str) -> None:
     Before: the key was cleared *before* the insert, and the old row's lock was held
     through it; identical forced uploads queued on that row (PostgreSQL: ``UPDATE
     waiting``, holding pooled connections) and a third of them got the twin's job back
-    with 200 (bench/load.py --setup servers). SQLite has one writer: no twin is ever
-    half-way, and FOR UPDATE is left out."""
+    with 200 (bench/load.py --setup servers). Not on SQLite: its single writer makes the
+    savepoint's extra statements a longer turn for every upload (server p50 0.3 -> 1.5 s
+    under bench/load.py --setup serve)."""
     holder = select(Job.id).where(Job.dedupe_key == digest)
     try:
         with session.begin_nested():
