@@ -287,7 +287,7 @@ def test_animals_and_objects_are_refused(tmp_path, name):
 
 def test_standing_human_problem_on_a_mannequin(mannequin):
     """The plausibility tests pass a textbook body and catch a tail read as a leg."""
-    from armature.skeleton.api import standing_human_problem
+    from armature.skeleton.plausibility import standing_human_problem
 
     m = mannequin
     V, F = np.asarray(m.vertices), np.asarray(m.faces)
@@ -337,7 +337,7 @@ def test_agreeing_readings_are_averaged(mannequin):
     """The curve skeleton's and the surface's readings of the mannequin agree: its limb
     joints are their weighted average (README), the surface's joints are in the report,
     and the result stays close to the mannequin's joints."""
-    from armature.skeleton.api import BLEND
+    from armature.skeleton.stages import BLEND
 
     m = mannequin
     res = skeleton_from_curve(m, bone_curve(m.joints, m.vertices, m.height))
@@ -357,7 +357,7 @@ def test_agreeing_readings_are_averaged(mannequin):
 def test_mirror_mismatch_measures_a_misread_side():
     """Mirror-image limb joints read 0; one wrist moved by half the height reads 1/12 (half
     the height over the six pairs)."""
-    from armature.skeleton.api import LIMB_JOINTS, mirror_mismatch
+    from armature.skeleton.plausibility import LIMB_JOINTS, mirror_mismatch
 
     rng = np.random.default_rng(0)
     surface = rng.uniform(-0.5, 0.5, (2000, 3)) * [1.0, 2.0, 0.3]  # 2 high, centred

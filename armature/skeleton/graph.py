@@ -104,7 +104,7 @@ def loop_cut_candidates(nodes, edges, *, per_loop: int = 6) -> list[list[tuple[i
     A limb resting on the body closes a loop between the limb's own junction and the
     contact; opening it next to the right junction decides whether the limb hangs from
     the shoulder or from the hip, which only the body recognition can tell — the caller
-    tries the combinations (armature.skeleton.api). Edges are (i, j) with i < j.
+    tries the combinations (armature.skeleton.stages). Edges are (i, j) with i < j.
     """
     import networkx as nx
 

@@ -28,7 +28,7 @@ CHECK_APART = 0.045
 #: Readings further apart than this after every repair (the mirror referee, the curve
 #: skeleton again at another resolution) contradict each other: ``unusable``. It is the
 #: limit past which the pipeline stops trusting the curve skeleton at all
-#: (armature.skeleton.api.DISAGREE): nothing on the development set comes near it (the
+#: (armature.skeleton.stages.DISAGREE): nothing on the development set comes near it (the
 #: elephant, the furthest, 19 %); the 560-vertex chibi of issue 24 was 31 % apart with its
 #: hips at its knees.
 UNUSABLE_APART = 0.25
@@ -40,7 +40,7 @@ UNUSABLE_APART = 0.25
 #: (4.42 %), 3.2 % kenney_mini_female (2.95 %) and godot_platformer_robot (4.50 %, both
 #: the surface reading alone); legs at most 0.9 % everywhere.
 ASYMMETRIC_JOINTS = 0.02
-#: A facing whose cue agreement is under this (armature.skeleton.api.LOW_CONFIDENCE) and
+#: A facing whose cue agreement is under this (armature.skeleton.stages.LOW_CONFIDENCE) and
 #: that no body cue favours (only the file's convention does: feet without toes or
 #: heels) is ``check``: quaternius_bunny and quaternius_mech_mike (agreement 0.05 and
 #: 0.07, their faces voting against); the other five under 0.5 have toes, heels or a head
