@@ -35,7 +35,6 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
         from app import compute
 
         compute.shutdown()
-        live.shutdown()
 
     app = FastAPI(title="Armature", version=__version__, description=DESCRIPTION,
                   lifespan=lifespan)

@@ -146,18 +146,23 @@ def _builder_pool():
     build is tens of ms of Python, and in a thread it would share the GIL with the event
     loop (sessions started together rebuild together: hundreds of ms of every stream's
     poses held back). Spawned (nothing of the server's threads or sockets inherited),
-    niced, with a memory budget, ended with the API (:func:`shutdown`)."""
+    niced, with a memory budget. One pool per process, shared by the apps it serves (a
+    test process makes many): stopped at the process's exit (:func:`shutdown`), and each
+    child exits by itself once the process is gone (:mod:`app.childproc`)."""
     global _pool
     with _pool_guard:
         if _pool is None:
+            import atexit
+
             from app.childproc import new_pool
 
             _pool = new_pool(BUILDERS, nice=BUILDER_NICE, memory_mb=builder_memory_mb)
+            atexit.register(shutdown)
         return _pool
 
 
 def shutdown() -> None:
-    """End the builder processes (the API's shutdown)."""
+    """End the builder processes (at the process's exit)."""
     global _pool
     with _pool_guard:
         pool, _pool = _pool, None
