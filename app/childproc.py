@@ -6,7 +6,9 @@ supervisor, SIGKILL, or a crash. Two things see to that:
 
 - every child watches the pid of the process that created it (passed in, not read in the
   child: a child still importing when its parent died would read pid 1 as its parent)
-  and exits once it has been handed to another parent;
+  and exits once it has been handed to another parent (not ``PR_SET_PDEATHSIG``: it fires
+  when the *thread* that spawned the child ends, and a request's threadpool thread or a
+  test client's event-loop thread ends long before the API process);
 - :func:`stop_pool` at the API's shutdown cancels what waits, gives running work a
   moment, then terminates what is left and waits for it, so the service's stop does not
   return with its children still running.
@@ -14,6 +16,7 @@ supervisor, SIGKILL, or a crash. Two things see to that:
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import multiprocessing
 import os
@@ -59,6 +62,43 @@ def new_pool(processes: int, *, nice: int, memory_mb: int, max_tasks_per_child=N
                                initargs=(os.getpid(), nice, memory_mb, init, initargs),
                                mp_context=multiprocessing.get_context("spawn"),
                                max_tasks_per_child=max_tasks_per_child)
+
+
+class LazyPool:
+    """One pool made on first use (:func:`new_pool`), dropped when it broke so that the next
+    use starts a new one, and stopped (:func:`stop_pool`; with ``stop_at_exit`` also at
+    the process's exit). ``memory_mb`` may be set (from the app's settings) until the pool
+    is made."""
+
+    def __init__(self, processes: int, *, nice: int, max_tasks_per_child=None,
+                 stop_at_exit: bool = False):
+        self.processes, self.nice, self.max_tasks = processes, nice, max_tasks_per_child
+        self.memory_mb = 0
+        self._pool: ProcessPoolExecutor | None = None
+        self._guard = threading.Lock()
+        self._at_exit = stop_at_exit
+
+    def get(self) -> ProcessPoolExecutor:
+        with self._guard:
+            if self._pool is None:
+                self._pool = new_pool(self.processes, nice=self.nice, memory_mb=self.memory_mb,
+                                      max_tasks_per_child=self.max_tasks)
+                if self._at_exit:
+                    atexit.register(self.stop)
+                    self._at_exit = False
+            return self._pool
+
+    def drop(self, pool: ProcessPoolExecutor) -> None:
+        """Forget ``pool`` (it broke) unless another one replaced it already."""
+        with self._guard:
+            if self._pool is pool:
+                self._pool = None
+
+    def stop(self) -> None:
+        with self._guard:
+            pool, self._pool = self._pool, None
+        if pool is not None:
+            stop_pool(pool)
 
 
 def stop_pool(pool: ProcessPoolExecutor, grace_s: float = 2.0) -> None:

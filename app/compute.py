@@ -17,11 +17,10 @@ from __future__ import annotations
 
 import contextlib
 import logging
-import threading
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 
-from app.childproc import new_pool, stop_pool
+from app.childproc import LazyPool
 from app.problems import ProblemError
 
 log = logging.getLogger("armature.compute")
@@ -38,31 +37,18 @@ TASKS_PER_CHILD = 500
 #: Scheduling niceness of the children (the API's own requests come first).
 NICE = 10
 
-_pool: ProcessPoolExecutor | None = None
-_guard = threading.Lock()
-_memory_mb = 0
+_pool = LazyPool(PROCESSES, nice=NICE, max_tasks_per_child=TASKS_PER_CHILD)
 
 
 def configure(settings) -> None:
     """The children's memory budget (MiB) from the app's settings (``create_app``)."""
-    global _memory_mb
-    _memory_mb = int(settings.api_memory_limit_mb)
-
-
-def _get_pool() -> ProcessPoolExecutor:
-    global _pool
-    with _guard:
-        if _pool is None:
-            _pool = new_pool(PROCESSES, nice=NICE, memory_mb=_memory_mb,
-                             max_tasks_per_child=TASKS_PER_CHILD)
-        return _pool
+    _pool.memory_mb = int(settings.api_memory_limit_mb)
 
 
 @contextlib.contextmanager
 def _as_problems(pool: ProcessPoolExecutor, fn):
     """A child's MemoryError and a child that died become 503 problems (the broken pool
     is dropped, the next call starts a new one); its ArmatureError passes as is."""
-    global _pool
     try:
         yield
     except MemoryError:
@@ -70,9 +56,7 @@ def _as_problems(pool: ProcessPoolExecutor, fn):
                                 "budget allows (ARMATURE_API_MEMORY_LIMIT_MB)",
                            title="Out of memory") from None
     except BrokenProcessPool:
-        with _guard:
-            if _pool is pool:
-                _pool = None
+        _pool.drop(pool)
         log.warning("compute: a child process died running %s", getattr(fn, "__name__", fn))
         raise ProblemError(503, "the computation's process ended abruptly (out of memory?)",
                            title="Computation failed") from None
@@ -82,7 +66,7 @@ def run(fn, *args):
     """``fn(*args)`` in a child process; blocks the calling (threadpool) thread. The
     child's ArmatureError is raised as is; MemoryError and a child that died are 503
     problems."""
-    pool = _get_pool()
+    pool = _pool.get()
     with _as_problems(pool, fn):
         return pool.submit(fn, *args).result()
 
@@ -91,18 +75,14 @@ async def run_async(fn, *args):
     """As :func:`run`, awaited on the event loop instead of blocking a thread."""
     import asyncio
 
-    pool = _get_pool()
+    pool = _pool.get()
     with _as_problems(pool, fn):
         return await asyncio.wrap_future(pool.submit(fn, *args))
 
 
 def shutdown() -> None:
     """End the children (the API's shutdown): see :func:`app.childproc.stop_pool`."""
-    global _pool
-    with _guard:
-        pool, _pool = _pool, None
-    if pool is not None:
-        stop_pool(pool)
+    _pool.stop()
 
 
 # -- the computations ------------------------------------------------------------------

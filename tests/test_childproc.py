@@ -5,26 +5,9 @@ import os
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 from app.childproc import new_pool, stop_pool
-
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def _alive(pid: int) -> bool:
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
-    except FileNotFoundError:
-        return False
-
-
-def _wait_gone(pids, timeout):
-    deadline = time.monotonic() + timeout
-    while (left := [p for p in pids if _alive(p)]) and time.monotonic() < deadline:
-        time.sleep(0.1)
-    return left
+from tests.test_service_support import ROOT, still_running
 
 
 def test_stop_pool_ends_busy_children_promptly():
@@ -36,7 +19,7 @@ def test_stop_pool_ends_busy_children_promptly():
     t = time.monotonic()
     stop_pool(pool, grace_s=0.5)
     assert time.monotonic() - t < 8
-    assert not _wait_gone(pids, 2)
+    assert not still_running(pids, 2)
 
 
 def test_children_exit_when_their_parent_is_killed():
@@ -56,4 +39,4 @@ def test_children_exit_when_their_parent_is_killed():
     assert r.returncode == 0, r.stderr
     pids = [int(x) for x in r.stdout.split()]
     assert len(pids) == 2
-    assert not _wait_gone(pids, 10), "children left running after their parent died"
+    assert not still_running(pids, 10), "children left running after their parent died"

@@ -11,7 +11,14 @@ import time
 
 import httpx
 
-from tests.test_service_support import ROOT, TINY_BVH, env_for, free_port, wait_job
+from tests.test_service_support import (
+    ROOT,
+    TINY_BVH,
+    env_for,
+    free_port,
+    still_running,
+    wait_job,
+)
 
 
 def _children(pid: int) -> list[int]:
@@ -26,14 +33,6 @@ def _children(pid: int) -> list[int]:
             except OSError:
                 continue
     return out
-
-
-def _alive(pid: int) -> bool:
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:
-        return False
 
 
 def _describe(pid: int) -> str:
@@ -81,9 +80,7 @@ def test_serve_runs_a_job_and_stops_cleanly_on_sigterm(tmp_path):
         assert proc.returncode == 0
         # children may take a moment to finish exiting on a loaded machine; left behind
         # means still running well after their parent returned
-        deadline = time.monotonic() + 15
-        while (left := [p for p in workers + grand if _alive(p)]) and time.monotonic() < deadline:
-            time.sleep(0.2)
+        left = still_running(workers + grand, 15)
         assert not left, f"worker processes left behind: {[_describe(p) for p in left]}"
     finally:
         if proc.poll() is None:

@@ -179,3 +179,20 @@ def start_moto() -> tuple[subprocess.Popen, str]:
                 proc.kill()
                 raise RuntimeError("moto server did not start") from None
             time.sleep(0.2)
+
+
+def process_alive(pid: int) -> bool:
+    """``pid`` exists and is not a zombie (Linux /proc)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def still_running(pids, timeout: float) -> list[int]:
+    """The ``pids`` still alive after waiting up to ``timeout`` s for them to end."""
+    deadline = time.monotonic() + timeout
+    while (left := [p for p in pids if process_alive(p)]) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    return left

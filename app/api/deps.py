@@ -13,7 +13,7 @@ from contextvars import ContextVar
 from fastapi import Request
 from sqlalchemy.orm import Session
 
-from app.db.session import get_sessionmaker
+from app.db.session import get_sessionmaker, session_scope
 from app.problems import ProblemError
 from app.settings import Settings
 from app.storage import Storage
@@ -57,16 +57,8 @@ async def in_session(request: Request, fn):
     from starlette.concurrency import run_in_threadpool
 
     def run():
-        session = get_sessionmaker(database_url(request))()
-        try:
-            out = fn(session)
-            session.commit()
-            return out
-        except BaseException:
-            session.rollback()
-            raise
-        finally:
-            session.close()
+        with session_scope(database_url(request)) as session:
+            return fn(session)
 
     return await run_in_threadpool(run)
 

@@ -43,6 +43,7 @@ from app.api.deps import (
     session_dep,
     storage_dep,
 )
+from app.childproc import LazyPool
 from app.db.session import get_sessionmaker
 from app.problems import ProblemError, problem_responses
 from armature.limits import MAX_LIVE_MESSAGE_BYTES
@@ -108,7 +109,7 @@ def _warm_kernel() -> None:
 
         warm()
         try:  # the builder processes, warm too (each spawned by a task submitted at once)
-            for f in [_builder_pool().submit(warm) for _ in range(BUILDERS)]:
+            for f in [_builders.get().submit(warm) for _ in range(BUILDERS)]:
                 f.result(timeout=300)
         except Exception as e:  # no subprocesses here: builds run in threads (slower)
             log.warning("live: builder process not available (%s)", e)
@@ -137,41 +138,6 @@ def warm_in_background() -> threading.Thread:
 #: Rig-builder processes: ten sessions starting together wait for ten first builds of
 #: ~20 ms each (their first frames' poses wait with them); two halve the wait on 2 cores.
 BUILDERS = 2
-_pool = None
-_pool_guard = threading.Lock()
-
-
-def _builder_pool():
-    """BUILDERS worker processes for rig builds (and the final conversion of a take): a
-    build is tens of ms of Python, and in a thread it would share the GIL with the event
-    loop (sessions started together rebuild together: hundreds of ms of every stream's
-    poses held back). Spawned (nothing of the server's threads or sockets inherited),
-    niced, with a memory budget. One pool per process, shared by the apps it serves (a
-    test process makes many): stopped at the process's exit (:func:`shutdown`), and each
-    child exits by itself once the process is gone (:mod:`app.childproc`)."""
-    global _pool
-    with _pool_guard:
-        if _pool is None:
-            import atexit
-
-            from app.childproc import new_pool
-
-            _pool = new_pool(BUILDERS, nice=BUILDER_NICE, memory_mb=builder_memory_mb)
-            atexit.register(shutdown)
-        return _pool
-
-
-def shutdown() -> None:
-    """End the builder processes (at the process's exit)."""
-    global _pool
-    with _pool_guard:
-        pool, _pool = _pool, None
-    if pool is not None:
-        from app.childproc import stop_pool
-
-        stop_pool(pool)
-
-
 #: Scheduling niceness of the builder processes: ten sessions rebuilding together (at the
 #: same frame counts) keep both cores busy for a second; at the server's own priority the
 #: event loop then waits for the CPU and every stream's poses lag (bench/live.py: round
@@ -179,16 +145,20 @@ def shutdown() -> None:
 BUILDER_NICE = 10
 
 
-#: Address-space budget (MiB) of a builder process (``api_memory_limit_mb``, set by
-#: :func:`configure`): a take's conversion beyond it fails with MemoryError there, the
-#: session is refused, and the server is untouched.
-builder_memory_mb = 0
+#: BUILDERS worker processes for rig builds (and the final conversion of a take): a build
+#: is tens of ms of Python, and in a thread it would share the GIL with the event loop
+#: (sessions started together rebuild together: hundreds of ms of every stream's poses
+#: held back). Spawned, niced, with a memory budget (:mod:`app.childproc`). One pool per
+#: process, shared by the apps it serves (a test process makes many): stopped at the
+#: process's exit, and each child exits by itself once the process is gone.
+_builders = LazyPool(BUILDERS, nice=BUILDER_NICE, stop_at_exit=True)
 
 
 def configure(settings) -> None:
-    """Take the builder processes' memory budget from the app's settings (``create_app``)."""
-    global builder_memory_mb
-    builder_memory_mb = int(settings.api_memory_limit_mb)
+    """Take the builder processes' memory budget (MiB, ``api_memory_limit_mb``) from the
+    app's settings (``create_app``): a take's conversion beyond it fails with MemoryError
+    there, the session is refused, and the server is untouched."""
+    _builders.memory_mb = int(settings.api_memory_limit_mb)
 
 
 async def _in_builder(name: str, args: tuple, *, fallback: bool = True):
@@ -202,12 +172,13 @@ async def _in_builder(name: str, args: tuple, *, fallback: bool = True):
     from armature.live import take as core
 
     fn = getattr(core, name)
-    global _pool
+    pool = None
     try:
-        return await asyncio.get_running_loop().run_in_executor(_builder_pool(), fn, *args)
+        pool = _builders.get()
+        return await asyncio.get_running_loop().run_in_executor(pool, fn, *args)
     except (BrokenProcessPool, OSError, RuntimeError) as e:
-        with _pool_guard:
-            _pool = None
+        if pool is not None:
+            _builders.drop(pool)
         if not fallback and isinstance(e, BrokenProcessPool):
             log.warning("live: the builder process died running %s", name)
             raise ArmatureError("the converter process ended abruptly") from None
