@@ -27,8 +27,11 @@ the server's ``Server-Timing: app;dur`` says it worked on it: the difference is 
 queues -- the listen backlog, the event loop, the CPU), status counts, 5xx count, jobs
 accepted / succeeded / failed / lost (still unfinished after the drain), sha256
 mismatches, and the CPU time each part used during the load (API processes, workers, this
-client) per request: on a shared machine the steadier figure. The load average before
-and after each run says how busy the machine was.
+client; "compute" is the API's child processes computing first-time retargets and rigged
+GLBs, when the API runs several uvicorn processes; and on ``servers`` the PostgreSQL and Redis servers, which share the same cores)
+per request: on a shared machine the steadier figure, and their sum times the request
+rate is what the cores must give. The load average before and after each run says how
+busy the machine was.
 Exit status 1 when there was a 5xx, a lost job, or a mismatch.
 """
 
@@ -148,15 +151,25 @@ class Stack:
         for pid, (ppid, _) in stat.items():
             kids[ppid].append(pid)
         out = {"api": 0.0, "worker": 0.0}
-        todo = [(p.pid, "api") for p in self.procs]
+        if self.kind == "servers":  # the servers share these cores too
+            out.update(database=0.0, broker=0.0)
+            for pid in stat:
+                role = _server_role(pid)
+                if role:
+                    out[role] += stat[pid][1]
+        out["compute"] = 0.0
+        todo = [(p.pid, "api", False) for p in self.procs]
         while todo:
-            pid, role = todo.pop()
+            pid, role, spawned_parent = todo.pop()
             if pid not in stat:
                 continue
+            spawned = _is_spawned(pid)
             if role == "api" and _is_worker(pid):
                 role = "worker"
+            elif role == "api" and spawned and spawned_parent:
+                role = "compute"  # a spawned child of a uvicorn worker: app.compute's pool
             out[role] += stat[pid][1]
-            todo += [(k, role) for k in kids.get(pid, [])]
+            todo += [(k, role, spawned) for k in kids.get(pid, [])]
         return out
 
     def close(self) -> None:
@@ -171,6 +184,24 @@ class Stack:
                 p.wait()
         for fn in self.cleanup:
             fn()
+
+
+def _server_role(pid: int) -> str | None:
+    """"database" for a PostgreSQL process (the postmaster and every backend, of any
+    client: nothing else uses it during a run), "broker" for redis-server, else None."""
+    try:
+        comm = Path(f"/proc/{pid}/comm").read_text().strip()
+    except OSError:
+        return None
+    return {"postgres": "database", "redis-server": "broker"}.get(comm)
+
+
+def _is_spawned(pid: int) -> bool:
+    """A child made by multiprocessing's spawn (a uvicorn worker, or a child of one)."""
+    try:
+        return b"spawn_main" in Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:
+        return False
 
 
 def _is_worker(pid: int) -> bool:
@@ -488,7 +519,7 @@ def main() -> int:
 def table(results: list[dict]) -> None:
     """All runs in one Markdown table (the README's and the closing notes' layout)."""
     print("\n| run | load avg | req/s | p50 | p99 | server p99 | 5xx | jobs accepted / done / lost "
-          "| drained | CPU ms/request (API, worker, client) |")
+          "| drained | CPU ms/request (API, its compute children, worker, client; database, broker) |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     for s in results:
         c = s["cpu_ms_per_request"]
@@ -496,7 +527,9 @@ def table(results: list[dict]) -> None:
         print(f"| {s['name']} | {s['load_before']:.1f}-{s['load_after']:.1f} | {s['rps']} | "
               f"{s['p50_ms']:.0f} ms | {s['p99_ms']:.0f} ms | {s['server_p99_ms']:.0f} ms | "
               f"{s['5xx']} | {s['jobs_accepted']} / {done} / {s['jobs_lost']} | {s['drain_s']} s | "
-              f"{c.get('api', 0):.2f}, {c.get('worker', 0):.2f}, {c.get('client', 0):.2f} |")
+              f"{c.get('api', 0):.2f}, {c.get('compute', 0):.2f}, {c.get('worker', 0):.2f}, "
+              f"{c.get('client', 0):.2f}"
+              + (f"; {c['database']:.2f}, {c['broker']:.2f}" if "database" in c else "") + " |")
 
 
 if __name__ == "__main__":
