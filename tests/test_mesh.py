@@ -205,8 +205,8 @@ def test_proxy_of_closed_mesh_is_not_enveloped(mannequin):
     assert tm.is_watertight and tm.is_winding_consistent and tm.volume > 0
 
 
-def test_proxy_envelopes_open_multi_piece_input(mannequin):
-    """Cut the mannequin into an open soup of pieces with holes: one closed envelope."""
+def _soup(mannequin):
+    """The mannequin cut into an open soup of three pieces with holes."""
     v, f = mannequin.vertices, mannequin.faces
     rng = np.random.default_rng(0)
     keep = f[rng.random(len(f)) > 0.05]  # 5 % of the triangles missing: open
@@ -218,15 +218,51 @@ def test_proxy_envelopes_open_multi_piece_input(mannequin):
         vs.append(v[used])
         fs.append(inv.reshape(-1, 3) + off)
         off += len(used)
-    soup = mesh_from_arrays(np.concatenate(vs), np.concatenate(fs))
+    return mesh_from_arrays(np.concatenate(vs), np.concatenate(fs))
+
+
+def test_proxy_envelopes_open_multi_piece_input(mannequin):
+    """Cut the mannequin into an open soup of pieces with holes: one closed envelope."""
+    v = mannequin.vertices
+    soup = _soup(mannequin)
     pr = prepare_proxy(soup, target_vertices=1500)
-    assert pr.enveloped
+    assert pr.enveloped and pr.stats["decimator"] == "fast-simplification"
     tm = __import__("trimesh").Trimesh(pr.vertices, pr.faces, process=False)
     assert tm.is_watertight and tm.is_winding_consistent and len(tm.split(only_watertight=False)) == 1
     # the envelope hugs the body: its bounding box is within a few cells of the input's
     d = soup.diagonal()
     np.testing.assert_allclose(pr.vertices.min(0), v.min(0), atol=0.02 * d)
     np.testing.assert_allclose(pr.vertices.max(0), v.max(0), atol=0.02 * d)
+
+
+def test_an_envelope_fast_simplification_cannot_decimate_is_decimated_coarser(mannequin, monkeypatch):
+    """Where fast-simplification's result fails its check (as on four characters of the
+    development set), pymeshlab decimates the envelope sampled every 2 cells: about a
+    quarter of the triangles to go through, and still one closed, oriented proxy that
+    hugs the body."""
+    from armature.mesh import proxy as P
+
+    soup = _soup(mannequin)
+    d = soup.diagonal()
+    lo, hi = soup.bounding_box()
+    v = (soup.vertices - (lo + hi) / 2) / d
+    env = P.envelope_field(*P.clean_mesh(v, soup.faces, 1e-7), P.ENVELOPE_CELL)
+    fine, coarse = P.envelope_surface(env), P.envelope_surface(env, P.COARSE_ENVELOPE_STEP)
+    assert 0.15 < len(coarse[1]) / len(fine[1]) < 0.35
+    for vv, ff in (fine, coarse):
+        assert P._closed_manifold(ff) and P._face_components(ff) == 1 and P.signed_volume(vv, ff) > 0
+
+    monkeypatch.setattr(P, "_fast_decimate", lambda *a, **k: None)
+    pr = prepare_proxy(soup, target_vertices=1500)
+    assert pr.stats["decimator"] == "pymeshlab (envelope sampled every 2 cells)"
+    assert 1200 < len(pr.vertices) < 1800
+    tm = __import__("trimesh").Trimesh(pr.vertices, pr.faces, process=False)
+    assert tm.is_watertight and tm.is_winding_consistent and tm.volume > 0
+    np.testing.assert_allclose(pr.vertices.min(0), soup.vertices.min(0), atol=0.02 * d)
+    np.testing.assert_allclose(pr.vertices.max(0), soup.vertices.max(0), atol=0.02 * d)
+    # a body whose coarse envelope is already near the target: the fine one, as before
+    small = prepare_proxy(soup, target_vertices=int(len(coarse[0]) / 1.1))
+    assert small.stats["decimator"] == "pymeshlab"
 
 
 @pytest.mark.shared

@@ -9,7 +9,9 @@ mean the same thing for a mesh in millimetres or metres:
    rebuild one closed envelope (:func:`voxel_envelope`: rasterise, dilate, fill, smoothed
    distance, marching cubes) and keep its largest shell (the outer envelope);
 3. decimate (quadric edge collapse, topology kept) to about ``target_vertices``.
-   (:func:`_decimate`: fast-simplification, checked, else pymeshlab).
+   (:func:`_decimate`: fast-simplification, checked, else pymeshlab; an envelope that
+   fast-simplification cannot decimate cleanly is decimated by pymeshlab from its
+   coarser sampling, :func:`_decimate_envelope_carefully`).
 
 The proxy is returned in the INPUT mesh's coordinates and units.
 """
@@ -99,20 +101,36 @@ def surface_samples(vertices: np.ndarray, faces: np.ndarray, spacing: float) -> 
 
 
 def voxel_envelope(
-    vertices: np.ndarray, faces: np.ndarray, cell: float, offset_cells: float = 1.0
+    vertices: np.ndarray, faces: np.ndarray, cell: float, offset_cells: float = 1.0,
+    step: int = 1,
 ) -> tuple[np.ndarray, np.ndarray]:
     """One closed, manifold surface around any triangle soup (open, multi-piece, ...).
 
     The surface is rasterised into voxels of ``cell`` (input units), dilated by
     ``offset_cells`` voxels to seal cracks and open seams, its cavities are filled, and
     the solid's indicator, blurred (Gaussian, 0.8 cell), is triangulated by marching
-    cubes at 1/2; the largest shell is kept. The envelope lies about one cell outside
-    the input. Why not pymeshlab's ``generate_resampled_uniform_mesh``: on the 70-piece
-    Quaternius character it took 1.0-2.6 s here (cells of 0.8-0.5 % of the diagonal),
-    this scipy.ndimage version 0.1-0.2 s for the same kind of envelope.
+    cubes at 1/2 (sampling it every ``step`` cells); the largest shell is kept. The
+    envelope lies about one cell outside the input. Why not pymeshlab's
+    ``generate_resampled_uniform_mesh``: on the 70-piece Quaternius character it took
+    1.0-2.6 s here (cells of 0.8-0.5 % of the diagonal), this scipy.ndimage version
+    0.1-0.2 s for the same kind of envelope.
     """
+    return envelope_surface(envelope_field(vertices, faces, cell, offset_cells), step)
+
+
+@dataclass(frozen=True)
+class EnvelopeField:
+    """The blurred solid indicator of :func:`voxel_envelope` on its grid of ``cell``."""
+
+    values: np.ndarray
+    origin: np.ndarray
+    cell: float
+
+
+def envelope_field(vertices: np.ndarray, faces: np.ndarray, cell: float,
+                   offset_cells: float = 1.0) -> EnvelopeField:
+    """The blurred solid indicator :func:`voxel_envelope` triangulates."""
     from scipy import ndimage
-    from skimage.measure import marching_cubes
 
     pts = surface_samples(vertices, faces, 0.5 * cell)
     pad = int(np.ceil(offset_cells)) + 4
@@ -132,9 +150,18 @@ def voxel_envelope(
     solid = labels != labels[0, 0, 0]
     # A blurred indicator is smooth enough for marching cubes and ~10x cheaper than a
     # Euclidean distance transform of the whole grid.
-    field = ndimage.gaussian_filter(solid.astype(np.float32), sigma=0.8)
-    mv, mf, _, _ = marching_cubes(field, level=0.5, spacing=(cell, cell, cell))
-    mv = mv.astype(np.float64) + origin
+    return EnvelopeField(ndimage.gaussian_filter(solid.astype(np.float32), sigma=0.8),
+                         origin, float(cell))
+
+
+def envelope_surface(env: EnvelopeField, step: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """The largest shell of ``env`` at 1/2 (marching cubes sampling every ``step``
+    cells: 2 gives about a quarter of the triangles), facing outward."""
+    from skimage.measure import marching_cubes
+
+    c = env.cell
+    mv, mf, _, _ = marching_cubes(env.values, level=0.5, spacing=(c, c, c), step_size=step)
+    mv = mv.astype(np.float64) + env.origin
     mf = mf.astype(np.int64)
     if len(mf) == 0:
         return mv, mf
@@ -195,43 +222,58 @@ def _decimate(v: np.ndarray, f: np.ndarray, target_vertices: int, *, keep_genus:
 
     fast-simplification (Fast-Quadric-Mesh-Simplification, MIT) first: 0.06 s against
     pymeshlab's 0.6-0.8 s on MakeHuman's 27k faces here; it does not promise to keep the
-    topology, so its result is checked (closed, oriented, same Euler characteristic, one
-    piece) and pymeshlab's topology-preserving collapse is the fallback. keep_genus=False
-    (envelopes, whose tiny tunnels are artefacts) accepts a change of genus.
+    topology, so its result is checked (:func:`_fast_decimate`) and pymeshlab's
+    topology-preserving collapse is the fallback. keep_genus=False (envelopes, whose tiny
+    tunnels are artefacts) accepts a change of genus.
     """
-    target_faces = max(int(2 * target_vertices) - 4, 8)
+    got = _fast_decimate(v, f, target_vertices, keep_genus=keep_genus)
+    return got if got is not None else _pymeshlab_decimate(v, f, target_vertices)
+
+
+def _target_faces(target_vertices: int) -> int:
+    return max(int(2 * target_vertices) - 4, 8)
+
+
+def _fast_decimate(v: np.ndarray, f: np.ndarray, target_vertices: int, *, keep_genus: bool):
+    """fast-simplification's decimation, or None when its result is not closed, oriented,
+    one piece, of an even Euler characteristic (no pinched vertex) and, with
+    ``keep_genus``, of the input's genus (or the package is missing)."""
     try:
         import fast_simplification
-
-        # It has absolute internal tolerances: at unit diagonal it produced non-manifold
-        # results on MakeHuman and the Robot; at diagonal 100 it did not.
-        v2, f2 = fast_simplification.simplify(
-            (v * 100.0).astype(np.float32),
-            f.astype(np.int32),
-            target_reduction=1.0 - target_faces / len(f),
-        )
-        v2, f2 = np.asarray(v2, dtype=np.float64) / 100.0, np.asarray(f2, dtype=np.int64)
-        used = used_vertices(f2)
-        if len(used) != len(v2):
-            remap = np.full(len(v2), -1, dtype=np.int64)
-            remap[used] = np.arange(len(used))
-            v2, f2 = v2[used], remap[f2]
-        if (
-            len(f2)
-            and _closed_manifold(f2)
-            and (not keep_genus or (chi2 := _euler(v2, f2)) == _euler(v, f))
-            and _face_components(f2) == 1
-            and (chi2 if keep_genus else _euler(v2, f2)) % 2 == 0
-        ):
-            return v2, f2, "fast-simplification"
     except ImportError:
-        pass
+        return None
+    # It has absolute internal tolerances: at unit diagonal it produced non-manifold
+    # results on MakeHuman and the Robot; at diagonal 100 it did not.
+    v2, f2 = fast_simplification.simplify(
+        (v * 100.0).astype(np.float32),
+        f.astype(np.int32),
+        target_reduction=1.0 - _target_faces(target_vertices) / len(f),
+    )
+    v2, f2 = np.asarray(v2, dtype=np.float64) / 100.0, np.asarray(f2, dtype=np.int64)
+    used = used_vertices(f2)
+    if len(used) != len(v2):
+        remap = np.full(len(v2), -1, dtype=np.int64)
+        remap[used] = np.arange(len(used))
+        v2, f2 = v2[used], remap[f2]
+    if (
+        len(f2)
+        and _closed_manifold(f2)
+        and (not keep_genus or (chi2 := _euler(v2, f2)) == _euler(v, f))
+        and _face_components(f2) == 1
+        and (chi2 if keep_genus else _euler(v2, f2)) % 2 == 0
+    ):
+        return v2, f2, "fast-simplification"
+    return None
+
+
+def _pymeshlab_decimate(v: np.ndarray, f: np.ndarray, target_vertices: int):
+    """pymeshlab's topology-preserving quadric edge collapse (~13 us a triangle here)."""
     import pymeshlab
 
     ms = pymeshlab.MeshSet()
     ms.add_mesh(pymeshlab.Mesh(vertex_matrix=v, face_matrix=f.astype(np.int32)))
     ms.meshing_decimation_quadric_edge_collapse(
-        targetfacenum=target_faces,
+        targetfacenum=_target_faces(target_vertices),
         qualitythr=0.5,
         preservetopology=True,
         preserveboundary=True,
@@ -303,6 +345,34 @@ def topology(f: np.ndarray) -> dict:
     }
 
 
+#: Marching-cubes sampling (cells) of the envelope pymeshlab decimates when
+#: fast-simplification's result fails its check (see _decimate_envelope_carefully).
+COARSE_ENVELOPE_STEP = 2
+
+
+def _decimate_envelope_carefully(env: EnvelopeField, v: np.ndarray, f: np.ndarray,
+                                 target_vertices: int):
+    """pymeshlab's decimation of an envelope fast-simplification could not decimate
+    cleanly (2-6 non-manifold edges or a pinched vertex left on GDBot, Gobot, the Wizard
+    and Sophia), from the envelope sampled every :data:`COARSE_ENVELOPE_STEP` cells: a
+    quarter of the triangles (23-31k instead of 93-127k), so 0.25-0.4 s instead of
+    1.2-2.1 s, and the same skeletons (Gobot's, the Wizard's and Sophia's byte for byte;
+    GDBot's limbs 2.77 -> 2.84 % of the height off). Where the coarse envelope is
+    already near the target (a small or simple body), the fine one is decimated as before.
+
+    What lost: fast-simplification on the coarse envelope (it passes its check there on
+    three of the four, but GDBot's curve skeleton is then no human: 2.77 -> 4.54 %); every
+    envelope sampled every 2 cells (mean limb error 2.28 -> 2.41 %, raylib_girl 3.08 ->
+    5.10 %); fast-simplification at other scales and aggressiveness (1 of 18 settings
+    passes, a different one per character); manifold3d's simplify (0.35-0.6 s, no target
+    count)."""
+    cv, cf = envelope_surface(env, COARSE_ENVELOPE_STEP)
+    if len(cf) == 0 or len(used_vertices(cf)) <= 1.15 * target_vertices:
+        return _pymeshlab_decimate(v, f, target_vertices)
+    cv, cf, how = _pymeshlab_decimate(cv, cf, target_vertices)
+    return cv, cf, f"{how} (envelope sampled every {COARSE_ENVELOPE_STEP} cells)"
+
+
 def prepare_proxy(mesh: Mesh, target_vertices: int = 5000, *, envelope: bool | None = None) -> Proxy:
     """Build the closed manifold working surface of ``mesh`` (see the module docstring).
 
@@ -333,7 +403,8 @@ def prepare_proxy(mesh: Mesh, target_vertices: int = 5000, *, envelope: bool | N
     do_envelope = (not closed) if envelope is None else envelope
     if do_envelope:
         t1 = time.perf_counter()
-        v, f = voxel_envelope(v, f, ENVELOPE_CELL, ENVELOPE_OFFSET_CELLS)
+        env = envelope_field(v, f, ENVELOPE_CELL, ENVELOPE_OFFSET_CELLS)
+        v, f = envelope_surface(env)
         if len(f) == 0:
             raise InputFormatError(f"{mesh.source or 'mesh'}: could not build a closed envelope")
         stats["envelope_s"] = time.perf_counter() - t1
@@ -342,7 +413,12 @@ def prepare_proxy(mesh: Mesh, target_vertices: int = 5000, *, envelope: bool | N
     t2 = time.perf_counter()
     pv, pf = v, f
     if len(pv) > 1.15 * target_vertices:
-        pv, pf, stats["decimator"] = _decimate(pv, pf, target_vertices, keep_genus=not do_envelope)
+        if not do_envelope:
+            pv, pf, stats["decimator"] = _decimate(pv, pf, target_vertices)
+        elif (got := _fast_decimate(pv, pf, target_vertices, keep_genus=False)) is not None:
+            pv, pf, stats["decimator"] = got
+        else:
+            pv, pf, stats["decimator"] = _decimate_envelope_carefully(env, pv, pf, target_vertices)
     stats["decimate_s"] = time.perf_counter() - t2
     if signed_volume(pv, pf) < 0:
         pf = pf[:, ::-1].copy()
