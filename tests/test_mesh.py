@@ -265,6 +265,25 @@ def test_an_envelope_fast_simplification_cannot_decimate_is_decimated_coarser(ma
     assert small.stats["decimator"] == "pymeshlab"
 
 
+def test_a_second_proxy_of_a_mesh_from_its_base_is_the_same_proxy(mannequin):
+    """prepare_proxy(base=...) (the skeleton's coarser retry): only the decimation runs
+    again, and the proxy is the one made from scratch; a base of another mesh is refused."""
+    from armature.mesh import proxy as P
+
+    soup = _soup(mannequin)
+    first = prepare_proxy(soup, target_vertices=1500)
+    for target in (1500, 700):
+        again = prepare_proxy(soup, target_vertices=target, base=first.base)
+        fresh = prepare_proxy(soup, target_vertices=target)
+        assert np.array_equal(again.vertices, fresh.vertices) and np.array_equal(again.faces, fresh.faces)
+        assert "envelope_s" in again.stats and again.stats["total_s"] < fresh.stats["total_s"]
+    with pytest.raises(ValueError, match="another mesh"):
+        prepare_proxy(mesh_from_arrays(mannequin.vertices, mannequin.faces), base=first.base)
+    with pytest.raises(ValueError, match="another mesh"):
+        prepare_proxy(soup, envelope=True, base=first.base)
+    assert P.proxy_base(soup).enveloped
+
+
 @pytest.mark.shared
 def test_shared_meshes_load(shared_data):
     mh = load_mesh(shared_data / "meshes" / "makehuman_base.obj", part="body")

@@ -505,6 +505,39 @@ def test_a_reading_far_from_the_surface_is_tried_again_on_a_coarser_proxy():
     assert same is res and same.report["curve_skeleton"]["retry"]["kept"] == "first"
 
 
+def test_the_retry_reuses_the_mesh_s_envelope_and_surface_reading(shared_data, monkeypatch):
+    """The coarser retry (the bunny: readings 4.66 % apart, the second one refused) cleans
+    and envelopes the mesh once and reads its surface cues once for all three readings,
+    and gives the skeleton the same bytes as reading everything again."""
+    from armature.mesh import proxy as P
+    from armature.skeleton import api
+
+    path = shared_data / "dev" / "cases" / "quaternius_bunny_zup" / "mesh.ply"
+    if not path.exists():
+        pytest.skip("the development set's bunny is not here")
+    calls = {"envelope_field": 0, "read_frame": 0}
+
+    def counted(name, fn):
+        def wrapper(*a, **k):
+            calls[name] += 1
+            return fn(*a, **k)
+        return wrapper
+
+    with monkeypatch.context() as mp:
+        mp.setattr(P, "envelope_field", counted("envelope_field", P.envelope_field))
+        mp.setattr(api, "read_frame", counted("read_frame", api.read_frame))
+        res = api.build_skeleton(path)
+    assert res.report["curve_skeleton"]["retry"]["kept"] == "surface reading"
+    assert calls == {"envelope_field": 1, "read_frame": 1}
+    # every reading from scratch, as before the reuse
+    prepare = P.prepare_proxy
+    monkeypatch.setattr(P, "prepare_proxy", lambda m, t=5000, base=None, **k: prepare(m, t, **k))
+    monkeypatch.setattr(api, "_kept_frame", lambda cache, up: None)
+    again = api.build_skeleton(path)
+    assert format_bvh(again.motion) == format_bvh(res.motion)
+    assert again.report["joints"] == res.report["joints"]
+
+
 def test_a_subdivided_character_reads_like_the_original(shared_data, tmp_path):
     """CesiumMan midpoint-subdivided to 37k vertices (the same surface): its 5,000-vertex
     proxy contracted an arm into the head (left wrist 33 % of the height off, disagreement

@@ -30,6 +30,9 @@ class CurveSkeleton:
     contracted_vertices: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     proxy_vertices: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     proxy_faces: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), dtype=np.int64))
+    #: what the proxy was decimated from (:class:`armature.mesh.proxy.ProxyBase`; None
+    #: when read from a file), for a curve skeleton of the same mesh at another resolution
+    proxy_base: object = field(default=None, repr=False, compare=False)
 
     def degree(self) -> np.ndarray:
         """(N,) number of edges at each node."""

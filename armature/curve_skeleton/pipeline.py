@@ -73,6 +73,7 @@ def compute_curve_skeleton(
     min_branch_area: float = MIN_BRANCH_AREA,
     merge_factor: float = MERGE_FACTOR,
     contraction: dict | None = None,
+    proxy_base=None,
 ) -> CurveSkeleton:
     """The 1D curve skeleton of ``mesh`` with a node for every input vertex.
 
@@ -82,7 +83,9 @@ def compute_curve_skeleton(
     [0, 1] within that stage. prune_factor / merge_factor: clean-up thresholds in units
     of the local radius; min_branch_area: leaf branches with a smaller fraction of the
     surface area are pruned. contraction: extra keyword arguments for
-    :func:`armature.contraction.contract`.
+    :func:`armature.contraction.contract`. proxy_base: the ``proxy_base`` of a curve
+    skeleton of the same ``mesh`` at another resolution (:class:`armature.mesh.proxy.
+    ProxyBase`): the mesh is then not cleaned and enveloped again.
     """
     from scipy.spatial import cKDTree
 
@@ -113,7 +116,7 @@ def compute_curve_skeleton(
     # 1. proxy
     report("proxy", 0.0)
     t = time.perf_counter()
-    proxy = prepare_proxy(mesh, target_vertices)
+    proxy = prepare_proxy(mesh, target_vertices, base=proxy_base)
     timings["proxy"] = time.perf_counter() - t
     stats.update(
         proxy_vertices=len(proxy.vertices),
@@ -235,4 +238,5 @@ def compute_curve_skeleton(
         contracted_vertices=res.vertices,
         proxy_vertices=proxy.vertices,
         proxy_faces=proxy.faces,
+        proxy_base=proxy.base,
     )

@@ -49,6 +49,8 @@ class Proxy:
     enveloped: bool
     genus: int
     stats: dict = field(default_factory=dict)
+    #: what it was decimated from (:class:`ProxyBase`), for another proxy of the same mesh
+    base: ProxyBase | None = field(default=None, repr=False, compare=False)
 
 
 def vertex_components(n: int, faces: np.ndarray) -> tuple[int, np.ndarray]:
@@ -373,14 +375,28 @@ def _decimate_envelope_carefully(env: EnvelopeField, v: np.ndarray, f: np.ndarra
     return cv, cf, f"{how} (envelope sampled every {COARSE_ENVELOPE_STEP} cells)"
 
 
-def prepare_proxy(mesh: Mesh, target_vertices: int = 5000, *, envelope: bool | None = None) -> Proxy:
-    """Build the closed manifold working surface of ``mesh`` (see the module docstring).
+@dataclass(frozen=True)
+class ProxyBase:
+    """What every proxy of one mesh starts from (:func:`proxy_base`), whatever its target
+    size: the mesh cleaned in the unit-diagonal frame (``center``, ``scale``) and, when
+    it is enveloped, the envelope (its field and its fine surface, as ``vertices`` /
+    ``faces``). A second proxy of the same mesh (the skeleton's coarser retry) then
+    decimates again without cleaning and voxelizing the mesh again."""
 
-    target_vertices: working resolution (default 5,000: enough for fingers-less limbs
-    of a human to contract cleanly, small enough for sub-second contraction).
-    envelope: force (True) or forbid (False) the volumetric envelope; None decides from
-    the topology (open, non-manifold, badly oriented or several pieces -> envelope).
-    """
+    mesh: Mesh
+    envelope_arg: bool | None
+    vertices: np.ndarray
+    faces: np.ndarray
+    center: np.ndarray
+    scale: float
+    enveloped: bool
+    env: EnvelopeField | None
+    stats: dict
+
+
+def proxy_base(mesh: Mesh, *, envelope: bool | None = None) -> ProxyBase:
+    """Steps 1-2 of the module docstring for ``mesh`` (``envelope`` as in
+    :func:`prepare_proxy`)."""
     stats: dict = {}
     t0 = time.perf_counter()
     lo, hi = mesh.bounding_box()
@@ -401,6 +417,7 @@ def prepare_proxy(mesh: Mesh, target_vertices: int = 5000, *, envelope: bool | N
         and topo["oriented"]
     )
     do_envelope = (not closed) if envelope is None else envelope
+    env = None
     if do_envelope:
         t1 = time.perf_counter()
         env = envelope_field(v, f, ENVELOPE_CELL, ENVELOPE_OFFSET_CELLS)
@@ -409,7 +426,28 @@ def prepare_proxy(mesh: Mesh, target_vertices: int = 5000, *, envelope: bool | N
             raise InputFormatError(f"{mesh.source or 'mesh'}: could not build a closed envelope")
         stats["envelope_s"] = time.perf_counter() - t1
         stats["envelope_vertices"] = len(v)
+    stats["base_s"] = time.perf_counter() - t0
+    return ProxyBase(mesh, envelope, v, f, center, scale, bool(do_envelope), env, stats)
 
+
+def prepare_proxy(mesh: Mesh, target_vertices: int = 5000, *, envelope: bool | None = None,
+                  base: ProxyBase | None = None) -> Proxy:
+    """Build the closed manifold working surface of ``mesh`` (see the module docstring).
+
+    target_vertices: working resolution (default 5,000: enough for fingers-less limbs
+    of a human to contract cleanly, small enough for sub-second contraction).
+    envelope: force (True) or forbid (False) the volumetric envelope; None decides from
+    the topology (open, non-manifold, badly oriented or several pieces -> envelope).
+    base: :func:`proxy_base` of this ``mesh`` and ``envelope`` made before (another
+    proxy of the same mesh), so that only the decimation runs; the same proxy results.
+    """
+    t0 = time.perf_counter()
+    if base is None:
+        base = proxy_base(mesh, envelope=envelope)
+    elif base.mesh is not mesh or base.envelope_arg != envelope:
+        raise ValueError("prepare_proxy: the base was made for another mesh or envelope choice")
+    stats = dict(base.stats)  # total_s: this call's time (the base's when it made it)
+    v, f, do_envelope = base.vertices, base.faces, base.enveloped
     t2 = time.perf_counter()
     pv, pf = v, f
     if len(pv) > 1.15 * target_vertices:
@@ -418,7 +456,8 @@ def prepare_proxy(mesh: Mesh, target_vertices: int = 5000, *, envelope: bool | N
         elif (got := _fast_decimate(pv, pf, target_vertices, keep_genus=False)) is not None:
             pv, pf, stats["decimator"] = got
         else:
-            pv, pf, stats["decimator"] = _decimate_envelope_carefully(env, pv, pf, target_vertices)
+            pv, pf, stats["decimator"] = _decimate_envelope_carefully(base.env, pv, pf,
+                                                                      target_vertices)
     stats["decimate_s"] = time.perf_counter() - t2
     if signed_volume(pv, pf) < 0:
         pf = pf[:, ::-1].copy()
@@ -430,9 +469,10 @@ def prepare_proxy(mesh: Mesh, target_vertices: int = 5000, *, envelope: bool | N
     stats["genus"] = int(genus)
     stats["total_s"] = time.perf_counter() - t0
     return Proxy(
-        vertices=pv * scale + center,
+        vertices=pv * base.scale + base.center,
         faces=pf,
         enveloped=bool(do_envelope),
         genus=int(genus),
         stats=stats,
+        base=base,
     )

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -108,7 +108,8 @@ def _axis_arg(spec, what: str) -> np.ndarray | None:
 def skeleton_from_curve(mesh, curve, *, up="auto", forward="auto", naming="biovision",
                         markers: dict | None = None, progress: Progress | None = None,
                         _timings: dict | None = None,
-                        _curve_unstable: bool = False) -> SkeletonResult:
+                        _curve_unstable: bool = False,
+                        _frames: dict | None = None) -> SkeletonResult:
     """The 17-joint skeleton of ``mesh`` (``.vertices`` (V, 3), ``.faces`` (F, 3)) from its
     curve skeleton ``curve`` (``.nodes`` (N, 3), ``.edges`` (E, 2), ``.vertex_node`` (V,)
     per mesh vertex, optional ``.stats``), both in the mesh's coordinates. A ``.radius``
@@ -129,7 +130,9 @@ def skeleton_from_curve(mesh, curve, *, up="auto", forward="auto", naming="biovi
     left/right markers settle the facing. Raises NotHumanError when neither reading is a
     recognizable human (the message says what was found). ``_curve_unstable`` (for
     :func:`build_skeleton`'s retry): the curve skeleton was no human at another
-    resolution, so the surface reading is used whenever there is one.
+    resolution, so the surface reading is used whenever there is one. ``_frames`` (for
+    :func:`build_skeleton`'s retry): a dict shared by the calls on one ``mesh``, which
+    keeps stage 1's reading (the surface samples and cues: the mesh's alone) for the next.
     """
     timings = dict(_timings or {})
     up_v, fw_v = _axis_arg(up, "up"), _axis_arg(forward, "forward")
@@ -141,7 +144,7 @@ def skeleton_from_curve(mesh, curve, *, up="auto", forward="auto", naming="biovi
     t0 = time.perf_counter()
     if progress:
         progress("recognizing the body", 0.85)
-    fr = read_frame(V, F, up_v)
+    fr = _kept_frame(_frames, up) or _keep_frame(_frames, up, read_frame(V, F, up_v))
     cur = read_curve_skeleton(fr, nodes, edges, V, F, vnode, fw_v)
     ori = orient(fr, cur, V, vnode, fw_v, markers)
     t1 = time.perf_counter()
@@ -160,6 +163,20 @@ def skeleton_from_curve(mesh, curve, *, up="auto", forward="auto", naming="biovi
     res.quality = quality
     res.report["quality"] = quality.as_dict()
     return res
+
+
+def _kept_frame(cache: dict | None, up) -> FrameReading | None:
+    """A copy of the stage 1 reading ``cache`` keeps for this ``up`` (the later stages
+    reassign its attributes and extend its warnings: each call gets its own), or None."""
+    kept = None if cache is None else cache.get(str(up))
+    return None if kept is None else replace(kept, warnings=list(kept.warnings))
+
+
+def _keep_frame(cache: dict | None, up, fr: FrameReading) -> FrameReading:
+    """``fr``, a copy of it kept in ``cache`` for the next reading of the same mesh."""
+    if cache is not None:
+        cache[str(up)] = replace(fr, warnings=list(fr.warnings))
+    return fr
 
 
 def _inputs(mesh, curve):
@@ -296,7 +313,8 @@ def _retry_coarser(mesh, res: SkeletonResult, first: float, target_vertices: int
     coarse = max(500, int(RETRY_PROXY * target_vertices))
     second, res2, refused = None, None, False
     try:
-        curve2 = compute_curve_skeleton(mesh, target_vertices=coarse, prune_factor=PRUNE_FACTOR)
+        curve2 = compute_curve_skeleton(mesh, target_vertices=coarse, prune_factor=PRUNE_FACTOR,
+                                        proxy_base=getattr(res.curve, "proxy_base", None))
         res2 = skeleton_from_curve(mesh, curve2, _timings=dict(res.report["timings"]), **kw)
         second = _disagreement(res2)
         refused = res2.report["method"] == "surface slices" and "refused" in \
@@ -400,16 +418,18 @@ def build_skeleton(path, *, up="auto", forward="auto", part=None, target_vertice
                                    prune_factor=PRUNE_FACTOR,
                                    progress=curve_progress if progress else None)
     timings["curve_skeleton_s"] = round(time.perf_counter() - t1, 4)
+    frames: dict = {}  # stage 1's reading, the same for the retry's readings
     try:
         res = skeleton_from_curve(mesh, curve, up=up, forward=forward, naming=naming,
-                                  markers=markers, progress=progress, _timings=timings)
+                                  markers=markers, progress=progress, _timings=timings,
+                                  _frames=frames)
     except NotHumanError as e:
         raise NotHumanError(f"{path}: {e}") from None
     first = _disagreement(res)
     if first is not None and (first > RETRY_FAR or _refereed(res)) and \
             _coarser_differs(res, target_vertices):
         res = _retry_coarser(mesh, res, first, target_vertices, up=up, forward=forward,
-                             naming=naming, markers=markers)
+                             naming=naming, markers=markers, _frames=frames)
     res.report["timings"]["total_s"] = round(time.perf_counter() - t0, 4)
     res.report["input"] = str(path)
     return res
