@@ -16,9 +16,13 @@ sampling and ray cast replaced them on this path).
 ``--warm`` (issue 26) times the job as a worker runs it instead: one process, imports done
 and compiled kernels loaded by a first job, then ``build_skeleton`` on every development
 and issue character (``../shared/data/cases`` and ``dev/cases``) and the mannequins, with
-wall and CPU seconds (``time.process_time``) and the stages of the best run.
+wall and CPU seconds (``time.process_time``) and the stages of the best run. With
+``--baseline REV`` a second warm process runs that revision's code (a temporary git
+worktree, :class:`bench.Baseline`) beside this tree's, the two taking turns on each
+character (so both see the same machine), and the table gives both best wall times, the
+speed-up and whether the two BVHs are the same bytes.
 
-usage: .venv/bin/python bench/skeleton.py [--repeat 3] [--imports] [--warm]
+usage: .venv/bin/python bench/skeleton.py [--repeat 3] [--imports] [--warm [--baseline REV]]
 """
 
 from __future__ import annotations
@@ -35,7 +39,8 @@ import tempfile
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+# a --warm --baseline child runs the baseline's tree (ARMATURE_BENCH_TREE) with this file
+sys.path.insert(0, os.environ.get("ARMATURE_BENCH_TREE") or str(Path(__file__).resolve().parents[1]))
 
 from armature.shared_data import shared_data_dir  # noqa: E402
 from bench import armature_command, cached_bytecode  # noqa: E402
@@ -60,9 +65,14 @@ def main() -> None:
     ap.add_argument("--warm", action="store_true",
                     help="time build_skeleton in this process (a warm worker) on every "
                          "development character instead of the command")
+    ap.add_argument("--baseline", metavar="REV",
+                    help="with --warm: also time that git revision, turn about per character")
+    ap.add_argument("--warm-child", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args()
+    if a.warm_child:
+        return warm_child()
     if a.warm:
-        return warm(a.repeat)
+        return warm(a.repeat, a.baseline)
     tmp = Path(tempfile.mkdtemp(prefix="bench_skeleton_"))
     print(cached_bytecode())
     inputs = []
@@ -117,12 +127,10 @@ def main() -> None:
     shutil.rmtree(tmp, ignore_errors=True)
 
 
-def warm(repeat: int) -> None:
-    """build_skeleton in one warm process on every character with ground truth."""
-    from armature.skeleton import build_skeleton
+def warm_inputs(tmp: Path) -> list[tuple[str, Path]]:
+    """Every character with ground truth, then the two generated mannequins."""
     from armature.synthetic.mannequin import make_mannequin
 
-    tmp = Path(tempfile.mkdtemp(prefix="bench_skeleton_warm_"))
     inputs = []
     data = shared_data_dir()
     if data is not None:
@@ -135,33 +143,123 @@ def warm(repeat: int) -> None:
         mq = tmp / f"mannequin_{n // 1000}k.ply"
         m.to_trimesh().export(mq)
         inputs.append((f"mannequin ({len(m.vertices)} v)", mq))
-    build_skeleton(inputs[-2][1])  # a worker's first job: imports, compiled kernels
-    print(f"load average before: {load()}  (2 shared cores)")
-    print(f"{'input':28s} {'verts':>6s} {'wall s':>7s} {'cpu s':>6s} {'retry':>5s}  "
-          "stages of the best run (s)")
-    for name, path in inputs:
-        best = None
-        for _ in range(repeat):
-            t0, c0 = time.perf_counter(), time.process_time()
-            try:
-                res = build_skeleton(path)
-            except Exception as e:  # noqa: BLE001 - a refusal (non-human) is a result too
-                print(f"{name:28s} refused: {str(e)[:80]}")
-                break
-            wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-            if best is None or wall < best[0]:
-                best = (wall, cpu, res.report)
-        if best is None:
-            continue
-        wall, cpu, rep = best
-        t = rep.get("timings", {})
-        stages = " ".join(f"{k[:-2]}={v:.2f}" for k, v in t.items()
-                          if k.endswith("_s") and k != "total_s")
-        retry = "yes" if (rep.get("curve_skeleton") or {}).get("retry") else ""
-        print(f"{name:28s} {rep['mesh']['vertices']:6d} {wall:7.2f} {cpu:6.2f} {retry:>5s}  "
-              f"{stages}", flush=True)
-    print(f"load average after: {load()}")
-    shutil.rmtree(tmp, ignore_errors=True)
+    return inputs
+
+
+def warm_child() -> None:
+    """A warm worker on stdin: a mesh path per line, a JSON line back per job (wall and
+    CPU seconds, the report's timings, whether it retried, the BVH's sha256, or the
+    refusal). The first path only warms the process up."""
+    import hashlib
+
+    from armature.bvh import format_bvh
+    from armature.skeleton import build_skeleton
+
+    first = True
+    for line in sys.stdin:
+        path = line.strip()
+        t0, c0 = time.perf_counter(), time.process_time()
+        try:
+            res = build_skeleton(path)
+        except Exception as e:  # noqa: BLE001 - a refusal (non-human) is a result too
+            out = {"error": str(e)[:200]}
+        else:
+            rep = res.report
+            out = {"wall": time.perf_counter() - t0, "cpu": time.process_time() - c0,
+                   "vertices": rep["mesh"]["vertices"], "timings": rep.get("timings", {}),
+                   "retry": bool((rep.get("curve_skeleton") or {}).get("retry")),
+                   "sha256": hashlib.sha256(format_bvh(res.motion).encode()).hexdigest()}
+        if not first:
+            print(json.dumps(out), flush=True)
+        first = False
+
+
+class _Warm:
+    """A :func:`warm_child` process of this tree or of a :class:`bench.Baseline`."""
+
+    def __init__(self, base=None):
+        env = dict(os.environ)
+        for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+            env.setdefault(var, "1")  # as a worker runs its jobs (ARMATURE_WORKER_THREADS)
+        python = sys.executable
+        if base is not None:
+            env = base.env(env)
+            env["ARMATURE_BENCH_TREE"] = str(base.tree)
+            python = base.python
+        self.proc = subprocess.Popen([python, str(Path(__file__).resolve()), "--warm-child"],
+                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+                                     env=env, cwd=str(base.tree) if base else None)
+        self.warmed = False
+
+    def run(self, path: Path) -> dict:
+        if not self.warmed:  # a worker's first job: imports, compiled kernels
+            self.proc.stdin.write(f"{path}\n")
+            self.warmed = True
+        self.proc.stdin.write(f"{path}\n")
+        self.proc.stdin.flush()
+        line = self.proc.stdout.readline()
+        if not line:
+            raise SystemExit(f"the warm process ended (exit {self.proc.wait()})")
+        return json.loads(line)
+
+    def close(self) -> None:
+        self.proc.stdin.close()
+        self.proc.wait()
+
+
+def warm(repeat: int, baseline: str | None = None) -> None:
+    """build_skeleton in one warm process on every character with ground truth (and in
+    a second one of the ``baseline`` revision, taking turns)."""
+    tmp = Path(tempfile.mkdtemp(prefix="bench_skeleton_warm_"))
+    inputs = warm_inputs(tmp)
+    base = None
+    if baseline:
+        from bench import Baseline
+
+        base = Baseline(baseline)
+    procs = {"this tree": _Warm()}
+    if base is not None:
+        procs[f"{base.rev} ({base.commit})"] = _Warm(base)
+    try:
+        for p in procs.values():
+            p.run(inputs[-2][1])  # warm up on the smaller mannequin
+        print(f"load average before: {load()}  (2 shared cores)")
+        head = f"{'input':28s} {'verts':>6s} {'wall s':>7s} {'cpu s':>6s} {'retry':>5s}"
+        if base is not None:
+            head += f" {base.rev[:9]:>9s} {'x':>5s} {'same':>4s}"
+        print(head + "  stages of this tree's best run (s)")
+        for name, path in inputs:
+            best: dict[str, dict] = {}
+            for i in range(repeat):
+                order = list(procs.items()) if i % 2 == 0 else list(procs.items())[::-1]
+                for who, p in order:
+                    r = p.run(path)
+                    if "error" in r or who not in best or r["wall"] < best[who]["wall"]:
+                        best[who] = r if who not in best or "error" not in best[who] else best[who]
+            mine = best["this tree"]
+            if "error" in mine:
+                print(f"{name:28s} refused: {mine['error'][:80]}")
+                continue
+            t = mine["timings"]
+            stages = " ".join(f"{k[:-2]}={v:.2f}" for k, v in t.items()
+                              if k.endswith("_s") and k != "total_s")
+            line = (f"{name:28s} {mine['vertices']:6d} {mine['wall']:7.2f} {mine['cpu']:6.2f} "
+                    f"{'yes' if mine['retry'] else '':>5s}")
+            if base is not None:
+                other = best[f"{base.rev} ({base.commit})"]
+                if "error" in other:
+                    line += f" {'refused':>9s} {'':>5s} {'no':>4s}"
+                else:
+                    line += (f" {other['wall']:9.2f} {other['wall'] / mine['wall']:5.2f} "
+                             f"{'yes' if other['sha256'] == mine['sha256'] else 'NO':>4s}")
+            print(line + f"  {stages}", flush=True)
+        print(f"load average after: {load()}")
+    finally:
+        for p in procs.values():
+            p.close()
+        if base is not None:
+            base.close()
+        shutil.rmtree(tmp, ignore_errors=True)
 
 
 def print_imports(name: str, path: Path, tmp: Path) -> None:
