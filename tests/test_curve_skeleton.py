@@ -190,6 +190,31 @@ def test_winding_number():
     np.testing.assert_allclose(w, [1, 1, 0], atol=1e-9)
 
 
+def test_compiled_winding_number_agrees_with_numpy(monkeypatch):
+    """The compiled kernel (many point-triangle pairs) is numpy's formula: the same sums to
+    rounding, and the same inside() answers, on points all over and near a mannequin."""
+    from armature.curve_skeleton import geometry as G
+    from armature.synthetic.mannequin import make_mannequin
+
+    m = make_mannequin("a", target_vertices=1500)
+    rng = np.random.default_rng(3)
+    lo, hi = m.vertices.min(0), m.vertices.max(0)
+    near = m.vertices[rng.integers(0, len(m.vertices), 300)] + rng.normal(0, 0.004, (300, 3))
+    pts = np.vstack([lo + rng.random((300, 3)) * (hi - lo), near])
+    monkeypatch.setattr(G, "COMPILED_PAIRS", 10**12)
+    slow = G.winding_number(pts, m.vertices, m.faces)
+    slow_in = G.inside(pts, m.vertices, m.faces)
+    monkeypatch.setattr(G, "COMPILED_PAIRS", 1)
+    if G._compiled() is None:
+        pytest.skip("numba is not installed")
+    fast = G.winding_number(pts, m.vertices, m.faces)
+    np.testing.assert_allclose(fast, slow, rtol=0, atol=1e-12)
+    assert np.array_equal(G.inside(pts, m.vertices, m.faces), slow_in)
+    assert 0.2 < slow_in.mean() < 0.8  # both answers are exercised
+    # the kernel's Python source is the formula too (what numba compiles)
+    np.testing.assert_allclose(G._winding_py(pts[:5], m.vertices[m.faces]), slow[:5], atol=1e-12)
+
+
 HUMANS = ["makehuman", "cesiumman", "quaternius_adventurer"]
 
 
