@@ -529,6 +529,7 @@ def test_the_retry_reuses_the_mesh_s_envelope_and_surface_reading(shared_data, m
         res = api.build_skeleton(path)
     assert res.report["curve_skeleton"]["retry"]["kept"] == "surface reading"
     assert calls == {"envelope_field": 1, "read_frame": 1}
+    assert res.curve.proxy_base is None  # the envelope's grid is not kept with the result
     # every reading from scratch, as before the reuse
     prepare = P.prepare_proxy
     monkeypatch.setattr(P, "prepare_proxy", lambda m, t=5000, base=None, **k: prepare(m, t, **k))
