@@ -263,6 +263,19 @@ def test_an_envelope_fast_simplification_cannot_decimate_is_decimated_coarser(ma
     # a body whose coarse envelope is already near the target: the fine one, as before
     small = prepare_proxy(soup, target_vertices=int(len(coarse[0]) / 1.1))
     assert small.stats["decimator"] == "pymeshlab"
+    # a coarse decimation that is not closed (never seen): the fine envelope's, as before
+    real = P._pymeshlab_decimate
+    calls = []
+
+    def first_one_open(v, f, t):
+        calls.append(len(f))
+        got = real(v, f, t)
+        return (got[0], got[1][1:], got[2]) if len(calls) == 1 else got
+
+    monkeypatch.setattr(P, "_pymeshlab_decimate", first_one_open)
+    pr2 = prepare_proxy(soup, target_vertices=1500)
+    assert pr2.stats["decimator"] == "pymeshlab" and calls == [len(coarse[1]), len(fine[1])]
+    assert __import__("trimesh").Trimesh(pr2.vertices, pr2.faces, process=False).is_watertight
 
 
 def test_a_second_proxy_of_a_mesh_from_its_base_is_the_same_proxy(mannequin):

@@ -369,10 +369,11 @@ def _decimate_envelope_carefully(env: EnvelopeField, v: np.ndarray, f: np.ndarra
     passes, a different one per character); manifold3d's simplify (0.35-0.6 s, no target
     count)."""
     cv, cf = envelope_surface(env, COARSE_ENVELOPE_STEP)
-    if len(cf) == 0 or len(used_vertices(cf)) <= 1.15 * target_vertices:
-        return _pymeshlab_decimate(v, f, target_vertices)
-    cv, cf, how = _pymeshlab_decimate(cv, cf, target_vertices)
-    return cv, cf, f"{how} (envelope sampled every {COARSE_ENVELOPE_STEP} cells)"
+    if len(cf) and len(cv) > 1.15 * target_vertices:
+        cv, cf, how = _pymeshlab_decimate(cv, cf, target_vertices)
+        if len(cf) and _closed_manifold(cf):
+            return cv, cf, f"{how} (envelope sampled every {COARSE_ENVELOPE_STEP} cells)"
+    return _pymeshlab_decimate(v, f, target_vertices)
 
 
 @dataclass(frozen=True)
