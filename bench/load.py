@@ -196,21 +196,21 @@ def _server_role(pid: int) -> str | None:
     return {"postgres": "database", "redis-server": "broker"}.get(comm)
 
 
+def _cmdline(pid: int) -> list[bytes]:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+    except OSError:
+        return []
+
+
 def _is_spawned(pid: int) -> bool:
     """A child made by multiprocessing's spawn (a uvicorn worker, or a child of one)."""
-    try:
-        return b"spawn_main" in Path(f"/proc/{pid}/cmdline").read_bytes()
-    except OSError:
-        return False
+    return any(b"spawn_main" in a for a in _cmdline(pid))
 
 
 def _is_worker(pid: int) -> bool:
     """A Celery worker process (``armature worker``), not the API."""
-    try:
-        cmd = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
-    except OSError:
-        return False
-    return b"worker" in cmd
+    return b"worker" in _cmdline(pid)
 
 
 # -- inputs ---------------------------------------------------------------------------------

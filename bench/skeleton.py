@@ -85,13 +85,7 @@ def main() -> None:
                    if (data / "dev" / "cases" / name / "mesh.ply").exists()]
     else:
         print("shared data absent: only the mannequins are measured")
-    from armature.synthetic.mannequin import make_mannequin
-
-    for n in (15000, 30000):  # issue 5: <= 1.5 s at 15k; issue 12: <= 2 s at 30k
-        m = make_mannequin("a", resolution=150 if n <= 15000 else 220, target_vertices=n)
-        mq = tmp / f"mannequin_{n // 1000}k.ply"
-        m.to_trimesh().export(mq)
-        inputs.append((f"mannequin ({len(m.vertices)} v)", mq))
+    inputs += mannequins(tmp)  # issue 5: <= 1.5 s at 15k; issue 12: <= 2 s at 30k
 
     print(f"load average before: {load()}  (2 shared cores)")
     print(f"{'input':28s} {'verts':>6s} {'best s':>7s} {'median':>7s} {'cpu s':>6s}  "
@@ -127,10 +121,21 @@ def main() -> None:
     shutil.rmtree(tmp, ignore_errors=True)
 
 
-def warm_inputs(tmp: Path) -> list[tuple[str, Path]]:
-    """Every character with ground truth, then the two generated mannequins."""
+def mannequins(tmp: Path) -> list[tuple[str, Path]]:
+    """The generated ~15k- and ~30k-vertex mannequins, written to ``tmp`` as PLY."""
     from armature.synthetic.mannequin import make_mannequin
 
+    out = []
+    for n in (15000, 30000):
+        m = make_mannequin("a", resolution=150 if n <= 15000 else 220, target_vertices=n)
+        mq = tmp / f"mannequin_{n // 1000}k.ply"
+        m.to_trimesh().export(mq)
+        out.append((f"mannequin ({len(m.vertices)} v)", mq))
+    return out
+
+
+def warm_inputs(tmp: Path) -> list[tuple[str, Path]]:
+    """Every character with ground truth, then the two generated mannequins."""
     inputs = []
     data = shared_data_dir()
     if data is not None:
@@ -138,12 +143,7 @@ def warm_inputs(tmp: Path) -> list[tuple[str, Path]]:
             for case in sorted(folder.iterdir()):
                 if (case / "mesh.ply").exists():
                     inputs.append((case.name, case / "mesh.ply"))
-    for n in (15000, 30000):
-        m = make_mannequin("a", resolution=150 if n <= 15000 else 220, target_vertices=n)
-        mq = tmp / f"mannequin_{n // 1000}k.ply"
-        m.to_trimesh().export(mq)
-        inputs.append((f"mannequin ({len(m.vertices)} v)", mq))
-    return inputs
+    return inputs + mannequins(tmp)
 
 
 def warm_child() -> None:

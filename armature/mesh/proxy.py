@@ -6,8 +6,8 @@ mean the same thing for a mesh in millimetres or metres:
 1. merge duplicate / coincident vertices, drop duplicate, degenerate and unreferenced
    elements (:func:`clean_mesh`, numpy);
 2. when the result is open, non-manifold or in several pieces (most game characters),
-   rebuild one closed envelope (:func:`voxel_envelope`: rasterise, dilate, fill, smoothed
-   distance, marching cubes) and keep its largest shell (the outer envelope);
+   rebuild one closed envelope (:func:`envelope_field`: rasterise, dilate, fill, smoothed
+   indicator; :func:`envelope_surface`: marching cubes) and keep its largest shell (the outer envelope);
 3. decimate (quadric edge collapse, topology kept) to about ``target_vertices``.
    (:func:`_decimate`: fast-simplification, checked, else pymeshlab; an envelope that
    fast-simplification cannot decimate cleanly is decimated by pymeshlab from its
@@ -102,27 +102,9 @@ def surface_samples(vertices: np.ndarray, faces: np.ndarray, spacing: float) -> 
     return np.concatenate(out)
 
 
-def voxel_envelope(
-    vertices: np.ndarray, faces: np.ndarray, cell: float, offset_cells: float = 1.0,
-    step: int = 1,
-) -> tuple[np.ndarray, np.ndarray]:
-    """One closed, manifold surface around any triangle soup (open, multi-piece, ...).
-
-    The surface is rasterised into voxels of ``cell`` (input units), dilated by
-    ``offset_cells`` voxels to seal cracks and open seams, its cavities are filled, and
-    the solid's indicator, blurred (Gaussian, 0.8 cell), is triangulated by marching
-    cubes at 1/2 (sampling it every ``step`` cells); the largest shell is kept. The
-    envelope lies about one cell outside the input. Why not pymeshlab's
-    ``generate_resampled_uniform_mesh``: on the 70-piece Quaternius character it took
-    1.0-2.6 s here (cells of 0.8-0.5 % of the diagonal), this scipy.ndimage version
-    0.1-0.2 s for the same kind of envelope.
-    """
-    return envelope_surface(envelope_field(vertices, faces, cell, offset_cells), step)
-
-
 @dataclass(frozen=True)
 class EnvelopeField:
-    """The blurred solid indicator of :func:`voxel_envelope` on its grid of ``cell``."""
+    """The blurred solid indicator of :func:`envelope_field` on its grid of ``cell``."""
 
     values: np.ndarray
     origin: np.ndarray
@@ -131,7 +113,16 @@ class EnvelopeField:
 
 def envelope_field(vertices: np.ndarray, faces: np.ndarray, cell: float,
                    offset_cells: float = 1.0) -> EnvelopeField:
-    """The blurred solid indicator :func:`voxel_envelope` triangulates."""
+    """The solid around any triangle soup (open, multi-piece, ...), for one closed,
+    manifold envelope (:func:`envelope_surface`).
+
+    The surface is rasterised into voxels of ``cell`` (input units), dilated by
+    ``offset_cells`` voxels to seal cracks and open seams, its cavities are filled, and
+    the solid's indicator is blurred (Gaussian, 0.8 cell); its surface at 1/2 lies about
+    one cell outside the input. Why not pymeshlab's ``generate_resampled_uniform_mesh``:
+    on the 70-piece Quaternius character it took 1.0-2.6 s here (cells of 0.8-0.5 % of
+    the diagonal), this scipy.ndimage version 0.1-0.2 s for the same kind of envelope.
+    """
     from scipy import ndimage
 
     pts = surface_samples(vertices, faces, 0.5 * cell)
@@ -219,17 +210,17 @@ def _face_components(f: np.ndarray) -> int:
     return int(connected_components(g, directed=False)[0])
 
 
-def _decimate(v: np.ndarray, f: np.ndarray, target_vertices: int, *, keep_genus: bool = True):
-    """Quadric decimation to ~target_vertices keeping the topology.
+def _decimate(v: np.ndarray, f: np.ndarray, target_vertices: int):
+    """Quadric decimation of a closed mesh to ~target_vertices keeping the topology.
 
     fast-simplification (Fast-Quadric-Mesh-Simplification, MIT) first: 0.06 s against
     pymeshlab's 0.6-0.8 s on MakeHuman's 27k faces here; it does not promise to keep the
     topology, so its result is checked (:func:`_fast_decimate`) and pymeshlab's
-    topology-preserving collapse is the fallback. keep_genus=False (envelopes, whose tiny
-    tunnels are artefacts) accepts a change of genus.
+    topology-preserving collapse is the fallback. (Envelopes, whose tiny tunnels are
+    artefacts and may close: :func:`prepare_proxy`.)
     """
-    got = _fast_decimate(v, f, target_vertices, keep_genus=keep_genus)
-    return got if got is not None else _pymeshlab_decimate(v, f, target_vertices)
+    return (_fast_decimate(v, f, target_vertices, keep_genus=True)
+            or _pymeshlab_decimate(v, f, target_vertices))
 
 
 def _target_faces(target_vertices: int) -> int:
@@ -390,9 +381,12 @@ class ProxyBase:
     faces: np.ndarray
     center: np.ndarray
     scale: float
-    enveloped: bool
     env: EnvelopeField | None
     stats: dict
+
+    @property
+    def enveloped(self) -> bool:
+        return self.env is not None
 
 
 def proxy_base(mesh: Mesh, *, envelope: bool | None = None) -> ProxyBase:
@@ -428,7 +422,7 @@ def proxy_base(mesh: Mesh, *, envelope: bool | None = None) -> ProxyBase:
         stats["envelope_s"] = time.perf_counter() - t1
         stats["envelope_vertices"] = len(v)
     stats["base_s"] = time.perf_counter() - t0
-    return ProxyBase(mesh, envelope, v, f, center, scale, bool(do_envelope), env, stats)
+    return ProxyBase(mesh, envelope, v, f, center, scale, env, stats)
 
 
 def prepare_proxy(mesh: Mesh, target_vertices: int = 5000, *, envelope: bool | None = None,
@@ -454,11 +448,10 @@ def prepare_proxy(mesh: Mesh, target_vertices: int = 5000, *, envelope: bool | N
     if len(pv) > 1.15 * target_vertices:
         if not do_envelope:
             pv, pf, stats["decimator"] = _decimate(pv, pf, target_vertices)
-        elif (got := _fast_decimate(pv, pf, target_vertices, keep_genus=False)) is not None:
-            pv, pf, stats["decimator"] = got
-        else:
-            pv, pf, stats["decimator"] = _decimate_envelope_carefully(base.env, pv, pf,
-                                                                      target_vertices)
+        else:  # a change of genus accepted: the envelope's tiny tunnels are artefacts
+            pv, pf, stats["decimator"] = (
+                _fast_decimate(pv, pf, target_vertices, keep_genus=False)
+                or _decimate_envelope_carefully(base.env, pv, pf, target_vertices))
     stats["decimate_s"] = time.perf_counter() - t2
     if signed_volume(pv, pf) < 0:
         pf = pf[:, ::-1].copy()

@@ -430,8 +430,7 @@ def build_skeleton(path, *, up="auto", forward="auto", part=None, target_vertice
             _coarser_differs(res, target_vertices):
         res = _retry_coarser(mesh, res, first, target_vertices, up=up, forward=forward,
                              naming=naming, markers=markers, _frames=frames)
-    if getattr(res.curve, "proxy_base", None) is not None:
-        res.curve.proxy_base = None  # the envelope's grid: not kept beyond the job
+    res.curve.proxy_base = None  # the envelope's grid: not kept beyond the job
     res.report["timings"]["total_s"] = round(time.perf_counter() - t0, 4)
     res.report["input"] = str(path)
     return res
