@@ -205,14 +205,16 @@ def test_compiled_winding_number_agrees_with_numpy(monkeypatch):
     slow = G.winding_number(pts, m.vertices, m.faces)
     slow_in = G.inside(pts, m.vertices, m.faces)
     monkeypatch.setattr(G, "COMPILED_PAIRS", 1)
-    if G._compiled() is None:
+    if not G._compiled():
         pytest.skip("numba is not installed")
     fast = G.winding_number(pts, m.vertices, m.faces)
     np.testing.assert_allclose(fast, slow, rtol=0, atol=1e-12)
     assert np.array_equal(G.inside(pts, m.vertices, m.faces), slow_in)
     assert 0.2 < slow_in.mean() < 0.8  # both answers are exercised
     # the kernel's Python source is the formula too (what numba compiles)
-    np.testing.assert_allclose(G._winding_py(pts[:5], m.vertices[m.faces]), slow[:5], atol=1e-12)
+    from armature.mesh import winding
+
+    np.testing.assert_allclose(winding._exact_py(pts[:5], m.vertices[m.faces]), slow[:5], atol=1e-12)
 
 
 HUMANS = ["makehuman", "cesiumman", "quaternius_adventurer"]

@@ -4,46 +4,19 @@ from __future__ import annotations
 
 import numpy as np
 
-#: From this many point-triangle pairs on, :func:`winding_number` runs compiled (numba):
-#: numpy's chunks go through (chunk, F, 3) temporaries, ~400 ns a pair here (the Wizard's
-#: 10k-face proxy: 0.3-0.6 s of its skeleton job), against ~30 ns compiled; below it
-#: numba's import (~0.3 s, once per process) would cost more than it saves.
+#: From this many point-triangle pairs on, :func:`winding_number` runs compiled
+#: (:func:`armature.mesh.winding.exact_winding_numbers`): numpy's chunks go through
+#: (chunk, F, 3) temporaries, ~400 ns a pair here (the Wizard's 10k-face proxy: 0.3-0.6 s
+#: of its skeleton job), against ~30 ns compiled; below it numba's import (~0.3 s, once
+#: per process) would cost more than it saves.
 COMPILED_PAIRS = 1_000_000
 
-_kernels: dict = {}
 
+def _compiled() -> bool:
+    """numba is there (an optional speed-up here)."""
+    import importlib.util
 
-def _winding_py(points, tri):  # pragma: no cover - compiled by numba (or run by the test)
-    """The numpy formula below, one point and one triangle at a time, summed in order."""
-    out = np.zeros(points.shape[0])
-    for i in range(points.shape[0]):
-        px, py, pz = points[i, 0], points[i, 1], points[i, 2]
-        total = 0.0
-        for t in range(tri.shape[0]):
-            ax, ay, az = tri[t, 0, 0] - px, tri[t, 0, 1] - py, tri[t, 0, 2] - pz
-            bx, by, bz = tri[t, 1, 0] - px, tri[t, 1, 1] - py, tri[t, 1, 2] - pz
-            cx, cy, cz = tri[t, 2, 0] - px, tri[t, 2, 1] - py, tri[t, 2, 2] - pz
-            la = np.sqrt(ax * ax + ay * ay + az * az)
-            lb = np.sqrt(bx * bx + by * by + bz * bz)
-            lc = np.sqrt(cx * cx + cy * cy + cz * cz)
-            det = ax * (by * cz - bz * cy) + ay * (bz * cx - bx * cz) + az * (bx * cy - by * cx)
-            den = (la * lb * lc + (ax * bx + ay * by + az * bz) * lc
-                   + (bx * cx + by * cy + bz * cz) * la + (cx * ax + cy * ay + cz * az) * lb)
-            total += np.arctan2(det, den)
-        out[i] = total / (2 * np.pi)
-    return out
-
-
-def _compiled():
-    """The compiled kernel, or None without numba (an optional speed-up here)."""
-    if "winding" not in _kernels:
-        try:
-            import numba
-        except ImportError:
-            _kernels["winding"] = None
-        else:
-            _kernels["winding"] = numba.njit(cache=True, nogil=True)(_winding_py)
-    return _kernels["winding"]
+    return importlib.util.find_spec("numba") is not None
 
 
 def winding_number(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
@@ -52,12 +25,14 @@ def winding_number(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray) 
     ~1 inside, ~0 outside (Jacobson et al. 2013: sum of signed solid angles, van Oosterom–
     Strackee formula). Vectorised in chunks, or compiled for many point-triangle pairs
     (the same formula; the sums agree to ~1e-13); exact for closed surfaces, no ray
-    casting. Why not :mod:`armature.rig.winding`'s fast winding numbers: their far-field
+    casting. Not :mod:`armature.mesh.winding`'s fast winding numbers: their far-field
     approximation (~1 %) would move the inside test's answers near the surface.
     """
     points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    if len(points) * len(faces) >= COMPILED_PAIRS and (kernel := _compiled()) is not None:
-        return kernel(points, np.ascontiguousarray(vertices[faces], dtype=np.float64))
+    if len(points) * len(faces) >= COMPILED_PAIRS and _compiled():
+        from armature.mesh.winding import exact_winding_numbers
+
+        return exact_winding_numbers(vertices, faces, points)
     out = np.zeros(len(points))
     tri = vertices[faces]  # (F, 3, 3)
     step = max(1, 2_000_000 // max(len(faces), 1))

@@ -117,9 +117,9 @@ def inside_lengths(vertices, faces, labels, count, a, b, owner, num_joints, samp
 
     Each piece's winding number is evaluated only at the bone samples inside its bounding
     box: exactly (:func:`_piece_winding_py`) for small pieces, through the fast winding
-    field (:class:`armature.rig.winding.WindingField`) for pieces of more than
+    field (:class:`armature.mesh.winding.WindingField`) for pieces of more than
     FAST_FACES triangles (a body of 60k triangles at ~300 samples: 1.6 s exact, ~20 ms)."""
-    from armature.rig.winding import WindingField
+    from armature.mesh.winding import WindingField
 
     t = (np.arange(samples) + 0.5) / samples
     P = np.ascontiguousarray((a[:, None] + t[None, :, None] * (b - a)[:, None]).reshape(-1, 3))

@@ -7,7 +7,7 @@ Any triangle soup: open (a robe open at the hem, a head open at the neck), multi
    triangle, so no cell a triangle crosses is missed);
 2. the enclosed cells: those the empty space around the character (flood-filled from the
    grid's border through face-adjacent cells) does not reach;
-3. the cells inside by the generalized winding number (> 0.5, :mod:`armature.rig.winding`),
+3. the cells inside by the generalized winding number (> 0.5, :mod:`armature.mesh.winding`),
    evaluated at every ``WINDING_STRIDE``-th cell of the empty space: the inside of a piece
    with an opening, which the flood fill enters (a robe's inside is otherwise hollow and
    distances would run along its cloth). Each evaluation decides its block of
@@ -76,7 +76,7 @@ def voxel_solid(vertices: np.ndarray, faces: np.ndarray, cell: float,
     from scipy import ndimage
 
     from armature.mesh.proxy import surface_samples
-    from armature.rig.winding import WindingField
+    from armature.mesh.winding import WindingField
 
     lo, hi = vertices.min(axis=0), vertices.max(axis=0)
     pad = 2

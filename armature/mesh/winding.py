@@ -36,10 +36,46 @@ def _jit():
     if not _kernels:
         import numba
 
+        global _solid_angle  # the kernels below call it: compiled first, as what they see
         jit = numba.njit(cache=True, nogil=True)
+        _solid_angle = jit(_solid_angle)
         _kernels["build"] = jit(_build_py)
         _kernels["query"] = jit(_query_py)
+        _kernels["exact"] = jit(_exact_py)
     return _kernels
+
+
+def _solid_angle(tri, t, px, py, pz):
+    """Triangle ``t``'s signed solid angle seen from (px, py, pz), over 2 pi (van
+    Oosterom–Strackee): its share of the winding number there."""
+    ax = tri[t, 0, 0] - px
+    ay = tri[t, 0, 1] - py
+    az = tri[t, 0, 2] - pz
+    bx = tri[t, 1, 0] - px
+    by = tri[t, 1, 1] - py
+    bz = tri[t, 1, 2] - pz
+    cx = tri[t, 2, 0] - px
+    cy = tri[t, 2, 1] - py
+    cz = tri[t, 2, 2] - pz
+    la = np.sqrt(ax * ax + ay * ay + az * az)
+    lb = np.sqrt(bx * bx + by * by + bz * bz)
+    lc = np.sqrt(cx * cx + cy * cy + cz * cz)
+    det = (ax * (by * cz - bz * cy) - ay * (bx * cz - bz * cx)
+           + az * (bx * cy - by * cx))
+    den = (la * lb * lc + (ax * bx + ay * by + az * bz) * lc
+           + (bx * cx + by * cy + bz * cz) * la + (cx * ax + cy * ay + cz * az) * lb)
+    return np.arctan2(det, den) / (2.0 * np.pi)
+
+
+def _exact_py(P, tri):
+    """Every triangle's share summed at each point, in order (no dipoles)."""
+    out = np.zeros(P.shape[0])
+    for i in range(P.shape[0]):
+        w = 0.0
+        for t in range(tri.shape[0]):
+            w += _solid_angle(tri, t, P[i, 0], P[i, 1], P[i, 2])
+        out[i] = w
+    return out
 
 
 def _morton_order(cent):
@@ -143,24 +179,7 @@ def _query_py(P, tri, order, first, count, left, right, centre, normal, radius, 
                 continue
             if left[node] < 0:
                 for j in range(first[node], first[node] + count[node]):
-                    t = order[j]
-                    ax = tri[t, 0, 0] - px
-                    ay = tri[t, 0, 1] - py
-                    az = tri[t, 0, 2] - pz
-                    bx = tri[t, 1, 0] - px
-                    by = tri[t, 1, 1] - py
-                    bz = tri[t, 1, 2] - pz
-                    cx = tri[t, 2, 0] - px
-                    cy = tri[t, 2, 1] - py
-                    cz = tri[t, 2, 2] - pz
-                    la = np.sqrt(ax * ax + ay * ay + az * az)
-                    lb = np.sqrt(bx * bx + by * by + bz * bz)
-                    lc = np.sqrt(cx * cx + cy * cy + cz * cz)
-                    det = (ax * (by * cz - bz * cy) - ay * (bx * cz - bz * cx)
-                           + az * (bx * cy - by * cx))
-                    den = (la * lb * lc + (ax * bx + ay * by + az * bz) * lc
-                           + (bx * cx + by * cy + bz * cz) * la + (cx * ax + cy * ay + cz * az) * lb)
-                    w += np.arctan2(det, den) / (2.0 * np.pi)
+                    w += _solid_angle(tri, order[j], px, py, pz)
                 continue
             if top + 2 > stack.shape[0]:
                 stack = np.concatenate((stack, np.zeros(stack.shape[0], np.int64)))
@@ -190,6 +209,14 @@ class WindingField:
         if self.tree is None or len(P) == 0:
             return np.zeros(len(P))
         return _jit()["query"](P, self.tri, *self.tree, BETA)
+
+
+def exact_winding_numbers(vertices, faces, points) -> np.ndarray:
+    """(N,) winding number at each point summed over every triangle (no far-field
+    approximation: what a point-in-solid test right at the surface needs), compiled."""
+    P = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 3))
+    tri = np.ascontiguousarray(np.asarray(vertices, dtype=np.float64)[np.asarray(faces)])
+    return _jit()["exact"](P, tri)
 
 
 def winding_numbers(vertices, faces, points) -> np.ndarray:
